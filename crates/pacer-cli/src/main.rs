@@ -1,0 +1,67 @@
+//! The `pacer` binary: parses the command line and hands over to the library crates.
+//!
+//! Every subcommand lives in `cmd/<name>.rs` with its clap `Args` and a `run` function; the real
+//! work is in the `pacer-*` library crates. Errors are printed on one line and give exit code 1;
+//! usage errors give clap's exit code 2.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod cmd;
+
+/// Preference-conditioned terrain costmaps for ground robots (PACER, RA-L 2025).
+#[derive(Debug, Parser)]
+#[command(name = "pacer", version, about, long_about = None)]
+struct Cli {
+    /// Log more (repeat for debug output). Logs go to stderr.
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    verbose: u8,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Plan an A* path on a costmap (.npy) minimising length + lambda x terrain cost.
+    Plan(cmd::plan::Args),
+    /// Terrain data engine: splits, worlds, previews, imports.
+    #[command(subcommand)]
+    Data(cmd::data::DataCommand),
+}
+
+fn init_logging(verbose: u8) {
+    let level = match verbose {
+        0 => "warn",
+        1 => "info",
+        _ => "debug",
+    };
+    let filter = tracing_subscriber::EnvFilter::try_from_env("PACER_LOG")
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(level));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .init();
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Plan(args) => cmd::plan::run(args),
+        Command::Data(args) => cmd::data::run(args),
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    init_logging(cli.verbose);
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // One line: the whole cause chain, outermost first.
+            let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
+            eprintln!("error: {}", chain.join(": "));
+            ExitCode::FAILURE
+        }
+    }
+}

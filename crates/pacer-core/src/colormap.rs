@@ -1,0 +1,1 @@
+//! Perceptual colormap for cost heatmaps.

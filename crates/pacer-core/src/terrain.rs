@@ -1,0 +1,203 @@
+//! Loader for a terrain texture folder in the `campus/CLASS/*.png` + `novel/KIND/*.png` layout.
+//!
+//! `data/terrain` (a copy of the project's real photographic ground textures, see its README)
+//! has this layout, and so can any user folder. Classes and files are sorted by name so that
+//! everything built on top (splits, worlds, datasets) is deterministic.
+
+use std::path::{Path, PathBuf};
+
+use image::RgbImage;
+
+use crate::error::{CoreError, Result};
+
+/// Which top-level folder a class came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TerrainGroup {
+    /// `campus/`: the terrains of the paper's campus data set, "seen" in training.
+    Campus,
+    /// `novel/`: other terrain kinds, for synthetic augmentation and unseen tests.
+    Novel,
+}
+
+impl TerrainGroup {
+    /// Folder name of the group.
+    pub fn dir_name(self) -> &'static str {
+        match self {
+            TerrainGroup::Campus => "campus",
+            TerrainGroup::Novel => "novel",
+        }
+    }
+}
+
+/// One texture image.
+#[derive(Debug, Clone)]
+pub struct Texture {
+    /// Path relative to the library root, e.g. `campus/grass/0ad-data__grass1.png`.
+    pub file: String,
+    /// The decoded RGB image.
+    pub image: RgbImage,
+}
+
+impl Texture {
+    /// Identifier of the source photograph: the file stem without a `__v512crop` suffix, so an
+    /// extra crop and its main file share one source (and therefore one split).
+    pub fn source_id(&self) -> String {
+        let stem = Path::new(&self.file)
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        stem.strip_suffix("__v512crop").unwrap_or(&stem).to_owned()
+    }
+}
+
+/// A terrain class (campus) or kind (novel) with its textures.
+#[derive(Debug, Clone)]
+pub struct TerrainClass {
+    /// Folder name, e.g. `grass`.
+    pub name: String,
+    /// Group it belongs to.
+    pub group: TerrainGroup,
+    /// Textures, sorted by file name.
+    pub textures: Vec<Texture>,
+}
+
+/// All classes of a terrain folder.
+#[derive(Debug, Clone)]
+pub struct TerrainLibrary {
+    /// Root folder it was loaded from.
+    pub root: PathBuf,
+    /// Classes sorted by (group, name).
+    pub classes: Vec<TerrainClass>,
+}
+
+impl TerrainLibrary {
+    /// Loads every `GROUP/CLASS/*.png` under `root`. A missing group folder is allowed (it
+    /// gives no classes) but a library with no texture at all is an error, as is an image that
+    /// does not decode.
+    pub fn load(root: &Path) -> Result<Self> {
+        if !root.is_dir() {
+            return Err(CoreError::format(root, "terrain folder does not exist"));
+        }
+        let mut classes = Vec::new();
+        for group in [TerrainGroup::Campus, TerrainGroup::Novel] {
+            let gdir = root.join(group.dir_name());
+            if !gdir.is_dir() {
+                continue;
+            }
+            for cdir in sorted_entries(&gdir)? {
+                if !cdir.is_dir() {
+                    continue;
+                }
+                let name = cdir
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default();
+                let mut textures = Vec::new();
+                for f in sorted_entries(&cdir)? {
+                    let is_png = f
+                        .extension()
+                        .is_some_and(|e| e.eq_ignore_ascii_case("png"));
+                    if !is_png {
+                        continue;
+                    }
+                    let image = image::open(&f)
+                        .map_err(|source| CoreError::Image {
+                            path: f.clone(),
+                            source,
+                        })?
+                        .to_rgb8();
+                    let file = f
+                        .strip_prefix(root)
+                        .unwrap_or(&f)
+                        .to_string_lossy()
+                        .replace('\\', "/");
+                    textures.push(Texture { file, image });
+                }
+                if textures.is_empty() {
+                    tracing::warn!("{}: class folder holds no PNG, skipped", cdir.display());
+                    continue;
+                }
+                classes.push(TerrainClass {
+                    name,
+                    group,
+                    textures,
+                });
+            }
+        }
+        if classes.is_empty() {
+            return Err(CoreError::format(
+                root,
+                "no textures found (expected campus/CLASS/*.png or novel/KIND/*.png)",
+            ));
+        }
+        Ok(TerrainLibrary {
+            root: root.to_path_buf(),
+            classes,
+        })
+    }
+
+    /// Classes of one group.
+    pub fn group(&self, group: TerrainGroup) -> impl Iterator<Item = &TerrainClass> {
+        self.classes.iter().filter(move |c| c.group == group)
+    }
+
+    /// Looks a class up by group and name.
+    pub fn class(&self, group: TerrainGroup, name: &str) -> Option<&TerrainClass> {
+        self.classes
+            .iter()
+            .find(|c| c.group == group && c.name == name)
+    }
+}
+
+fn sorted_entries(dir: &Path) -> Result<Vec<PathBuf>> {
+    let rd = std::fs::read_dir(dir).map_err(|e| CoreError::io(dir, e))?;
+    let mut v = Vec::new();
+    for e in rd {
+        v.push(e.map_err(|e| CoreError::io(dir, e))?.path());
+    }
+    v.sort();
+    Ok(v)
+}
+
+/// Path of the terrain folder shipped in this repository (`data/terrain`).
+///
+/// Resolved at compile time from this crate's location, so `cargo run` from a clone finds it
+/// without any download or configuration.
+pub fn bundled_terrain_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/terrain")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn loads_bundled_library_sorted_with_both_groups() {
+        let lib = TerrainLibrary::load(&bundled_terrain_dir()).unwrap();
+        assert_eq!(lib.group(TerrainGroup::Campus).count(), 9);
+        assert_eq!(lib.group(TerrainGroup::Novel).count(), 38);
+        let grass = lib.class(TerrainGroup::Campus, "grass").unwrap();
+        assert_eq!(grass.textures.len(), 9);
+        assert!(grass.textures.windows(2).all(|w| w[0].file < w[1].file));
+        assert_eq!(grass.textures[0].image.dimensions(), (256, 256));
+    }
+
+    #[test]
+    fn extra_crop_shares_source_id() {
+        let t = Texture {
+            file: "novel/mud/0ad-data__mud__v512crop.png".into(),
+            image: RgbImage::new(1, 1),
+        };
+        assert_eq!(t.source_id(), "0ad-data__mud");
+    }
+
+    #[test]
+    fn missing_or_empty_folder_is_an_error_naming_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let err = TerrainLibrary::load(dir.path()).unwrap_err().to_string();
+        assert!(err.contains(&dir.path().display().to_string()), "{err}");
+        let err = TerrainLibrary::load(&dir.path().join("nope")).unwrap_err();
+        assert!(err.to_string().contains("does not exist"));
+    }
+}

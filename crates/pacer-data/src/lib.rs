@@ -1,0 +1,1 @@
+//! pacer-data (work in progress).

@@ -1,0 +1,1 @@
+//! pacer-eval (work in progress).

@@ -1,0 +1,1 @@
+//! pacer-model (work in progress).

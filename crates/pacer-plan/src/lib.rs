@@ -1,0 +1,1 @@
+//! pacer-plan (work in progress).

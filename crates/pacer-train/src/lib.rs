@@ -1,0 +1,1 @@
+//! pacer-train (work in progress).
