@@ -1,1 +1,16 @@
-//! pacer-data (work in progress).
+//! The terrain data engine: texture splits, aerial worlds, BEV views, patch banks and the
+//! PACER training examples (D_real, D_shuffled, D_synthetic), as in section V of the paper.
+//!
+//! Flow: [`TerrainLibrary`](pacer_core::TerrainLibrary) -> [`splits`] -> [`world`] (an aerial
+//! map with exact per-pixel labels) -> [`bev`] (what a robot at a [`Pose`] sees ahead of it) ->
+//! patch banks + orderings -> training examples.
+//!
+//! This crate knows nothing about neural networks or planning.
+
+pub mod bev;
+pub mod error;
+pub mod world;
+
+pub use bev::{BevCamera, BevView, Pose};
+pub use error::{DataError, Result};
+pub use world::{Legend, LegendEntry, World};
