@@ -1,1 +1,318 @@
-//! Costmap file formats.
+//! Costmap file formats: PNG heatmap (people), `.npy` (Python), Nav2 YAML + PGM (robots).
+//!
+//! ## `.npy`
+//! A `float32` array of shape `(H, W)`, row 0 on top; masked cells are `NaN`. Reading treats
+//! any NaN as masked and any other value as a cost (values outside `[0, 1]` are an error, so a
+//! file in another convention is not silently clamped).
+//!
+//! ## Nav2 `map_server` YAML + PGM
+//! Nav2's `scale` mode can mark a cell unknown only through an alpha channel, which PGM does not
+//! have. We therefore write `mode: raw`, in which `map_server` loads each pixel value as the
+//! occupancy value itself. The value mapping is
+//!
+//! | pacer | PGM pixel = occupancy value |
+//! |---|---|
+//! | cost `c` in `[0, 1]` | `round(99 c)`, i.e. 0..=99 (the graded range `scale` mode produces) |
+//! | masked / unknown | 255, which `map_server` reads as -1 (unknown) |
+//!
+//! 100 (lethal) is never written: terrain preference is not an obstacle, and costmap_2d's
+//! static layer then maps 0..=99 to costs 0..=251, below Nav2's inscribed (253) and lethal
+//! (254), so the map merges with obstacle layers as expected. Reading back gives
+//! `c = value / 99`, within 1/198 of the original. The YAML `origin` is the world position of
+//! the lower-left corner of the lower-left cell; the PGM's first row is the map's top row
+//! (row 0 of [`Costmap`]), which is the image orientation `map_server` expects.
+
+use std::path::{Path, PathBuf};
+
+use ndarray::Array2;
+use ndarray_npy::{ReadNpyExt, WriteNpyExt};
+use serde::{Deserialize, Serialize};
+
+use crate::atomic::{atomic_write, atomic_write_with};
+use crate::colormap::heatmap_image;
+use crate::costmap::Costmap;
+use crate::error::{CoreError, Result};
+
+/// Pixel value meaning "unknown" in the Nav2 raw-mode PGM.
+pub const NAV2_UNKNOWN: u8 = 255;
+/// Largest occupancy value we write (cost 1).
+pub const NAV2_MAX_OCCUPANCY: u8 = 99;
+
+/// The `map_server` YAML we write and read.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Nav2MapYaml {
+    /// Image file, relative to the YAML file.
+    pub image: String,
+    /// `raw` (see the module doc for why not `scale`).
+    pub mode: String,
+    /// Metres per cell.
+    pub resolution: f64,
+    /// `[x, y, yaw]` of the lower-left corner.
+    pub origin: [f64; 3],
+    /// Always 0.
+    pub negate: u8,
+    /// Ignored in raw mode, written for tools that expect it.
+    pub occupied_thresh: f64,
+    /// Ignored in raw mode, written for tools that expect it.
+    pub free_thresh: f64,
+}
+
+impl Costmap {
+    /// Writes the costmap as a float32 `.npy` (masked cells NaN), atomically.
+    pub fn write_npy(&self, path: &Path) -> Result<()> {
+        let data: Vec<f32> = self
+            .costs()
+            .iter()
+            .zip(self.mask())
+            .map(|(&c, &v)| if v { c } else { f32::NAN })
+            .collect();
+        let arr = Array2::from_shape_vec((self.height(), self.width()), data)
+            .map_err(|e| CoreError::Invalid(e.to_string()))?;
+        atomic_write_with(path, |w| {
+            arr.write_npy(w).map_err(|e| std::io::Error::other(e.to_string()))
+        })
+    }
+
+    /// Reads a float32 `(H, W)` `.npy`; NaN cells become masked.
+    pub fn read_npy(path: &Path) -> Result<Costmap> {
+        let file = std::fs::File::open(path).map_err(|e| CoreError::io(path, e))?;
+        let arr = Array2::<f32>::read_npy(std::io::BufReader::new(file)).map_err(|e| {
+            CoreError::format(path, format!("not a 2-D float32 .npy array ({e})"))
+        })?;
+        let (h, w) = arr.dim();
+        let mut cost = Vec::with_capacity(h * w);
+        let mut valid = Vec::with_capacity(h * w);
+        for ((r, c), &x) in arr.indexed_iter() {
+            if x.is_nan() {
+                cost.push(0.0);
+                valid.push(false);
+            } else if !(0.0..=1.0).contains(&x) {
+                return Err(CoreError::format(
+                    path,
+                    format!("cost {x} at cell ({r}, {c}) is outside [0, 1]"),
+                ));
+            } else {
+                cost.push(x);
+                valid.push(true);
+            }
+        }
+        Costmap::new(h, w, cost, valid).map_err(|e| CoreError::format(path, e.to_string()))
+    }
+
+    /// Writes the heatmap PNG (see [`crate::colormap`]), atomically.
+    pub fn write_png(&self, path: &Path) -> Result<()> {
+        write_rgb_png(&heatmap_image(self), path)
+    }
+
+    /// Writes `NAME.yaml` + `NAME.pgm` for Nav2's `map_server` (see the module doc), atomically.
+    /// `yaml_path` must end in `.yaml`; the PGM goes beside it.
+    pub fn write_nav2(&self, yaml_path: &Path) -> Result<()> {
+        let pgm_path = yaml_path.with_extension("pgm");
+        let pgm_name = pgm_path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .ok_or_else(|| CoreError::format(yaml_path, "not a file path"))?;
+        let mut pgm = format!("P5\n{} {}\n255\n", self.width(), self.height()).into_bytes();
+        pgm.extend(
+            self.costs()
+                .iter()
+                .zip(self.mask())
+                .map(|(&c, &v)| if v { cost_to_occupancy(c) } else { NAV2_UNKNOWN }),
+        );
+        atomic_write(&pgm_path, &pgm)?;
+        let yaml = Nav2MapYaml {
+            image: pgm_name,
+            mode: "raw".into(),
+            resolution: f64::from(self.resolution),
+            origin: [self.origin[0], self.origin[1], 0.0],
+            negate: 0,
+            occupied_thresh: 0.65,
+            free_thresh: 0.25,
+        };
+        let text = serde_yaml::to_string(&yaml).map_err(|e| CoreError::Invalid(e.to_string()))?;
+        atomic_write(yaml_path, text.as_bytes())
+    }
+
+    /// Reads a Nav2 YAML + PGM pair written by [`Costmap::write_nav2`] (raw mode, binary P5).
+    pub fn read_nav2(yaml_path: &Path) -> Result<Costmap> {
+        let text = std::fs::read_to_string(yaml_path).map_err(|e| CoreError::io(yaml_path, e))?;
+        let yaml: Nav2MapYaml = serde_yaml::from_str(&text)
+            .map_err(|e| CoreError::format(yaml_path, format!("bad map YAML: {e}")))?;
+        if yaml.mode != "raw" {
+            return Err(CoreError::format(
+                yaml_path,
+                format!("mode `{}` is not supported, only `raw`", yaml.mode),
+            ));
+        }
+        let pgm_path: PathBuf = yaml_path
+            .parent()
+            .unwrap_or(Path::new("."))
+            .join(&yaml.image);
+        let bytes = std::fs::read(&pgm_path).map_err(|e| CoreError::io(&pgm_path, e))?;
+        let (w, h, pixels) = parse_pgm(&bytes).map_err(|p| CoreError::format(&pgm_path, p))?;
+        let mut cost = Vec::with_capacity(w * h);
+        let mut valid = Vec::with_capacity(w * h);
+        for &p in pixels {
+            match p {
+                NAV2_UNKNOWN => {
+                    cost.push(0.0);
+                    valid.push(false);
+                }
+                0..=NAV2_MAX_OCCUPANCY => {
+                    cost.push(occupancy_to_cost(p));
+                    valid.push(true);
+                }
+                other => {
+                    return Err(CoreError::format(
+                        &pgm_path,
+                        format!("pixel value {other} is neither 0..=99 nor 255 (unknown)"),
+                    ))
+                }
+            }
+        }
+        Ok(Costmap::new(h, w, cost, valid)
+            .map_err(|e| CoreError::format(&pgm_path, e.to_string()))?
+            .with_geometry(yaml.resolution as f32, [yaml.origin[0], yaml.origin[1]]))
+    }
+}
+
+/// Cost in `[0, 1]` to the occupancy value 0..=99 written to the PGM.
+pub fn cost_to_occupancy(c: f32) -> u8 {
+    (c.clamp(0.0, 1.0) * f32::from(NAV2_MAX_OCCUPANCY)).round() as u8
+}
+
+/// Occupancy value 0..=99 back to a cost.
+pub fn occupancy_to_cost(o: u8) -> f32 {
+    f32::from(o.min(NAV2_MAX_OCCUPANCY)) / f32::from(NAV2_MAX_OCCUPANCY)
+}
+
+/// Writes an RGB PNG atomically.
+pub fn write_rgb_png(img: &image::RgbImage, path: &Path) -> Result<()> {
+    atomic_write_with(path, |w| {
+        let mut buf = Vec::new();
+        img.write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png)
+            .map_err(std::io::Error::other)?;
+        w.write_all(&buf)
+    })
+}
+
+/// Parses a binary (P5) 8-bit PGM: returns (width, height, pixels).
+fn parse_pgm(bytes: &[u8]) -> std::result::Result<(usize, usize, &[u8]), String> {
+    let mut pos = 0;
+    let mut fields = Vec::new();
+    while fields.len() < 4 {
+        while pos < bytes.len() && (bytes[pos].is_ascii_whitespace() || bytes[pos] == b'#') {
+            if bytes[pos] == b'#' {
+                while pos < bytes.len() && bytes[pos] != b'\n' {
+                    pos += 1;
+                }
+            } else {
+                pos += 1;
+            }
+        }
+        let start = pos;
+        while pos < bytes.len() && !bytes[pos].is_ascii_whitespace() {
+            pos += 1;
+        }
+        if start == pos {
+            return Err("truncated PGM header".into());
+        }
+        fields.push(String::from_utf8_lossy(&bytes[start..pos]).into_owned());
+    }
+    pos += 1; // the single whitespace byte after maxval
+    if fields[0] != "P5" {
+        return Err(format!("not a binary PGM (magic `{}`, expected P5)", fields[0]));
+    }
+    let num = |s: &str| s.parse::<usize>().map_err(|_| format!("bad PGM header field `{s}`"));
+    let (w, h, maxval) = (num(&fields[1])?, num(&fields[2])?, num(&fields[3])?);
+    if maxval != 255 {
+        return Err(format!("PGM maxval {maxval} is not 255"));
+    }
+    let pixels = bytes
+        .get(pos..pos + w * h)
+        .ok_or_else(|| format!("PGM holds fewer than {w} x {h} pixels"))?;
+    Ok((w, h, pixels))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn sample_map() -> Costmap {
+        let cost: Vec<f32> = (0..12).map(|i| i as f32 / 11.0).collect();
+        let mut valid = vec![true; 12];
+        valid[5] = false;
+        Costmap::new(3, 4, cost, valid)
+            .unwrap()
+            .with_geometry(0.1, [2.0, -3.5])
+    }
+
+    #[test]
+    fn npy_round_trip_is_exact_and_keeps_mask() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("c.npy");
+        let m = sample_map();
+        m.write_npy(&p).unwrap();
+        let r = Costmap::read_npy(&p).unwrap();
+        assert_eq!(r.costs(), m.costs());
+        assert_eq!(r.mask(), m.mask());
+    }
+
+    #[test]
+    fn npy_rejects_out_of_range_and_names_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("bad.npy");
+        let arr = Array2::<f32>::from_elem((2, 2), 3.0);
+        arr.write_npy(std::fs::File::create(&p).unwrap()).unwrap();
+        let e = Costmap::read_npy(&p).unwrap_err().to_string();
+        assert!(e.contains("bad.npy") && e.contains("outside [0, 1]"), "{e}");
+        std::fs::write(&p, b"garbage").unwrap();
+        assert!(Costmap::read_npy(&p).unwrap_err().to_string().contains("bad.npy"));
+    }
+
+    #[test]
+    fn nav2_round_trip_within_quantisation() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("map.yaml");
+        let m = sample_map();
+        m.write_nav2(&p).unwrap();
+        let r = Costmap::read_nav2(&p).unwrap();
+        assert_eq!(r.mask(), m.mask());
+        for (a, b) in r.costs().iter().zip(m.costs()) {
+            assert!((a - b).abs() <= 0.5 / 99.0 + 1e-6, "{a} vs {b}");
+        }
+        assert_eq!(r.origin, [2.0, -3.5]);
+        assert!((r.resolution - 0.1).abs() < 1e-9);
+        let yaml = std::fs::read_to_string(&p).unwrap();
+        assert!(yaml.contains("image: map.pgm") && yaml.contains("mode: raw"), "{yaml}");
+    }
+
+    #[test]
+    fn nav2_pgm_values_follow_documented_mapping() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("m.yaml");
+        let m = Costmap::new(2, 2, vec![0.0, 1.0, 0.5, 0.3], vec![true, true, true, false]).unwrap();
+        m.write_nav2(&p).unwrap();
+        let bytes = std::fs::read(dir.path().join("m.pgm")).unwrap();
+        // Header "P5\n2 2\n255\n" then row 0 (top) first.
+        assert_eq!(&bytes[bytes.len() - 4..], &[0, 99, 50, 255]);
+    }
+
+    #[test]
+    fn png_heatmap_has_map_size() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("h.png");
+        sample_map().write_png(&p).unwrap();
+        let img = image::open(&p).unwrap();
+        assert_eq!((img.width(), img.height()), (4, 3));
+    }
+
+    proptest! {
+        #[test]
+        fn occupancy_mapping_round_trips(c in 0.0f32..=1.0) {
+            let back = occupancy_to_cost(cost_to_occupancy(c));
+            prop_assert!((back - c).abs() <= 0.5 / 99.0 + 1e-6);
+        }
+    }
+}
