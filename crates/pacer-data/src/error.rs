@@ -27,4 +27,8 @@ pub enum DataError {
     /// Inputs that cannot be used (no terrain of a needed kind, bad size...).
     #[error("{0}")]
     Invalid(String),
+    /// An ordering over terrains that is malformed or does not fit (empty tier, repeated name,
+    /// unknown terrain).
+    #[error("ordering: {0}")]
+    Ordering(String),
 }

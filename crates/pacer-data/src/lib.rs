@@ -9,8 +9,10 @@
 
 pub mod bev;
 pub mod error;
+pub mod ordering;
 pub mod world;
 
 pub use bev::{BevCamera, BevView, Pose};
 pub use error::{DataError, Result};
+pub use ordering::Ordering;
 pub use world::{Legend, LegendEntry, World};
