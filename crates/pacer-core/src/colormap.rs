@@ -37,7 +37,9 @@ mod tests {
 
     #[test]
     fn brightness_increases_with_cost() {
-        let l: Vec<f32> = (0..=10).map(|i| luminance(cost_color(i as f32 / 10.0))).collect();
+        let l: Vec<f32> = (0..=10)
+            .map(|i| luminance(cost_color(i as f32 / 10.0)))
+            .collect();
         assert!(l.windows(2).all(|w| w[1] > w[0]), "{l:?}");
     }
 

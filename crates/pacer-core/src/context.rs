@@ -130,3 +130,342 @@ impl PreferenceContext {
         out
     }
 }
+
+/// YAML schema of a context file.
+///
+/// ```yaml
+/// patch_size: 32            # optional, default 32
+/// pairs:
+///   - preferred: { file: patches/concrete.png, terrain: concrete }
+///     other:     { image: frames/0001.png, crop: [40, 200, 32, 32], terrain: grass }
+/// ```
+///
+/// Paths are relative to the YAML file. `crop` is `[x, y, w, h]` in pixels. `terrain` is an
+/// optional name; patches with the same name (or, without one, the same file and crop) are the
+/// same terrain for the cycle check.
+#[derive(Debug, Clone, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ContextFile {
+    /// Patch side in pixels.
+    #[serde(default = "default_patch_size")]
+    pub patch_size: u32,
+    /// The pairs, in order.
+    #[serde(default)]
+    pub pairs: Vec<PairEntry>,
+}
+
+fn default_patch_size() -> u32 {
+    DEFAULT_PATCH_SIZE
+}
+
+/// One `pairs:` entry.
+#[derive(Debug, Clone, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PairEntry {
+    /// The preferred patch.
+    pub preferred: PatchEntry,
+    /// The less preferred patch.
+    pub other: PatchEntry,
+}
+
+/// Where a patch comes from: a whole patch image file, or a crop box in a larger image.
+#[derive(Debug, Clone, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PatchEntry {
+    /// A patch image file (used whole).
+    #[serde(default)]
+    pub file: Option<std::path::PathBuf>,
+    /// A larger image (e.g. a BEV frame) to crop from.
+    #[serde(default)]
+    pub image: Option<std::path::PathBuf>,
+    /// `[x, y, w, h]` crop box in `image`.
+    #[serde(default)]
+    pub crop: Option<[u32; 4]>,
+    /// Optional terrain name.
+    #[serde(default)]
+    pub terrain: Option<String>,
+}
+
+impl PatchEntry {
+    fn identity(&self) -> String {
+        if let Some(t) = &self.terrain {
+            return t.clone();
+        }
+        match (&self.file, &self.image, &self.crop) {
+            (Some(f), _, _) => f.display().to_string(),
+            (None, Some(i), Some(c)) => {
+                format!("{}[{},{},{},{}]", i.display(), c[0], c[1], c[2], c[3])
+            }
+            (None, Some(i), None) => i.display().to_string(),
+            _ => "<empty>".into(),
+        }
+    }
+}
+
+impl PreferenceContext {
+    /// Loads a context from a YAML file (see [`ContextFile`]).
+    ///
+    /// Patches whose size differs from `patch_size` are resized (bilinear) with a warning that
+    /// names the entry: a crop box drawn by hand on a BEV frame rarely has the exact size, and
+    /// refusing it would only make the user redo it. Errors name the file and the entry:
+    /// missing files, crops outside their image, n = 0, and pairs forming a cycle.
+    pub fn load_yaml(path: &std::path::Path) -> Result<Self> {
+        let ctx_err = |problem: String| CoreError::Context {
+            path: path.to_path_buf(),
+            problem,
+        };
+        let text = std::fs::read_to_string(path).map_err(|e| CoreError::io(path, e))?;
+        let file: ContextFile =
+            serde_yaml::from_str(&text).map_err(|e| ctx_err(format!("bad YAML: {e}")))?;
+        if file.pairs.is_empty() {
+            return Err(ctx_err(
+                "no pairs (n = 0); a context needs at least one".into(),
+            ));
+        }
+        if file.patch_size == 0 {
+            return Err(ctx_err("patch_size must be positive".into()));
+        }
+        check_acyclic(&file.pairs).map_err(ctx_err)?;
+        let base = path.parent().unwrap_or(std::path::Path::new("."));
+        let mut pairs = Vec::with_capacity(file.pairs.len());
+        for (i, entry) in file.pairs.iter().enumerate() {
+            let load = |side: &str, e: &PatchEntry| {
+                load_patch(base, e, file.patch_size)
+                    .map_err(|p| ctx_err(format!("pair {i} {side}: {p}")))
+            };
+            pairs.push(PreferencePair {
+                preferred: load("preferred", &entry.preferred)?,
+                other: load("other", &entry.other)?,
+            });
+        }
+        PreferenceContext::new(pairs).map_err(|e| ctx_err(e.to_string()))
+    }
+}
+
+fn load_patch(
+    base: &std::path::Path,
+    e: &PatchEntry,
+    size: u32,
+) -> std::result::Result<Patch, String> {
+    let (img_path, crop) = match (&e.file, &e.image, e.crop) {
+        (Some(f), None, None) => (base.join(f), None),
+        (None, Some(i), Some(c)) => (base.join(i), Some(c)),
+        (None, Some(i), None) => (base.join(i), None),
+        _ => return Err("give either `file`, or `image` with an optional `crop`".into()),
+    };
+    let full = image::open(&img_path)
+        .map_err(|err| format!("{}: {err}", img_path.display()))?
+        .to_rgb8();
+    let (mut img, source) = match crop {
+        None => (full, img_path.display().to_string()),
+        Some([x, y, w, h]) => {
+            if w == 0
+                || h == 0
+                || x.saturating_add(w) > full.width()
+                || y.saturating_add(h) > full.height()
+            {
+                return Err(format!(
+                    "crop [{x}, {y}, {w}, {h}] is outside {} ({}x{})",
+                    img_path.display(),
+                    full.width(),
+                    full.height()
+                ));
+            }
+            let sub = image::imageops::crop_imm(&full, x, y, w, h).to_image();
+            (sub, format!("{}[{x},{y},{w},{h}]", img_path.display()))
+        }
+    };
+    if img.dimensions() != (size, size) {
+        tracing::warn!(
+            "{source}: patch is {}x{}, resized to {size}x{size}",
+            img.width(),
+            img.height()
+        );
+        img = image::imageops::resize(&img, size, size, image::imageops::FilterType::Triangle);
+    }
+    Ok(Patch::new(img, source))
+}
+
+/// Fails if the pairs' "preferred to" relation has a cycle (including a > a), naming the pairs.
+fn check_acyclic(pairs: &[PairEntry]) -> std::result::Result<(), String> {
+    let mut names: Vec<String> = Vec::new();
+    let mut id = |s: String| -> usize {
+        if let Some(i) = names.iter().position(|n| *n == s) {
+            i
+        } else {
+            names.push(s);
+            names.len() - 1
+        }
+    };
+    let edges: Vec<(usize, usize)> = pairs
+        .iter()
+        .map(|p| (id(p.preferred.identity()), id(p.other.identity())))
+        .collect();
+    // Depth-first search for a back edge; the graph has at most 2n nodes, so simplicity wins.
+    let n = names.len();
+    let mut state = vec![0u8; n]; // 0 new, 1 on stack, 2 done
+    let mut stack_edges: Vec<usize> = Vec::new();
+    fn dfs(
+        v: usize,
+        edges: &[(usize, usize)],
+        state: &mut [u8],
+        stack_edges: &mut Vec<usize>,
+    ) -> Option<Vec<usize>> {
+        state[v] = 1;
+        for (k, &(a, b)) in edges.iter().enumerate() {
+            if a != v {
+                continue;
+            }
+            stack_edges.push(k);
+            if state[b] == 1 {
+                // The cycle is the suffix of stack edges starting at the edge leaving b.
+                let start = stack_edges
+                    .iter()
+                    .position(|&e| edges[e].0 == b)
+                    .unwrap_or(0);
+                return Some(stack_edges[start..].to_vec());
+            }
+            if state[b] == 0 {
+                if let Some(c) = dfs(b, edges, state, stack_edges) {
+                    return Some(c);
+                }
+            }
+            stack_edges.pop();
+        }
+        state[v] = 2;
+        None
+    }
+    for v in 0..n {
+        if state[v] == 0 {
+            if let Some(cycle) = dfs(v, &edges, &mut state, &mut stack_edges) {
+                let desc: Vec<String> = cycle
+                    .iter()
+                    .map(|&k| format!("pair {k} ({} > {})", names[edges[k].0], names[edges[k].1]))
+                    .collect();
+                return Err(format!(
+                    "contradictory pairs form a cycle: {}",
+                    desc.join(", ")
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use image::Rgb;
+
+    fn solid(c: [u8; 3], w: u32, h: u32) -> RgbImage {
+        RgbImage::from_pixel(w, h, Rgb(c))
+    }
+
+    #[test]
+    fn pack_puts_preferred_on_top_channel_major() {
+        let ctx = PreferenceContext::new(vec![
+            PreferencePair {
+                preferred: Patch::new(solid([255, 0, 0], 2, 2), "a"),
+                other: Patch::new(solid([0, 255, 0], 2, 2), "b"),
+            },
+            PreferencePair {
+                preferred: Patch::new(solid([0, 0, 255], 2, 2), "c"),
+                other: Patch::new(solid([51, 51, 51], 2, 2), "d"),
+            },
+        ])
+        .unwrap();
+        assert_eq!(ctx.packed_shape(), (6, 4, 2));
+        let t = ctx.pack();
+        let at = |c: usize, r: usize, x: usize| t[(c * 4 + r) * 2 + x];
+        assert_eq!(at(0, 0, 0), 1.0); // pair 0 R, preferred (top)
+        assert_eq!(at(0, 2, 1), 0.0); // pair 0 R, other (bottom)
+        assert_eq!(at(1, 3, 0), 1.0); // pair 0 G, other
+        assert_eq!(at(5, 0, 0), 1.0); // pair 1 B, preferred
+        assert!((at(3, 3, 1) - 0.2).abs() < 1e-6); // pair 1 R, other
+    }
+
+    #[test]
+    fn empty_and_mismatched_sizes_are_rejected() {
+        assert!(PreferenceContext::new(vec![]).is_err());
+        let e = PreferenceContext::new(vec![PreferencePair {
+            preferred: Patch::new(solid([0, 0, 0], 2, 2), "a"),
+            other: Patch::new(solid([0, 0, 0], 3, 2), "b"),
+        }])
+        .unwrap_err();
+        assert!(e.to_string().contains("pair 0"), "{e}");
+    }
+
+    fn write_ctx(dir: &std::path::Path, yaml: &str) -> std::path::PathBuf {
+        solid([10, 20, 30], 32, 32).save(dir.join("a.png")).unwrap();
+        solid([200, 20, 30], 32, 32)
+            .save(dir.join("b.png"))
+            .unwrap();
+        solid([0, 90, 0], 100, 60)
+            .save(dir.join("frame.png"))
+            .unwrap();
+        let p = dir.join("ctx.yaml");
+        std::fs::write(&p, yaml).unwrap();
+        p
+    }
+
+    #[test]
+    fn loads_files_and_crops_and_resizes() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = write_ctx(
+            dir.path(),
+            "pairs:\n  - preferred: {file: a.png}\n    other: {image: frame.png, crop: [10, 5, 32, 32]}\n  - preferred: {image: frame.png, crop: [0, 0, 50, 40]}\n    other: {file: b.png}\n",
+        );
+        let ctx = PreferenceContext::load_yaml(&p).unwrap();
+        assert_eq!(ctx.len(), 2);
+        assert_eq!(ctx.patch_size(), (32, 32));
+        assert_eq!(ctx.pairs()[0].other.image.get_pixel(0, 0), &Rgb([0, 90, 0]));
+        assert_eq!(
+            ctx.pairs()[1].other.image.get_pixel(5, 5),
+            &Rgb([200, 20, 30])
+        );
+    }
+
+    #[test]
+    fn errors_name_file_and_entry() {
+        let dir = tempfile::tempdir().unwrap();
+        let cases = [
+            ("pairs: []\n", "n = 0"),
+            ("pairs:\n  - preferred: {file: nope.png}\n    other: {file: a.png}\n", "nope.png"),
+            (
+                "pairs:\n  - preferred: {file: a.png}\n    other: {image: frame.png, crop: [90, 0, 32, 32]}\n",
+                "outside",
+            ),
+            (
+                "pairs:\n  - preferred: {file: a.png, terrain: x}\n    other: {file: b.png, terrain: y}\n  - preferred: {file: b.png, terrain: y}\n    other: {file: a.png, terrain: x}\n",
+                "cycle",
+            ),
+            ("pairs:\n  - preferred: {file: a.png}\n    other: {file: a.png}\n", "cycle"),
+            ("pairs:\n  - preferred: {}\n    other: {file: a.png}\n", "either"),
+            ("nonsense: 1\n", "bad YAML"),
+        ];
+        for (yaml, needle) in cases {
+            let p = write_ctx(dir.path(), yaml);
+            let e = PreferenceContext::load_yaml(&p).unwrap_err().to_string();
+            assert!(
+                e.contains("ctx.yaml") && e.contains(needle),
+                "{yaml} -> {e}"
+            );
+        }
+    }
+
+    #[test]
+    fn three_cycle_names_all_its_pairs() {
+        let dir = tempfile::tempdir().unwrap();
+        let yaml = "pairs:\n  - preferred: {file: a.png, terrain: a}\n    other: {file: b.png, terrain: b}\n  - preferred: {file: b.png, terrain: b}\n    other: {file: a.png, terrain: c}\n  - preferred: {file: a.png, terrain: c}\n    other: {file: a.png, terrain: a}\n";
+        let p = write_ctx(dir.path(), yaml);
+        let e = PreferenceContext::load_yaml(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("pair 0") && e.contains("pair 1") && e.contains("pair 2"),
+            "{e}"
+        );
+        // A consistent chain is fine.
+        let ok = "pairs:\n  - preferred: {file: a.png, terrain: a}\n    other: {file: b.png, terrain: b}\n  - preferred: {file: b.png, terrain: b}\n    other: {file: a.png, terrain: c}\n";
+        let p = write_ctx(dir.path(), ok);
+        assert_eq!(PreferenceContext::load_yaml(&p).unwrap().len(), 2);
+    }
+}

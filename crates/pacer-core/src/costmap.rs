@@ -130,7 +130,11 @@ impl Costmap {
     /// Sets a cell's cost (clamped) and marks it valid. Out-of-map cells are ignored.
     pub fn set(&mut self, cell: Cell, cost: f32) {
         if let Some(i) = self.index(cell) {
-            self.cost[i] = if cost.is_nan() { 0.0 } else { cost.clamp(0.0, 1.0) };
+            self.cost[i] = if cost.is_nan() {
+                0.0
+            } else {
+                cost.clamp(0.0, 1.0)
+            };
             self.valid[i] = true;
         }
     }

@@ -69,16 +69,16 @@ impl Costmap {
         let arr = Array2::from_shape_vec((self.height(), self.width()), data)
             .map_err(|e| CoreError::Invalid(e.to_string()))?;
         atomic_write_with(path, |w| {
-            arr.write_npy(w).map_err(|e| std::io::Error::other(e.to_string()))
+            arr.write_npy(w)
+                .map_err(|e| std::io::Error::other(e.to_string()))
         })
     }
 
     /// Reads a float32 `(H, W)` `.npy`; NaN cells become masked.
     pub fn read_npy(path: &Path) -> Result<Costmap> {
         let file = std::fs::File::open(path).map_err(|e| CoreError::io(path, e))?;
-        let arr = Array2::<f32>::read_npy(std::io::BufReader::new(file)).map_err(|e| {
-            CoreError::format(path, format!("not a 2-D float32 .npy array ({e})"))
-        })?;
+        let arr = Array2::<f32>::read_npy(std::io::BufReader::new(file))
+            .map_err(|e| CoreError::format(path, format!("not a 2-D float32 .npy array ({e})")))?;
         let (h, w) = arr.dim();
         let mut cost = Vec::with_capacity(h * w);
         let mut valid = Vec::with_capacity(h * w);
@@ -113,12 +113,13 @@ impl Costmap {
             .map(|n| n.to_string_lossy().into_owned())
             .ok_or_else(|| CoreError::format(yaml_path, "not a file path"))?;
         let mut pgm = format!("P5\n{} {}\n255\n", self.width(), self.height()).into_bytes();
-        pgm.extend(
-            self.costs()
-                .iter()
-                .zip(self.mask())
-                .map(|(&c, &v)| if v { cost_to_occupancy(c) } else { NAV2_UNKNOWN }),
-        );
+        pgm.extend(self.costs().iter().zip(self.mask()).map(|(&c, &v)| {
+            if v {
+                cost_to_occupancy(c)
+            } else {
+                NAV2_UNKNOWN
+            }
+        }));
         atomic_write(&pgm_path, &pgm)?;
         let yaml = Nav2MapYaml {
             image: pgm_name,
@@ -221,9 +222,15 @@ fn parse_pgm(bytes: &[u8]) -> std::result::Result<(usize, usize, &[u8]), String>
     }
     pos += 1; // the single whitespace byte after maxval
     if fields[0] != "P5" {
-        return Err(format!("not a binary PGM (magic `{}`, expected P5)", fields[0]));
+        return Err(format!(
+            "not a binary PGM (magic `{}`, expected P5)",
+            fields[0]
+        ));
     }
-    let num = |s: &str| s.parse::<usize>().map_err(|_| format!("bad PGM header field `{s}`"));
+    let num = |s: &str| {
+        s.parse::<usize>()
+            .map_err(|_| format!("bad PGM header field `{s}`"))
+    };
     let (w, h, maxval) = (num(&fields[1])?, num(&fields[2])?, num(&fields[3])?);
     if maxval != 255 {
         return Err(format!("PGM maxval {maxval} is not 255"));
@@ -268,7 +275,10 @@ mod tests {
         let e = Costmap::read_npy(&p).unwrap_err().to_string();
         assert!(e.contains("bad.npy") && e.contains("outside [0, 1]"), "{e}");
         std::fs::write(&p, b"garbage").unwrap();
-        assert!(Costmap::read_npy(&p).unwrap_err().to_string().contains("bad.npy"));
+        assert!(Costmap::read_npy(&p)
+            .unwrap_err()
+            .to_string()
+            .contains("bad.npy"));
     }
 
     #[test]
@@ -285,14 +295,23 @@ mod tests {
         assert_eq!(r.origin, [2.0, -3.5]);
         assert!((r.resolution - 0.1).abs() < 1e-9);
         let yaml = std::fs::read_to_string(&p).unwrap();
-        assert!(yaml.contains("image: map.pgm") && yaml.contains("mode: raw"), "{yaml}");
+        assert!(
+            yaml.contains("image: map.pgm") && yaml.contains("mode: raw"),
+            "{yaml}"
+        );
     }
 
     #[test]
     fn nav2_pgm_values_follow_documented_mapping() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("m.yaml");
-        let m = Costmap::new(2, 2, vec![0.0, 1.0, 0.5, 0.3], vec![true, true, true, false]).unwrap();
+        let m = Costmap::new(
+            2,
+            2,
+            vec![0.0, 1.0, 0.5, 0.3],
+            vec![true, true, true, false],
+        )
+        .unwrap();
         m.write_nav2(&p).unwrap();
         let bytes = std::fs::read(dir.path().join("m.pgm")).unwrap();
         // Header "P5\n2 2\n255\n" then row 0 (top) first.

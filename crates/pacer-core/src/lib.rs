@@ -22,7 +22,7 @@ pub mod error;
 pub mod terrain;
 
 pub use atomic::{atomic_write, atomic_write_with};
-pub use context::{Patch, PreferenceContext, PreferencePair, DEFAULT_PATCH_SIZE};
+pub use context::{ContextFile, Patch, PreferenceContext, PreferencePair, DEFAULT_PATCH_SIZE};
 pub use costmap::{Cell, Costmap};
 pub use error::{CoreError, Result};
 pub use terrain::{TerrainClass, TerrainGroup, TerrainLibrary, Texture};

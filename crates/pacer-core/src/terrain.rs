@@ -11,7 +11,9 @@ use image::RgbImage;
 use crate::error::{CoreError, Result};
 
 /// Which top-level folder a class came from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum TerrainGroup {
     /// `campus/`: the terrains of the paper's campus data set, "seen" in training.
@@ -95,9 +97,7 @@ impl TerrainLibrary {
                     .unwrap_or_default();
                 let mut textures = Vec::new();
                 for f in sorted_entries(&cdir)? {
-                    let is_png = f
-                        .extension()
-                        .is_some_and(|e| e.eq_ignore_ascii_case("png"));
+                    let is_png = f.extension().is_some_and(|e| e.eq_ignore_ascii_case("png"));
                     if !is_png {
                         continue;
                     }
