@@ -19,6 +19,7 @@ pub mod context;
 pub mod costmap;
 pub mod costmap_io;
 pub mod error;
+pub mod metrics;
 pub mod terrain;
 
 pub use atomic::{atomic_write, atomic_write_with};
