@@ -1,0 +1,164 @@
+//! [`BucketQueue`]: the A* open list, an exact two-level bucket queue for monotone keys.
+//!
+//! A* with a consistent heuristic pops keys in non-decreasing order and pushes keys at most a
+//! known `span` above the last popped one. That lets the open list be a ring of buckets of
+//! width `span / RING`: a push into a future bucket is a `Vec::push`, and only the current
+//! bucket is kept as a (small) binary heap, so pops order exactly by key at the price of a heap
+//! of a few dozen entries instead of one of thousands. On a 1024 x 1024 map that roughly halves
+//! the time spent in the open list compared with one `BinaryHeap`.
+
+use std::collections::BinaryHeap;
+
+/// Open-list entry: `f` as its order-preserving bits (`f >= 0`) and the padded cell index.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Entry {
+    pub key: u64,
+    pub node: u32,
+}
+
+impl Entry {
+    pub fn new(f: f64, node: u32) -> Self {
+        Entry {
+            key: f.to_bits(),
+            node,
+        }
+    }
+}
+
+impl Ord for Entry {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        // BinaryHeap is a max-heap: reversed so the smallest key pops first.
+        other.key.cmp(&self.key)
+    }
+}
+
+impl PartialOrd for Entry {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+/// Number of buckets the push span is divided into; a few hundred keeps the current bucket
+/// small without making empty-bucket skipping noticeable.
+const RING: f64 = 512.0;
+
+/// Exact min-queue for keys that never go below the last popped key by more than rounding and
+/// never exceed it by more than the `span` given to [`BucketQueue::reset`].
+#[derive(Debug, Clone, Default)]
+pub(crate) struct BucketQueue {
+    buckets: Vec<Vec<Entry>>,
+    current: BinaryHeap<Entry>,
+    /// Absolute number of the bucket in `current`.
+    cur: u64,
+    inv_width: f64,
+    /// Entries in `buckets` (not counting `current`).
+    pending: usize,
+}
+
+impl BucketQueue {
+    /// Empties the queue and sizes it for keys from `first` up, each push at most `span` above
+    /// the last popped key.
+    pub fn reset(&mut self, first: f64, span: f64) {
+        let width = (span / RING).max(1e-9);
+        self.inv_width = 1.0 / width;
+        // +1 for the current bucket, +1 for where in its bucket the popped key lies, and slack
+        // for rounding in the span.
+        // A power of two, so the ring position is a mask rather than a 64-bit division.
+        let n = ((span * self.inv_width).ceil() as usize + 4).next_power_of_two();
+        for b in &mut self.buckets {
+            b.clear();
+        }
+        self.buckets
+            .resize_with(n.max(self.buckets.len()), Vec::new);
+        self.buckets.truncate(n);
+        self.current.clear();
+        self.cur = self.bucket_of(first);
+        self.pending = 0;
+    }
+
+    #[inline(always)]
+    fn bucket_of(&self, f: f64) -> u64 {
+        // Through i64: x86-64 converts f64 to i64 in one instruction but needs a branchy
+        // sequence for u64. Keys are >= 0 and far below 2^63 buckets.
+        (f * self.inv_width) as i64 as u64
+    }
+
+    #[inline]
+    pub fn push(&mut self, f: f64, node: u32) {
+        let e = Entry::new(f, node);
+        let b = self.bucket_of(f);
+        if b <= self.cur {
+            // Keys a rounding error below the current bucket stay exactly ordered in the heap.
+            self.current.push(e);
+        } else {
+            let n = self.buckets.len() as u64;
+            // Never wraps onto an earlier bucket, even if the span promise were broken.
+            let b = b.min(self.cur + n - 1);
+            self.buckets[(b & (n - 1)) as usize].push(e);
+            self.pending += 1;
+        }
+    }
+
+    #[inline]
+    pub fn pop(&mut self) -> Option<Entry> {
+        loop {
+            if let Some(e) = self.current.pop() {
+                return Some(e);
+            }
+            if self.pending == 0 {
+                return None;
+            }
+            self.cur += 1;
+            let mask = self.buckets.len() as u64 - 1;
+            let slot = &mut self.buckets[(self.cur & mask) as usize];
+            if !slot.is_empty() {
+                // Swap vectors so both keep their capacity: no allocation in steady state.
+                let spare = std::mem::take(&mut self.current).into_vec();
+                let next = std::mem::replace(slot, spare);
+                self.pending -= next.len();
+                self.current = BinaryHeap::from(next);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// Interleaved pushes (each within `span` of the last pop) come out in key order.
+        #[test]
+        fn pops_in_key_order(
+            span in 0.5f64..40.0,
+            steps in prop::collection::vec((0.0f64..1.0, 0usize..4), 1..300),
+        ) {
+            let mut q = BucketQueue::default();
+            let mut model: Vec<u64> = Vec::new();
+            let first = 100.0;
+            q.reset(first, span);
+            q.push(first, 0);
+            model.push(first.to_bits());
+            let mut last = first;
+            for (frac, pushes) in steps {
+                for k in 0..pushes {
+                    let f = last + span * frac * (k as f64 + 1.0) / 4.0;
+                    q.push(f, 1);
+                    model.push(f.to_bits());
+                }
+                model.sort_unstable();
+                let got = q.pop().map(|e| e.key);
+                let want = (!model.is_empty()).then(|| model.remove(0));
+                prop_assert_eq!(got, want);
+                if let Some(k) = got {
+                    last = f64::from_bits(k);
+                }
+            }
+            while let Some(e) = q.pop() {
+                prop_assert_eq!(Some(e.key), (!model.is_empty()).then(|| model.remove(0)));
+            }
+            prop_assert!(model.is_empty());
+        }
+    }
+}

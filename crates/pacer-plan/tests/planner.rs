@@ -1,0 +1,463 @@
+//! Tests of the planner against an independent brute-force reference (a plain Dijkstra over the
+//! same graph, written here from the objective's definition rather than from the crate's code),
+//! plus hand-made cases for the behaviours the objective is meant to have.
+
+use std::collections::BinaryHeap;
+use std::f64::consts::SQRT_2;
+
+use pacer_core::{Cell, Costmap};
+use pacer_plan::{
+    path_cost, path_length, plan, Endpoint, PlanError, Planner, PlannerConfig, Unknown,
+};
+use proptest::prelude::*;
+
+/// Cost of a cell as the reference sees it, `None` if it may not be entered.
+fn ref_cell_cost(map: &Costmap, cfg: &PlannerConfig, cell: Cell) -> Option<f64> {
+    if cell.0 >= map.height() || cell.1 >= map.width() {
+        return None;
+    }
+    match map.get(cell) {
+        Some(c) => Some(f64::from(c)),
+        None => match cfg.unknown {
+            Unknown::Impassable => None,
+            Unknown::Cost(c) => Some(f64::from(c)),
+        },
+    }
+}
+
+/// The 8 moves allowed from `a`, with their costs: a diagonal needs both corner cells passable.
+fn ref_edges(map: &Costmap, cfg: &PlannerConfig, a: Cell) -> Vec<(Cell, f64)> {
+    let mut out = Vec::new();
+    let Some(ca) = ref_cell_cost(map, cfg, a) else {
+        return out;
+    };
+    let lambda = f64::from(cfg.lambda);
+    for dr in -1i64..=1 {
+        for dc in -1i64..=1 {
+            if dr == 0 && dc == 0 {
+                continue;
+            }
+            let r = a.0 as i64 + dr;
+            let c = a.1 as i64 + dc;
+            if r < 0 || c < 0 {
+                continue;
+            }
+            let b = (r as usize, c as usize);
+            let Some(cb) = ref_cell_cost(map, cfg, b) else {
+                continue;
+            };
+            let diagonal = dr != 0 && dc != 0;
+            if diagonal
+                && (ref_cell_cost(map, cfg, (b.0, a.1)).is_none()
+                    || ref_cell_cost(map, cfg, (a.0, b.1)).is_none())
+            {
+                continue;
+            }
+            let len = if diagonal { SQRT_2 } else { 1.0 };
+            out.push((b, len * (1.0 + lambda * (ca + cb) / 2.0)));
+        }
+    }
+    out
+}
+
+/// Plain Dijkstra from `start`: optimal cost to `goal`, `None` if unreachable or either end
+/// is impassable.
+fn reference_cost(map: &Costmap, cfg: &PlannerConfig, start: Cell, goal: Cell) -> Option<f64> {
+    ref_cell_cost(map, cfg, start)?;
+    ref_cell_cost(map, cfg, goal)?;
+    let w = map.width();
+    let mut dist = vec![f64::INFINITY; map.height() * w];
+    // Max-heap of (negated distance bits are not ordered), so store Reverse on a total order.
+    #[derive(PartialEq)]
+    struct Item(f64, Cell);
+    impl Eq for Item {}
+    impl PartialOrd for Item {
+        fn partial_cmp(&self, o: &Self) -> Option<std::cmp::Ordering> {
+            Some(self.cmp(o))
+        }
+    }
+    impl Ord for Item {
+        fn cmp(&self, o: &Self) -> std::cmp::Ordering {
+            o.0.total_cmp(&self.0)
+        }
+    }
+    let mut heap = BinaryHeap::new();
+    dist[start.0 * w + start.1] = 0.0;
+    heap.push(Item(0.0, start));
+    while let Some(Item(d, a)) = heap.pop() {
+        if d > dist[a.0 * w + a.1] {
+            continue;
+        }
+        if a == goal {
+            return Some(d);
+        }
+        for (b, c) in ref_edges(map, cfg, a) {
+            let nd = d + c;
+            if nd < dist[b.0 * w + b.1] {
+                dist[b.0 * w + b.1] = nd;
+                heap.push(Item(nd, b));
+            }
+        }
+    }
+    None
+}
+
+/// Checks everything a returned plan promises, independently of the planner's code.
+fn check_plan(map: &Costmap, cfg: &PlannerConfig, start: Cell, goal: Cell, p: &pacer_plan::Plan) {
+    assert_eq!(p.path.first(), Some(&start));
+    assert_eq!(p.path.last(), Some(&goal));
+    let mut total = 0.0;
+    for wdw in p.path.windows(2) {
+        let (a, b) = (wdw[0], wdw[1]);
+        let edge = ref_edges(map, cfg, a).into_iter().find(|&(c, _)| c == b);
+        let Some((_, c)) = edge else {
+            panic!("step {a:?} -> {b:?} is not an allowed move");
+        };
+        total += c;
+    }
+    for &cell in &p.path {
+        assert!(
+            ref_cell_cost(map, cfg, cell).is_some(),
+            "{cell:?} impassable"
+        );
+    }
+    let rel = |a: f64, b: f64| (a - b).abs() / a.abs().max(b.abs()).max(1.0);
+    assert!(rel(total, p.cost) < 1e-6, "edge sum {total} vs {}", p.cost);
+    let pc = path_cost(map, &p.path, cfg);
+    assert!(rel(pc, p.cost) < 1e-12, "path_cost {pc} vs {}", p.cost);
+    assert!(rel(path_length(&p.path), p.length_cells) < 1e-12);
+}
+
+/// Random grid up to 20 x 20: costs in [0, 1], some quantised so ties occur, a random share of
+/// masked cells, random lambda and unknown policy, random endpoints inside the map.
+fn scenario() -> impl Strategy<Value = (Costmap, PlannerConfig, Cell, Cell)> {
+    (1usize..=20, 1usize..=20, 0.0f64..0.45, any::<bool>())
+        .prop_flat_map(|(h, w, p_mask, quantise)| {
+            let n = h * w;
+            (
+                Just((h, w)),
+                prop::collection::vec(0.0f32..=1.0, n),
+                prop::collection::vec(prop::bool::weighted(p_mask), n),
+                Just(quantise),
+                0.0f32..50.0,
+                prop_oneof![
+                    Just(Unknown::Impassable),
+                    (0.0f32..2.0).prop_map(Unknown::Cost)
+                ],
+                (0..h, 0..w),
+                (0..h, 0..w),
+            )
+        })
+        .prop_map(|((h, w), costs, masked, quantise, lambda, unknown, s, g)| {
+            let costs = if quantise {
+                costs.iter().map(|c| (c * 4.0).round() / 4.0).collect()
+            } else {
+                costs
+            };
+            let valid = masked.iter().map(|m| !m).collect();
+            let map = Costmap::new(h, w, costs, valid).unwrap();
+            (map, PlannerConfig { lambda, unknown }, s, g)
+        })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(600))]
+
+    #[test]
+    fn matches_brute_force_dijkstra((map, cfg, start, goal) in scenario()) {
+        let reference = reference_cost(&map, &cfg, start, goal);
+        let got = plan(&map, start, goal, &cfg);
+        match (reference, got) {
+            (Some(best), Ok(p)) => {
+                check_plan(&map, &cfg, start, goal, &p);
+                let rel = (p.cost - best).abs() / best.max(1.0);
+                prop_assert!(rel < 1e-6, "planner {} vs reference {best}", p.cost);
+            }
+            (None, Err(PlanError::Impassable { cell, which })) => {
+                prop_assert!(ref_cell_cost(&map, &cfg, cell).is_none());
+                prop_assert_eq!(cell, if which == Endpoint::Start { start } else { goal });
+            }
+            (None, Err(PlanError::Unreachable { .. })) => {
+                prop_assert!(ref_cell_cost(&map, &cfg, start).is_some());
+                prop_assert!(ref_cell_cost(&map, &cfg, goal).is_some());
+            }
+            (r, g) => prop_assert!(false, "reference {r:?} but planner {g:?}"),
+        }
+    }
+}
+
+#[test]
+fn reused_planner_matches_fresh_planner_across_sizes() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let cfg = PlannerConfig {
+        lambda: 8.0,
+        unknown: Unknown::Impassable,
+    };
+    let mut planner = Planner::new(cfg).unwrap();
+    for round in 0..60 {
+        // Alternate sizes so buffers both grow and shrink between calls.
+        let (h, w) = if round % 2 == 0 { (30, 17) } else { (9, 41) };
+        let costs = (0..h * w).map(|_| rng.random::<f32>()).collect();
+        let valid = (0..h * w).map(|_| rng.random::<f32>() > 0.2).collect();
+        let map = Costmap::new(h, w, costs, valid).unwrap();
+        let s = (rng.random_range(0..h), rng.random_range(0..w));
+        let g = (rng.random_range(0..h), rng.random_range(0..w));
+        let reused = planner.plan(&map, s, g);
+        let fresh = plan(&map, s, g, &cfg);
+        assert_eq!(reused, fresh);
+        if let Ok(p) = &reused {
+            check_plan(&map, &cfg, s, g, p);
+            let best = reference_cost(&map, &cfg, s, g).unwrap();
+            assert!((p.cost - best).abs() < 1e-9 * best.max(1.0));
+        }
+    }
+}
+
+fn cfg(lambda: f32, unknown: Unknown) -> PlannerConfig {
+    PlannerConfig { lambda, unknown }
+}
+
+/// 11 x 21 map of cost 0 with a vertical strip of cost 1 (cols 9..=11, rows 1..=9): the
+/// straight path from (5, 0) to (5, 20) crosses it, the detour passes through row 0 or row 10.
+fn strip_map() -> Costmap {
+    let mut map = Costmap::filled(11, 21, 0.0);
+    for r in 1..=9 {
+        for c in 9..=11 {
+            map.set((r, c), 1.0);
+        }
+    }
+    map
+}
+
+#[test]
+fn detour_around_expensive_strip_only_when_lambda_is_large() {
+    let map = strip_map();
+    let crosses = |p: &pacer_plan::Plan| p.path.iter().any(|&c| map.get(c) == Some(1.0));
+
+    let large = plan(&map, (5, 0), (5, 20), &cfg(10.0, Unknown::Impassable)).unwrap();
+    assert!(
+        !crosses(&large),
+        "lambda 10 should walk around: {:?}",
+        large.path
+    );
+    assert!(large.length_cells > 20.0 + 1e-9);
+    // The detour is on free terrain only, so its cost is its length.
+    assert!((large.cost - large.length_cells).abs() < 1e-9);
+
+    let small = plan(&map, (5, 0), (5, 20), &cfg(0.5, Unknown::Impassable)).unwrap();
+    assert!(crosses(&small), "lambda 0.5 should cross: {:?}", small.path);
+    // Straight across: 20 steps, the strip contributes mean costs 0.5 + 1 + 1 + 0.5 = 3.
+    assert!((small.length_cells - 20.0).abs() < 1e-12);
+    assert!((small.cost - (20.0 + 0.5 * 3.0)).abs() < 1e-9);
+}
+
+#[test]
+fn lambda_zero_is_shortest_path() {
+    let p = plan(
+        &strip_map(),
+        (5, 0),
+        (5, 20),
+        &cfg(0.0, Unknown::Impassable),
+    )
+    .unwrap();
+    assert_eq!(p.cost, 20.0);
+    assert_eq!(p.length_cells, 20.0);
+}
+
+#[test]
+fn uniform_cost_line_has_closed_form_cost() {
+    let map = Costmap::filled(1, 10, 0.25);
+    let p = plan(&map, (0, 0), (0, 9), &cfg(4.0, Unknown::Impassable)).unwrap();
+    assert_eq!(p.path, (0..10).map(|c| (0, c)).collect::<Vec<_>>());
+    assert!((p.cost - 9.0 * 2.0).abs() < 1e-12);
+    let diag = plan(
+        &Costmap::filled(5, 5, 0.5),
+        (4, 0),
+        (0, 4),
+        &cfg(2.0, Unknown::Impassable),
+    )
+    .unwrap();
+    assert_eq!(diag.path.len(), 5);
+    assert!((diag.cost - 4.0 * SQRT_2 * 2.0).abs() < 1e-12);
+}
+
+/// 7 x 7 map of cost 0 with column 3 unknown.
+fn walled_map() -> Costmap {
+    let mut map = Costmap::filled(7, 7, 0.0);
+    for r in 0..7 {
+        map.invalidate((r, 3));
+    }
+    map
+}
+
+#[test]
+fn unknown_wall_is_unreachable_when_impassable_and_crossable_with_a_prior() {
+    let map = walled_map();
+    let err = plan(&map, (3, 0), (3, 6), &cfg(10.0, Unknown::Impassable)).unwrap_err();
+    assert_eq!(
+        err,
+        PlanError::Unreachable {
+            start: (3, 0),
+            goal: (3, 6)
+        }
+    );
+    assert!(err.to_string().contains("unreachable"), "{err}");
+
+    let p = plan(&map, (3, 0), (3, 6), &cfg(10.0, Unknown::Cost(0.5))).unwrap();
+    assert_eq!(p.path.len(), 7);
+    // Two steps touch the unknown column, each with mean cost 0.25.
+    assert!((p.cost - (6.0 + 10.0 * 0.5)).abs() < 1e-9, "{}", p.cost);
+}
+
+#[test]
+fn unknown_prior_cost_trades_off_against_observed_terrain() {
+    // Row 0 is unknown, rows 1..=2 observed: a band of cost 0.8 blocks row 1 and 2 at col 4.
+    let mut map = Costmap::filled(3, 9, 0.0);
+    for c in 0..9 {
+        map.invalidate((0, c));
+    }
+    map.set((1, 4), 0.8);
+    map.set((2, 4), 0.8);
+    let through_unknown = |p: &pacer_plan::Plan| p.path.iter().any(|&(r, _)| r == 0);
+    let cheap_prior = plan(&map, (1, 0), (1, 8), &cfg(10.0, Unknown::Cost(0.0))).unwrap();
+    assert!(through_unknown(&cheap_prior), "{:?}", cheap_prior.path);
+    let dear_prior = plan(&map, (1, 0), (1, 8), &cfg(10.0, Unknown::Cost(1.0))).unwrap();
+    assert!(!through_unknown(&dear_prior), "{:?}", dear_prior.path);
+    let impassable = plan(&map, (1, 0), (1, 8), &cfg(10.0, Unknown::Impassable)).unwrap();
+    assert_eq!(impassable.path, dear_prior.path);
+}
+
+#[test]
+fn endpoints_outside_the_map_are_errors() {
+    let map = Costmap::filled(4, 5, 0.0);
+    let c = PlannerConfig::default();
+    let err = plan(&map, (4, 0), (0, 0), &c).unwrap_err();
+    assert!(matches!(
+        err,
+        PlanError::OutOfMap {
+            which: Endpoint::Start,
+            cell: (4, 0),
+            height: 4,
+            width: 5
+        }
+    ));
+    assert!(
+        err.to_string().starts_with("start (4, 0) is outside"),
+        "{err}"
+    );
+    let err = plan(&map, (0, 0), (0, 5), &c).unwrap_err();
+    assert!(matches!(
+        err,
+        PlanError::OutOfMap {
+            which: Endpoint::Goal,
+            ..
+        }
+    ));
+    assert!(plan(&map, (usize::MAX, 0), (0, 0), &c).is_err());
+}
+
+#[test]
+fn endpoints_on_impassable_cells_are_errors() {
+    let map = walled_map();
+    let c = cfg(1.0, Unknown::Impassable);
+    assert_eq!(
+        plan(&map, (2, 3), (0, 0), &c).unwrap_err(),
+        PlanError::Impassable {
+            which: Endpoint::Start,
+            cell: (2, 3)
+        }
+    );
+    assert_eq!(
+        plan(&map, (0, 0), (6, 3), &c).unwrap_err(),
+        PlanError::Impassable {
+            which: Endpoint::Goal,
+            cell: (6, 3)
+        }
+    );
+    // With a prior cost the same cells are fine.
+    assert!(plan(&map, (2, 3), (6, 3), &cfg(1.0, Unknown::Cost(0.3))).is_ok());
+}
+
+#[test]
+fn diagonal_moves_never_cut_impassable_corners() {
+    // Squeezing between two diagonal unknown cells is not allowed.
+    let mut map = Costmap::filled(2, 2, 0.0);
+    map.invalidate((0, 1));
+    map.invalidate((1, 0));
+    let c = cfg(1.0, Unknown::Impassable);
+    assert!(matches!(
+        plan(&map, (0, 0), (1, 1), &c),
+        Err(PlanError::Unreachable { .. })
+    ));
+    assert_eq!(path_cost(&map, &[(0, 0), (1, 1)], &c), f64::INFINITY);
+
+    // Clipping the corner of a single unknown cell is not allowed either.
+    let mut map = Costmap::filled(3, 3, 0.0);
+    map.invalidate((0, 1));
+    let p = plan(&map, (0, 0), (1, 1), &c).unwrap();
+    assert_eq!(p.path, vec![(0, 0), (1, 0), (1, 1)]);
+    assert_eq!(p.cost, 2.0);
+
+    // A passable prior makes the diagonal fine.
+    let p = plan(&map, (0, 0), (1, 1), &cfg(1.0, Unknown::Cost(0.0))).unwrap();
+    assert_eq!(p.path, vec![(0, 0), (1, 1)]);
+}
+
+#[test]
+fn start_equal_to_goal_is_a_one_cell_plan() {
+    let map = Costmap::filled(3, 3, 0.7);
+    let p = plan(&map, (1, 2), (1, 2), &PlannerConfig::default()).unwrap();
+    assert_eq!(p.path, vec![(1, 2)]);
+    assert_eq!(p.cost, 0.0);
+    assert_eq!(p.length_cells, 0.0);
+}
+
+#[test]
+fn invalid_configurations_are_rejected() {
+    let map = Costmap::filled(3, 3, 0.0);
+    for bad in [
+        cfg(-1.0, Unknown::Impassable),
+        cfg(f32::NAN, Unknown::Impassable),
+        cfg(f32::INFINITY, Unknown::Impassable),
+        cfg(1.0, Unknown::Cost(-0.1)),
+        cfg(1.0, Unknown::Cost(f32::NAN)),
+    ] {
+        assert!(matches!(
+            plan(&map, (0, 0), (2, 2), &bad),
+            Err(PlanError::InvalidConfig(_))
+        ));
+        assert!(Planner::new(bad).is_err());
+    }
+    assert_eq!(PlannerConfig::default().lambda, pacer_plan::DEFAULT_LAMBDA);
+    assert_eq!(PlannerConfig::default().unknown, Unknown::Impassable);
+}
+
+#[test]
+fn path_cost_rejects_paths_that_are_not_walkable() {
+    let map = walled_map();
+    let c = cfg(2.0, Unknown::Impassable);
+    assert_eq!(path_cost(&map, &[], &c), f64::INFINITY);
+    assert_eq!(path_cost(&map, &[(0, 0)], &c), 0.0);
+    assert_eq!(
+        path_cost(&map, &[(0, 0), (0, 2)], &c),
+        f64::INFINITY,
+        "jump"
+    );
+    assert_eq!(
+        path_cost(&map, &[(0, 2), (0, 3)], &c),
+        f64::INFINITY,
+        "unknown"
+    );
+    assert_eq!(
+        path_cost(&map, &[(6, 6), (7, 6)], &c),
+        f64::INFINITY,
+        "off map"
+    );
+    assert_eq!(path_cost(&map, &[(7, 7)], &c), f64::INFINITY, "off map");
+    // Repeated cells are zero-length steps.
+    assert_eq!(path_cost(&map, &[(0, 0), (0, 0), (1, 1)], &c), SQRT_2);
+    let mut m = Costmap::filled(2, 2, 0.5);
+    m.set((1, 1), 1.0);
+    assert!((path_cost(&m, &[(0, 0), (1, 1)], &c) - SQRT_2 * (1.0 + 2.0 * 0.75)).abs() < 1e-12);
+}
