@@ -1,0 +1,45 @@
+//! The one error type of `pacer-model`.
+
+use std::path::PathBuf;
+
+/// Result alias for this crate.
+pub type Result<T> = std::result::Result<T, ModelError>;
+
+/// Everything that can go wrong configuring a network, building its input or storing its weights.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ModelError {
+    /// A configuration value is out of range or inconsistent with another.
+    #[error("invalid model config: {0}")]
+    Config(String),
+    /// Input buffers or tensors whose sizes or values do not fit the model or each other.
+    #[error("invalid model input: {0}")]
+    Input(String),
+    /// An I/O error on a named file.
+    #[error("{path}: {source}")]
+    Io {
+        /// File that failed.
+        path: PathBuf,
+        /// Underlying error.
+        source: std::io::Error,
+    },
+    /// `config.json` could not be written or parsed.
+    #[error("{path}: model config: {source}")]
+    ConfigFile {
+        /// The config file.
+        path: PathBuf,
+        /// Underlying error.
+        source: serde_json::Error,
+    },
+    /// The weight file could not be written, read, or does not fit the configured network.
+    #[error("{path}: weights: {problem}")]
+    Weights {
+        /// The safetensors file.
+        path: PathBuf,
+        /// What went wrong.
+        problem: String,
+    },
+    /// An error from `pacer-core` (atomic writes).
+    #[error(transparent)]
+    Core(#[from] pacer_core::CoreError),
+}

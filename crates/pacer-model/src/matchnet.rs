@@ -1,0 +1,481 @@
+//! `match`: [`PrefMatchNet`], a context-matching costmap network (ours; not in the paper).
+//!
+//! The paper's network squeezes the whole context into one vector and the whole BEV into
+//! another, so it must learn *which* BEV regions a context patch refers to through a global
+//! bottleneck, and it takes a fixed number of pairs in a fixed order. PrefMatchNet instead
+//! embeds BEV pixels and context patches with **one shared appearance encoder** and lets every
+//! BEV location **attend** to the context's patches, so it can read "this region looks like the
+//! less-preferred patch of pair k". Attention without positional encoding over a masked token set
+//! makes it invariant to the order of the pairs and lets one batch mix 1..8 (or more) pairs.
+//!
+//! # Design and shapes
+//!
+//! `B` batch, `P` pair slots, `(H, W)` BEV size, `(h, w)` patch size (all multiples of 8),
+//! `c` = `enc_width`, `d` = `embed_dim`, `N = H/4 * W/4` BEV locations, `T = 2P + 1` tokens.
+//!
+//! 1. **Appearance encoder** `E` (shared): three stride-2 stages of
+//!    `Conv3x3 -> ChannelNorm -> ReLU` units: one unit of `c` channels at 1/2 resolution, two
+//!    of `2c` at 1/4 and two of `4c` at 1/8 (the 1/2 stage is kept to one unit because
+//!    convolutions over many pixels and few channels dominate the CPU cost), then an FPN merge: `1x1(4c -> d)` upsampled x2 (nearest) plus `1x1(2c -> d)`,
+//!    smoothed by one more unit. `E(bev)` gives `F: [B, d, H/4, W/4]` and the 1/2-resolution
+//!    stage `S1: [B, c, H/2, W/2]` (a decoder skip). The norm is per pixel over channels
+//!    ([`crate::blocks::ChannelNorm`]), not batch norm, so padding patches cannot change real
+//!    samples through batch statistics and a terrain is normalised alike in a patch and in a BEV.
+//! 2. **Patch tokens**: the `2P` patches of each sample, `[B*P*2, 3, h, w]`, go through the same
+//!    `E`; their `F` is averaged over space: appearance `e: [B, 2P, d]`. Each token adds a learned
+//!    **side embedding** (`preferred` / `less preferred`, `[2, d]`), then `token_layers`
+//!    pre-norm set-attention layers (self-attention + MLP over the `2P` tokens, padding masked,
+//!    no positional encoding) let a terrain that appears in several pairs gather its standing
+//!    across them (e.g. preferred in one pair, less preferred in another): `t: [B, 2P, d]`.
+//! 3. **Cross-attention** (`heads` heads, scaled dot product, softmax over the `T` tokens):
+//!    queries `q = Wm LN(F)` per BEV location `[B, N, d]`; keys from appearance only,
+//!    `k = Wm LN(e)` with the *same* `LN` and `Wm` as the queries, so similar-looking terrain
+//!    scores high from the start; values `v = Wv t` (appearance + side + cross-pair context).
+//!    A learned **null token** (own key and value) is appended and never masked; padding tokens
+//!    get a `-1e9` bias. Output `A = Wo(attn v): [B, d, H/4, W/4]`, and `a0: [B, 1, H/4, W/4]`,
+//!    the attention mass on the null token (mean over heads).
+//! 4. **Prior path and fallback**: `prior = U(F)` sees only the BEV; `matched = U'(cat[F, A])`
+//!    sees the match. They mix as `a0 * prior + (1 - a0) * matched`: where no context patch
+//!    matches (the paper's uninformative-context case) attention falls on the null token and the
+//!    output is the learned realistic prior.
+//! 5. **Decoder**: `UpConv 2x2 (d -> c_dec)`, concat `S1`, unit `-> c_dec` at 1/2 resolution;
+//!    `UpConv 2x2 (c_dec -> c_dec/2)`, concat the RGB BEV itself (sharp terrain boundaries),
+//!    a pointwise (1x1) unit `-> c_dec/2` at full resolution (a 3x3 one there cost as much as
+//!    the whole encoder); `1x1 -> 1` logits, times the mask: `[B, 1, H, W]`.
+//!
+//! # Ties
+//!
+//! Only strict pairs ("top preferred to bottom") are represented: the side table has two rows.
+//! A pair the user marks as equal should be left out of the context (pair mask 0); a third side
+//! row for "equal" is the natural extension if the data ever carries ties.
+
+use burn::module::Param;
+use burn::nn::conv::{Conv2d, ConvTranspose2d};
+use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig};
+use burn::prelude::*;
+use burn::tensor::activation::{relu, softmax};
+use burn::tensor::Distribution;
+use serde::{Deserialize, Serialize};
+
+use crate::blocks::{conv1x1, up2x2, up2x2_params, ConvNormAct, NORM_EPS};
+use crate::error::{ModelError, Result};
+
+/// Additive attention bias of a padding token: far enough below any score that its softmax
+/// weight underflows to exactly zero in f32.
+const MASKED: f32 = -1e9;
+
+/// Hyper-parameters of [`PrefMatchNet`].
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MatchConfig {
+    /// Channels `c` of the encoder's first stage (then `2c`, `4c`).
+    pub enc_width: usize,
+    /// Embedding width `d` shared by pixels and patches.
+    pub embed_dim: usize,
+    /// Attention heads; must divide `embed_dim`.
+    pub heads: usize,
+    /// Set-attention layers over the context tokens (0 = none).
+    pub token_layers: usize,
+    /// Decoder channels at 1/2 resolution (half of it at full resolution); even, >= 2.
+    pub dec_width: usize,
+}
+
+impl Default for MatchConfig {
+    fn default() -> Self {
+        MatchConfig {
+            enc_width: 16,
+            embed_dim: 32,
+            heads: 4,
+            token_layers: 1,
+            dec_width: 16,
+        }
+    }
+}
+
+fn cna(c_in: usize, c_out: usize) -> usize {
+    ConvNormAct::params(c_in, c_out)
+}
+
+fn linear(a: usize, b: usize) -> usize {
+    a * b + b
+}
+
+impl MatchConfig {
+    /// Checks that every width is usable.
+    pub fn validate(&self) -> Result<()> {
+        for (name, v) in [
+            ("enc_width", self.enc_width),
+            ("embed_dim", self.embed_dim),
+            ("heads", self.heads),
+        ] {
+            if v == 0 {
+                return Err(ModelError::Config(format!("match: {name} must be >= 1")));
+            }
+        }
+        if !self.embed_dim.is_multiple_of(self.heads) {
+            return Err(ModelError::Config(format!(
+                "match: heads {} does not divide embed_dim {}",
+                self.heads, self.embed_dim
+            )));
+        }
+        if self.dec_width < 2 || !self.dec_width.is_multiple_of(2) {
+            return Err(ModelError::Config(format!(
+                "match: dec_width {} must be even and >= 2",
+                self.dec_width
+            )));
+        }
+        Ok(())
+    }
+
+    /// Number of trainable parameters, from the formulas.
+    pub fn param_count(&self) -> usize {
+        let (c, d, dw) = (self.enc_width, self.embed_dim, self.dec_width);
+        let encoder = cna(3, c)
+            + cna(c, 2 * c)
+            + cna(2 * c, 2 * c)
+            + cna(2 * c, 4 * c)
+            + cna(4 * c, 4 * c)
+            + linear(2 * c, d)
+            + linear(4 * c, d)
+            + cna(d, d);
+        let token_layer = 4 * d + 4 * linear(d, d) + linear(d, 2 * d) + linear(2 * d, d);
+        let attention = 2 * d + 3 * linear(d, d) + 2 * d;
+        let heads = cna(d, d) + cna(2 * d, d);
+        let decoder = up2x2_params(d, dw)
+            + cna(dw + c, dw)
+            + up2x2_params(dw, dw / 2)
+            + ConvNormAct::pointwise_params(dw / 2 + 3, dw / 2)
+            + dw / 2
+            + 1;
+        encoder + 2 * d + self.token_layers * token_layer + attention + heads + decoder
+    }
+
+    /// Builds the network.
+    pub fn init(&self, dev: &Device) -> Result<PrefMatchNet> {
+        self.validate()?;
+        let (c, d, dw) = (self.enc_width, self.embed_dim, self.dec_width);
+        let ln = |n| LayerNormConfig::new(n).with_epsilon(NORM_EPS).init(dev);
+        // Unit-variance side and null vectors: they must stand out from the start against
+        // layer-normed appearance features of the same scale.
+        let normal = Distribution::Normal(0.0, 1.0);
+        Ok(PrefMatchNet {
+            enc: AppearanceEncoder {
+                s1: ConvNormAct::new(3, c, 2, dev),
+                s2a: ConvNormAct::new(c, 2 * c, 2, dev),
+                s2b: ConvNormAct::new(2 * c, 2 * c, 1, dev),
+                s3a: ConvNormAct::new(2 * c, 4 * c, 2, dev),
+                s3b: ConvNormAct::new(4 * c, 4 * c, 1, dev),
+                lat2: conv1x1(2 * c, d, dev),
+                lat3: conv1x1(4 * c, d, dev),
+                smooth: ConvNormAct::new(d, d, 1, dev),
+            },
+            side: Param::from_tensor(Tensor::random([2, d], normal, dev)),
+            tokens: (0..self.token_layers)
+                .map(|_| TokenLayer {
+                    ln1: ln(d),
+                    q: LinearConfig::new(d, d).init(dev),
+                    k: LinearConfig::new(d, d).init(dev),
+                    v: LinearConfig::new(d, d).init(dev),
+                    o: LinearConfig::new(d, d).init(dev),
+                    ln2: ln(d),
+                    ff1: LinearConfig::new(d, 2 * d).init(dev),
+                    ff2: LinearConfig::new(2 * d, d).init(dev),
+                })
+                .collect(),
+            match_norm: ln(d),
+            match_proj: LinearConfig::new(d, d).init(dev),
+            value_proj: LinearConfig::new(d, d).init(dev),
+            out_proj: LinearConfig::new(d, d).init(dev),
+            null_key: Param::from_tensor(Tensor::random([d], normal, dev)),
+            null_value: Param::from_tensor(Tensor::random([d], normal, dev)),
+            prior: ConvNormAct::new(d, d, 1, dev),
+            matched: ConvNormAct::new(2 * d, d, 1, dev),
+            up1: up2x2(d, dw, dev),
+            dec1: ConvNormAct::new(dw + c, dw, 1, dev),
+            up0: up2x2(dw, dw / 2, dev),
+            dec0: ConvNormAct::pointwise(dw / 2 + 3, dw / 2, dev),
+            head: conv1x1(dw / 2, 1, dev),
+            heads: self.heads,
+        })
+    }
+}
+
+/// The shared pixel / patch encoder: three stride-2 stages and an FPN merge at 1/4 resolution.
+#[derive(Module, Debug)]
+struct AppearanceEncoder {
+    s1: ConvNormAct,
+    s2a: ConvNormAct,
+    s2b: ConvNormAct,
+    s3a: ConvNormAct,
+    s3b: ConvNormAct,
+    lat2: Conv2d,
+    lat3: Conv2d,
+    smooth: ConvNormAct,
+}
+
+/// Nearest-neighbour x2 upsampling.
+fn upsample2(x: Tensor<4>) -> Tensor<4> {
+    let [b, c, h, w] = x.dims();
+    x.reshape([b, c, h, 1, w, 1])
+        .expand([b, c, h, 2, w, 2])
+        .reshape([b, c, 2 * h, 2 * w])
+}
+
+impl AppearanceEncoder {
+    /// # Shapes
+    /// - `x`: `[B, 3, H, W]`, `H` and `W` multiples of 8
+    /// - output: (`F`: `[B, d, H/4, W/4]`, `S1`: `[B, c, H/2, W/2]`)
+    fn forward(&self, x: Tensor<4>) -> (Tensor<4>, Tensor<4>) {
+        let s1 = self.s1.forward(x); // [B, c, H/2, W/2]
+        let s2 = self.s2b.forward(self.s2a.forward(s1.clone())); // [B, 2c, H/4, W/4]
+        let s3 = self.s3b.forward(self.s3a.forward(s2.clone())); // [B, 4c, H/8, W/8]
+        let merged = upsample2(self.lat3.forward(s3)) + self.lat2.forward(s2); // [B, d, H/4, W/4]
+        (self.smooth.forward(merged), s1)
+    }
+}
+
+/// Multi-head scaled dot-product attention with an additive key bias.
+///
+/// # Shapes
+/// - `q`: `[B, N, d]`, `k`: `[B, T, d]`, `v`: `[B, T, d]`, `bias`: `[B, T]`
+/// - output: (`[B, N, d]`, attention weights `[B, heads, N, T]`)
+fn attend(
+    q: Tensor<3>,
+    k: Tensor<3>,
+    v: Tensor<3>,
+    bias: Tensor<2>,
+    heads: usize,
+) -> (Tensor<3>, Tensor<4>) {
+    let [b, n, d] = q.dims();
+    let [_, t, _] = k.dims();
+    let dh = d / heads;
+    let split = |x: Tensor<3>, len| x.reshape([b, len, heads, dh]).swap_dims(1, 2); // [B, h, len, dh]
+    let (q, k, v) = (split(q, n), split(k, t), split(v, t));
+    let scores = q
+        .matmul(k.swap_dims(2, 3))
+        .mul_scalar(1.0 / (dh as f64).sqrt()); // [B, h, N, T]
+    let weights = softmax(scores + bias.reshape([b, 1, 1, t]), 3);
+    let out = weights.clone().matmul(v).swap_dims(1, 2).reshape([b, n, d]); // [B, N, d]
+    (out, weights)
+}
+
+/// One pre-norm set-attention layer over the context tokens.
+#[derive(Module, Debug)]
+struct TokenLayer {
+    ln1: LayerNorm,
+    q: Linear,
+    k: Linear,
+    v: Linear,
+    o: Linear,
+    ln2: LayerNorm,
+    ff1: Linear,
+    ff2: Linear,
+}
+
+impl TokenLayer {
+    /// # Shapes
+    /// - `t`: `[B, T, d]`, `bias`: `[B, T]` (0 real, [`MASKED`] padding)
+    /// - output: `[B, T, d]`
+    fn forward(&self, t: Tensor<3>, bias: Tensor<2>, heads: usize) -> Tensor<3> {
+        let x = self.ln1.forward(t.clone());
+        let (a, _) = attend(
+            self.q.forward(x.clone()),
+            self.k.forward(x.clone()),
+            self.v.forward(x),
+            bias,
+            heads,
+        );
+        let t = t + self.o.forward(a);
+        let x = self
+            .ff2
+            .forward(relu(self.ff1.forward(self.ln2.forward(t.clone()))));
+        t + x
+    }
+}
+
+/// The context-matching network; built by [`MatchConfig::init`]. See the module docs.
+#[derive(Module, Debug)]
+pub struct PrefMatchNet {
+    enc: AppearanceEncoder,
+    /// Row 0: preferred side, row 1: less-preferred side. `[2, d]`.
+    side: Param<Tensor<2>>,
+    tokens: Vec<TokenLayer>,
+    match_norm: LayerNorm,
+    match_proj: Linear,
+    value_proj: Linear,
+    out_proj: Linear,
+    null_key: Param<Tensor<1>>,
+    null_value: Param<Tensor<1>>,
+    prior: ConvNormAct,
+    matched: ConvNormAct,
+    up1: ConvTranspose2d,
+    dec1: ConvNormAct,
+    up0: ConvTranspose2d,
+    dec0: ConvNormAct,
+    head: Conv2d,
+    heads: usize,
+}
+
+/// What [`PrefMatchNet::forward_parts`] returns besides the logits.
+#[derive(Debug, Clone)]
+pub struct MatchOutput {
+    /// `[B, 1, H, W]` cost logits, zero where the mask is zero.
+    pub logits: Tensor<4>,
+    /// `[B, 1, H/4, W/4]` attention mass on the null token: 1 = "no context patch looks like
+    /// this", where the output is the BEV-only prior.
+    pub null_weight: Tensor<4>,
+}
+
+impl PrefMatchNet {
+    /// Cost logits of every BEV pixel, zero where `mask` is zero.
+    ///
+    /// # Shapes
+    /// - `bev`: `[B, 3, H, W]`, `mask`: `[B, 1, H, W]` (`H`, `W` multiples of 8)
+    /// - `context`: `[B, P, 2, 3, h, w]` (side 0 preferred; `h`, `w` multiples of 8)
+    /// - `pair_mask`: `[B, P]`, 1 real / 0 padding, at least one real pair per sample
+    /// - output: `[B, 1, H, W]`
+    pub fn forward(
+        &self,
+        bev: Tensor<4>,
+        mask: Tensor<4>,
+        context: Tensor<6>,
+        pair_mask: Tensor<2>,
+    ) -> Tensor<4> {
+        self.forward_parts(bev, mask, context, pair_mask).logits
+    }
+
+    /// [`Self::forward`], also returning the null-token attention map (for diagnostics).
+    ///
+    /// # Shapes
+    /// As [`Self::forward`]; see [`MatchOutput`].
+    pub fn forward_parts(
+        &self,
+        bev: Tensor<4>,
+        mask: Tensor<4>,
+        context: Tensor<6>,
+        pair_mask: Tensor<2>,
+    ) -> MatchOutput {
+        let [b, p, _, _, ph, pw] = context.dims();
+        let dev = bev.device();
+        let (f, s1) = self.enc.forward(bev.clone()); // [B, d, H/4, W/4], [B, c, H/2, W/2]
+        let [_, d, h4, w4] = f.dims();
+        let n = h4 * w4;
+        let t = 2 * p;
+
+        let (fp, _) = self.enc.forward(context.reshape([b * t, 3, ph, pw])); // [B*2P, d, h/4, w/4]
+        let emb = fp.mean_dim(3).mean_dim(2).reshape([b, t, d]); // [B, 2P, d], order (pair, side)
+
+        let token_mask = pair_mask
+            .reshape([b, p, 1])
+            .expand([b, p, 2])
+            .reshape([b, t]);
+        let token_bias = token_mask.sub_scalar(1.0).mul_scalar(-MASKED); // 0 real, MASKED padding
+        let side = self
+            .side
+            .val()
+            .reshape([1, 1, 2, d])
+            .expand([b, p, 2, d])
+            .reshape([b, t, d]);
+        let mut tokens = emb.clone() + side; // [B, 2P, d]
+        for layer in &self.tokens {
+            tokens = layer.forward(tokens, token_bias.clone(), self.heads);
+        }
+
+        let keys = self.match_proj.forward(self.match_norm.forward(emb)); // [B, 2P, d]
+        let values = self.value_proj.forward(tokens); // [B, 2P, d]
+        let null_k = self.null_key.val().reshape([1, 1, d]).expand([b, 1, d]);
+        let null_v = self.null_value.val().reshape([1, 1, d]).expand([b, 1, d]);
+        let keys = Tensor::cat(vec![keys, null_k], 1); // [B, T, d]
+        let values = Tensor::cat(vec![values, null_v], 1); // [B, T, d]
+        let bias = Tensor::cat(vec![token_bias, Tensor::zeros([b, 1], &dev)], 1); // [B, T]
+
+        let pixels = f.clone().reshape([b, d, n]).swap_dims(1, 2); // [B, N, d]
+        let queries = self.match_proj.forward(self.match_norm.forward(pixels)); // [B, N, d]
+        let (att, weights) = attend(queries, keys, values, bias, self.heads); // [B, N, d]
+        let att = self
+            .out_proj
+            .forward(att)
+            .swap_dims(1, 2)
+            .reshape([b, d, h4, w4]);
+        let null_weight = weights
+            .narrow(3, t, 1) // [B, heads, N, 1]
+            .mean_dim(1)
+            .reshape([b, 1, h4, w4]);
+
+        let prior = self.prior.forward(f.clone()); // [B, d, H/4, W/4]
+        let matched = self.matched.forward(Tensor::cat(vec![f, att], 1)); // [B, d, H/4, W/4]
+        let x = prior * null_weight.clone() + matched * null_weight.clone().neg().add_scalar(1.0);
+
+        let x = self
+            .dec1
+            .forward(Tensor::cat(vec![self.up1.forward(x), s1], 1)); // [B, c_dec, H/2, W/2]
+        let x = self
+            .dec0
+            .forward(Tensor::cat(vec![self.up0.forward(x), bev], 1)); // [B, c_dec/2, H, W]
+        MatchOutput {
+            logits: self.head.forward(x) * mask, // [B, 1, H, W]
+            null_weight,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn analytic_param_count_matches_built_network() {
+        let dev = Device::flex();
+        for cfg in [
+            MatchConfig::default(),
+            MatchConfig {
+                enc_width: 4,
+                embed_dim: 8,
+                heads: 2,
+                token_layers: 2,
+                dec_width: 6,
+            },
+            MatchConfig {
+                token_layers: 0,
+                ..MatchConfig::default()
+            },
+        ] {
+            let net = cfg.init(&dev).unwrap();
+            assert_eq!(net.num_params(), cfg.param_count(), "{cfg:?}");
+        }
+    }
+
+    #[test]
+    fn bad_configs_are_rejected() {
+        for cfg in [
+            MatchConfig {
+                heads: 5,
+                ..MatchConfig::default()
+            },
+            MatchConfig {
+                dec_width: 7,
+                ..MatchConfig::default()
+            },
+            MatchConfig {
+                enc_width: 0,
+                ..MatchConfig::default()
+            },
+        ] {
+            assert!(matches!(cfg.validate(), Err(ModelError::Config(_))));
+        }
+    }
+
+    #[test]
+    fn upsample2_repeats_each_pixel() {
+        let dev = Device::flex();
+        let x = Tensor::<4>::from_data(
+            TensorData::new(vec![1.0f32, 2.0, 3.0, 4.0], [1, 1, 2, 2]),
+            &dev,
+        );
+        let y: Vec<f32> = upsample2(x).into_data().try_to_vec::<f32>().unwrap();
+        let want = [
+            1., 1., 2., 2., 1., 1., 2., 2., 3., 3., 4., 4., 3., 3., 4., 4.,
+        ];
+        assert_eq!(y, want);
+    }
+}

@@ -1,0 +1,234 @@
+//! [`ModelConfig`] (which network, with which widths) and [`PacerModel`] (the built network).
+//!
+//! The config is what `config.json` beside the weights holds, tagged by `kind`:
+//!
+//! ```json
+//! {"kind": "unet", "base_width": 8, "depth": 4, "ctx_width": 8, "ctx_depth": 4,
+//!  "fc_dim": 128, "n_pairs": 3, "fusion": "concat"}
+//! {"kind": "match", "enc_width": 16, "embed_dim": 32, "heads": 4, "token_layers": 1,
+//!  "dec_width": 16}
+//! ```
+//!
+//! Omitted fields take their defaults, so `{"kind": "match"}` is a complete config.
+
+use burn::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{ModelError, Result};
+use crate::input::ModelInput;
+use crate::matchnet::{MatchConfig, PrefMatchNet};
+use crate::unet::{PacerUnet, UnetConfig};
+
+/// Which network to build, and its hyper-parameters.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase")]
+pub enum ModelConfig {
+    /// The paper's U-Net ([`PacerUnet`]).
+    Unet(UnetConfig),
+    /// The context-matching network ([`PrefMatchNet`]).
+    Match(MatchConfig),
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        ModelConfig::Unet(UnetConfig::default())
+    }
+}
+
+impl ModelConfig {
+    /// The `kind` tag: `"unet"` or `"match"`.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            ModelConfig::Unet(_) => "unet",
+            ModelConfig::Match(_) => "match",
+        }
+    }
+
+    /// Checks every hyper-parameter.
+    pub fn validate(&self) -> Result<()> {
+        match self {
+            ModelConfig::Unet(c) => c.validate(),
+            ModelConfig::Match(c) => c.validate(),
+        }
+    }
+
+    /// Number of trainable parameters, from the formulas (no network is built).
+    pub fn param_count(&self) -> usize {
+        match self {
+            ModelConfig::Unet(c) => c.param_count(),
+            ModelConfig::Match(c) => c.param_count(),
+        }
+    }
+
+    /// Builds the network on `device` with freshly initialised weights (seed the device first
+    /// for reproducible weights: `device.seed(s)`).
+    pub fn init(&self, device: &Device) -> Result<PacerModel> {
+        Ok(match self {
+            ModelConfig::Unet(c) => PacerModel::Unet(c.init(device)?),
+            ModelConfig::Match(c) => PacerModel::Match(c.init(device)?),
+        })
+    }
+
+    /// The config as pretty JSON.
+    pub fn to_json(&self) -> Result<String> {
+        serde_json::to_string_pretty(self)
+            .map_err(|e| ModelError::Config(format!("cannot serialise: {e}")))
+    }
+
+    /// Parses a config from JSON.
+    pub fn from_json(text: &str) -> Result<Self> {
+        let cfg: ModelConfig =
+            serde_json::from_str(text).map_err(|e| ModelError::Config(e.to_string()))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+}
+
+/// A built network of either kind.
+///
+/// It is a burn [`Module`]: train it on an autodiff device, call `valid()` for inference (batch
+/// norm then uses its running statistics), save and load it with [`crate::save_model`] /
+/// [`crate::load_model`].
+// One model lives per process and moves rarely; boxing the larger variant would buy nothing.
+#[allow(clippy::large_enum_variant)]
+#[derive(Module, Debug)]
+pub enum PacerModel {
+    /// The paper's U-Net.
+    Unet(PacerUnet),
+    /// The context-matching network.
+    Match(PrefMatchNet),
+}
+
+impl PacerModel {
+    /// The `kind` tag of its config: `"unet"` or `"match"`.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            PacerModel::Unet(_) => "unet",
+            PacerModel::Match(_) => "match",
+        }
+    }
+
+    /// Checks that `input`'s sizes fit this network: BEV sides multiples of `2^depth` (unet) or
+    /// 8 (match); patch sides that survive the context encoder's pools (unet) or multiples of 8
+    /// (match); at most `n_pairs` pair slots (unet).
+    pub fn check_input(&self, input: &ModelInput) -> Result<()> {
+        let [h, w] = input.bev_size();
+        let [ph, pw] = input.patch_size();
+        let (bev_mult, ctx_mult) = match self {
+            PacerModel::Unet(u) => {
+                if input.n_pairs() > u.n_pairs() {
+                    return Err(ModelError::Input(format!(
+                        "{} pair slots, this unet takes n = {}",
+                        input.n_pairs(),
+                        u.n_pairs()
+                    )));
+                }
+                (1 << u.depth(), [1 << (u.ctx_depth() - 1); 2])
+            }
+            PacerModel::Match(_) => (8, [8, 8]),
+        };
+        let (cth, ctw) = match self {
+            PacerModel::Unet(_) => (2 * ph, pw),
+            PacerModel::Match(_) => (ph, pw),
+        };
+        if h % bev_mult != 0 || w % bev_mult != 0 {
+            return Err(ModelError::Input(format!(
+                "BEV {h}x{w}: {} needs sides that are multiples of {bev_mult}",
+                self.kind()
+            )));
+        }
+        if cth % ctx_mult[0] != 0 || ctw % ctx_mult[1] != 0 {
+            return Err(ModelError::Input(format!(
+                "patches {ph}x{pw}: {} needs a context of sides multiple of {} ({cth}x{ctw} here)",
+                self.kind(),
+                ctx_mult[0]
+            )));
+        }
+        Ok(())
+    }
+
+    /// Cost logits; the costmap is their sigmoid. Zero (cost 0.5) where the mask is zero.
+    ///
+    /// # Shapes
+    /// - `input`: see [`ModelInput`]
+    /// - output: `[B, 1, H, W]`
+    ///
+    /// # Panics
+    /// If [`Self::check_input`] fails for `input`.
+    pub fn forward(&self, input: &ModelInput) -> Tensor<4> {
+        match self {
+            PacerModel::Unet(u) => {
+                let packed = input.pack_pairs(u.n_pairs());
+                u.forward(input.bev.clone(), input.mask.clone(), packed)
+            }
+            PacerModel::Match(m) => m.forward(
+                input.bev.clone(),
+                input.mask.clone(),
+                input.context.clone(),
+                input.pair_mask.clone(),
+            ),
+        }
+    }
+
+    /// Costmaps in `[0, 1]`: the sigmoid of [`Self::forward`].
+    ///
+    /// # Shapes
+    /// - output: `[B, 1, H, W]`
+    pub fn costmap(&self, input: &ModelInput) -> Tensor<4> {
+        burn::tensor::activation::sigmoid(self.forward(input))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::unet::Fusion;
+
+    #[test]
+    fn config_json_is_tagged_by_kind_and_round_trips() {
+        for cfg in [
+            ModelConfig::Unet(UnetConfig::default()),
+            ModelConfig::Unet(UnetConfig {
+                fusion: Fusion::Add,
+                ..UnetConfig::paper()
+            }),
+            ModelConfig::Match(MatchConfig::default()),
+        ] {
+            let text = cfg.to_json().unwrap();
+            assert!(
+                text.contains(&format!("\"kind\": \"{}\"", cfg.kind())),
+                "{text}"
+            );
+            assert_eq!(ModelConfig::from_json(&text).unwrap(), cfg);
+        }
+        assert_eq!(
+            ModelConfig::from_json(r#"{"kind": "match"}"#).unwrap(),
+            ModelConfig::Match(MatchConfig::default())
+        );
+        let unet: ModelConfig =
+            ModelConfig::from_json(r#"{"kind": "unet", "depth": 5, "fusion": "add"}"#).unwrap();
+        assert_eq!(
+            unet,
+            ModelConfig::Unet(UnetConfig {
+                depth: 5,
+                fusion: Fusion::Add,
+                ..UnetConfig::default()
+            })
+        );
+    }
+
+    #[test]
+    fn bad_config_json_is_rejected() {
+        for text in [
+            r#"{"kind": "resnet"}"#,
+            r#"{"kind": "unet", "depht": 3}"#,
+            r#"{"kind": "match", "heads": 5}"#,
+            r#"{"depth": 3}"#,
+        ] {
+            assert!(
+                matches!(ModelConfig::from_json(text), Err(ModelError::Config(_))),
+                "{text}"
+            );
+        }
+    }
+}
