@@ -34,9 +34,10 @@ impl Default for PathStyle {
     }
 }
 
-/// Line half-width in pixels for an image: ~2 px on 1024 px, at least 0.75 px.
+/// Line half-width in pixels for an image: 4 px on 1024 px (a 9 px line with its outline
+/// about 17 px, visible when the image is shown shrunk to a page), at least 0.75 px.
 fn line_radius(img: &RgbImage) -> f32 {
-    (img.width().min(img.height()) as f32 / 512.0).max(0.75)
+    (img.width().min(img.height()) as f32 / 256.0).max(0.75)
 }
 
 /// Fills the pixels whose centres lie within `radius` of `(cx, cy)`.
@@ -92,7 +93,7 @@ pub fn draw_path(img: &mut RgbImage, grid: (usize, usize), path: &[Cell], style:
     let outline = radius + radius.max(1.0);
     polyline(img, &points, outline, style.outline);
     polyline(img, &points, radius, style.line);
-    let marker = 3.0 * radius + 1.0;
+    let marker = 2.5 * radius + 1.5;
     for (&(x, y), fill) in [
         (&points[0], style.start),
         (&points[points.len() - 1], style.goal),
