@@ -20,7 +20,10 @@
 //!   in the sequential loading pass rather than per push from coordinates;
 //! - parents are stored as a direction (0..8) in a byte array that is only written on
 //!   improvement and only read along the final path, so it is never reset;
-//! - the open list ([`crate::queue::BucketQueue`]) holds `(f as u64 bits, u32 index)` with lazy
+//! - the 8 neighbours are relaxed without branches into a bit mask of the moves that improve
+//!   a neighbour (usually one or two bits), which is then walked: the comparisons are
+//!   unpredictable, so eight branches would mostly be mispredictions;
+//! - the open list (`crate::queue::BucketQueue`) holds `(f as u64 bits, u32 index)` with lazy
 //!   deletion: an entry is stale when its key no longer equals `g + h` of its cell, which makes
 //!   a separate closed set unnecessary (every push carries a strictly smaller g than the
 //!   previous one for that cell, so only the newest entry can match);

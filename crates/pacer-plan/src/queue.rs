@@ -3,11 +3,11 @@
 //! A* with a consistent heuristic pops keys in non-decreasing order and pushes keys at most a
 //! known `span` above the last popped one. That lets the open list be a ring of buckets of
 //! width `span / RING`: a push into a future bucket is a `Vec::push`, and only the current
-//! bucket is kept as a (small) binary heap, so pops order exactly by key at the price of a heap
-//! of a few dozen entries instead of one of thousands. On a 1024 x 1024 map that roughly halves
-//! the time spent in the open list compared with one `BinaryHeap`.
-
-use std::collections::BinaryHeap;
+//! bucket is ordered, by sorting it once when it becomes current (a few dozen entries) and
+//! popping from its end, so pops are exact and O(1). Pushes into the current bucket itself are
+//! rare (they need a step that raises `f` by less than a bucket width) and are inserted in
+//! order. Profiling the 1024 x 1024 benchmark, one `BinaryHeap` of thousands of entries took
+//! half of the search time; this queue takes a small fraction of it.
 
 /// Open-list entry: `f` as its order-preserving bits (`f >= 0`) and the padded cell index.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -25,19 +25,6 @@ impl Entry {
     }
 }
 
-impl Ord for Entry {
-    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
-        // BinaryHeap is a max-heap: reversed so the smallest key pops first.
-        other.key.cmp(&self.key)
-    }
-}
-
-impl PartialOrd for Entry {
-    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
-        Some(self.cmp(other))
-    }
-}
-
 /// Number of buckets the push span is divided into; a few hundred keeps the current bucket
 /// small without making empty-bucket skipping noticeable.
 const RING: f64 = 512.0;
@@ -47,7 +34,8 @@ const RING: f64 = 512.0;
 #[derive(Debug, Clone, Default)]
 pub(crate) struct BucketQueue {
     buckets: Vec<Vec<Entry>>,
-    current: BinaryHeap<Entry>,
+    /// The current bucket, sorted by decreasing key: the next pop is its last entry.
+    current: Vec<Entry>,
     /// Absolute number of the bucket in `current`.
     cur: u64,
     inv_width: f64,
@@ -88,8 +76,9 @@ impl BucketQueue {
         let e = Entry::new(f, node);
         let b = self.bucket_of(f);
         if b <= self.cur {
-            // Keys a rounding error below the current bucket stay exactly ordered in the heap.
-            self.current.push(e);
+            // Keys a rounding error below the current bucket are ordered here too.
+            let at = self.current.partition_point(|x| x.key > e.key);
+            self.current.insert(at, e);
         } else {
             let n = self.buckets.len() as u64;
             // Never wraps onto an earlier bucket, even if the span promise were broken.
@@ -112,11 +101,12 @@ impl BucketQueue {
             let mask = self.buckets.len() as u64 - 1;
             let slot = &mut self.buckets[(self.cur & mask) as usize];
             if !slot.is_empty() {
-                // Swap vectors so both keep their capacity: no allocation in steady state.
-                let spare = std::mem::take(&mut self.current).into_vec();
-                let next = std::mem::replace(slot, spare);
-                self.pending -= next.len();
-                self.current = BinaryHeap::from(next);
+                // Swap vectors (current is empty) so both keep their capacity: no allocation
+                // in steady state.
+                std::mem::swap(slot, &mut self.current);
+                self.pending -= self.current.len();
+                self.current
+                    .sort_unstable_by_key(|e| std::cmp::Reverse(e.key));
             }
         }
     }
