@@ -290,7 +290,7 @@ def match_weights(wt, cfg):
     wt.vec("null_key", (d,))
     wt.vec("null_value", (d,))
     cna("prior", d, d)
-    cna("matched", 2 * d, d)
+    cna("matched", 2 * d, d, k=1)
     wt.up("up1", d, dw)
     cna("dec1", dw + c, dw)
     wt.up("up0", dw, dw // 2)
@@ -343,7 +343,7 @@ def match_forward(wt, cfg, bev, mask, context, pair_mask):
     att = lin("out_proj", att).transpose(0, 2, 1).reshape(b, d, h4, w4)
     null_w = wts[:, :, :, -1].mean(axis=1).reshape(b, 1, h4, w4)
     prior = cna("prior", f)
-    matched = cna("matched", np.concatenate([f, att], axis=1))
+    matched = cna("matched", np.concatenate([f, att], axis=1), pad=0)
     x = null_w * prior + (1.0 - null_w) * matched
     x = cna("dec1", np.concatenate([conv_transpose2x2(x, wt["up1.weight"], wt["up1.bias"]), s1], axis=1))
     x = cna("dec0", np.concatenate([conv_transpose2x2(x, wt["up0.weight"], wt["up0.bias"]), bev], axis=1), pad=0)

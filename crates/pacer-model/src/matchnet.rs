@@ -16,8 +16,9 @@
 //! 1. **Appearance encoder** `E` (shared): three stride-2 stages of
 //!    `Conv3x3 -> ChannelNorm -> ReLU` units: one unit of `c` channels at 1/2 resolution, two
 //!    of `2c` at 1/4 and two of `4c` at 1/8 (the 1/2 stage is kept to one unit because
-//!    convolutions over many pixels and few channels dominate the CPU cost), then an FPN merge: `1x1(4c -> d)` upsampled x2 (nearest) plus `1x1(2c -> d)`,
-//!    smoothed by one more unit. `E(bev)` gives `F: [B, d, H/4, W/4]` and the 1/2-resolution
+//!    convolutions over many pixels and few channels dominate the CPU cost), then an FPN
+//!    merge: `1x1(4c -> d)` upsampled x2 (nearest) plus `1x1(2c -> d)`, smoothed by one more
+//!    unit. `E(bev)` gives `F: [B, d, H/4, W/4]` and the 1/2-resolution
 //!    stage `S1: [B, c, H/2, W/2]` (a decoder skip). The norm is per pixel over channels
 //!    ([`crate::blocks::ChannelNorm`]), not batch norm, so padding patches cannot change real
 //!    samples through batch statistics and a terrain is normalised alike in a patch and in a BEV.
@@ -34,10 +35,12 @@
 //!    A learned **null token** (own key and value) is appended and never masked; padding tokens
 //!    get a `-1e9` bias. Output `A = Wo(attn v): [B, d, H/4, W/4]`, and `a0: [B, 1, H/4, W/4]`,
 //!    the attention mass on the null token (mean over heads).
-//! 4. **Prior path and fallback**: `prior = U(F)` sees only the BEV; `matched = U'(cat[F, A])`
-//!    sees the match. They mix as `a0 * prior + (1 - a0) * matched`: where no context patch
-//!    matches (the paper's uninformative-context case) attention falls on the null token and the
-//!    output is the learned realistic prior.
+//! 4. **Prior path and fallback**: `prior = U(F)` (a 3x3 unit) sees only the BEV;
+//!    `matched = U'(cat[F, A])` (a pointwise unit: the match is per pixel, and `F` already
+//!    carries the neighbourhood) sees the match. They mix as
+//!    `a0 * prior + (1 - a0) * matched`: where no context patch matches (the paper's
+//!    uninformative-context case) attention falls on the null token and the output is the
+//!    learned realistic prior.
 //! 5. **Decoder**: `UpConv 2x2 (d -> c_dec)`, concat `S1`, unit `-> c_dec` at 1/2 resolution;
 //!    `UpConv 2x2 (c_dec -> c_dec/2)`, concat the RGB BEV itself (sharp terrain boundaries),
 //!    a pointwise (1x1) unit `-> c_dec/2` at full resolution (a 3x3 one there cost as much as
@@ -140,7 +143,7 @@ impl MatchConfig {
             + cna(d, d);
         let token_layer = 4 * d + 4 * linear(d, d) + linear(d, 2 * d) + linear(2 * d, d);
         let attention = 2 * d + 3 * linear(d, d) + 2 * d;
-        let heads = cna(d, d) + cna(2 * d, d);
+        let heads = cna(d, d) + ConvNormAct::pointwise_params(2 * d, d);
         let decoder = up2x2_params(d, dw)
             + cna(dw + c, dw)
             + up2x2_params(dw, dw / 2)
@@ -189,7 +192,7 @@ impl MatchConfig {
             null_key: Param::from_tensor(Tensor::random([d], normal, dev)),
             null_value: Param::from_tensor(Tensor::random([d], normal, dev)),
             prior: ConvNormAct::new(d, d, 1, dev),
-            matched: ConvNormAct::new(2 * d, d, 1, dev),
+            matched: ConvNormAct::pointwise(2 * d, d, dev),
             up1: up2x2(d, dw, dev),
             dec1: ConvNormAct::new(dw + c, dw, 1, dev),
             up0: up2x2(dw, dw / 2, dev),

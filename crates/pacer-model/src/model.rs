@@ -3,7 +3,7 @@
 //! The config is what `config.json` beside the weights holds, tagged by `kind`:
 //!
 //! ```json
-//! {"kind": "unet", "base_width": 8, "depth": 4, "ctx_width": 8, "ctx_depth": 4,
+//! {"kind": "unet", "base_width": 4, "depth": 6, "ctx_width": 8, "ctx_depth": 4,
 //!  "fc_dim": 128, "n_pairs": 3, "fusion": "concat"}
 //! {"kind": "match", "enc_width": 16, "embed_dim": 32, "heads": 4, "token_layers": 1,
 //!  "dec_width": 16}

@@ -1,20 +1,19 @@
 //! `unet`: the paper's network (section IV-B, Fig. 2) with the topology of the authors' release.
 //!
-//! Two encoders and one decoder:
+//! Two encoders and one decoder (`D` = `depth`, `K` = `ctx_depth`, `n` pairs):
 //!
 //! ```text
-//! BEV [B,3,H,W] ──ConvBlock(w0)──┬─pool─ConvBlock(w1)─┬─pool─ ... ─pool─ConvBlock(wD) = bottleneck
-//!                                │skip0               │skip1                 [B,wD,H/2^D,W/2^D]
-//!                                │                    │                          │ global avg pool
-//! context [B,3n,2h,w] ─ConvBlock(c0)─pool─ ... ─ConvBlock(c_{K-1})─GAP─┐       [B,wD]
-//!                                │                    │      [B,c_{K-1}] └─concat─┘
-//!                                │                    │                    FC(fc_dim)+ReLU
-//!                                │                    │                    FC(wD)+ReLU
-//!                                │                    │          broadcast to [B,wD,H/2^D,W/2^D]
-//!                                │                    │          concat with (or add to) bottleneck
-//!                                │                    └─cat─ConvBlock(w1)─ UpConv ...
-//!                                └─cat─ConvBlock(w0)─ UpConv
-//!                                      Conv1x1 -> [B,1,H,W] logits x mask
+//! BEV encoder   x_0 = Block(3 -> w_0)(bev)                           [B, w_0, H, W]
+//!               x_i = Block(w_{i-1} -> w_i)(pool(x_{i-1})), i = 1..=D  [B, w_i, H/2^i, W/2^i]
+//!               g   = GlobalAvgPool(x_D)                             [B, w_D]
+//! ctx encoder   y_0 = Block(3n -> c_0)(context)                      [B, c_0, 2h, w]
+//!               y_k = Block(c_{k-1} -> c_k)(pool(y_{k-1})), k < K
+//!               v   = GlobalAvgPool(y_{K-1})                         [B, c_{K-1}]
+//! fusion        z   = ReLU(FC(fc_dim -> w_D)(ReLU(FC(-> fc_dim)(cat[g, v]))))   [B, w_D]
+//!               u   = cat[x_D, broadcast(z)]   (Concat)              [B, 2 w_D, H/2^D, W/2^D]
+//!                   | x_D + broadcast(z)       (Add)                 [B, w_D, H/2^D, W/2^D]
+//! decoder       u   = Block(2w_i -> w_i)(cat[UpConv(u), x_i]), i = D-1..=0   [B, w_i, H/2^i, ..]
+//! head          logits = Conv1x1(w_0 -> 1)(u) * mask                 [B, 1, H, W]
 //! ```
 //!
 //! `w_i = base_width * 2^i` for `i = 0..=depth`, `c_k = ctx_width * 2^k` for `k < ctx_depth`.
@@ -73,11 +72,16 @@ pub struct UnetConfig {
 }
 
 impl Default for UnetConfig {
-    /// The narrow CPU default: widths 8 ... 128 (depth 4), context widths 8 ... 64, n = 3.
+    /// The narrow CPU default: the release's depth (6 poolings, a 2 x 4 bottleneck for a
+    /// 128 x 256 BEV) at 1/16 of its widths, 4 ... 256; context widths 8 ... 64; n = 3.
+    ///
+    /// Width rather than depth was cut because on a CPU the full- and half-resolution levels
+    /// cost the most time and the deep levels hold the parameters: `base_width: 8, depth: 4`
+    /// has fewer parameters (0.63 M) but trains about 2x slower.
     fn default() -> Self {
         UnetConfig {
-            base_width: 8,
-            depth: 4,
+            base_width: 4,
+            depth: 6,
             ctx_width: 8,
             ctx_depth: 4,
             fc_dim: 128,

@@ -10,8 +10,8 @@ use pacer_model::{
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-const H: usize = 32;
-const W: usize = 64;
+const H: usize = 64;
+const W: usize = 128;
 const PATCH: usize = 32;
 const PAIR_LEN: usize = 2 * 3 * PATCH * PATCH;
 
