@@ -1,1 +1,30 @@
-//! pacer-train (work in progress).
+//! PACER training (paper section V-C): three phases on D_real, D_real + D_shuffled and all
+//! three datasets, each starting from the previous phase's weights.
+//!
+//! - [`config`]: [`TrainConfig`] (TOML), presets (`smoke`, `default`), CLI overrides;
+//! - [`batcher`]: [`Example`](pacer_data::Example)s to [`ModelInput`](pacer_model::ModelInput)
+//!   tensors (the only place that knows both);
+//! - [`validate`]: validation BCE and margin ranking error on a fixed held-out set;
+//! - [`checkpoint`]: safetensors weights + JSON metadata + optimizer state, written atomically,
+//!   and exact resume;
+//! - [`log`]: the CSV metrics log and the PNG of the curves;
+//! - [`trainer`]: the loop.
+//!
+//! The data stream is a pure function of `(seed, example index)`, so the trainer's only
+//! "RNG state" is its step counter: resuming seeks the stream to `step * batch_size`.
+
+pub mod batcher;
+pub mod checkpoint;
+pub mod config;
+pub mod data_setup;
+pub mod error;
+pub mod log;
+pub mod trainer;
+pub mod validate;
+
+pub use config::{OptimConfig, PhaseConfig, TrainConfig};
+pub use error::{Result, TrainError};
+pub use trainer::{train, RunOptions, TrainSummary};
+
+#[cfg(test)]
+mod testutil;

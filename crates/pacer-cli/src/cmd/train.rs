@@ -1,0 +1,84 @@
+//! `pacer train`: three-phase training with checkpoints and resume.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use pacer_train::{RunOptions, TrainConfig};
+
+/// Arguments of `pacer train`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Run directory: config, checkpoints, metrics.csv, curves.png, per-phase weights.
+    #[arg(long, default_value = "runs/default")]
+    pub run: PathBuf,
+    /// Start from a preset (`smoke`: tiny, under a minute; `default`: the shipped model).
+    #[arg(long, default_value = "default", conflicts_with = "config")]
+    pub preset: String,
+    /// Start from a TOML config file instead of a preset.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Override a config value, e.g. `--set batch_size=8 --set phases.0.steps=100`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub overrides: Vec<String>,
+    /// Continue the run in `--run` from its newest checkpoint (uses the run's own config).
+    #[arg(long)]
+    pub resume: bool,
+    /// Stop after this many steps in this invocation (resume later with --resume).
+    #[arg(long)]
+    pub max_steps: Option<u64>,
+    /// Terrain folder (campus/ + novel/ layout); default: the shipped data/terrain.
+    #[arg(long)]
+    pub terrain: Option<PathBuf>,
+    /// Print the effective config as TOML and exit.
+    #[arg(long)]
+    pub print_config: bool,
+}
+
+/// Runs `pacer train`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let stored = args.run.join("train.toml");
+    let cfg = if args.resume && stored.is_file() {
+        TrainConfig::load(&stored)?
+    } else {
+        let base = match &args.config {
+            Some(p) => TrainConfig::load(p)?,
+            None => TrainConfig::preset(&args.preset)?,
+        };
+        base.with_overrides(&args.overrides)?
+    };
+    if args.print_config {
+        print!("{}", cfg.to_toml()?);
+        return Ok(());
+    }
+    let terrain = args
+        .terrain
+        .clone()
+        .unwrap_or_else(pacer_core::terrain::bundled_terrain_dir);
+    let data = pacer_train::data_setup::TrainingData::build(&cfg, &terrain)
+        .with_context(|| format!("building training data from {}", terrain.display()))?;
+    let opts = RunOptions {
+        run_dir: args.run.clone(),
+        resume: args.resume,
+        device: burn::prelude::Device::flex(),
+        stop_after: args.max_steps,
+        progress: true,
+        keep_checkpoints: 2,
+        split_version: data.split_version.clone(),
+    };
+    let summary = pacer_train::train(&cfg, data.engine.clone(), &data.validation, &opts)?;
+    println!(
+        "{} at step {}/{} ({:.0} s in total); run directory {}",
+        if summary.finished { "finished" } else { "stopped" },
+        summary.steps,
+        cfg.total_steps(),
+        summary.wall_s,
+        args.run.display()
+    );
+    if let Some(v) = summary.last_val {
+        println!(
+            "last validation: BCE {:.4}, margin ranking error {:.4}, NC1 {:.4}",
+            v.overall.bce, v.overall.ranking.mre, v.overall.ranking.nc1
+        );
+    }
+    Ok(())
+}

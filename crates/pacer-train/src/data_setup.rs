@@ -1,0 +1,101 @@
+//! Builds what training reads: campus training worlds, their example engine (with the
+//! synthetic-train novel kinds for D_synthetic) and a fixed validation set from held-out
+//! worlds (other seeds, so other layouts) that training never draws from.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use pacer_core::TerrainLibrary;
+use pacer_data::bank::BankConfig;
+use pacer_data::dataset::{ExampleConfig, ExampleEngine, ExampleStream};
+use pacer_data::splits::{TerrainSplits, SPLIT_VERSION};
+use pacer_data::world_source::WorldSource;
+use pacer_data::{BevCamera, DatasetKind, Example};
+
+use crate::config::TrainConfig;
+use crate::error::Result;
+
+/// Seeds of validation worlds start here; training worlds use `seed .. seed + worlds`.
+const VALIDATION_WORLD_SEED: u64 = 1_000_000;
+/// Seed offset of the validation example stream.
+const VALIDATION_STREAM_SEED: u64 = 77_777;
+
+/// Training engine and validation set.
+pub struct TrainingData {
+    /// Streams training examples.
+    pub engine: Arc<ExampleEngine>,
+    /// Fixed held-out examples, `val_examples` of each dataset.
+    pub validation: Vec<Example>,
+    /// Texture split version.
+    pub split_version: String,
+}
+
+fn engine(
+    lib: &TerrainLibrary,
+    splits: &TerrainSplits,
+    cfg: &TrainConfig,
+    worlds: usize,
+    world_seed: u64,
+) -> Result<Arc<ExampleEngine>> {
+    let cam = BevCamera::default();
+    let size = cfg.data.world_size as usize;
+    let mut source = WorldSource::generate(lib, splits, worlds, size, world_seed, &cam)?;
+    let synthetic = splits.synthetic_train_classes(lib);
+    source.prepare(synthetic.iter().flat_map(|c| c.textures.iter()));
+    let config = ExampleConfig {
+        pairs: cfg.pairs,
+        ..ExampleConfig::default()
+    };
+    let bank = BankConfig {
+        per_terrain: cfg.data.bank_per_terrain,
+        ..BankConfig::default()
+    };
+    Ok(Arc::new(ExampleEngine::build(
+        Arc::new(source),
+        &synthetic,
+        config,
+        &bank,
+        world_seed,
+    )?))
+}
+
+impl TrainingData {
+    /// Renders the worlds and banks for `cfg` from the textures in `terrain`.
+    pub fn build(cfg: &TrainConfig, terrain: &Path) -> Result<Self> {
+        let lib = TerrainLibrary::load(terrain)?;
+        let splits = TerrainSplits::new(&lib);
+        let train = engine(&lib, &splits, cfg, cfg.data.worlds, cfg.seed)?;
+        let val_worlds = (cfg.data.worlds / 3).max(1);
+        let val_engine = engine(
+            &lib,
+            &splits,
+            cfg,
+            val_worlds,
+            VALIDATION_WORLD_SEED + cfg.seed,
+        )?;
+        let validation = validation_set(&val_engine, cfg.data.val_examples, cfg.seed)?;
+        Ok(TrainingData {
+            engine: train,
+            validation,
+            split_version: SPLIT_VERSION.to_owned(),
+        })
+    }
+}
+
+/// `per_dataset` examples of each of the three datasets (D_synthetic only if the engine has
+/// novel kinds), from a stream seeded apart from training's.
+pub fn validation_set(
+    engine: &Arc<ExampleEngine>,
+    per_dataset: usize,
+    seed: u64,
+) -> Result<Vec<Example>> {
+    let mut stream = ExampleStream::new(engine.clone(), seed.wrapping_add(VALIDATION_STREAM_SEED));
+    let mut out = Vec::new();
+    for kind in DatasetKind::ALL {
+        if kind == DatasetKind::Synthetic && !engine.has_synthetic() {
+            continue;
+        }
+        out.extend(stream.batch(&[kind], per_dataset)?);
+    }
+    Ok(out)
+}

@@ -1,0 +1,411 @@
+//! The training loop: phases, validation, checkpoints, resume.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use burn::grad_clipping::GradientClippingConfig;
+use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
+use burn::prelude::*;
+use indicatif::{ProgressBar, ProgressStyle};
+use pacer_data::dataset::{ExampleEngine, ExampleStream};
+use pacer_data::source::derive_rng;
+use pacer_data::Example;
+use pacer_model::{save_model, soft_bce_with_logits, PacerModel};
+use rand::Rng;
+
+use crate::batcher::raw_batch;
+use crate::checkpoint::{self, CheckpointMeta};
+use crate::config::TrainConfig;
+use crate::error::{Result, TrainError};
+use crate::log::{plot_curves, read_rows, write_rows, MetricsRow};
+use crate::validate::{logits, score, ValReport};
+
+/// How to run (not part of what is trained, so not in [`TrainConfig`]).
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Run directory (created if missing).
+    pub run_dir: PathBuf,
+    /// Continue from the newest checkpoint of `run_dir`.
+    pub resume: bool,
+    /// Base (non-autodiff) device; training wraps it with autodiff.
+    pub device: Device,
+    /// Stop after this many steps in this invocation, as if killed (tests, time-boxed sessions).
+    pub stop_after: Option<u64>,
+    /// Show a progress bar on stderr.
+    pub progress: bool,
+    /// Checkpoints kept on disk.
+    pub keep_checkpoints: usize,
+    /// Split version of the data, recorded in checkpoints.
+    pub split_version: String,
+}
+
+/// What a run did.
+#[derive(Debug, Clone)]
+pub struct TrainSummary {
+    /// Steps done in total (including earlier sessions).
+    pub steps: u64,
+    /// Whether every phase is complete.
+    pub finished: bool,
+    /// The last validation report.
+    pub last_val: Option<ValReport>,
+    /// Wall time of the whole run so far, seconds.
+    pub wall_s: f64,
+    /// Metrics rows so far.
+    pub rows: Vec<MetricsRow>,
+}
+
+/// `RUN/phases/phaseN`: the weights at the end of phase N.
+pub fn phase_dir(run: &Path, phase: u32) -> PathBuf {
+    run.join("phases").join(format!("phase{phase}"))
+}
+
+/// `RUN/final`: the weights at the end of the last phase.
+pub fn final_dir(run: &Path) -> PathBuf {
+    run.join("final")
+}
+
+fn optimizer(cfg: &TrainConfig) -> ModuleOptimizer {
+    let mut c = AdamWConfig::new()
+        .with_beta_1(cfg.optim.beta1)
+        .with_beta_2(cfg.optim.beta2)
+        .with_weight_decay(cfg.optim.weight_decay);
+    if let Some(n) = cfg.optim.grad_clip_norm {
+        c = c.with_grad_clipping(Some(GradientClippingConfig::Norm(n)));
+    }
+    c.init()
+}
+
+#[cfg(test)]
+pub(crate) fn optimizer_for_tests(cfg: &TrainConfig) -> ModuleOptimizer {
+    optimizer(cfg)
+}
+
+/// How many pairs each sample of the batch at `step` keeps (variable-length models only).
+fn pair_counts(cfg: &TrainConfig, step: u64, batch: usize) -> Option<Vec<usize>> {
+    if !cfg.variable_pairs() || cfg.min_pairs == cfg.pairs {
+        return None;
+    }
+    let mut rng = derive_rng(cfg.seed, 0x7a17_5a11, step);
+    Some(
+        (0..batch)
+            .map(|_| rng.random_range(cfg.min_pairs..=cfg.pairs))
+            .collect(),
+    )
+}
+
+fn check_run_dir(run: &Path, cfg: &TrainConfig, resume: bool) -> Result<()> {
+    let toml_path = run.join("train.toml");
+    let text = cfg.to_toml()?;
+    match std::fs::read_to_string(&toml_path) {
+        Ok(existing) => {
+            let stored: TrainConfig =
+                toml::from_str(&existing).map_err(|e| TrainError::Config {
+                    path: toml_path.clone(),
+                    problem: e.to_string(),
+                })?;
+            if !resume {
+                return Err(TrainError::Config {
+                    path: run.into(),
+                    problem: "run directory already holds a run: pass --resume to continue it, or choose another --run".into(),
+                });
+            }
+            if stored != *cfg {
+                return Err(TrainError::Config {
+                    path: toml_path,
+                    problem: "the stored config differs from the requested one; resume with the run's own config".into(),
+                });
+            }
+            Ok(())
+        }
+        Err(_) => Ok(pacer_core::atomic_write(&toml_path, text.as_bytes())?),
+    }
+}
+
+/// Trains `cfg` on examples of `engine`, validating on `val` (a fixed held-out set).
+pub fn train(
+    cfg: &TrainConfig,
+    engine: Arc<ExampleEngine>,
+    val: &[Example],
+    opts: &RunOptions,
+) -> Result<TrainSummary> {
+    cfg.validate()?;
+    let run = opts.run_dir.as_path();
+    std::fs::create_dir_all(run).map_err(|e| pacer_core::CoreError::io(run, e))?;
+    check_run_dir(run, cfg, opts.resume)?;
+
+    let dev = opts.device.clone().autodiff();
+    dev.seed(cfg.seed);
+    let mut model: PacerModel = cfg.model.init(&dev)?;
+    let mut optim = optimizer(cfg);
+    let mut step = 0u64;
+    let mut wall_prev = 0.0f64;
+    let mut pending = (0.0f64, 0u64);
+    let csv = run.join("metrics.csv");
+    let mut rows = read_rows(&csv)?;
+    if opts.resume {
+        if let Some(dir) = checkpoint::latest(run)? {
+            let meta = checkpoint::read_meta(&dir)?;
+            optim = checkpoint::restore(&dir, &mut model, optim, &dev)?;
+            step = meta.step;
+            wall_prev = meta.wall_s;
+            pending = meta.pending_loss;
+            tracing::info!("resuming {} at step {step}", dir.display());
+        }
+    }
+    rows.retain(|r| r.step <= step);
+
+    let total = cfg.total_steps();
+    let mut stream = ExampleStream::new(engine, cfg.seed);
+    let bar = if opts.progress {
+        let b = ProgressBar::new(total);
+        b.set_style(
+            ProgressStyle::with_template(
+                "{prefix} [{bar:30}] {pos}/{len} steps  {msg}  {per_sec} ETA {eta}",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+        b.set_position(step);
+        b
+    } else {
+        ProgressBar::hidden()
+    };
+    let session_start = Instant::now();
+    let mut last_val = None;
+    if step == 0 && rows.is_empty() {
+        // A row before any step, so the curves (and the smoke test) start from the untrained
+        // network's loss.
+        let report = score(
+            val,
+            &logits(&model.valid(), val, cfg.batch_size, &opts.device)?,
+            cfg.data.val_points,
+        );
+        rows.push(MetricsRow {
+            step: 0,
+            phase: cfg.phases[0].phase,
+            train_loss: f64::NAN,
+            val_bce: report.overall.bce,
+            val_mre: report.overall.ranking.mre,
+            val_nc1: report.overall.ranking.nc1,
+            lr: 0.0,
+            examples_per_s: 0.0,
+            wall_s: 0.0,
+        });
+        last_val = Some(report);
+    }
+    let mut since_row = (Instant::now(), 0u64);
+    let mut done_here = 0u64;
+    while step < total {
+        if opts.stop_after.is_some_and(|n| done_here >= n) {
+            break;
+        }
+        let (pi, _) = cfg.locate(step);
+        let phase_cfg = &cfg.phases[pi];
+        let phase = phase_cfg.phase()?;
+        bar.set_prefix(format!("phase {}", phase_cfg.phase));
+        stream.seek(step * cfg.batch_size as u64);
+        let examples = stream.phase_batch(phase, cfg.batch_size)?;
+        let keep = pair_counts(cfg, step, examples.len());
+        let batch = raw_batch(&examples, keep.as_deref())?.to_device(&dev)?;
+        let out = model.forward(&batch.input);
+        let loss = soft_bce_with_logits(out, batch.target, batch.input.mask.clone());
+        let loss_value = f64::from(loss.clone().into_scalar::<f32>());
+        if !loss_value.is_finite() {
+            return Err(TrainError::Diverged {
+                step,
+                loss: loss_value,
+            });
+        }
+        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        model = optim.step(cfg.lr_at(step), model, grads);
+        step += 1;
+        done_here += 1;
+        pending.0 += loss_value;
+        pending.1 += 1;
+        since_row.1 += examples.len() as u64;
+        bar.set_position(step);
+        bar.set_message(format!("loss {:.4}", pending.0 / pending.1 as f64));
+
+        let (pi_next, _) = cfg.locate(step);
+        let phase_end = step == total || pi_next != pi;
+        if step.is_multiple_of(cfg.val_every) || phase_end {
+            let eval_model = model.valid();
+            let lg = logits(&eval_model, val, cfg.batch_size, &opts.device)?;
+            let report = score(val, &lg, cfg.data.val_points);
+            let wall = wall_prev + session_start.elapsed().as_secs_f64();
+            rows.push(MetricsRow {
+                step,
+                phase: phase_cfg.phase,
+                train_loss: pending.0 / pending.1.max(1) as f64,
+                val_bce: report.overall.bce,
+                val_mre: report.overall.ranking.mre,
+                val_nc1: report.overall.ranking.nc1,
+                lr: cfg.lr_at(step - 1),
+                examples_per_s: since_row.1 as f64 / since_row.0.elapsed().as_secs_f64().max(1e-9),
+                wall_s: wall,
+            });
+            pending = (0.0, 0);
+            since_row = (Instant::now(), 0);
+            write_rows(&csv, &rows)?;
+            plot_curves(&run.join("curves.png"), &rows)?;
+            bar.println(format!(
+                "step {step} phase {}: val BCE {:.4}, MRE {:.4}, NC1 {:.4}",
+                phase_cfg.phase,
+                report.overall.bce,
+                report.overall.ranking.mre,
+                report.overall.ranking.nc1
+            ));
+            last_val = Some(report);
+        }
+        if phase_end {
+            save_model(&phase_dir(run, phase_cfg.phase), &model.valid(), &cfg.model)?;
+        }
+        if step.is_multiple_of(cfg.checkpoint_every) || phase_end {
+            let meta = CheckpointMeta {
+                step,
+                phase: phase_cfg.phase,
+                stream_position: step * cfg.batch_size as u64,
+                seed: cfg.seed,
+                split_version: opts.split_version.clone(),
+                model: cfg.model.clone(),
+                wall_s: wall_prev + session_start.elapsed().as_secs_f64(),
+                pending_loss: pending,
+            };
+            checkpoint::save(run, &meta, &model, &optim, opts.keep_checkpoints)?;
+        }
+    }
+    bar.finish_and_clear();
+    let finished = step >= total;
+    if finished {
+        save_model(&final_dir(run), &model.valid(), &cfg.model)?;
+    }
+    Ok(TrainSummary {
+        steps: step,
+        finished,
+        last_val,
+        wall_s: wall_prev + session_start.elapsed().as_secs_f64(),
+        rows,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testutil::{frame_engine, model_lock};
+    use pacer_data::dataset::ExampleStream;
+    use pacer_data::DatasetKind;
+
+    fn val_set(engine: &Arc<ExampleEngine>) -> Vec<Example> {
+        let mut s = ExampleStream::new(engine.clone(), 999);
+        let mut v = s.batch(&[DatasetKind::Real], 4).unwrap();
+        v.extend(s.batch(&[DatasetKind::Shuffled], 4).unwrap());
+        v
+    }
+
+    fn opts(dir: &Path, resume: bool, stop_after: Option<u64>) -> RunOptions {
+        RunOptions {
+            run_dir: dir.to_path_buf(),
+            resume,
+            device: Device::flex(),
+            stop_after,
+            progress: false,
+            keep_checkpoints: 2,
+            split_version: "test".into(),
+        }
+    }
+
+    fn weights(dir: &Path) -> Vec<u8> {
+        std::fs::read(dir.join("model.safetensors")).unwrap()
+    }
+
+    #[test]
+    fn smoke_training_lowers_validation_loss() {
+        let _guard = model_lock();
+        let engine = frame_engine(3, 1);
+        let val = val_set(&engine);
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = TrainConfig::smoke_preset();
+        let s = train(&cfg, engine, &val, &opts(dir.path(), false, None)).unwrap();
+        assert!(s.finished);
+        let first = s.rows.first().unwrap().val_bce;
+        let last = s.rows.last().unwrap().val_bce;
+        assert!(
+            last < first,
+            "validation BCE did not fall: {first} -> {last}"
+        );
+        for p in 1..=3 {
+            assert!(phase_dir(dir.path(), p).join("model.safetensors").is_file());
+        }
+        assert!(dir.path().join("curves.png").is_file());
+        assert!(dir.path().join("metrics.csv").is_file());
+    }
+
+    #[test]
+    fn killed_and_resumed_run_matches_uninterrupted_run() {
+        let _guard = model_lock();
+        let engine = frame_engine(3, 1);
+        let val = val_set(&engine);
+        let mut cfg = TrainConfig::smoke_preset();
+        cfg.phases[0].steps = 6;
+        cfg.phases[1].steps = 4;
+        cfg.phases[2].steps = 3;
+        cfg.checkpoint_every = 4;
+        cfg.val_every = 5;
+
+        let a = tempfile::tempdir().unwrap();
+        let full = train(&cfg, engine.clone(), &val, &opts(a.path(), false, None)).unwrap();
+        assert!(full.finished);
+
+        let b = tempfile::tempdir().unwrap();
+        // "Killed" after 9 steps: the last checkpoint is at step 8, step 9 is lost.
+        let part = train(&cfg, engine.clone(), &val, &opts(b.path(), false, Some(9))).unwrap();
+        assert!(!part.finished);
+        assert_eq!(
+            checkpoint::read_meta(&checkpoint::latest(b.path()).unwrap().unwrap())
+                .unwrap()
+                .step,
+            8
+        );
+        // A fresh start in the same directory is refused.
+        assert!(train(&cfg, engine.clone(), &val, &opts(b.path(), false, None)).is_err());
+        let resumed = train(&cfg, engine, &val, &opts(b.path(), true, None)).unwrap();
+        assert!(resumed.finished);
+        assert_eq!(resumed.steps, full.steps);
+
+        let (wa, wb) = (weights(&final_dir(a.path())), weights(&final_dir(b.path())));
+        if wa != wb {
+            // Not bit-identical: compare values to 1e-6.
+            let ta = safetensors::SafeTensors::deserialize(&wa).unwrap();
+            let tb = safetensors::SafeTensors::deserialize(&wb).unwrap();
+            for (name, va) in ta.tensors() {
+                let vb = tb.tensor(&name).unwrap();
+                let fa: Vec<f32> = va
+                    .data()
+                    .chunks(4)
+                    .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                    .collect();
+                let fb: Vec<f32> = vb
+                    .data()
+                    .chunks(4)
+                    .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                    .collect();
+                let d = fa
+                    .iter()
+                    .zip(&fb)
+                    .map(|(x, y)| (x - y).abs())
+                    .fold(0.0f32, f32::max);
+                assert!(d <= 1e-6, "{name}: max diff {d}");
+            }
+        }
+        // The metrics log of the resumed run equals the uninterrupted one's, step by step.
+        let steps = |r: &[MetricsRow]| r.iter().map(|x| x.step).collect::<Vec<_>>();
+        assert_eq!(steps(&resumed.rows), steps(&full.rows));
+        for (x, y) in resumed.rows.iter().zip(&full.rows) {
+            assert!((x.val_bce - y.val_bce).abs() < 1e-5, "{x:?} vs {y:?}");
+            let same_loss = (x.train_loss - y.train_loss).abs() < 1e-5
+                || (x.train_loss.is_nan() && y.train_loss.is_nan());
+            assert!(same_loss, "{x:?} vs {y:?}");
+        }
+    }
+}
