@@ -20,4 +20,4 @@ mod queue;
 pub use astar::{plan, Plan, Planner};
 pub use draw::{draw_path, PathStyle};
 pub use error::{Endpoint, PlanError};
-pub use objective::{path_cost, path_length, PlannerConfig, Unknown, DEFAULT_LAMBDA};
+pub use objective::{path_cost, path_length, PlannerConfig, Unknown, DEFAULT_LAMBDA, MAX_WEIGHT};

@@ -38,7 +38,8 @@ pub enum Unknown {
 /// two cells)`, i.e. path length (in cells) plus `lambda` x accumulated terrain cost.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PlannerConfig {
-    /// Weight of terrain cost relative to path length; `>= 0` and finite. See [`DEFAULT_LAMBDA`].
+    /// Weight of terrain cost relative to path length, in `[0, MAX_WEIGHT]`. See
+    /// [`DEFAULT_LAMBDA`].
     pub lambda: f32,
     /// Treatment of invalid (unknown) cells.
     pub unknown: Unknown,
@@ -53,23 +54,30 @@ impl Default for PlannerConfig {
     }
 }
 
+/// Largest accepted `lambda` and unknown-cell prior cost.
+///
+/// A million times the path length is already far past any useful weighting; the cap keeps
+/// per-cell factors and heuristic values far inside `f32` range, where an overflow to infinity
+/// would silently turn passable cells impassable.
+pub const MAX_WEIGHT: f32 = 1e6;
+
 impl PlannerConfig {
-    /// Checks that lambda and the unknown prior cost are finite and non-negative.
+    /// Checks that lambda and the unknown prior cost are in `[0, MAX_WEIGHT]` (not NaN).
     ///
     /// Negative weights would make step costs smaller than step lengths, which breaks the A*
     /// heuristic (and, below -1, makes "shortest" paths meaningless), so they are rejected
     /// rather than silently planned on.
     pub fn validate(&self) -> Result<(), PlanError> {
-        if !(self.lambda.is_finite() && self.lambda >= 0.0) {
+        if !(0.0..=MAX_WEIGHT).contains(&self.lambda) {
             return Err(PlanError::InvalidConfig(format!(
-                "lambda must be finite and >= 0, got {}",
+                "lambda must be in [0, {MAX_WEIGHT:e}], got {}",
                 self.lambda
             )));
         }
         if let Unknown::Cost(c) = self.unknown {
-            if !(c.is_finite() && c >= 0.0) {
+            if !(0.0..=MAX_WEIGHT).contains(&c) {
                 return Err(PlanError::InvalidConfig(format!(
-                    "unknown-cell cost must be finite and >= 0, got {c}"
+                    "unknown-cell cost must be in [0, {MAX_WEIGHT:e}], got {c}"
                 )));
             }
         }

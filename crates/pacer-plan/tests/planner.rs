@@ -414,6 +414,26 @@ fn start_equal_to_goal_is_a_one_cell_plan() {
 }
 
 #[test]
+fn largest_weights_still_plan_exactly() {
+    // Every cell at the largest prior: unknown cells stay passable and the cost is exact.
+    let mut map = Costmap::filled(3, 40, 0.0);
+    for r in 0..3 {
+        for c in 0..40 {
+            map.invalidate((r, c));
+        }
+    }
+    let w = pacer_plan::MAX_WEIGHT;
+    let p = plan(&map, (1, 0), (1, 39), &cfg(w, Unknown::Cost(w))).unwrap();
+    let expected = 39.0 * (1.0 + f64::from(w) * f64::from(w));
+    assert!(
+        (p.cost - expected).abs() < 1e-6 * expected,
+        "{} vs {expected}",
+        p.cost
+    );
+    assert_eq!(p.path.len(), 40);
+}
+
+#[test]
 fn invalid_configurations_are_rejected() {
     let map = Costmap::filled(3, 3, 0.0);
     for bad in [
@@ -422,6 +442,8 @@ fn invalid_configurations_are_rejected() {
         cfg(f32::INFINITY, Unknown::Impassable),
         cfg(1.0, Unknown::Cost(-0.1)),
         cfg(1.0, Unknown::Cost(f32::NAN)),
+        cfg(2e6, Unknown::Impassable),
+        cfg(1.0, Unknown::Cost(2e6)),
     ] {
         assert!(matches!(
             plan(&map, (0, 0), (2, 2), &bad),

@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 
 use pacer_core::{Cell, Costmap};
-use pacer_plan::{PathStyle, Planner, PlannerConfig, Unknown, DEFAULT_LAMBDA};
+use pacer_plan::{PathStyle, Planner, PlannerConfig, Unknown, DEFAULT_LAMBDA, MAX_WEIGHT};
 
 /// Smallest side, in pixels, of an overlay image: small maps are scaled up (nearest neighbour)
 /// so the path and markers stay readable.
@@ -52,13 +52,13 @@ fn parse_cell(s: &str) -> Result<Cell, String> {
     Ok((num(r)?, num(c)?))
 }
 
-/// Parses a finite, non-negative weight.
+/// Parses a weight in `[0, MAX_WEIGHT]`.
 fn parse_weight(s: &str) -> Result<f32, String> {
     let x: f32 = s.trim().parse().map_err(|e| format!("{s:?}: {e}"))?;
-    if x.is_finite() && x >= 0.0 {
+    if (0.0..=MAX_WEIGHT).contains(&x) {
         Ok(x)
     } else {
-        Err(format!("must be a finite number >= 0, got {s}"))
+        Err(format!("must be a number in [0, {MAX_WEIGHT:e}], got {s}"))
     }
 }
 
@@ -142,7 +142,7 @@ mod tests {
             assert!(parse_cell(bad).is_err(), "{bad}");
         }
         assert_eq!(parse_weight("2.5"), Ok(2.5));
-        for bad in ["-1", "nan", "inf", "x"] {
+        for bad in ["-1", "nan", "inf", "x", "2e6"] {
             assert!(parse_weight(bad).is_err(), "{bad}");
         }
     }
