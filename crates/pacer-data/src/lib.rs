@@ -9,10 +9,17 @@
 
 pub mod bev;
 pub mod error;
+pub mod layout;
+pub(crate) mod noise;
 pub mod ordering;
+pub mod splits;
+pub mod texture;
 pub mod world;
 
-pub use bev::{BevCamera, BevView, Pose};
+pub use bev::{render_bev, render_bev_with, BevCamera, BevRenderer, BevView, Pose};
 pub use error::{DataError, Result};
+pub use layout::{Layout, WorldStyle};
 pub use ordering::Ordering;
-pub use world::{Legend, LegendEntry, World};
+pub use splits::{Split, SplitRole, TerrainSplits, SPLIT_VERSION};
+pub use texture::{PreparedTexture, TexParams};
+pub use world::{Legend, LegendEntry, World, WorldConfig, WorldInfo};

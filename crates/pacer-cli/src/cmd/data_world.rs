@@ -1,19 +1,259 @@
 //! `pacer data splits` and `pacer data world`.
 
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context as _;
+use pacer_core::terrain::bundled_terrain_dir;
+use pacer_core::TerrainLibrary;
+use pacer_data::{BevCamera, BevRenderer, Split, TerrainSplits, World, WorldConfig, WorldStyle};
+use rand::SeedableRng;
+
 /// Arguments of `pacer data splits`.
 #[derive(Debug, clap::Args)]
-pub struct SplitsArgs {}
+pub struct SplitsArgs {
+    /// Terrain folder (campus/CLASS/*.png + novel/KIND/*.png); default: the bundled data/terrain.
+    #[arg(long, value_name = "DIR")]
+    pub terrain: Option<PathBuf>,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
 
 /// Arguments of `pacer data world`.
 #[derive(Debug, clap::Args)]
-pub struct WorldArgs {}
+pub struct WorldArgs {
+    /// World style.
+    #[arg(long, default_value = "campus", value_parser = ["campus", "novel"])]
+    pub style: String,
+    /// Seed (same seed and inputs give byte-identical files).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output folder (world.png, labels.png, legend.json).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Size in pixels, WIDTHxHEIGHT.
+    #[arg(long, default_value = "2048x2048", value_parser = parse_size)]
+    pub size: (usize, usize),
+    /// Metres per pixel.
+    #[arg(long, default_value_t = 0.05)]
+    pub resolution: f64,
+    /// Terrain folder; default: the bundled data/terrain.
+    #[arg(long, value_name = "DIR")]
+    pub terrain: Option<PathBuf>,
+    /// Texture split to draw from: train (campus + synthetic-train kinds), test (campus +
+    /// unseen-test kinds) or all.
+    #[arg(long, default_value = "all", value_parser = ["train", "test", "all"])]
+    pub split: String,
+    /// No soft shadows.
+    #[arg(long)]
+    pub no_shadows: bool,
+    /// Also write this many sample BEV views (default camera) under OUT/bev/.
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub bev_samples: usize,
+}
+
+fn parse_size(s: &str) -> Result<(usize, usize), String> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("expected WIDTHxHEIGHT, got {s:?}"))?;
+    let p = |v: &str| {
+        v.trim()
+            .parse::<usize>()
+            .map_err(|e| format!("bad size {s:?}: {e}"))
+    };
+    Ok((p(w)?, p(h)?))
+}
+
+fn load_lib(terrain: &Option<PathBuf>) -> anyhow::Result<TerrainLibrary> {
+    let dir = terrain.clone().unwrap_or_else(bundled_terrain_dir);
+    TerrainLibrary::load(&dir).with_context(|| format!("loading terrain from {}", dir.display()))
+}
+
+/// `println!` that ends quietly when stdout is closed (`pacer data splits | head`).
+macro_rules! say {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let mut out = std::io::stdout().lock();
+        if let Err(e) = writeln!(out, $($t)*) {
+            if e.kind() == std::io::ErrorKind::BrokenPipe {
+                std::process::exit(0);
+            }
+            return Err(e.into());
+        }
+    }};
+}
+
+fn root_display(lib: &TerrainLibrary) -> String {
+    std::fs::canonicalize(&lib.root)
+        .unwrap_or_else(|_| lib.root.clone())
+        .display()
+        .to_string()
+}
 
 /// Runs `pacer data splits`.
-pub fn run_splits(_a: SplitsArgs) -> anyhow::Result<()> {
-    anyhow::bail!("pacer data splits is being written")
+pub fn run_splits(a: SplitsArgs) -> anyhow::Result<()> {
+    let lib = load_lib(&a.terrain)?;
+    let s = TerrainSplits::new(&lib);
+    if a.json {
+        #[derive(serde::Serialize)]
+        struct Out<'a> {
+            version: &'a str,
+            terrain: String,
+            seen: Vec<&'a str>,
+            synthetic_train: Vec<&'a str>,
+            unseen_test: Vec<&'a str>,
+            entries: &'a [pacer_data::splits::SplitEntry],
+        }
+        let out = Out {
+            version: &s.version,
+            terrain: root_display(&lib),
+            seen: s.seen_classes(),
+            synthetic_train: s.synthetic_train_kinds(),
+            unseen_test: s.unseen_test_kinds(),
+            entries: &s.entries,
+        };
+        say!("{}", serde_json::to_string_pretty(&out)?);
+        return Ok(());
+    }
+    say!("terrain split {} of {}", s.version, root_display(&lib));
+    say!(
+        "seen (campus): {} classes; synthetic-train (novel): {} kinds; unseen-test (novel): {} kinds",
+        s.seen_classes().len(),
+        s.synthetic_train_kinds().len(),
+        s.unseen_test_kinds().len()
+    );
+    for e in &s.entries {
+        say!(
+            "{:<7} {:<22} {:<16} {}",
+            e.group.dir_name(),
+            e.name,
+            e.role.name(),
+            e.files
+                .iter()
+                .map(|f| f.rsplit('/').next().unwrap_or(f))
+                .collect::<Vec<_>>()
+                .join(" ")
+        );
+    }
+    Ok(())
 }
 
 /// Runs `pacer data world`.
-pub fn run_world(_a: WorldArgs) -> anyhow::Result<()> {
-    anyhow::bail!("pacer data world is being written")
+pub fn run_world(a: WorldArgs) -> anyhow::Result<()> {
+    let lib = load_lib(&a.terrain)?;
+    let splits = TerrainSplits::new(&lib);
+    let style: WorldStyle = a.style.parse().map_err(anyhow::Error::msg)?;
+    let split: Split = a.split.parse().map_err(anyhow::Error::msg)?;
+    let cfg = WorldConfig {
+        style,
+        seed: a.seed,
+        width: a.size.0,
+        height: a.size.1,
+        resolution: a.resolution,
+        shadows: !a.no_shadows,
+    };
+    let t0 = Instant::now();
+    let layout = World::layout(&lib, &splits, split, &cfg)?;
+    let t_layout = t0.elapsed();
+    let world = World::from_layout(&lib, &splits, split, &cfg, &layout)?;
+    let t_total = t0.elapsed();
+    world
+        .save(&a.out)
+        .with_context(|| format!("writing world to {}", a.out.display()))?;
+    let counts = world.label_counts();
+    let n = (world.width() * world.height()) as f64;
+    say!(
+        "{} world {}x{} px ({:.1} x {:.1} m, {:.3} m/px), seed {}, split {} ({}), scene {}",
+        style,
+        world.width(),
+        world.height(),
+        world.width_m(),
+        world.height_m(),
+        world.resolution(),
+        a.seed,
+        split,
+        splits.version,
+        layout.scene
+    );
+    say!(
+        "rendered in {:.2} s (layout {:.2} s, texturing {:.2} s) -> {}",
+        t_total.as_secs_f64(),
+        t_layout.as_secs_f64(),
+        (t_total - t_layout).as_secs_f64(),
+        a.out.display()
+    );
+    for e in &world.legend.entries {
+        let c = counts.get(&e.index).copied().unwrap_or(0);
+        say!(
+            "  {:>3} {:<22} {:>5.1}%  {}",
+            e.index,
+            e.name,
+            100.0 * c as f64 / n,
+            e.texture
+        );
+    }
+    if a.bev_samples > 0 {
+        let cam = BevCamera::default();
+        let rdr = BevRenderer::new(&cam)?;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed ^ 0xbe5);
+        let walk = world.walkway_labels();
+        let dir = a.out.join("bev");
+        let mut total = std::time::Duration::ZERO;
+        for i in 0..a.bev_samples {
+            let pose = if i % 2 == 0 {
+                rdr.random_pose_on(&world, &mut rng, &walk)?
+            } else {
+                rdr.random_pose(&world, &mut rng)?
+            };
+            let t = Instant::now();
+            let v = rdr.render(&world, &pose)?;
+            total += t.elapsed();
+            let mut img = v.rgb.clone();
+            let w = cam.width;
+            for (k, ok) in v.valid.iter().enumerate() {
+                if !ok {
+                    let (x, y) = ((k % w) as u32, (k / w) as u32);
+                    img.put_pixel(x, y, image::Rgb([40, 40, 48]));
+                }
+            }
+            let labels: Vec<u8> = v
+                .labels
+                .iter()
+                .zip(&v.valid)
+                .map(|(&l, &ok)| if ok { l as u8 } else { 255 })
+                .collect();
+            let gray = image::GrayImage::from_raw(w as u32, cam.height as u32, labels)
+                .context("label buffer")?;
+            write_png(&dir.join(format!("{i:03}.png")), |w| {
+                image::DynamicImage::ImageRgb8(img.clone()).write_to(w, image::ImageFormat::Png)
+            })?;
+            write_png(&dir.join(format!("{i:03}_labels.png")), |w| {
+                image::DynamicImage::ImageLuma8(gray.clone()).write_to(w, image::ImageFormat::Png)
+            })?;
+            say!(
+                "  bev {i:03}: x {:.2} y {:.2} yaw {:.2}",
+                pose.x,
+                pose.y,
+                pose.yaw
+            );
+        }
+        say!(
+            "{} BEV views in {}/ ({:.2} ms per view to render)",
+            a.bev_samples,
+            dir.display(),
+            total.as_secs_f64() * 1e3 / a.bev_samples as f64
+        );
+    }
+    Ok(())
+}
+
+fn write_png(
+    path: &std::path::Path,
+    f: impl FnOnce(&mut std::io::Cursor<Vec<u8>>) -> image::ImageResult<()>,
+) -> anyhow::Result<()> {
+    let mut cur = std::io::Cursor::new(Vec::new());
+    f(&mut cur).with_context(|| format!("encoding {}", path.display()))?;
+    pacer_core::atomic_write(path, cur.get_ref())?;
+    Ok(())
 }
