@@ -10,7 +10,9 @@
 //! Heuristic: octile distance x `(1 + 2 x min half factor)`, where the minimum runs over the
 //! passable cells of the map. Every step costs at least its length times that factor, so the
 //! heuristic is admissible and consistent; on a map whose costs are all above 0 it is tighter
-//! than the plain octile distance and prunes more.
+//! than the plain octile distance and prunes more. It is stored as `f32`, whose rounding can
+//! overestimate by a relative 6e-8, so the returned cost is optimal to within about 1e-7
+//! relative: far below the `f32` precision of the costs themselves.
 //!
 //! Implementation choices, for speed on maps of a million cells replanned hundreds of times:
 //! - the map is copied into a padded grid (one ring of impassable cells around it), so a node's
@@ -86,7 +88,8 @@ const MOVES: [(i32, i32); 8] = [
 
 /// An A* planner that keeps its buffers between calls.
 ///
-/// Planning many times on maps of the same size allocates nothing after the first call.
+/// Planning many times on maps of the same size reuses the buffers: after the first call the
+/// only allocation is the returned path.
 ///
 /// ```
 /// use pacer_core::Costmap;
@@ -179,19 +182,21 @@ impl Planner {
         // any node is written. half_factor is monotone in the cost (lambda >= 0), so they follow
         // from the extreme valid costs, found with a vectorisable reduction.
         let (min_cost, max_cost, any_invalid) = valid_cost_range(map.costs(), map.mask());
-        let mut halves = Vec::with_capacity(3);
-        if min_cost <= max_cost {
-            halves.extend([
+        let valid = (min_cost <= max_cost).then(|| {
+            (
                 half_factor(&cfg, true, min_cost),
                 half_factor(&cfg, true, max_cost),
-            ]);
-        }
-        if any_invalid {
-            halves.push(half_factor(&cfg, false, 0.0));
-        }
-        let finite = halves.iter().copied().filter(|x| x.is_finite());
-        let min_half = finite.clone().fold(f32::INFINITY, f32::min);
-        let max_half = finite.fold(0.0f32, f32::max);
+            )
+        });
+        let unknown = any_invalid
+            .then(|| half_factor(&cfg, false, 0.0))
+            .filter(|x| x.is_finite());
+        let candidates = [valid.map(|v| v.0), valid.map(|v| v.1), unknown];
+        let min_half = candidates
+            .iter()
+            .flatten()
+            .fold(f32::INFINITY, |a, &b| a.min(b));
+        let max_half = candidates.iter().flatten().fold(0.0f32, |a, &b| a.max(b));
         // Every step costs at least its length x (1 + 2 min_half), so octile distance times
         // that is admissible and consistent.
         let h_scale = 1.0 + 2.0 * f64::from(if min_half.is_finite() { min_half } else { 0.0 });
