@@ -28,6 +28,8 @@ enum Command {
     /// Terrain data engine: splits, worlds, previews, imports.
     #[command(subcommand)]
     Data(cmd::data::DataCommand),
+    /// Train PACER in the paper's three phases (checkpoints, resume, metrics, curves).
+    Train(cmd::train::Args),
 }
 
 fn init_logging(verbose: u8) {
@@ -49,7 +51,25 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Plan(args) => cmd::plan::run(args),
         Command::Data(args) => cmd::data::run(args),
+        Command::Train(args) => cmd::train::run(args),
     }
+}
+
+/// The whole cause chain on one line, outermost first. Library errors often print their cause
+/// in their own message too, so a cause already contained in the line is not repeated.
+fn one_line(e: &anyhow::Error) -> String {
+    let mut line = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if line.contains(&text) {
+            continue;
+        }
+        if !line.is_empty() {
+            line.push_str(": ");
+        }
+        line.push_str(&text);
+    }
+    line.replace('\n', " ")
 }
 
 fn main() -> ExitCode {
@@ -58,9 +78,7 @@ fn main() -> ExitCode {
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            // One line: the whole cause chain, outermost first.
-            let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
-            eprintln!("error: {}", chain.join(": "));
+            eprintln!("error: {}", one_line(&e));
             ExitCode::FAILURE
         }
     }

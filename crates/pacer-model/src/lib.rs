@@ -42,6 +42,7 @@
 
 pub mod blocks;
 pub mod error;
+pub mod infer;
 pub mod input;
 pub mod loss;
 pub mod matchnet;
@@ -50,6 +51,7 @@ pub mod store;
 pub mod unet;
 
 pub use error::{ModelError, Result};
+pub use infer::{bundled_model_dir, CostmapGenerator};
 pub use input::{
     context_pairs, pairs_from_packed, ModelInput, RawInput, BEV_HEIGHT, BEV_WIDTH, PATCH_SIZE,
 };

@@ -129,11 +129,12 @@ fn one() -> usize {
 }
 
 impl TrainConfig {
-    /// The paper-shaped default run: the default model, three phases, sized for about an hour
-    /// on a 2-core CPU.
+    /// The shipped model's run: the context-matching network, three phases (the paper's
+    /// 100 / 5 / 100 epochs scaled to about an hour on a 2-core CPU: 1200 / 400 / 800 steps of
+    /// 16 examples).
     pub fn default_preset() -> Self {
         TrainConfig {
-            model: ModelConfig::default(),
+            model: ModelConfig::Match(pacer_model::MatchConfig::default()),
             seed: 0,
             batch_size: 16,
             pairs: 3,
@@ -142,21 +143,21 @@ impl TrainConfig {
             phases: vec![
                 PhaseConfig {
                     phase: 1,
-                    steps: 1500,
+                    steps: 1200,
                     lr: None,
                 },
                 PhaseConfig {
                     phase: 2,
-                    steps: 600,
+                    steps: 400,
                     lr: Some(1e-3),
                 },
                 PhaseConfig {
                     phase: 3,
-                    steps: 1500,
+                    steps: 800,
                     lr: Some(1e-3),
                 },
             ],
-            val_every: 250,
+            val_every: 200,
             checkpoint_every: 100,
             data: DataConfig::default(),
         }
