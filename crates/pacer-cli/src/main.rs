@@ -23,6 +23,10 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Run the shipped model on a held-out view with realistic and inverted preferences.
+    Demo(cmd::demo::Args),
+    /// Make a costmap from a BEV image and a preference context YAML.
+    Costmap(cmd::costmap::Args),
     /// Plan an A* path on a costmap (.npy) minimising length + lambda x terrain cost.
     Plan(cmd::plan::Args),
     /// Terrain data engine: splits, worlds, previews, imports.
@@ -49,6 +53,8 @@ fn init_logging(verbose: u8) {
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Command::Demo(args) => cmd::demo::run(args),
+        Command::Costmap(args) => cmd::costmap::run(args),
         Command::Plan(args) => cmd::plan::run(args),
         Command::Data(args) => cmd::data::run(args),
         Command::Train(args) => cmd::train::run(args),

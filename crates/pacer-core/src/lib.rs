@@ -19,6 +19,7 @@ pub mod context;
 pub mod costmap;
 pub mod costmap_io;
 pub mod error;
+pub mod figure;
 pub mod font;
 pub mod metrics;
 pub mod terrain;

@@ -105,7 +105,7 @@ pub fn write_rows(path: &Path, rows: &[MetricsRow]) -> Result<()> {
 /// Draws training loss, validation BCE and validation MRE against the step, with phase
 /// boundaries, into a PNG (atomically).
 pub fn plot_curves(path: &Path, rows: &[MetricsRow]) -> Result<()> {
-    register_font();
+    pacer_core::figure::register_font();
     let (w, h) = (1000u32, 420u32);
     let mut buf = vec![0u8; (w * h * 3) as usize];
     {
@@ -124,22 +124,6 @@ pub fn plot_curves(path: &Path, rows: &[MetricsRow]) -> Result<()> {
         problem: "plot buffer has the wrong size".into(),
     })?;
     Ok(pacer_core::costmap_io::write_rgb_png(&img, path)?)
-}
-
-/// Plotters draws text only with a registered font; ours is embedded (see `pacer_core::font`).
-fn register_font() {
-    static ONCE: std::sync::Once = std::sync::Once::new();
-    ONCE.call_once(|| {
-        if plotters::style::register_font(
-            "sans-serif",
-            FontStyle::Normal,
-            pacer_core::font::DEJAVU_SANS,
-        )
-        .is_err()
-        {
-            tracing::warn!("could not register the embedded font; plots will lack text");
-        }
-    });
 }
 
 type DrawResult = std::result::Result<(), Box<dyn std::error::Error>>;

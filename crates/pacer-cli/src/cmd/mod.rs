@@ -1,6 +1,9 @@
 //! One module per subcommand.
 
+pub mod costmap;
 pub mod data;
 pub mod data_examples;
 pub mod data_world;
+pub mod demo;
 pub mod plan;
+pub mod train;

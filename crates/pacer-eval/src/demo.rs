@@ -1,0 +1,323 @@
+//! The demo scenario: a held-out campus world, one view with at least three terrains, the
+//! realistic preference context (D_real's ordering, patches cut from views of that world) and
+//! the same pairs inverted; both costmaps and the A* paths planned on them, side by side.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use image::RgbImage;
+use pacer_core::colormap::heatmap_image;
+use pacer_core::figure::{hstack_captioned, upscale, vstack};
+use pacer_core::{Cell, Costmap, PreferenceContext, PreferencePair, TerrainLibrary};
+use pacer_data::bank::BankConfig;
+use pacer_data::dataset::{ExampleConfig, ExampleEngine};
+use pacer_data::splits::TerrainSplits;
+use pacer_data::world_source::WorldSource;
+use pacer_data::{BevCamera, DatasetKind, Example};
+use pacer_model::CostmapGenerator;
+use pacer_plan::{draw_path, PathStyle, Plan, PlannerConfig};
+
+use crate::error::{EvalError, Result};
+
+/// First seed of demo worlds: far from training (0..) and validation (1 000 000..) seeds.
+pub const DEMO_WORLD_SEED: u64 = 2_000_000;
+
+/// Demo settings.
+#[derive(Debug, Clone)]
+pub struct DemoConfig {
+    /// Scenario seed (world layout and the view).
+    pub seed: u64,
+    /// Context pairs.
+    pub pairs: usize,
+    /// World side in pixels.
+    pub world_size: usize,
+    /// Planner settings.
+    pub planner: PlannerConfig,
+}
+
+impl Default for DemoConfig {
+    fn default() -> Self {
+        DemoConfig {
+            seed: 0,
+            pairs: 3,
+            world_size: 1024,
+            planner: PlannerConfig::default(),
+        }
+    }
+}
+
+/// One side of the demo (realistic or inverted).
+#[derive(Debug, Clone)]
+pub struct DemoSide {
+    /// `realistic` or `inverted`.
+    pub name: &'static str,
+    /// The context given to the network.
+    pub context: PreferenceContext,
+    /// Terrain names of each pair `(preferred, other)`.
+    pub pairs: Vec<(String, String)>,
+    /// The network's costmap.
+    pub costmap: Costmap,
+    /// A* from the robot to the far edge.
+    pub plan: Plan,
+}
+
+/// Everything the demo made.
+#[derive(Debug, Clone)]
+pub struct DemoResult {
+    /// The example the view came from (BEV, mask, labels, realistic target).
+    pub example: Example,
+    /// Realistic, then inverted.
+    pub sides: Vec<DemoSide>,
+    /// Start and goal cells of the plans.
+    pub endpoints: (Cell, Cell),
+    /// Wall time of one batched inference of both contexts, seconds.
+    pub inference_s: f64,
+    /// Wall time of scenario set-up (world, banks), seconds.
+    pub setup_s: f64,
+}
+
+/// The same pairs with every preference reversed.
+pub fn invert(ctx: &PreferenceContext) -> Result<PreferenceContext> {
+    let pairs = ctx
+        .pairs()
+        .iter()
+        .map(|p| PreferencePair {
+            preferred: p.other.clone(),
+            other: p.preferred.clone(),
+        })
+        .collect();
+    Ok(PreferenceContext::new(pairs)?)
+}
+
+/// The robot's cell (bottom centre, or the valid cell nearest to it) and the goal (the valid
+/// cell of the top rows straight ahead, or nearest to it).
+pub fn bev_endpoints(valid: &[bool], height: usize, width: usize) -> Option<(Cell, Cell)> {
+    let nearest = |target: (f64, f64), rows: std::ops::Range<usize>| -> Option<Cell> {
+        rows.flat_map(|r| (0..width).map(move |c| (r, c)))
+            .filter(|&(r, c)| valid[r * width + c])
+            .min_by(|a, b| {
+                let d =
+                    |p: &Cell| (p.0 as f64 - target.0).powi(2) + (p.1 as f64 - target.1).powi(2);
+                d(a).total_cmp(&d(b))
+            })
+    };
+    let mid = width as f64 / 2.0;
+    let start = nearest(((height - 1) as f64, mid), height.saturating_sub(8)..height)?;
+    let goal = nearest((0.0, mid), 0..(height / 4).max(1))?;
+    Some((start, goal))
+}
+
+fn demo_engine(lib: &TerrainLibrary, cfg: &DemoConfig) -> Result<Arc<ExampleEngine>> {
+    let splits = TerrainSplits::new(lib);
+    let cam = BevCamera::default();
+    let source = WorldSource::generate(
+        lib,
+        &splits,
+        1,
+        cfg.world_size,
+        DEMO_WORLD_SEED + cfg.seed,
+        &cam,
+    )?;
+    let bank = BankConfig {
+        per_terrain: 24,
+        max_views: 600,
+        ..BankConfig::default()
+    };
+    let ex = ExampleConfig {
+        pairs: cfg.pairs,
+        ..ExampleConfig::default()
+    };
+    Ok(Arc::new(ExampleEngine::build(
+        Arc::new(source),
+        &[],
+        ex,
+        &bank,
+        DEMO_WORLD_SEED + cfg.seed,
+    )?))
+}
+
+/// Pixel count of the third most common terrain of a view (0 with fewer than three).
+fn third_largest_share(e: &Example) -> usize {
+    let mut counts = vec![0usize; e.terrains.len()];
+    for (&l, &v) in e.labels.iter().zip(&e.valid) {
+        if v {
+            if let Some(c) = counts.get_mut(l as usize) {
+                *c += 1;
+            }
+        }
+    }
+    counts.sort_unstable_by(|a, b| b.cmp(a));
+    counts.get(2).copied().unwrap_or(0)
+}
+
+/// Runs the demo scenario with `generator` on textures from `terrain`.
+pub fn run(generator: &CostmapGenerator, terrain: &Path, cfg: &DemoConfig) -> Result<DemoResult> {
+    let t0 = Instant::now();
+    let lib = TerrainLibrary::load(terrain)?;
+    let engine = demo_engine(&lib, cfg)?;
+    // The D_real view (of the first 300) whose third-largest terrain covers the most pixels:
+    // both contexts then have three visible terrains to reorder.
+    let example = (0..300u64)
+        .filter_map(|i| engine.example(cfg.seed, i, &[DatasetKind::Real]).ok())
+        .filter(|e| e.terrains.len() >= 3)
+        .max_by_key(|e| third_largest_share(e))
+        .ok_or_else(|| {
+            EvalError::Scenario("no view with three terrains in the demo world".into())
+        })?;
+    let setup_s = t0.elapsed().as_secs_f64();
+    let (w, h) = example.dimensions();
+    let (w, h) = (w as usize, h as usize);
+    let realistic = example.context.clone();
+    let inverted = invert(&realistic)?;
+    let t1 = Instant::now();
+    let maps = generator.costmaps(&example.bev, &example.valid, &[&realistic, &inverted])?;
+    let inference_s = t1.elapsed().as_secs_f64();
+    let (start, goal) = bev_endpoints(&example.valid, h, w).ok_or_else(|| {
+        EvalError::Scenario("the BEV has no valid cell to start or end at".into())
+    })?;
+    let mut planner = pacer_plan::Planner::new(cfg.planner.clone())?;
+    let mut sides = Vec::new();
+    for ((name, ctx), map) in [("realistic", realistic), ("inverted", inverted)]
+        .into_iter()
+        .zip(maps)
+    {
+        let plan = planner.plan(&map, start, goal)?;
+        let pairs = if name == "realistic" {
+            example.pairs.clone()
+        } else {
+            example
+                .pairs
+                .iter()
+                .map(|(a, b)| (b.clone(), a.clone()))
+                .collect()
+        };
+        sides.push(DemoSide {
+            name,
+            context: ctx,
+            pairs,
+            costmap: map,
+            plan,
+        });
+    }
+    Ok(DemoResult {
+        example,
+        sides,
+        endpoints: (start, goal),
+        inference_s,
+        setup_s,
+    })
+}
+
+/// The context as an image: pairs side by side, preferred patch on top, scaled up.
+pub fn context_image(ctx: &PreferenceContext, scale: u32) -> RgbImage {
+    let (pw, ph) = ctx.patch_size();
+    let gap = 4;
+    let n = ctx.len() as u32;
+    let mut out = RgbImage::from_pixel(
+        n * (pw + gap) + gap,
+        2 * ph + 3 * gap,
+        image::Rgb([255, 255, 255]),
+    );
+    for (k, pair) in ctx.pairs().iter().enumerate() {
+        let x = i64::from(gap + k as u32 * (pw + gap));
+        image::imageops::overlay(&mut out, &pair.preferred.image, x, i64::from(gap));
+        image::imageops::overlay(&mut out, &pair.other.image, x, i64::from(2 * gap + ph));
+    }
+    upscale(&out, scale)
+}
+
+/// The demo figure: one row per side, (context | BEV with path | costmap with path).
+pub fn figure(result: &DemoResult) -> RgbImage {
+    let ex = &result.example;
+    let (w, h) = ex.dimensions();
+    let grey = image::Rgb([128, 128, 128]);
+    let mut bev = ex.bev.clone();
+    for (i, &v) in ex.valid.iter().enumerate() {
+        if !v {
+            bev.put_pixel(i as u32 % w, i as u32 / w, grey);
+        }
+    }
+    let scale = 2;
+    let rows: Vec<RgbImage> = result
+        .sides
+        .iter()
+        .map(|side| {
+            let mut cm = upscale(&heatmap_image(&side.costmap), scale);
+            let grid = (h as usize, w as usize);
+            draw_path(&mut cm, grid, &side.plan.path, &PathStyle::default());
+            let mut b = upscale(&bev, scale);
+            draw_path(&mut b, grid, &side.plan.path, &PathStyle::default());
+            let ctx = context_image(&side.context, 2);
+            let pairs: Vec<String> = side
+                .pairs
+                .iter()
+                .map(|(a, b)| format!("{a} > {b}"))
+                .collect();
+            let panels = hstack_captioned(
+                &[
+                    (&ctx, "context (top preferred)"),
+                    (&b, "BEV and A* path"),
+                    (&cm, "costmap (dark = cheap)"),
+                ],
+                8,
+                18,
+            );
+            let mut title = RgbImage::from_pixel(panels.width(), 26, image::Rgb([255, 255, 255]));
+            pacer_core::figure::draw_text(
+                &mut title,
+                &format!("{}: {}", side.name, pairs.join(", ")),
+                8,
+                4,
+                18.0,
+                image::Rgb([0, 0, 0]),
+            );
+            vstack(&[title, panels], 0)
+        })
+        .collect();
+    vstack(&rows, 4)
+}
+
+/// Writes the demo's files into `out`; returns their paths.
+pub fn write(result: &DemoResult, out: &Path) -> Result<Vec<PathBuf>> {
+    let mut written = Vec::new();
+    let fig = out.join("demo.png");
+    pacer_core::costmap_io::write_rgb_png(&figure(result), &fig)?;
+    written.push(fig);
+    let bev = out.join("bev.png");
+    pacer_core::costmap_io::write_rgb_png(&result.example.bev, &bev)?;
+    written.push(bev);
+    for side in &result.sides {
+        let base = out.join(format!("costmap_{}", side.name));
+        let png = base.with_extension("png");
+        side.costmap.write_png(&png)?;
+        let npy = base.with_extension("npy");
+        side.costmap.write_npy(&npy)?;
+        let yaml = base.with_extension("yaml");
+        side.costmap.write_nav2(&yaml)?;
+        written.extend([png, npy, yaml.clone(), yaml.with_extension("pgm")]);
+        let path_json = out.join(format!("path_{}.json", side.name));
+        let json =
+            serde_json::to_string(&side.plan).map_err(|e| EvalError::Scenario(e.to_string()))?;
+        pacer_core::atomic_write(&path_json, json.as_bytes())?;
+        written.push(path_json);
+    }
+    Ok(written)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn endpoints_are_valid_bottom_and_top_cells() {
+        let (h, w) = (10, 8);
+        let mut valid = vec![true; h * w];
+        valid[(h - 1) * w + 4] = false; // bottom centre masked
+        let (s, g) = bev_endpoints(&valid, h, w).unwrap();
+        assert!(valid[s.0 * w + s.1] && valid[g.0 * w + g.1]);
+        assert_eq!(s.0, h - 1);
+        assert_eq!(g, (0, 4));
+        assert!(bev_endpoints(&vec![false; h * w], h, w).is_none());
+    }
+}
