@@ -244,6 +244,48 @@ pub fn run_world(a: WorldArgs) -> anyhow::Result<()> {
             dir.display(),
             total.as_secs_f64() * 1e3 / a.bev_samples as f64
         );
+        // Timing of the D_synthetic path: the two most common labels re-textured with
+        // synthetic-train textures.
+        let train = splits.synthetic_train_classes(&lib);
+        let mut common: Vec<(u64, u16)> = counts.iter().map(|(&l, &c)| (c, l)).collect();
+        common.sort_unstable_by(|x, y| y.cmp(x));
+        if train.len() >= 2 && !common.is_empty() {
+            let prepared: Vec<pacer_data::PreparedTexture> = train
+                .iter()
+                .take(2)
+                .map(|c| pacer_data::PreparedTexture::new(&c.textures[0]))
+                .collect();
+            let ov: Vec<(u16, &pacer_data::PreparedTexture)> = common
+                .iter()
+                .take(2)
+                .zip(&prepared)
+                .map(|(&(_, l), t)| (l, t))
+                .collect();
+            let n = a.bev_samples.max(20);
+            let mut total = std::time::Duration::ZERO;
+            for i in 0..n {
+                let pose = rdr.random_pose(&world, &mut rng)?;
+                let t = Instant::now();
+                let v = rdr.render_with_prepared(&world, &pose, &ov, i as u64)?;
+                total += t.elapsed();
+                if i == 0 {
+                    write_png(&dir.join("override_000.png"), |w| {
+                        image::DynamicImage::ImageRgb8(v.rgb.clone())
+                            .write_to(w, image::ImageFormat::Png)
+                    })?;
+                }
+            }
+            say!(
+                "{n} views with the 2 most common labels re-textured ({}): {:.2} ms per view",
+                train
+                    .iter()
+                    .take(2)
+                    .map(|c| c.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                total.as_secs_f64() * 1e3 / n as f64
+            );
+        }
     }
     Ok(())
 }

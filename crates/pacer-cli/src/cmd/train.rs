@@ -68,7 +68,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let summary = pacer_train::train(&cfg, data.engine.clone(), &data.validation, &opts)?;
     println!(
         "{} at step {}/{} ({:.0} s in total); run directory {}",
-        if summary.finished { "finished" } else { "stopped" },
+        if summary.finished {
+            "finished"
+        } else {
+            "stopped"
+        },
         summary.steps,
         cfg.total_steps(),
         summary.wall_s,

@@ -1,0 +1,217 @@
+//! End-to-end tests of the `pacer` binary: outputs, exit codes and one-line errors.
+
+use std::path::{Path, PathBuf};
+
+use assert_cmd::Command;
+
+fn pacer() -> Command {
+    Command::cargo_bin("pacer").unwrap()
+}
+
+fn example_costmap() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/costmap.npy")
+}
+
+fn stderr_of(out: &std::process::Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn every_subcommand_has_help() {
+    for sub in ["plan", "demo", "costmap", "train", "data"] {
+        pacer().args([sub, "--help"]).assert().success();
+    }
+}
+
+#[test]
+fn plan_json_is_one_object_whose_cost_matches_its_path() {
+    let out = pacer()
+        .args(["plan", "--costmap"])
+        .arg(example_costmap())
+        .args(["--start", "250,10", "--goal", "5,500", "--json"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr_of(&out));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let path = v["path"].as_array().unwrap();
+    assert_eq!(path.first().unwrap(), &serde_json::json!([250, 10]));
+    assert_eq!(path.last().unwrap(), &serde_json::json!([5, 500]));
+    let len = v["length_cells"].as_f64().unwrap();
+    let cost = v["cost"].as_f64().unwrap();
+    // Every step costs at least its length and at most (1 + lambda) times it.
+    assert!(
+        cost >= len && cost <= 11.0 * len,
+        "cost {cost}, length {len}"
+    );
+    // Recompute the objective from the path and the map, independently of the planner.
+    let map = pacer_core::Costmap::read_npy(&example_costmap()).unwrap();
+    let mut recomputed = 0.0f64;
+    for w in path.windows(2) {
+        let a = (
+            w[0][0].as_u64().unwrap() as usize,
+            w[0][1].as_u64().unwrap() as usize,
+        );
+        let b = (
+            w[1][0].as_u64().unwrap() as usize,
+            w[1][1].as_u64().unwrap() as usize,
+        );
+        let d = if a.0 != b.0 && a.1 != b.1 {
+            2f64.sqrt()
+        } else {
+            1.0
+        };
+        let m = (f64::from(map.get(a).unwrap()) + f64::from(map.get(b).unwrap())) / 2.0;
+        recomputed += d * (1.0 + 10.0 * m);
+    }
+    assert!(
+        (recomputed - cost).abs() < 1e-3 * cost,
+        "{recomputed} vs {cost}"
+    );
+}
+
+#[test]
+fn plan_overlay_is_written_and_bad_inputs_fail_on_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let overlay = dir.path().join("o.png");
+    pacer()
+        .args(["plan", "--costmap"])
+        .arg(example_costmap())
+        .args(["--start", "250,10", "--goal", "5,500", "--overlay"])
+        .arg(&overlay)
+        .assert()
+        .success();
+    assert!(image::open(&overlay).is_ok());
+
+    let missing = dir.path().join("missing.npy");
+    let out = pacer()
+        .args(["plan", "--costmap"])
+        .arg(&missing)
+        .args(["--start", "0,0", "--goal", "1,1"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = stderr_of(&out);
+    assert!(
+        err.contains("missing.npy") && err.lines().count() == 1,
+        "{err}"
+    );
+
+    let out = pacer()
+        .args(["plan", "--costmap"])
+        .arg(example_costmap())
+        .args(["--start", "9999,0", "--goal", "1,1"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert_eq!(stderr_of(&out).lines().count(), 1);
+
+    // Usage errors are clap's (exit code 2).
+    pacer()
+        .args([
+            "plan",
+            "--costmap",
+            "x.npy",
+            "--start",
+            "3x0",
+            "--goal",
+            "1,1",
+        ])
+        .assert()
+        .code(2);
+}
+
+fn tiny_model(dir: &Path) -> PathBuf {
+    let cfg = pacer_model::ModelConfig::from_json(
+        r#"{"kind": "match", "enc_width": 4, "embed_dim": 8, "heads": 2, "dec_width": 4}"#,
+    )
+    .unwrap();
+    let device = burn::prelude::Device::flex();
+    let model = cfg.init(&device).unwrap();
+    let out = dir.join("model");
+    pacer_model::save_model(&out, &model, &cfg).unwrap();
+    out
+}
+
+#[test]
+fn demo_writes_both_costmaps_and_the_figure() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = tiny_model(dir.path());
+    let out = dir.path().join("demo");
+    let o = pacer()
+        .args(["demo", "--model"])
+        .arg(&model)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr_of(&o));
+    for f in [
+        "demo.png",
+        "costmap_realistic.png",
+        "costmap_realistic.npy",
+        "costmap_realistic.yaml",
+        "costmap_realistic.pgm",
+        "costmap_inverted.npy",
+        "path_inverted.json",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("inference:"), "{stdout}");
+}
+
+#[test]
+fn costmap_command_writes_all_formats_and_reports_bad_context() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = tiny_model(dir.path());
+    let bev = image::RgbImage::from_fn(256, 128, |x, y| {
+        image::Rgb([(x % 256) as u8, (y * 2) as u8, 90])
+    });
+    bev.save(dir.path().join("bev.png")).unwrap();
+    image::RgbImage::from_pixel(32, 32, image::Rgb([200, 10, 10]))
+        .save(dir.path().join("a.png"))
+        .unwrap();
+    image::RgbImage::from_pixel(32, 32, image::Rgb([10, 200, 10]))
+        .save(dir.path().join("b.png"))
+        .unwrap();
+    std::fs::write(
+        dir.path().join("ctx.yaml"),
+        "pairs:\n  - preferred: {file: a.png}\n    other: {file: b.png}\n",
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let o = pacer()
+        .arg("costmap")
+        .arg("--bev")
+        .arg(dir.path().join("bev.png"))
+        .arg("--context")
+        .arg(dir.path().join("ctx.yaml"))
+        .arg("--model")
+        .arg(&model)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr_of(&o));
+    let map = pacer_core::Costmap::read_npy(&out.join("costmap.npy")).unwrap();
+    assert_eq!((map.height(), map.width()), (128, 256));
+    assert!(pacer_core::Costmap::read_nav2(&out.join("costmap.yaml")).is_ok());
+    assert!(out.join("costmap.png").is_file());
+
+    std::fs::write(dir.path().join("bad.yaml"), "pairs: []\n").unwrap();
+    let o = pacer()
+        .arg("costmap")
+        .arg("--bev")
+        .arg(dir.path().join("bev.png"))
+        .arg("--context")
+        .arg(dir.path().join("bad.yaml"))
+        .arg("--model")
+        .arg(&model)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = stderr_of(&o);
+    assert!(err.contains("bad.yaml") && err.contains("n = 0"), "{err}");
+}
