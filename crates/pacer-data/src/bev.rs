@@ -210,7 +210,6 @@ impl BevRenderer {
         let mut centers = Vec::new();
         let mut start = vec![0u32];
         let mut samples = Vec::new();
-        let mut row_ext: Vec<Option<([f64; 2], [f64; 2])>> = vec![None; h];
         let b = cam.footprint_px;
         for r in 0..h {
             for c in 0..w {
@@ -256,16 +255,7 @@ impl BevRenderer {
                 } else {
                     samples.push([f as f32, l as f32]);
                 }
-                for s in &samples[before..] {
-                    let p = [f64::from(s[0]), f64::from(s[1])];
-                    let e = row_ext[r].get_or_insert((p, p));
-                    if p[1] > e.0[1] {
-                        e.0 = p;
-                    }
-                    if p[1] < e.1[1] {
-                        e.1 = p;
-                    }
-                }
+                debug_assert!(samples.len() > before);
                 start.push(samples.len() as u32);
             }
         }
@@ -274,24 +264,13 @@ impl BevRenderer {
                 "BEV camera sees no ground cell (check pitch, field of view and near_m)".into(),
             ));
         }
-        // Hull: the extreme samples of every row plus every sample of the first and last
-        // valid rows (the far and near edges).
-        let mut hull: Vec<[f64; 2]> = Vec::new();
-        for (p, q) in row_ext.iter().flatten() {
-            hull.push(*p);
-            hull.push(*q);
-        }
-        let (mut fmin, mut fmax) = (f64::MAX, f64::MIN);
-        for s in &samples {
-            fmin = fmin.min(f64::from(s[0]));
-            fmax = fmax.max(f64::from(s[0]));
-        }
-        for s in &samples {
-            let f = f64::from(s[0]);
-            if f <= fmin + cam.cell_m || f >= fmax - cam.cell_m {
-                hull.push([f, f64::from(s[1])]);
-            }
-        }
+        // The convex hull of every sample point: the world (a rectangle) contains all samples
+        // iff it contains the hull's vertices.
+        let pts: Vec<[f64; 2]> = samples
+            .iter()
+            .map(|p| [f64::from(p[0]), f64::from(p[1])])
+            .collect();
+        let hull = convex_hull(pts);
         Ok(BevRenderer {
             cam: cam.clone(),
             valid,
@@ -336,8 +315,9 @@ impl BevRenderer {
     pub fn fits(&self, world: &World, pose: &Pose) -> bool {
         let (wm, hm) = (world.width_m(), world.height_m());
         let margin = world.resolution();
+        let (s, c) = pose.yaw.sin_cos();
         self.hull.iter().all(|p| {
-            let (x, y) = to_world(pose, p[0], p[1]);
+            let (x, y) = (pose.x + p[0] * c - p[1] * s, pose.y + p[0] * s + p[1] * c);
             x >= margin && y >= margin && x <= wm - margin && y <= hm - margin
         })
     }
@@ -365,12 +345,15 @@ impl BevRenderer {
         self.render_with_prepared(world, pose, &[], 0)
     }
 
-    /// Renders the view from `pose` with the pixels of each overridden label re-textured with
-    /// its replacement texture (D_synthetic). The replacement is laid on the ground like a
-    /// world texture (random rotation, tile size and colour jitter drawn from `seed` and the
-    /// label, the world's shading), then goes through the same BEV resampling blur. Labels and
-    /// validity are those of [`Self::render`]; cells whose footprint touches no overridden
-    /// label are identical to [`Self::render`]'s.
+    /// Renders the view from `pose` with the terrain of each overridden label re-textured with
+    /// its replacement texture (D_synthetic). Every world pixel of an overridden label that the
+    /// view reads is re-textured as the world render textures a pixel (random rotation, tile
+    /// size and colour jitter drawn from `seed` and the label, the world's shading when known),
+    /// once per call and only inside the view; the BEV then resamples those pixels with the
+    /// same footprint blur as the rest. Labels and validity are those of [`Self::render`];
+    /// cells whose footprint reads no overridden pixel are identical to [`Self::render`]'s.
+    /// Cost: about 0.3 us per re-textured world pixel on top of [`Self::render`] (a few ms
+    /// when most of the view is replaced).
     pub fn render_with(
         &self,
         world: &World,
@@ -422,70 +405,75 @@ impl BevRenderer {
             .collect();
         let mut out = vec![0u8; bw * bh * 3];
         let mut labels = vec![0u16; bw * bh];
-        let (wwf, whf) = (ww as f32, wh as f32);
-        let hpx = wh as f64;
-        for (k, &cell) in self.cells.iter().enumerate() {
-            let cell = cell as usize;
-            let [f, l] = self.centers[k];
-            let (x, y) = to_world(pose, f, l);
-            let col = (x * inv).floor();
-            let row = (hpx - y * inv).floor();
-            labels[cell] = labels_w[(row as usize).min(wh - 1) * ww + (col as usize).min(ww - 1)];
-            let ss = &self.samples[self.start[k] as usize..self.start[k + 1] as usize];
-            let mut acc = [0.0f32; 3];
-            for s in ss {
-                let pc = c0 + cf * s[0] + cl * s[1];
-                let pr = r0 + rf * s[0] + rl * s[1];
-                let over = if samplers.is_empty() {
-                    None
-                } else {
-                    let (ic, ir) = (
-                        (pc.max(0.0) as usize).min(ww - 1),
-                        (pr.max(0.0) as usize).min(wh - 1),
-                    );
-                    let lab = labels_w[ir * ww + ic];
-                    samplers.iter().find(|(ol, _)| *ol == lab).map(|(_, s)| s)
+        let geo = Geo {
+            pose,
+            inv,
+            ww,
+            wh,
+            lin: [c0, cf, cl, r0, rf, rl],
+        };
+        if samplers.is_empty() {
+            self.fill(&geo, labels_w, &mut out, &mut labels, |i| {
+                [
+                    f32::from(src[i * 3]),
+                    f32::from(src[i * 3 + 1]),
+                    f32::from(src[i * 3 + 2]),
+                ]
+            });
+        } else {
+            // Overridden world pixels are re-textured lazily, once each, exactly as the world
+            // render textures a pixel (texture at the pixel centre x shading, rounded to
+            // 8 bits); the BEV then resamples them like any other world pixel.
+            let (mut b0, mut b1) = ([f32::MAX; 2], [f32::MIN; 2]);
+            for p in &self.hull {
+                let (fw, lf) = (p[0] as f32, p[1] as f32);
+                let (pc, pr) = (c0 + cf * fw + cl * lf, r0 + rf * fw + rl * lf);
+                b0 = [b0[0].min(pc), b0[1].min(pr)];
+                b1 = [b1[0].max(pc), b1[1].max(pr)];
+            }
+            let bc0 = (b0[0] - 2.0).max(0.0) as usize;
+            let br0 = (b0[1] - 2.0).max(0.0) as usize;
+            let bc1 = ((b1[0] + 2.0).max(0.0) as usize).min(ww - 1);
+            let br1 = ((b1[1] + 2.0).max(0.0) as usize).min(wh - 1);
+            let bw_ = bc1.saturating_sub(bc0) + 1;
+            let bh_ = br1.saturating_sub(br0) + 1;
+            // 0 = not computed yet, else 0x0100_0000 | rgb.
+            let mut cache = vec![0u32; bw_ * bh_];
+            let shade = world.shade.as_ref();
+            self.fill(&geo, labels_w, &mut out, &mut labels, |i| {
+                let lab = labels_w[i];
+                let Some(smp) = samplers.iter().find(|(ol, _)| *ol == lab).map(|(_, s)| s) else {
+                    return [
+                        f32::from(src[i * 3]),
+                        f32::from(src[i * 3 + 1]),
+                        f32::from(src[i * 3 + 2]),
+                    ];
                 };
-                match over {
-                    Some(smp) => {
-                        let xm = pc * res as f32;
-                        let ym = (whf - pr) * res as f32;
-                        let mut c = smp.at(xm, ym);
-                        if let Some(sh) = &world.shade {
-                            let f = sh.at_m(f64::from(xm), f64::from(ym));
-                            for v in &mut c {
-                                *v *= f;
-                            }
-                        }
-                        for ch in 0..3 {
-                            acc[ch] += c[ch].clamp(0.0, 255.0);
-                        }
-                    }
-                    None => {
-                        let (u, v) = (
-                            (pc - 0.5).clamp(0.0, wwf - 1.001),
-                            (pr - 0.5).clamp(0.0, whf - 1.001),
-                        );
-                        let (iu, iv) = (u as usize, v as usize);
-                        let (tu, tv) = (u - iu as f32, v - iv as f32);
-                        let i00 = (iv * ww + iu) * 3;
-                        let i10 = i00 + 3;
-                        let i01 = i00 + ww * 3;
-                        let i11 = i01 + 3;
-                        for ch in 0..3 {
-                            let a = f32::from(src[i00 + ch])
-                                + (f32::from(src[i10 + ch]) - f32::from(src[i00 + ch])) * tu;
-                            let b = f32::from(src[i01 + ch])
-                                + (f32::from(src[i11 + ch]) - f32::from(src[i01 + ch])) * tu;
-                            acc[ch] += a + (b - a) * tv;
-                        }
-                    }
+                let (col, row) = (i % ww, i / ww);
+                let k = if (bc0..=bc1).contains(&col) && (br0..=br1).contains(&row) {
+                    Some((row - br0) * bw_ + (col - bc0))
+                } else {
+                    None
+                };
+                if let Some(v) = k.map(|k| cache[k]).filter(|v| *v != 0) {
+                    return [
+                        ((v >> 16) & 255) as f32,
+                        ((v >> 8) & 255) as f32,
+                        (v & 255) as f32,
+                    ];
                 }
-            }
-            let n = 1.0 / ss.len() as f32;
-            for ch in 0..3 {
-                out[cell * 3 + ch] = (acc[ch] * n).round().clamp(0.0, 255.0) as u8;
-            }
+                let x = (col as f64 + 0.5) * res;
+                let y = ((wh - row) as f64 - 0.5) * res;
+                let c = smp.at(x as f32, y as f32);
+                let f = shade.map_or(1.0, |sh| sh.at_px(col, row));
+                let q = |v: f32| (v * f + 0.5).clamp(0.0, 255.0) as u8;
+                let (r, g, b) = (q(c[0]), q(c[1]), q(c[2]));
+                if let Some(k) = k {
+                    cache[k] =
+                        0x0100_0000 | (u32::from(r) << 16) | (u32::from(g) << 8) | u32::from(b);
+                }
+                [f32::from(r), f32::from(g), f32::from(b)]
+            });
         }
         let rgb = RgbImage::from_raw(bw as u32, bh as u32, out)
             .ok_or_else(|| DataError::Invalid("BEV buffer size mismatch".into()))?;
@@ -494,6 +482,56 @@ impl BevRenderer {
             valid: self.valid.clone(),
             labels,
         })
+    }
+
+    /// Fills every valid cell: its label (nearest, at the cell centre) and its colour (mean of
+    /// bilinear lookups of `texel(world pixel index)` at the cell's samples).
+    fn fill(
+        &self,
+        g: &Geo<'_>,
+        labels_w: &[u16],
+        out: &mut [u8],
+        labels: &mut [u16],
+        mut texel: impl FnMut(usize) -> [f32; 3],
+    ) {
+        let (ww, wh) = (g.ww, g.wh);
+        let [c0, cf, cl, r0, rf, rl] = g.lin;
+        let (sy, cy) = g.pose.yaw.sin_cos();
+        let hpx = wh as f64;
+        let (wwf, whf) = (ww as f32, wh as f32);
+        for (k, &cell) in self.cells.iter().enumerate() {
+            let cell = cell as usize;
+            let [f, l] = self.centers[k];
+            let (x, y) = (g.pose.x + f * cy - l * sy, g.pose.y + f * sy + l * cy);
+            // Both are positive (the pose fits), so truncation is `floor`, as in
+            // `World::label_at`.
+            let col = (x * g.inv).max(0.0) as usize;
+            let row = (hpx - y * g.inv).max(0.0) as usize;
+            labels[cell] = labels_w[row.min(wh - 1) * ww + col.min(ww - 1)];
+            let ss = &self.samples[self.start[k] as usize..self.start[k + 1] as usize];
+            let mut acc = [0.0f32; 3];
+            for s in ss {
+                let pc = c0 + cf * s[0] + cl * s[1];
+                let pr = r0 + rf * s[0] + rl * s[1];
+                let u = (pc - 0.5).clamp(0.0, wwf - 1.001);
+                let v = (pr - 0.5).clamp(0.0, whf - 1.001);
+                let (iu, iv) = (u as usize, v as usize);
+                let (tu, tv) = (u - iu as f32, v - iv as f32);
+                let i00 = iv * ww + iu;
+                let (p00, p10) = (texel(i00), texel(i00 + 1));
+                let (p01, p11) = (texel(i00 + ww), texel(i00 + ww + 1));
+                for ch in 0..3 {
+                    let a = p00[ch] + (p10[ch] - p00[ch]) * tu;
+                    let b = p01[ch] + (p11[ch] - p01[ch]) * tu;
+                    acc[ch] += a + (b - a) * tv;
+                }
+            }
+            let n = 1.0 / ss.len() as f32;
+            for ch in 0..3 {
+                // (+0.5, truncate) rounds without a libm call; `as` saturates to 0..=255.
+                out[cell * 3 + ch] = (acc[ch] * n + 0.5) as u8;
+            }
+        }
     }
 
     /// A uniformly random pose (position and heading) whose whole view is inside `world`.
@@ -509,8 +547,9 @@ impl BevRenderer {
                 y: rng.random_range(0.0..hm),
                 yaw: rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
             };
-            // Quick accept when the whole reach disk fits.
-            if (pose.x >= reach && pose.y >= reach && pose.x <= wm - reach && pose.y <= hm - reach)
+            // Quick accept when the whole reach disk fits (with the margin `fits` keeps).
+            let r = reach + world.resolution() * 1.01;
+            if (pose.x >= r && pose.y >= r && pose.x <= wm - r && pose.y <= hm - r)
                 || self.fits(world, &pose)
             {
                 return Ok(pose);
@@ -586,6 +625,47 @@ impl BevRenderer {
             self.reach_m()
         ))
     }
+}
+
+/// Convex hull (Andrew's monotone chain), counter-clockwise, without collinear points.
+fn convex_hull(mut pts: Vec<[f64; 2]>) -> Vec<[f64; 2]> {
+    pts.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
+    pts.dedup();
+    if pts.len() < 3 {
+        return pts;
+    }
+    let cross = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| {
+        (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+    };
+    let mut hull: Vec<[f64; 2]> = Vec::with_capacity(2 * pts.len());
+    for pass in 0..2 {
+        let start = hull.len();
+        let iter: Box<dyn Iterator<Item = &[f64; 2]>> = if pass == 0 {
+            Box::new(pts.iter())
+        } else {
+            Box::new(pts.iter().rev())
+        };
+        for &p in iter {
+            while hull.len() >= start + 2
+                && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0
+            {
+                hull.pop();
+            }
+            hull.push(p);
+        }
+        hull.pop();
+    }
+    hull
+}
+
+/// Per-view world geometry: world pixel coordinates of robot-frame points are
+/// `col = lin[0] + lin[1] f + lin[2] l`, `row = lin[3] + lin[4] f + lin[5] l`.
+struct Geo<'a> {
+    pose: &'a Pose,
+    inv: f64,
+    ww: usize,
+    wh: usize,
+    lin: [f32; 6],
 }
 
 #[inline]
@@ -676,6 +756,17 @@ mod tests {
         }
         let rdr = BevRenderer::new(&cam).unwrap();
         assert_eq!(rdr.valid(), &m[..]);
+        // The hull is small and holds every sample.
+        assert!(rdr.hull.len() < 64, "{}", rdr.hull.len());
+        let hull = &rdr.hull;
+        for s in &rdr.samples {
+            let p = [f64::from(s[0]), f64::from(s[1])];
+            for i in 0..hull.len() {
+                let (a, b) = (hull[i], hull[(i + 1) % hull.len()]);
+                let cr = (b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0]);
+                assert!(cr >= -1e-9, "sample {p:?} outside the hull");
+            }
+        }
     }
 
     #[test]
@@ -774,6 +865,14 @@ mod tests {
             }
         }
         assert!(on >= 25, "{on}");
+        // The quick-accept disk of `random_pose` lies inside what `fits` accepts.
+        let r = rdr.reach_m() + w.resolution() * 1.01;
+        for k in 0..64 {
+            let yaw = k as f64 * 0.1;
+            for (x, y) in [(r, r), (w.width_m() - r, w.height_m() - r)] {
+                assert!(rdr.fits(w, &Pose { x, y, yaw }), "{x} {y} {yaw}");
+            }
+        }
         // Same RNG seed, same poses.
         let a = w
             .random_pose(&cam, &mut ChaCha8Rng::seed_from_u64(9))

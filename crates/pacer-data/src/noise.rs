@@ -4,6 +4,29 @@
 //! global state), so worlds are reproducible bit for bit on one machine and, barring libm
 //! differences in `sin`/`cos`, across machines.
 
+/// `x.floor()` without a libm call (x86-64 without SSE4.1 has no floor instruction); exact for
+/// |x| < 2^31.
+#[inline]
+pub(crate) fn floor_f32(x: f32) -> f32 {
+    let t = x as i32 as f32;
+    if t > x {
+        t - 1.0
+    } else {
+        t
+    }
+}
+
+/// `x.floor()` without a libm call; exact for |x| < 2^62.
+#[inline]
+pub(crate) fn floor_f64(x: f64) -> f64 {
+    let t = x as i64 as f64;
+    if t > x {
+        t - 1.0
+    } else {
+        t
+    }
+}
+
 /// SplitMix64 finaliser: a good 64-bit mixing function.
 #[inline]
 pub(crate) fn mix64(mut x: u64) -> u64 {
@@ -27,7 +50,7 @@ pub(crate) fn unit(h: u64) -> f64 {
 
 /// Value noise in `[-1, 1]` with smooth (quintic) interpolation, lattice spacing 1.
 pub(crate) fn value_noise(x: f64, y: f64, seed: u64) -> f64 {
-    let (fx, fy) = (x.floor(), y.floor());
+    let (fx, fy) = (floor_f64(x), floor_f64(y));
     let (ix, iy) = (fx as i64, fy as i64);
     let (tx, ty) = (x - fx, y - fy);
     let s = |t: f64| t * t * t * (t * (t * 6.0 - 15.0) + 10.0);
@@ -113,6 +136,18 @@ mod tests {
             assert!(fbm(x, y, 1, 4).abs() <= 1.0);
         }
         assert_ne!(value_noise(0.5, 0.5, 1), value_noise(0.5, 0.5, 2));
+    }
+
+    #[test]
+    fn fast_floors_match_std() {
+        for i in -2000..2000 {
+            let x = i as f32 * 0.173 - 0.5;
+            assert_eq!(floor_f32(x), x.floor(), "{x}");
+            let y = i as f64 * 0.173 - 0.5;
+            assert_eq!(floor_f64(y), y.floor(), "{y}");
+        }
+        assert_eq!(floor_f32(-3.0), -3.0);
+        assert_eq!(floor_f64(7.0), 7.0);
     }
 
     #[test]

@@ -27,7 +27,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 use crate::layout::Layout;
-use crate::noise::{fbm, hash2, mix64, unit, CoarseField};
+use crate::noise::{fbm, floor_f32, hash2, mix64, unit, CoarseField};
 
 /// How a texture hides its tile seams.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -79,29 +79,19 @@ impl Mip {
     #[inline]
     fn bilinear(&self, u: f32, v: f32, fold: Fold) -> [f32; 3] {
         let (x, y) = (u - 0.5, v - 0.5);
-        let (fx, fy) = (x.floor(), y.floor());
+        let (fx, fy) = (floor_f32(x), floor_f32(y));
         let (tx, ty) = (x - fx, y - fy);
-        let (w, h) = (self.w as i64, self.h as i64);
         let (ix, iy) = (fx as i64, fy as i64);
-        let idx = |a: i64, b: i64| -> usize {
-            let (a, b) = match fold {
-                Fold::Wrap => (a.rem_euclid(w), b.rem_euclid(h)),
-                Fold::Mirror => {
-                    let m = |x: i64, n: i64| {
-                        let r = x.rem_euclid(2 * n);
-                        if r < n {
-                            r
-                        } else {
-                            2 * n - 1 - r
-                        }
-                    };
-                    (m(a, w), m(b, h))
-                }
-            };
-            (b * w + a) as usize
-        };
-        let (p00, p10) = (self.px[idx(ix, iy)], self.px[idx(ix + 1, iy)]);
-        let (p01, p11) = (self.px[idx(ix, iy + 1)], self.px[idx(ix + 1, iy + 1)]);
+        let (x0, x1) = (
+            fold_index(ix, self.w, fold),
+            fold_index(ix + 1, self.w, fold),
+        );
+        let (y0, y1) = (
+            fold_index(iy, self.h, fold) * self.w,
+            fold_index(iy + 1, self.h, fold) * self.w,
+        );
+        let (p00, p10) = (self.px[y0 + x0], self.px[y0 + x1]);
+        let (p01, p11) = (self.px[y1 + x0], self.px[y1 + x1]);
         let mut o = [0.0f32; 3];
         for c in 0..3 {
             let a = p00[c] + (p10[c] - p00[c]) * tx;
@@ -110,6 +100,42 @@ impl Mip {
         }
         o
     }
+}
+
+/// Folds texel index `x` into `0..n` (power-of-two sizes take the fast path).
+#[inline]
+fn fold_index(x: i64, n: usize, fold: Fold) -> usize {
+    let n = n as i64;
+    if n & (n - 1) == 0 {
+        match fold {
+            Fold::Wrap => (x & (n - 1)) as usize,
+            Fold::Mirror => {
+                let r = x & (2 * n - 1);
+                (if r < n { r } else { 2 * n - 1 - r }) as usize
+            }
+        }
+    } else {
+        match fold {
+            Fold::Wrap => x.rem_euclid(n) as usize,
+            Fold::Mirror => {
+                let r = x.rem_euclid(2 * n);
+                (if r < n { r } else { 2 * n - 1 - r }) as usize
+            }
+        }
+    }
+}
+
+/// 64 rotations (cos, sin) for the per-patch rotation of blended textures.
+fn rotations() -> &'static [(f32, f32); 64] {
+    static R: std::sync::OnceLock<[(f32, f32); 64]> = std::sync::OnceLock::new();
+    R.get_or_init(|| {
+        let mut t = [(1.0f32, 0.0f32); 64];
+        for (i, r) in t.iter_mut().enumerate() {
+            let a = i as f64 / 64.0 * std::f64::consts::TAU;
+            *r = (a.cos() as f32, a.sin() as f32);
+        }
+        t
+    })
 }
 
 /// A texture ready for sampling: mip chain, mean colour, seam handling mode.
@@ -221,6 +247,7 @@ impl PreparedTexture {
             tex: self,
             mip: &self.mips[level],
             low: &self.mips[self.low_level()],
+            rot: rotations(),
             k: 1.0 / params.tile_m,
             cos: params.angle.cos(),
             sin: params.angle.sin(),
@@ -353,6 +380,7 @@ pub struct TexSampler<'a> {
     mip: &'a Mip,
     /// Small mip (about 8 texels across) holding the low frequencies of the texture.
     low: &'a Mip,
+    rot: &'static [(f32, f32); 64],
     k: f32,
     cos: f32,
     sin: f32,
@@ -382,7 +410,7 @@ impl TexSampler<'_> {
                 let (gu, gv) = (u * LATTICE, v * LATTICE);
                 let sx = gu;
                 let sy = -0.577_350_3 * gu + 1.154_700_5 * gv;
-                let (bx, by) = (sx.floor(), sy.floor());
+                let (bx, by) = (floor_f32(sx), floor_f32(sy));
                 let (fx, fy) = (sx - bx, sy - by);
                 let fz = 1.0 - fx - fy;
                 let (bx, by) = (bx as i64, by as i64);
@@ -413,8 +441,7 @@ impl TexSampler<'_> {
                     let (mut lx, mut ly) = (u - qx, v - qy);
                     let hsh = hash2(vx, vy, self.p.seed);
                     if self.tex.isotropic {
-                        let a = unit(mix64(hsh)) as f32 * std::f32::consts::TAU;
-                        let (s, c) = a.sin_cos();
+                        let (c, s) = self.rot[(hsh >> 58) as usize];
                         (lx, ly) = (lx * c - ly * s, lx * s + ly * c);
                     }
                     // Random patch origin; mirrored folding keeps non-tileable images seamless.
@@ -611,7 +638,7 @@ pub fn render_layout(
                 };
                 let f = shade.at_px(col, row);
                 for k in 0..3 {
-                    out[col * 3 + k] = (c[k] * f).round().clamp(0.0, 255.0) as u8;
+                    out[col * 3 + k] = (c[k] * f + 0.5).clamp(0.0, 255.0) as u8;
                 }
             }
         });
