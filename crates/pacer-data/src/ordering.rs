@@ -233,6 +233,18 @@ impl Ordering {
         Ordering { tiers }
     }
 
+    /// A uniformly random strict ordering (one terrain per tier) of this ordering's terrains:
+    /// the paper's "randomly-permuted total ordering" for D_shuffled and D_synthetic. Unlike
+    /// [`Self::shuffled`] it has no ties, so every relation between two terrains is one a
+    /// context pair can state.
+    pub fn permuted<R: Rng + ?Sized>(&self, rng: &mut R) -> Ordering {
+        let mut names: Vec<String> = self.terrains().map(str::to_owned).collect();
+        names.shuffle(rng);
+        Ordering {
+            tiers: names.into_iter().map(|n| vec![n]).collect(),
+        }
+    }
+
     /// The same ordering with terrain `from` renamed to `to` (D_synthetic: a replaced terrain
     /// takes the place of the one it covers). Fails if `from` is absent or `to` already present.
     pub fn substitute(&self, from: &str, to: &str) -> Result<Ordering> {
@@ -443,6 +455,21 @@ mod tests {
             distinct.insert(s.to_string());
         }
         assert!(distinct.len() > 15, "{}", distinct.len());
+    }
+
+    #[test]
+    fn permutation_is_strict_over_the_same_names() {
+        let r = Ordering::realistic();
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let p = r.permuted(&mut rng);
+        assert_eq!(p.num_tiers(), 9);
+        assert_eq!(p.num_pairs(), 36);
+        let mut a: Vec<_> = p.terrains().collect();
+        let mut b: Vec<_> = r.terrains().collect();
+        a.sort();
+        b.sort();
+        assert_eq!(a, b);
+        assert_ne!(p, r.permuted(&mut rng));
     }
 
     #[test]

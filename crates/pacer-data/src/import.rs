@@ -1,0 +1,668 @@
+//! Import of user-labelled BEV frames (RUGD / RELLIS-style datasets): a folder of images, a
+//! folder of same-named label PNGs and a legend YAML mapping label values or colours to class
+//! names. The frames become a [`FrameSource`], so patch banks and the example stream are built
+//! exactly as from rendered worlds.
+//!
+//! Legend format:
+//!
+//! ```yaml
+//! classes:
+//!   1: grass          # grey value 1 in an 8- or 16-bit grey label PNG
+//!   2: concrete
+//!   0: ~              # ~ (null) or "ignore": pixels become invalid (void, sky, robot...)
+//! ```
+//!
+//! or with colours (an RGB label PNG, one colour per class):
+//!
+//! ```yaml
+//! classes:
+//!   "#00ff00": grass
+//!   "128,64,0": mulch
+//! ```
+//!
+//! Grey values and colours cannot be mixed in one legend. Problems are reported per file in
+//! an [`ImportReport`]: a frame without label file, of a size different from its label file, or
+//! that does not decode is skipped; label values the legend does not know are made invalid and
+//! reported with their pixel counts; legend classes that no frame shows are reported too.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+
+use image::{DynamicImage, RgbImage};
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::bev::BevView;
+use crate::error::{DataError, Result};
+use crate::source::{FrameSource, LabelNames};
+
+/// How a label PNG encodes classes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LabelMode {
+    /// One grey value (8 or 16 bit) per class.
+    Gray,
+    /// One RGB colour per class.
+    Rgb,
+}
+
+/// What a label value stands for.
+#[derive(Debug, Clone, PartialEq, Eq)]
+enum Target {
+    Class(u16),
+    Ignore,
+}
+
+/// The parsed legend: label value (grey) or colour (packed `0xRRGGBB`) -> class.
+#[derive(Debug, Clone)]
+pub struct ImportLegend {
+    mode: LabelMode,
+    map: BTreeMap<u32, Target>,
+    classes: Vec<String>,
+}
+
+impl ImportLegend {
+    /// Loads a legend YAML file.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| pacer_core::CoreError::io(path, e))?;
+        ImportLegend::parse(&text)
+            .map_err(|problem| pacer_core::CoreError::format(path, problem).into())
+    }
+
+    /// Parses legend YAML text; the error says what is wrong.
+    pub fn parse(text: &str) -> std::result::Result<Self, String> {
+        let doc: serde_yaml::Value = serde_yaml::from_str(text).map_err(|e| e.to_string())?;
+        let classes = doc
+            .get("classes")
+            .and_then(|c| c.as_mapping())
+            .ok_or("expected a `classes:` mapping of label value or colour to class name")?;
+        let mut entries = Vec::new();
+        let mut modes = BTreeSet::new();
+        for (k, v) in classes {
+            let (mode, key) = parse_key(k)?;
+            modes.insert(mode as u8);
+            let name = match v {
+                serde_yaml::Value::Null => None,
+                serde_yaml::Value::String(s) if s == "ignore" => None,
+                serde_yaml::Value::String(s) if !s.trim().is_empty() => Some(s.trim().to_owned()),
+                other => {
+                    return Err(format!(
+                        "label {}: class must be a name, `ignore` or ~, not {other:?}",
+                        key_text(mode, key)
+                    ))
+                }
+            };
+            entries.push((mode, key, name));
+        }
+        if modes.len() > 1 {
+            return Err("legend mixes grey values and RGB colours".into());
+        }
+        let mode = match entries.first() {
+            Some((m, _, _)) => *m,
+            None => return Err("`classes:` is empty".into()),
+        };
+        let names: BTreeSet<String> = entries.iter().filter_map(|(_, _, n)| n.clone()).collect();
+        if names.is_empty() {
+            return Err("every label is ignored: no class to import".into());
+        }
+        let classes: Vec<String> = names.into_iter().collect();
+        let mut map = BTreeMap::new();
+        for (_, key, name) in entries {
+            let t = match name {
+                Some(n) => Target::Class(classes.iter().position(|c| *c == n).unwrap_or(0) as u16),
+                None => Target::Ignore,
+            };
+            if map.insert(key, t).is_some() {
+                return Err(format!("label {} is listed twice", key_text(mode, key)));
+            }
+        }
+        Ok(ImportLegend { mode, map, classes })
+    }
+
+    /// Grey or colour labels.
+    pub fn mode(&self) -> LabelMode {
+        self.mode
+    }
+
+    /// Class names, sorted; label id `k` of the imported frames is `classes()[k]`.
+    pub fn classes(&self) -> &[String] {
+        &self.classes
+    }
+}
+
+fn parse_key(k: &serde_yaml::Value) -> std::result::Result<(LabelMode, u32), String> {
+    let bad = || format!("label key {k:?} is neither a grey value (0..=65535) nor a colour");
+    match k {
+        serde_yaml::Value::Number(n) => n
+            .as_u64()
+            .filter(|&v| v <= u64::from(u16::MAX))
+            .map(|v| (LabelMode::Gray, v as u32))
+            .ok_or_else(bad),
+        serde_yaml::Value::String(s) => {
+            let s = s.trim();
+            if let Some(hex) = s.strip_prefix('#') {
+                if hex.len() == 6 {
+                    if let Ok(v) = u32::from_str_radix(hex, 16) {
+                        return Ok((LabelMode::Rgb, v));
+                    }
+                }
+                return Err(bad());
+            }
+            let parts: Vec<&str> = s
+                .split(|c: char| c == ',' || c.is_whitespace())
+                .filter(|p| !p.is_empty())
+                .collect();
+            match parts.as_slice() {
+                [v] => v
+                    .parse::<u16>()
+                    .map(|v| (LabelMode::Gray, u32::from(v)))
+                    .map_err(|_| bad()),
+                [r, g, b] => {
+                    let c: std::result::Result<Vec<u8>, _> =
+                        [r, g, b].iter().map(|p| p.parse::<u8>()).collect();
+                    let c = c.map_err(|_| bad())?;
+                    Ok((LabelMode::Rgb, pack_rgb([c[0], c[1], c[2]])))
+                }
+                _ => Err(bad()),
+            }
+        }
+        _ => Err(bad()),
+    }
+}
+
+fn pack_rgb(c: [u8; 3]) -> u32 {
+    (u32::from(c[0]) << 16) | (u32::from(c[1]) << 8) | u32::from(c[2])
+}
+
+fn key_text(mode: LabelMode, key: u32) -> String {
+    match mode {
+        LabelMode::Gray => key.to_string(),
+        LabelMode::Rgb => format!("#{key:06x}"),
+    }
+}
+
+/// Import settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImportOptions {
+    /// Resize every frame to `(width, height)` (images bilinear, labels nearest) so they match
+    /// the model's input; `None` keeps sizes, then all frames must share the first one's size.
+    pub size: Option<(u32, u32)>,
+}
+
+impl Default for ImportOptions {
+    fn default() -> Self {
+        ImportOptions {
+            size: Some((256, 128)),
+        }
+    }
+}
+
+/// What happened to one image file.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FileReport {
+    /// The image file.
+    pub image: PathBuf,
+    /// Whether it was imported.
+    pub imported: bool,
+    /// Errors (the file was skipped) and warnings (it was imported with them), each a sentence.
+    pub problems: Vec<String>,
+    /// Pixels per class in the imported frame.
+    pub class_pixels: BTreeMap<String, u64>,
+}
+
+/// Per-file outcome of an import.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ImportReport {
+    /// One entry per image file, sorted by name.
+    pub files: Vec<FileReport>,
+    /// Legend classes that no imported frame shows.
+    pub empty_classes: Vec<String>,
+    /// Label files with no image of the same name.
+    pub orphan_labels: Vec<PathBuf>,
+}
+
+impl ImportReport {
+    /// Number of frames imported.
+    pub fn imported(&self) -> usize {
+        self.files.iter().filter(|f| f.imported).count()
+    }
+
+    /// One line per problem, each naming its file: what a person should read.
+    pub fn messages(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        for f in &self.files {
+            let what = if f.imported { "warning" } else { "skipped" };
+            for p in &f.problems {
+                out.push(format!("{what}: {}: {p}", f.image.display()));
+            }
+        }
+        for l in &self.orphan_labels {
+            out.push(format!(
+                "warning: {}: label file without an image",
+                l.display()
+            ));
+        }
+        for c in &self.empty_classes {
+            out.push(format!(
+                "warning: class `{c}` of the legend appears in no imported frame"
+            ));
+        }
+        out
+    }
+}
+
+const IMAGE_EXTENSIONS: [&str; 3] = ["png", "jpg", "jpeg"];
+
+fn files_with_ext(dir: &Path, exts: &[&str]) -> Result<Vec<PathBuf>> {
+    let rd = std::fs::read_dir(dir).map_err(|e| pacer_core::CoreError::io(dir, e))?;
+    let mut v = Vec::new();
+    for e in rd {
+        let p = e.map_err(|e| pacer_core::CoreError::io(dir, e))?.path();
+        let ok = p
+            .extension()
+            .and_then(|e| e.to_str())
+            .is_some_and(|e| exts.iter().any(|x| e.eq_ignore_ascii_case(x)));
+        if ok && p.is_file() {
+            v.push(p);
+        }
+    }
+    v.sort();
+    Ok(v)
+}
+
+/// Imports every image of `images` that has a label PNG of the same stem in `labels`.
+///
+/// Fails only if a folder cannot be read or no frame at all could be imported; everything else
+/// is in the report.
+pub fn import_frames(
+    images: &Path,
+    labels: &Path,
+    legend: &ImportLegend,
+    opts: &ImportOptions,
+) -> Result<(FrameSource, ImportReport)> {
+    let image_files = files_with_ext(images, &IMAGE_EXTENSIONS)?;
+    let label_files = files_with_ext(labels, &["png"])?;
+    let stem = |p: &Path| p.file_stem().map(|s| s.to_string_lossy().into_owned());
+    let label_by_stem: BTreeMap<String, PathBuf> = label_files
+        .iter()
+        .filter_map(|p| stem(p).map(|s| (s, p.clone())))
+        .collect();
+    let image_stems: BTreeSet<String> = image_files.iter().filter_map(|p| stem(p)).collect();
+    let orphan_labels = label_by_stem
+        .iter()
+        .filter(|(s, _)| !image_stems.contains(*s))
+        .map(|(_, p)| p.clone())
+        .collect();
+    let results: Vec<(FileReport, Option<BevView>)> = image_files
+        .par_iter()
+        .map(|img| {
+            let label = stem(img).and_then(|s| label_by_stem.get(&s).cloned());
+            import_one(img, label.as_deref(), legend, opts)
+        })
+        .collect();
+    let mut files = Vec::new();
+    let mut frames = Vec::new();
+    let names = LabelNames::new(
+        legend
+            .classes
+            .iter()
+            .enumerate()
+            .map(|(i, c)| (i as u16, c.clone())),
+    );
+    let mut frame_size: Option<(u32, u32)> = None;
+    for (mut report, view) in results {
+        if let Some(view) = view {
+            let dims = view.rgb.dimensions();
+            match frame_size {
+                Some(s) if s != dims => {
+                    report.imported = false;
+                    report.class_pixels.clear();
+                    report.problems.push(format!(
+                        "{}x{} differs from the first frame's {}x{} (pass a size to resize all)",
+                        dims.0, dims.1, s.0, s.1
+                    ));
+                }
+                _ => {
+                    frame_size = Some(dims);
+                    frames.push((view, names.clone(), report.image.display().to_string()));
+                }
+            }
+        }
+        files.push(report);
+    }
+    let shown: BTreeSet<&String> = files.iter().flat_map(|f| f.class_pixels.keys()).collect();
+    let empty_classes = legend
+        .classes
+        .iter()
+        .filter(|c| !shown.contains(c))
+        .cloned()
+        .collect();
+    let report = ImportReport {
+        files,
+        empty_classes,
+        orphan_labels,
+    };
+    if frames.is_empty() {
+        let mut msg = format!("no frame imported from {}", images.display());
+        for m in report.messages().iter().take(5) {
+            msg.push_str("; ");
+            msg.push_str(m);
+        }
+        return Err(DataError::Invalid(msg));
+    }
+    Ok((FrameSource::new(frames)?, report))
+}
+
+fn import_one(
+    img_path: &Path,
+    label_path: Option<&Path>,
+    legend: &ImportLegend,
+    opts: &ImportOptions,
+) -> (FileReport, Option<BevView>) {
+    let mut report = FileReport {
+        image: img_path.to_path_buf(),
+        imported: false,
+        problems: Vec::new(),
+        class_pixels: BTreeMap::new(),
+    };
+    let Some(label_path) = label_path else {
+        report
+            .problems
+            .push("no label PNG of the same name in the labels folder".into());
+        return (report, None);
+    };
+    let rgb = match image::open(img_path) {
+        Ok(i) => i.to_rgb8(),
+        Err(e) => {
+            report
+                .problems
+                .push(format!("cannot decode the image: {e}"));
+            return (report, None);
+        }
+    };
+    let label_img = match image::open(label_path) {
+        Ok(i) => i,
+        Err(e) => {
+            report.problems.push(format!(
+                "cannot decode label file {}: {e}",
+                label_path.display()
+            ));
+            return (report, None);
+        }
+    };
+    if rgb.dimensions() != (label_img.width(), label_img.height()) {
+        report.problems.push(format!(
+            "image is {}x{} but label file {} is {}x{}",
+            rgb.width(),
+            rgb.height(),
+            label_path.display(),
+            label_img.width(),
+            label_img.height()
+        ));
+        return (report, None);
+    }
+    let values = match label_values(&label_img, legend.mode) {
+        Ok(v) => v,
+        Err(p) => {
+            report
+                .problems
+                .push(format!("label file {}: {p}", label_path.display()));
+            return (report, None);
+        }
+    };
+    let mut unknown: BTreeMap<u32, u64> = BTreeMap::new();
+    let mut labels = Vec::with_capacity(values.len());
+    let mut valid = Vec::with_capacity(values.len());
+    for v in values {
+        match legend.map.get(&v) {
+            Some(Target::Class(c)) => {
+                labels.push(*c);
+                valid.push(true);
+            }
+            Some(Target::Ignore) => {
+                labels.push(0);
+                valid.push(false);
+            }
+            None => {
+                *unknown.entry(v).or_default() += 1;
+                labels.push(0);
+                valid.push(false);
+            }
+        }
+    }
+    if !unknown.is_empty() {
+        let total: u64 = unknown.values().sum();
+        let list: Vec<String> = unknown
+            .iter()
+            .take(8)
+            .map(|(v, n)| format!("{} ({n} px)", key_text(legend.mode, *v)))
+            .collect();
+        let more = if unknown.len() > 8 { ", ..." } else { "" };
+        report.problems.push(format!(
+            "label values not in the legend, {total} px made invalid: {}{more}",
+            list.join(", ")
+        ));
+    }
+    let mut view = BevView { rgb, valid, labels };
+    if let Some((w, h)) = opts.size {
+        if view.rgb.dimensions() != (w, h) {
+            view = resize_view(&view, w, h);
+        }
+    }
+    for (&l, &ok) in view.labels.iter().zip(&view.valid) {
+        if ok {
+            *report
+                .class_pixels
+                .entry(legend.classes[l as usize].clone())
+                .or_default() += 1;
+        }
+    }
+    if report.class_pixels.is_empty() {
+        report
+            .problems
+            .push("no pixel of a legend class: nothing to import".into());
+        return (report, None);
+    }
+    report.imported = true;
+    (report, Some(view))
+}
+
+/// Label value per pixel: grey value, or packed RGB colour.
+fn label_values(img: &DynamicImage, mode: LabelMode) -> std::result::Result<Vec<u32>, String> {
+    match mode {
+        LabelMode::Gray => match img {
+            DynamicImage::ImageLuma8(g) => Ok(g.as_raw().iter().map(|&v| u32::from(v)).collect()),
+            DynamicImage::ImageLuma16(g) => Ok(g.as_raw().iter().map(|&v| u32::from(v)).collect()),
+            DynamicImage::ImageLumaA8(_) | DynamicImage::ImageLumaA16(_) => Ok(img
+                .to_luma16()
+                .as_raw()
+                .iter()
+                .map(|&v| u32::from(v))
+                .collect()),
+            _ => Err(
+                "is a colour PNG but the legend maps grey values (write colours as \"#rrggbb\")"
+                    .into(),
+            ),
+        },
+        LabelMode::Rgb => Ok(img.to_rgb8().pixels().map(|p| pack_rgb(p.0)).collect()),
+    }
+}
+
+/// Resizes a frame: the image with a triangle filter, labels and validity nearest-neighbour
+/// (so no label value is invented at a boundary).
+pub fn resize_view(view: &BevView, w: u32, h: u32) -> BevView {
+    let rgb: RgbImage =
+        image::imageops::resize(&view.rgb, w, h, image::imageops::FilterType::Triangle);
+    let (sw, sh) = view.rgb.dimensions();
+    let mut labels = Vec::with_capacity((w * h) as usize);
+    let mut valid = Vec::with_capacity((w * h) as usize);
+    for y in 0..h {
+        let sy = ((u64::from(y) * 2 + 1) * u64::from(sh) / (2 * u64::from(h))) as u32;
+        for x in 0..w {
+            let sx = ((u64::from(x) * 2 + 1) * u64::from(sw) / (2 * u64::from(w))) as u32;
+            let i = (sy.min(sh - 1) * sw + sx.min(sw - 1)) as usize;
+            labels.push(view.labels[i]);
+            valid.push(view.valid[i]);
+        }
+    }
+    BevView { rgb, valid, labels }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::source::ViewSource;
+    use image::{GrayImage, Luma, Rgb};
+
+    fn write_frame(dir: &Path, name: &str, w: u32, h: u32, label_at: impl Fn(u32, u32) -> u8) {
+        let mut rgb = RgbImage::new(w, h);
+        let mut lab = GrayImage::new(w, h);
+        for y in 0..h {
+            for x in 0..w {
+                let l = label_at(x, y);
+                rgb.put_pixel(
+                    x,
+                    y,
+                    Rgb([l.wrapping_mul(60), 100, ((x + y) % 7) as u8 * 10]),
+                );
+                lab.put_pixel(x, y, Luma([l]));
+            }
+        }
+        rgb.save(dir.join("images").join(format!("{name}.png")))
+            .unwrap();
+        lab.save(dir.join("labels").join(format!("{name}.png")))
+            .unwrap();
+    }
+
+    fn setup() -> tempfile::TempDir {
+        let d = tempfile::tempdir().unwrap();
+        std::fs::create_dir(d.path().join("images")).unwrap();
+        std::fs::create_dir(d.path().join("labels")).unwrap();
+        d
+    }
+
+    const LEGEND: &str = "classes:\n  1: grass\n  2: concrete\n  3: bush\n  0: ~\n";
+
+    #[test]
+    fn legend_parses_grey_and_colour_and_rejects_mixtures() {
+        let l = ImportLegend::parse(LEGEND).unwrap();
+        assert_eq!(l.mode(), LabelMode::Gray);
+        assert_eq!(l.classes(), &["bush", "concrete", "grass"]);
+        assert_eq!(l.map.get(&1), Some(&Target::Class(2)));
+        assert_eq!(l.map.get(&0), Some(&Target::Ignore));
+        let c =
+            ImportLegend::parse("classes:\n  '#00ff00': grass\n  '10, 20, 30': bush\n").unwrap();
+        assert_eq!(c.mode(), LabelMode::Rgb);
+        assert_eq!(c.map.get(&0x00ff00), Some(&Target::Class(1)));
+        assert_eq!(c.map.get(&0x0a141e), Some(&Target::Class(0)));
+        let err = ImportLegend::parse("classes:\n  1: grass\n  '#00ff00': bush\n").unwrap_err();
+        assert!(err.contains("mixes"), "{err}");
+        assert!(ImportLegend::parse("classes:\n  '#zz': grass\n").is_err());
+        assert!(ImportLegend::parse("classes:\n  0: ~\n").is_err());
+        assert!(ImportLegend::parse("nothing: 1\n").is_err());
+    }
+
+    #[test]
+    fn imports_tiny_set_and_reports_per_file() {
+        let d = setup();
+        // a: grass left, concrete right, void top rows.
+        write_frame(d.path(), "a", 64, 32, |x, y| {
+            if y < 2 {
+                0
+            } else if x < 32 {
+                1
+            } else {
+                2
+            }
+        });
+        // b: has an unknown value 9 in one column.
+        write_frame(d.path(), "b", 64, 32, |x, _| if x == 5 { 9 } else { 1 });
+        // c: label file of another size.
+        write_frame(d.path(), "c", 64, 32, |_, _| 1);
+        GrayImage::new(10, 10)
+            .save(d.path().join("labels/c.png"))
+            .unwrap();
+        // d: no label file; e.png in labels: no image.
+        RgbImage::new(64, 32)
+            .save(d.path().join("images/d.png"))
+            .unwrap();
+        GrayImage::new(64, 32)
+            .save(d.path().join("labels/e.png"))
+            .unwrap();
+        let legend = ImportLegend::parse(LEGEND).unwrap();
+        let (src, report) = import_frames(
+            &d.path().join("images"),
+            &d.path().join("labels"),
+            &legend,
+            &ImportOptions { size: None },
+        )
+        .unwrap();
+        assert_eq!(src.num_scenes(), 2);
+        assert_eq!(report.imported(), 2);
+        let by = |n: &str| report.files.iter().find(|f| f.image.ends_with(n)).unwrap();
+        assert_eq!(by("a.png").class_pixels["grass"], 32 * 30);
+        assert_eq!(by("a.png").class_pixels["concrete"], 32 * 30);
+        assert!(by("a.png").problems.is_empty());
+        assert!(by("b.png").imported);
+        assert!(
+            by("b.png").problems[0].contains("9 (32 px)"),
+            "{:?}",
+            by("b.png").problems
+        );
+        assert!(!by("c.png").imported);
+        assert!(
+            by("c.png").problems[0].contains("10x10"),
+            "{:?}",
+            by("c.png").problems
+        );
+        assert!(!by("d.png").imported);
+        assert!(report.orphan_labels[0].ends_with("e.png"));
+        assert_eq!(report.empty_classes, vec!["bush".to_string()]);
+        let msgs = report.messages();
+        assert!(msgs
+            .iter()
+            .any(|m| m.starts_with("skipped: ") && m.contains("c.png")));
+        assert!(msgs.iter().any(|m| m.contains("class `bush`")));
+        // Frame a: labels are legend ids, void rows invalid.
+        let (view, names, _) = &src.frames()[0];
+        assert!(!view.valid[0] && view.valid[2 * 64]);
+        assert_eq!(names.get(view.labels[2 * 64]), Some("grass"));
+        assert_eq!(names.get(view.labels[2 * 64 + 40]), Some("concrete"));
+        // Frame b's unknown column is invalid.
+        let (vb, _, _) = &src.frames()[1];
+        assert!(!vb.valid[5] && vb.valid[6]);
+    }
+
+    #[test]
+    fn resize_keeps_labels_exact_and_nothing_imported_is_an_error() {
+        let d = setup();
+        write_frame(d.path(), "a", 64, 32, |x, _| if x < 32 { 1 } else { 2 });
+        let legend = ImportLegend::parse(LEGEND).unwrap();
+        let (src, _) = import_frames(
+            &d.path().join("images"),
+            &d.path().join("labels"),
+            &legend,
+            &ImportOptions {
+                size: Some((128, 48)),
+            },
+        )
+        .unwrap();
+        let (v, _, _) = &src.frames()[0];
+        assert_eq!(v.rgb.dimensions(), (128, 48));
+        assert_eq!(v.labels[63], 2); // grass (legend id 2), left half
+        assert_eq!(v.labels[64], 1); // concrete
+        let bad = ImportLegend::parse("classes:\n  7: grass\n").unwrap();
+        let err = import_frames(
+            &d.path().join("images"),
+            &d.path().join("labels"),
+            &bad,
+            &ImportOptions::default(),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.contains("a.png") && err.contains("not in the legend"),
+            "{err}"
+        );
+    }
+}
