@@ -734,23 +734,3 @@ mod tests {
     }
 }
 
-#[cfg(test)]
-mod seam_report {
-    #[test]
-    #[ignore]
-    fn seam_report() {
-        let lib =
-            pacer_core::TerrainLibrary::load(&pacer_core::terrain::bundled_terrain_dir()).unwrap();
-        for c in &lib.classes {
-            for t in &c.textures {
-                let p = super::PreparedTexture::new(t);
-                eprintln!(
-                    "{:.2} {:?} {}",
-                    super::seam_ratio(&p.mips[0]),
-                    p.mode,
-                    t.file
-                );
-            }
-        }
-    }
-}

@@ -32,6 +32,10 @@ pub struct Args {
     /// Print the effective config as TOML and exit.
     #[arg(long)]
     pub print_config: bool,
+    /// Instead of training, score these weights (a model directory) on the run's held-out
+    /// validation set, per dataset, and print JSON.
+    #[arg(long, value_name = "MODEL_DIR")]
+    pub validate: Vec<PathBuf>,
 }
 
 /// Runs `pacer train`.
@@ -56,6 +60,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .unwrap_or_else(pacer_core::terrain::bundled_terrain_dir);
     let data = pacer_train::data_setup::TrainingData::build(&cfg, &terrain)
         .with_context(|| format!("building training data from {}", terrain.display()))?;
+    if !args.validate.is_empty() {
+        return validate(&args.validate, &cfg, &data);
+    }
     let opts = RunOptions {
         run_dir: args.run.clone(),
         resume: args.resume,
@@ -83,6 +90,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "last validation: BCE {:.4}, margin ranking error {:.4}, NC1 {:.4}",
             v.overall.bce, v.overall.ranking.mre, v.overall.ranking.nc1
         );
+    }
+    Ok(())
+}
+
+/// Scores model directories on the validation set and prints one JSON object per model.
+fn validate(
+    models: &[PathBuf],
+    cfg: &TrainConfig,
+    data: &pacer_train::data_setup::TrainingData,
+) -> anyhow::Result<()> {
+    let device = burn::prelude::Device::flex();
+    for dir in models {
+        let (model, _) = pacer_model::load_model(dir, &device)
+            .with_context(|| format!("{}: cannot load the model", dir.display()))?;
+        let lg = pacer_train::validate::logits(&model, &data.validation, cfg.batch_size, &device)?;
+        let report = pacer_train::validate::score(&data.validation, &lg, cfg.data.val_points);
+        let json = serde_json::json!({"model": dir.display().to_string(), "report": report});
+        println!("{json}");
     }
     Ok(())
 }
