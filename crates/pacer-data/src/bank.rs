@@ -11,7 +11,7 @@
 //! texture's file (see [`PatchBank::build_textures`]), so that a context patch shows the very
 //! texture pasted into the image.
 
-use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet};
 
 use pacer_core::{Patch, Texture, DEFAULT_PATCH_SIZE};
 use rand::seq::SliceRandom;
@@ -21,7 +21,7 @@ use rayon::prelude::*;
 
 use crate::bev::BevView;
 use crate::error::{DataError, Result};
-use crate::source::{derive_rng, LabelNames, ViewSource};
+use crate::source::{derive_rng, LabelNames, ViewKey, ViewSource};
 
 const DOMAIN_TERRAIN_BANK: u64 = 0xba4c_0001;
 const DOMAIN_TEXTURE_BANK: u64 = 0xba4c_0002;
@@ -294,7 +294,7 @@ impl PatchBank {
                 return Ok(Vec::new());
             }
             let view = source.render(&key)?;
-            let tag = format!("scene {} view {i}", key.scene);
+            let tag = view_tag(source, &key);
             Ok(crop_patches(&view.rgb, pos, cfg.patch_size, &tag))
         })?;
         for name in &wanted {
@@ -355,7 +355,7 @@ impl PatchBank {
                         .map(|(_, x, y)| (key.clone(), x, y))
                         .collect();
                     let view = source.render_overridden(&vkey, &[(label, *tex)], rng.random())?;
-                    let tag = format!("scene {} view {i}", vkey.scene);
+                    let tag = view_tag(source, &vkey);
                     Ok(crop_patches(&view.rgb, pos, tcfg.patch_size, &tag))
                 })
             })
@@ -504,6 +504,17 @@ fn most_common<'a>(items: impl Iterator<Item = &'a str>) -> Option<String> {
         .map(|(k, _)| k.to_owned())
 }
 
+/// Names a view in patch sources: its scene and pose, so equal sources mean equal crops.
+fn view_tag(source: &dyn ViewSource, key: &ViewKey) -> String {
+    format!(
+        "{} pose ({:.3}, {:.3}, {:.4})",
+        source.scene_name(key.scene),
+        key.pose.x,
+        key.pose.y,
+        key.pose.yaw
+    )
+}
+
 /// Size of a source's views, from a label buffer of one of them.
 fn view_dims(source: &dyn ViewSource, labels: &[u16]) -> Result<(u32, u32)> {
     let (w, h) = source.view_size();
@@ -527,6 +538,7 @@ where
         return Ok(PatchBank::new());
     }
     let mut bank = PatchBank::new();
+    let mut seen: HashSet<String> = HashSet::new();
     let mut start = 0;
     while start < cfg.max_views {
         let end = (start + CHUNK_VIEWS).min(cfg.max_views);
@@ -541,7 +553,8 @@ where
             .collect();
         for cut in chunk {
             for (name, patch) in cut? {
-                if bank.len_of(&name) < cfg.per_terrain {
+                // The same crop of the same view (a fixed frame drawn twice) is kept once.
+                if bank.len_of(&name) < cfg.per_terrain && seen.insert(patch.source.clone()) {
                     bank.insert(name, patch);
                 }
             }
@@ -634,6 +647,32 @@ mod tests {
         let mut rng = derive_rng(1, 1, 1);
         assert!(b1.sample("grass", &mut rng).is_some());
         assert!(b1.sample("mulch", &mut rng).is_none());
+    }
+
+    #[test]
+    fn a_fixed_frame_gives_each_crop_once() {
+        let names = LabelNames::new([(1, "grass".to_string())]);
+        let v = painted_view(40, 40, |_, _| Some(1));
+        let src = FrameSource::new(vec![(v, names, "f.png".into())]).unwrap();
+        let cfg = BankConfig {
+            per_terrain: 500,
+            max_views: 400,
+            ..BankConfig::default()
+        };
+        let bank = PatchBank::build(&src, &cfg, 0).unwrap();
+        // Top-left corners 0..=8 x 0..=8: at most 81 distinct crops, though ~130 of the 400
+        // views hit one.
+        let n = bank.len_of("grass");
+        assert!((30..=81).contains(&n), "{n}");
+        let sources: HashSet<&str> = bank
+            .patches("grass")
+            .iter()
+            .map(|p| p.source.as_str())
+            .collect();
+        assert_eq!(sources.len(), n);
+        assert!(bank.patches("grass")[0]
+            .source
+            .starts_with("grass: f.png pose"));
     }
 
     #[test]

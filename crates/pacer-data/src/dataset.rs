@@ -313,6 +313,8 @@ impl ExampleEngine {
         bank_config: &BankConfig,
         seed: u64,
     ) -> Result<Self> {
+        // Fail on a bad configuration before the (seconds-long) bank building.
+        check_config(source.as_ref(), synthetic, &config)?;
         let terrain_bank = PatchBank::build(source.as_ref(), bank_config, seed)?;
         let textures: Vec<(String, &Texture)> = synthetic
             .iter()
@@ -334,38 +336,9 @@ impl ExampleEngine {
         texture_bank: PatchBank,
         config: ExampleConfig,
     ) -> Result<Self> {
-        if !(1..=MAX_PAIRS).contains(&config.pairs) {
-            return Err(DataError::Invalid(format!(
-                "context pairs n = {} is outside 1..={MAX_PAIRS}",
-                config.pairs
-            )));
-        }
-        if config.realistic.num_pairs() == 0 {
-            return Err(DataError::Ordering(format!(
-                "`{}` has a single tier: it implies no preference pair",
-                config.realistic
-            )));
-        }
-        let unordered: Vec<String> = source
-            .terrain_names()
-            .into_iter()
-            .filter(|n| !config.realistic.contains(n))
-            .collect();
-        if !unordered.is_empty() {
-            return Err(DataError::Ordering(format!(
-                "terrains {} of the views are not in the ordering `{}`",
-                unordered.join(", "),
-                config.realistic
-            )));
-        }
+        check_config(source.as_ref(), synthetic, &config)?;
         let mut kinds = Vec::new();
         for c in synthetic {
-            if config.realistic.contains(&c.name) {
-                return Err(DataError::Ordering(format!(
-                    "novel kind `{}` is also a terrain of the ordering",
-                    c.name
-                )));
-            }
             let textures: Vec<Texture> = c
                 .textures
                 .iter()
@@ -639,6 +612,48 @@ impl ExampleEngine {
             pose: key.pose,
         }))
     }
+}
+
+/// The checks of [`ExampleEngine::from_parts`] that need no bank.
+fn check_config(
+    source: &dyn ViewSource,
+    synthetic: &[&TerrainClass],
+    config: &ExampleConfig,
+) -> Result<()> {
+    if !(1..=MAX_PAIRS).contains(&config.pairs) {
+        return Err(DataError::Invalid(format!(
+            "context pairs n = {} is outside 1..={MAX_PAIRS}",
+            config.pairs
+        )));
+    }
+    if config.realistic.num_pairs() == 0 {
+        return Err(DataError::Ordering(format!(
+            "`{}` has a single tier: it implies no preference pair",
+            config.realistic
+        )));
+    }
+    let unordered: Vec<String> = source
+        .terrain_names()
+        .into_iter()
+        .filter(|n| !config.realistic.contains(n))
+        .collect();
+    if !unordered.is_empty() {
+        return Err(DataError::Ordering(format!(
+            "terrains {} of the views are not in the ordering `{}`",
+            unordered.join(", "),
+            config.realistic
+        )));
+    }
+    if let Some(c) = synthetic
+        .iter()
+        .find(|c| config.realistic.contains(&c.name))
+    {
+        return Err(DataError::Ordering(format!(
+            "novel kind `{}` is also a terrain of the ordering",
+            c.name
+        )));
+    }
+    Ok(())
 }
 
 /// Valid pixels per terrain name in the view (names with none are absent); fails on a label

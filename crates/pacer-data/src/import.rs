@@ -634,6 +634,53 @@ mod tests {
     }
 
     #[test]
+    fn jpeg_frames_and_colour_labels_import() {
+        let d = setup();
+        let mut rgb = RgbImage::new(32, 16);
+        let mut lab = RgbImage::new(32, 16);
+        for (x, _, p) in lab.enumerate_pixels_mut() {
+            *p = if x < 16 {
+                Rgb([0, 255, 0])
+            } else {
+                Rgb([128, 64, 0])
+            };
+        }
+        for p in rgb.pixels_mut() {
+            *p = Rgb([90, 120, 60]);
+        }
+        rgb.save(d.path().join("images/f.jpg")).unwrap();
+        lab.save(d.path().join("labels/f.png")).unwrap();
+        let legend =
+            ImportLegend::parse("classes:\n  '#00ff00': grass\n  '128,64,0': mulch\n").unwrap();
+        let (src, report) = import_frames(
+            &d.path().join("images"),
+            &d.path().join("labels"),
+            &legend,
+            &ImportOptions { size: None },
+        )
+        .unwrap();
+        assert_eq!(report.imported(), 1);
+        assert_eq!(report.files[0].class_pixels["grass"], 16 * 16);
+        assert_eq!(report.files[0].class_pixels["mulch"], 16 * 16);
+        let (v, names, _) = &src.frames()[0];
+        assert_eq!(names.get(v.labels[0]), Some("grass"));
+        assert_eq!(names.get(v.labels[31]), Some("mulch"));
+        // A grey label PNG under a colour legend is read as grey colours: all unknown here.
+        GrayImage::new(32, 16)
+            .save(d.path().join("labels/f.png"))
+            .unwrap();
+        let err = import_frames(
+            &d.path().join("images"),
+            &d.path().join("labels"),
+            &legend,
+            &ImportOptions { size: None },
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("#000000 (512 px)"), "{err}");
+    }
+
+    #[test]
     fn resize_keeps_labels_exact_and_nothing_imported_is_an_error() {
         let d = setup();
         write_frame(d.path(), "a", 64, 32, |x, _| if x < 32 { 1 } else { 2 });

@@ -40,6 +40,11 @@ pub trait ViewSource: Send + Sync {
     /// A random view of a random scene.
     fn sample_key(&self, rng: &mut ChaCha8Rng) -> Result<ViewKey>;
 
+    /// Human-readable name of a scene, for patch sources and messages.
+    fn scene_name(&self, scene: usize) -> String {
+        format!("scene {scene}")
+    }
+
     /// `(width, height)` of every view of this source.
     fn view_size(&self) -> (u32, u32);
 
@@ -175,6 +180,12 @@ impl ViewSource for FrameSource {
                 yaw: 0.0,
             },
         })
+    }
+
+    fn scene_name(&self, scene: usize) -> String {
+        self.frames
+            .get(scene)
+            .map_or_else(|| format!("frame {scene}"), |(_, _, n)| n.clone())
     }
 
     fn view_size(&self) -> (u32, u32) {

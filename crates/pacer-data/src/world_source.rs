@@ -151,6 +151,10 @@ impl ViewSource for WorldSource {
         )))
     }
 
+    fn scene_name(&self, scene: usize) -> String {
+        format!("world {scene}")
+    }
+
     fn view_size(&self) -> (u32, u32) {
         let cam = self.renderer.camera();
         (cam.width as u32, cam.height as u32)
