@@ -8,13 +8,14 @@ What it checks
 fixture inputs through it in evaluation mode, and compares the logits with the ones computed
 here (max abs diff <= 1e-4). Every layer is written from its formula below (conv, batch norm
 with running statistics, ReLU, 2x2 max-pool, 2x2 transposed conv, linear, global average pool,
-channel norm, layer norm, nearest upsampling, scaled dot-product attention), in float64, with no
+channel norm, layer norm, nearest upsampling, scaled dot-product attention with the colour-statistics
+term and side evidence), in float64, with no
 deep-learning library: a mistake would have to be made twice, the same way, to go unnoticed.
 
 Networks (see the Rust module docs of `unet.rs` and `matchnet.rs` for the architecture):
   unet_concat  small `unet` (base 4, depth 2, ctx 4 x 2, fc 8, n = 2, fusion concat)
   unet_add     the same with fusion add
-  match        small `match` (enc 4, embed 8, 2 heads, 1 token layer, dec 8)
+  match        small `match` (enc 8, embed 16, 2 heads, 1 token layer, dec 8)
 
 Inputs: batch 2, BEV 16 x 32, patches 8 x 8, 2 pair slots for unet (sample 1 has its second pair
 masked out), 3 pair slots for match (sample 1 has one padding pair).
@@ -32,6 +33,11 @@ How to regenerate (from the repository root; needs only numpy and safetensors):
   cargo test -p pacer-model --test numpy_reference
 
 The seed is fixed (20250501), so running it again rewrites identical files.
+
+Precision: the unet fixtures agree to ~1e-6. The match fixture's tiny random network is badly
+conditioned (channel norms over 4 channels, random attention temperatures): perturbing its
+weights and inputs by one float32 rounding each moves its logits by ~3e-5 in float64, so its
+observed ~4e-5 is float32 noise, still under the 1e-4 bound.
 """
 
 import json
@@ -119,15 +125,19 @@ def softmax(x, axis):
     return e / e.sum(axis=axis, keepdims=True)
 
 
-def attention(q, k, v, bias, heads):
-    """q [B,N,d], k/v [B,T,d], bias [B,T]; heads split d into contiguous chunks."""
+def attention(q, k, v, bias, heads, temperature=None):
+    """q [B,N,d], k/v [B,T,d], bias broadcastable to [B,heads,N,T], temperature [heads];
+    heads split d into contiguous chunks."""
     b, n, d = q.shape
     t = k.shape[1]
     dh = d // heads
     qh = q.reshape(b, n, heads, dh).transpose(0, 2, 1, 3)
     kh = k.reshape(b, t, heads, dh).transpose(0, 2, 1, 3)
     vh = v.reshape(b, t, heads, dh).transpose(0, 2, 1, 3)
-    scores = qh @ kh.transpose(0, 1, 3, 2) / np.sqrt(dh) + bias[:, None, None, :]
+    scores = qh @ kh.transpose(0, 1, 3, 2) / np.sqrt(dh)
+    if temperature is not None:
+        scores = scores * temperature[None, :, None, None]
+    scores = scores + bias
     wts = softmax(scores, axis=3)
     out = (wts @ vh).transpose(0, 2, 1, 3).reshape(b, n, d)
     return out, wts
@@ -174,6 +184,10 @@ class Weights:
     def up(self, name, ci, co):
         self._put(f"{name}.weight", self.rng.normal(0, np.sqrt(2.0 / ci), (ci, co, 2, 2)))
         self._put(f"{name}.bias", self.rng.normal(0, 0.1, (co,)))
+
+    def log_scale(self, name, n, around):
+        """Logs of positive scales spread around `around` (x0.5 .. x2)."""
+        self._put(name, np.log(around) + self.rng.uniform(-0.7, 0.7, (n,)))
 
     def vec(self, name, shape):
         self._put(name, self.rng.normal(0, 1, shape))
@@ -290,12 +304,14 @@ def match_weights(wt, cfg):
     wt.vec("null_key", (d,))
     wt.vec("null_value", (d,))
     cna("prior", d, d)
-    cna("matched", 2 * d, d, k=1)
+    cna("matched", 2 * d + cfg["heads"], d, k=1)
+    wt.log_scale("log_temperature", cfg["heads"], 1.0)
+    wt.log_scale("log_colour_scale", cfg["heads"], 30.0)
     wt.up("up1", d, dw)
     cna("dec1", dw + c, dw)
     wt.up("up0", dw, dw // 2)
     cna("dec0", dw // 2 + 3, dw // 2, k=1)
-    wt.conv("head", dw // 2, 1, 1, bias=True, gain=8.0)
+    wt.conv("head", dw // 2, 1, 1, bias=True, gain=3.0)
 
 
 def match_forward(wt, cfg, bev, mask, context, pair_mask):
@@ -329,21 +345,37 @@ def match_forward(wt, cfg, bev, mask, context, pair_mask):
     for i in range(cfg["token_layers"]):
         x = ln(f"tokens.{i}.ln1", tokens)
         a, _ = attention(lin(f"tokens.{i}.q", x), lin(f"tokens.{i}.k", x), lin(f"tokens.{i}.v", x),
-                         token_bias, heads)
+                         token_bias[:, None, None, :], heads)
         tokens = tokens + lin(f"tokens.{i}.o", a)
         tokens = tokens + lin(f"tokens.{i}.ff2", relu(lin(f"tokens.{i}.ff1", ln(f"tokens.{i}.ln2", tokens))))
     keys = lin("match_proj", ln("match_norm", emb))
     values = lin("value_proj", tokens)
     keys = np.concatenate([keys, np.broadcast_to(wt["null_key"], (b, 1, d))], axis=1)
     values = np.concatenate([values, np.broadcast_to(wt["null_value"], (b, 1, d))], axis=1)
-    bias = np.concatenate([token_bias, np.zeros((b, 1))], axis=1)
+    key_bias = np.concatenate([token_bias, np.zeros((b, 1))], axis=1)
+    # Colour term: squared distance between colour statistics (per-channel mean and 4x4-cell
+    # standard deviation) of each BEV cell and of each patch (its cells' statistics averaged).
+    def stats(x):
+        n_, c_, hh, ww = x.shape
+        cells = x.reshape(n_, c_, hh // 4, 4, ww // 4, 4)
+        return np.concatenate([cells.mean(axis=(3, 5)), cells.std(axis=(3, 5))], axis=1)
+
+    cell_st = stats(bev).reshape(b, 6, -1).transpose(0, 2, 1)
+    patch_st = stats(context.reshape(b * 2 * p, 3, ph, pw)).mean(axis=(2, 3)).reshape(b, 2 * p, 6)
+    dist = ((cell_st[:, :, None, :] - patch_st[:, None, :, :]) ** 2).sum(axis=3)
+    dist = np.concatenate([dist, np.zeros((b, h4 * w4, 1))], axis=2)
+    beta = np.exp(wt["log_colour_scale"])
+    bias = -dist[:, None] * beta[None, :, None, None] + key_bias[:, None, None, :]
     pixels = f.reshape(b, d, h4 * w4).transpose(0, 2, 1)
     queries = lin("match_proj", ln("match_norm", pixels))
-    att, wts = attention(queries, keys, values, bias, heads)
+    att, wts = attention(queries, keys, values, bias, heads, np.exp(wt["log_temperature"]))
+    # Side evidence: mass on less-preferred minus preferred patches, per head.
+    signs = np.concatenate([np.tile([-1.0, 1.0], p), [0.0]])
+    evidence = (wts * signs).sum(axis=3).reshape(b, heads, h4, w4)
     att = lin("out_proj", att).transpose(0, 2, 1).reshape(b, d, h4, w4)
     null_w = wts[:, :, :, -1].mean(axis=1).reshape(b, 1, h4, w4)
     prior = cna("prior", f)
-    matched = cna("matched", np.concatenate([f, att], axis=1), pad=0)
+    matched = cna("matched", np.concatenate([f, att, evidence], axis=1), pad=0)
     x = null_w * prior + (1.0 - null_w) * matched
     x = cna("dec1", np.concatenate([conv_transpose2x2(x, wt["up1.weight"], wt["up1.bias"]), s1], axis=1))
     x = cna("dec0", np.concatenate([conv_transpose2x2(x, wt["up0.weight"], wt["up0.bias"]), bev], axis=1), pad=0)
@@ -386,7 +418,7 @@ def main():
         logits = unet_forward(wt, cfg, f64(bev), f64(mask), f64(context), f64(pm))
         write(f"unet_{fusion}", cfg, wt, {"bev": bev, "mask": mask, "context": context,
                                           "pair_mask": pm, "logits": logits})
-    cfg = {"kind": "match", "enc_width": 4, "embed_dim": 8, "heads": 2, "token_layers": 1,
+    cfg = {"kind": "match", "enc_width": 8, "embed_dim": 16, "heads": 2, "token_layers": 1,
            "dec_width": 8}
     wt = Weights(rng, "Match")
     match_weights(wt, cfg)

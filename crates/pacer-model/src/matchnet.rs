@@ -28,15 +28,29 @@
 //!    pre-norm set-attention layers (self-attention + MLP over the `2P` tokens, padding masked,
 //!    no positional encoding) let a terrain that appears in several pairs gather its standing
 //!    across them (e.g. preferred in one pair, less preferred in another): `t: [B, 2P, d]`.
-//! 3. **Cross-attention** (`heads` heads, scaled dot product, softmax over the `T` tokens):
-//!    queries `q = Wm LN(F)` per BEV location `[B, N, d]`; keys from appearance only,
-//!    `k = Wm LN(e)` with the *same* `LN` and `Wm` as the queries, so similar-looking terrain
-//!    scores high from the start; values `v = Wv t` (appearance + side + cross-pair context).
-//!    A learned **null token** (own key and value) is appended and never masked; padding tokens
-//!    get a `-1e9` bias. Output `A = Wo(attn v): [B, d, H/4, W/4]`, and `a0: [B, 1, H/4, W/4]`,
+//! 3. **Cross-attention** (`heads` heads, softmax over the `T` tokens): queries
+//!    `q = Wm LN(F)` per BEV location `[B, N, d]`; keys from appearance only, `k = Wm LN(e)`
+//!    with the *same* `LN` and `Wm` as the queries; values `v = Wv t` (appearance + side +
+//!    cross-pair context). A learned **null token** (own key and value) is appended and never
+//!    masked; padding tokens get a `-1e9` bias. The score of location `i` and token `j` in
+//!    head `h` is
+//!    `tau_h q_i.k_j / sqrt(d/heads) - beta_h |c_i - c_j|^2` with learned `tau_h` (starts
+//!    at 1) and `beta_h` (starts at 30); `c_i` holds the per-channel mean and standard
+//!    deviation of BEV cell `i` (4x4 pixels), `c_j` the same statistics averaged over the
+//!    patch's 4x4 cells (distance 0 for the null token). This colour term is what makes the
+//!    network learn to read the context at all: at initialisation the learned features barely
+//!    tell two terrains apart, attention is nearly uniform, the output hardly depends on the
+//!    pair order and nothing is learned from it. On `examples/context_toy.rs` (two of six
+//!    noisy colours per BEV, one pair in random order) the loss sat at `ln 2` for 1500 steps
+//!    without it; with it, held-out accuracy is 100% after 400 steps of batch 8. The learned
+//!    features refine the match (texture) once it works; terrains that differ in neither
+//!    colour nor roughness get no such head start.
+//!    Outputs: `A = Wo(attn v): [B, d, H/4, W/4]`; the **side evidence**
+//!    `s: [B, heads, H/4, W/4]`, per head the attention mass on less-preferred minus
+//!    preferred patches (a direct "how costly does this look" signal); and `a0: [B, 1, H/4, W/4]`,
 //!    the attention mass on the null token (mean over heads).
 //! 4. **Prior path and fallback**: `prior = U(F)` (a 3x3 unit) sees only the BEV;
-//!    `matched = U'(cat[F, A])` (a pointwise unit: the match is per pixel, and `F` already
+//!    `matched = U'(cat[F, A, s])` (a pointwise unit: the match is per pixel, and `F` already
 //!    carries the neighbourhood) sees the match. They mix as
 //!    `a0 * prior + (1 - a0) * matched`: where no context patch matches (the paper's
 //!    uninformative-context case) attention falls on the null token and the output is the
@@ -66,6 +80,10 @@ use crate::error::{ModelError, Result};
 /// Additive attention bias of a padding token: far enough below any score that its softmax
 /// weight underflows to exactly zero in f32.
 const MASKED: f32 = -1e9;
+
+/// Initial weight `beta` of the squared RGB distance in the cross-attention scores: a colour
+/// difference of 0.1 on every channel (distance^2 0.03) then costs about one unit of score.
+const COLOUR_SCALE_INIT: f32 = 30.0;
 
 /// Hyper-parameters of [`PrefMatchNet`].
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -143,7 +161,8 @@ impl MatchConfig {
             + cna(d, d);
         let token_layer = 4 * d + 4 * linear(d, d) + linear(d, 2 * d) + linear(2 * d, d);
         let attention = 2 * d + 3 * linear(d, d) + 2 * d;
-        let heads = cna(d, d) + ConvNormAct::pointwise_params(2 * d, d);
+        let heads =
+            cna(d, d) + ConvNormAct::pointwise_params(2 * d + self.heads, d) + 2 * self.heads;
         let decoder = up2x2_params(d, dw)
             + cna(dw + c, dw)
             + up2x2_params(dw, dw / 2)
@@ -192,7 +211,13 @@ impl MatchConfig {
             null_key: Param::from_tensor(Tensor::random([d], normal, dev)),
             null_value: Param::from_tensor(Tensor::random([d], normal, dev)),
             prior: ConvNormAct::new(d, d, 1, dev),
-            matched: ConvNormAct::pointwise(2 * d, d, dev),
+            matched: ConvNormAct::pointwise(2 * d + self.heads, d, dev),
+            log_temperature: Param::from_tensor(Tensor::zeros([self.heads], dev)),
+            log_colour_scale: Param::from_tensor(Tensor::full(
+                [self.heads],
+                COLOUR_SCALE_INIT.ln(),
+                dev,
+            )),
             up1: up2x2(d, dw, dev),
             dec1: ConvNormAct::new(dw + c, dw, 1, dev),
             up0: up2x2(dw, dw / 2, dev),
@@ -237,27 +262,48 @@ impl AppearanceEncoder {
     }
 }
 
-/// Multi-head scaled dot-product attention with an additive key bias.
+/// Per 4x4 cell: the mean of each colour channel and its standard deviation in the cell.
 ///
 /// # Shapes
-/// - `q`: `[B, N, d]`, `k`: `[B, T, d]`, `v`: `[B, T, d]`, `bias`: `[B, T]`
+/// - `x`: `[B, 3, H, W]`, `H` and `W` multiples of 4
+/// - output: `[B, 6, H/4, W/4]` (means, then standard deviations)
+fn colour_stats(x: Tensor<4>) -> Tensor<4> {
+    let [b, c, h, w] = x.dims();
+    let cells = x.reshape([b, c, h / 4, 4, w / 4, 4]);
+    let mean = cells.clone().mean_dim(5).mean_dim(3); // [B, 3, H/4, 1, W/4, 1]
+                                                      // Two-pass variance: E[x^2] - E[x]^2 cancels to noise on flat cells.
+    let var = (cells - mean.clone()).square().mean_dim(5).mean_dim(3);
+    let std = var.sqrt();
+    Tensor::cat(vec![mean, std], 1).reshape([b, 2 * c, h / 4, w / 4])
+}
+
+/// Multi-head scaled dot-product attention with an additive bias on the scores.
+///
+/// # Shapes
+/// - `q`: `[B, N, d]`, `k`: `[B, T, d]`, `v`: `[B, T, d]`
+/// - `bias`: broadcastable to `[B, heads, N, T]` (e.g. `[B, 1, 1, T]` for a key mask)
+/// - `temperature`: `[heads]`, multiplies the scaled dot products
 /// - output: (`[B, N, d]`, attention weights `[B, heads, N, T]`)
 fn attend(
     q: Tensor<3>,
     k: Tensor<3>,
     v: Tensor<3>,
-    bias: Tensor<2>,
+    bias: Tensor<4>,
     heads: usize,
+    temperature: Option<Tensor<1>>,
 ) -> (Tensor<3>, Tensor<4>) {
     let [b, n, d] = q.dims();
     let [_, t, _] = k.dims();
     let dh = d / heads;
     let split = |x: Tensor<3>, len| x.reshape([b, len, heads, dh]).swap_dims(1, 2); // [B, h, len, dh]
     let (q, k, v) = (split(q, n), split(k, t), split(v, t));
-    let scores = q
+    let mut scores = q
         .matmul(k.swap_dims(2, 3))
         .mul_scalar(1.0 / (dh as f64).sqrt()); // [B, h, N, T]
-    let weights = softmax(scores + bias.reshape([b, 1, 1, t]), 3);
+    if let Some(temp) = temperature {
+        scores = scores * temp.reshape([1, heads, 1, 1]);
+    }
+    let weights = softmax(scores + bias, 3);
     let out = weights.clone().matmul(v).swap_dims(1, 2).reshape([b, n, d]); // [B, N, d]
     (out, weights)
 }
@@ -280,13 +326,15 @@ impl TokenLayer {
     /// - `t`: `[B, T, d]`, `bias`: `[B, T]` (0 real, [`MASKED`] padding)
     /// - output: `[B, T, d]`
     fn forward(&self, t: Tensor<3>, bias: Tensor<2>, heads: usize) -> Tensor<3> {
+        let [b, t_len, _] = t.dims();
         let x = self.ln1.forward(t.clone());
         let (a, _) = attend(
             self.q.forward(x.clone()),
             self.k.forward(x.clone()),
             self.v.forward(x),
-            bias,
+            bias.reshape([b, 1, 1, t_len]),
             heads,
+            None,
         );
         let t = t + self.o.forward(a);
         let x = self
@@ -311,6 +359,10 @@ pub struct PrefMatchNet {
     null_value: Param<Tensor<1>>,
     prior: ConvNormAct,
     matched: ConvNormAct,
+    /// Per-head log of the cross-attention temperature (multiplies the scaled scores).
+    log_temperature: Param<Tensor<1>>,
+    /// Per-head log of `beta`, the weight of the colour-distance term of the scores.
+    log_colour_scale: Param<Tensor<1>>,
     up1: ConvTranspose2d,
     dec1: ConvNormAct,
     up0: ConvTranspose2d,
@@ -365,7 +417,12 @@ impl PrefMatchNet {
         let n = h4 * w4;
         let t = 2 * p;
 
-        let (fp, _) = self.enc.forward(context.reshape([b * t, 3, ph, pw])); // [B*2P, d, h/4, w/4]
+        let patches = context.reshape([b * t, 3, ph, pw]);
+        let patch_stats = colour_stats(patches.clone())
+            .mean_dim(3)
+            .mean_dim(2)
+            .reshape([b, t, 6]); // [B, 2P, 6]
+        let (fp, _) = self.enc.forward(patches); // [B*2P, d, h/4, w/4]
         let emb = fp.mean_dim(3).mean_dim(2).reshape([b, t, d]); // [B, 2P, d], order (pair, side)
 
         let token_mask = pair_mask
@@ -390,11 +447,44 @@ impl PrefMatchNet {
         let null_v = self.null_value.val().reshape([1, 1, d]).expand([b, 1, d]);
         let keys = Tensor::cat(vec![keys, null_k], 1); // [B, T, d]
         let values = Tensor::cat(vec![values, null_v], 1); // [B, T, d]
-        let bias = Tensor::cat(vec![token_bias, Tensor::zeros([b, 1], &dev)], 1); // [B, T]
+        let key_bias = Tensor::cat(vec![token_bias, Tensor::zeros([b, 1], &dev)], 1); // [B, T]
+
+        // Colour prior on the scores: -beta * |stats of the 4x4 cell - stats of the patch|^2
+        // (0 for the null token), stats = per-channel mean and 4x4-cell standard deviation.
+        // Learned features start out nearly blind to colour, and a matcher that cannot tell the
+        // patches apart gets no gradient to learn to; this term makes the first match right
+        // wherever colour or roughness differ, and beta is learned.
+        let cell = colour_stats(bev.clone()).reshape([b, 6, n]).swap_dims(1, 2); // [B, N, 6]
+                                                                                 // The direct difference, not |a|^2 + |b|^2 - 2ab, which cancels badly in f32.
+        let diff = cell.reshape([b, n, 1, 6]) - patch_stats.reshape([b, 1, t, 6]); // [B, N, 2P, 6]
+        let dist = diff.square().sum_dim(3).reshape([b, n, t]); // [B, N, 2P]
+        let dist = Tensor::cat(vec![dist, Tensor::zeros([b, n, 1], &dev)], 2); // [B, N, T]
+        let beta = self
+            .log_colour_scale
+            .val()
+            .exp()
+            .reshape([1, self.heads, 1, 1]);
+        let bias = dist.reshape([b, 1, n, t + 1]).neg() * beta + key_bias.reshape([b, 1, 1, t + 1]); // [B, heads, N, T]
 
         let pixels = f.clone().reshape([b, d, n]).swap_dims(1, 2); // [B, N, d]
         let queries = self.match_proj.forward(self.match_norm.forward(pixels)); // [B, N, d]
-        let (att, weights) = attend(queries, keys, values, bias, self.heads); // [B, N, d]
+                                                                                // exp keeps the temperature positive; it starts at 1.
+        let temp = self.log_temperature.val().exp();
+        let (att, weights) = attend(queries, keys, values, bias, self.heads, Some(temp)); // [B, N, d]
+                                                                                          // Side evidence per head: attention mass on less-preferred minus preferred patches.
+        let signs = Tensor::<1>::from_data(TensorData::new(vec![-1.0f32, 1.0], [2]), &dev)
+            .reshape([1, 1, 2])
+            .expand([b, p, 2])
+            .reshape([b, t]);
+        let signs = Tensor::cat(vec![signs, Tensor::zeros([b, 1], &dev)], 1); // [B, T]
+        let evidence = weights
+            .clone()
+            .matmul(
+                signs
+                    .reshape([b, 1, t + 1, 1])
+                    .expand([b, self.heads, t + 1, 1]),
+            )
+            .reshape([b, self.heads, h4, w4]); // [B, heads, H/4, W/4]
         let att = self
             .out_proj
             .forward(att)
@@ -406,7 +496,7 @@ impl PrefMatchNet {
             .reshape([b, 1, h4, w4]);
 
         let prior = self.prior.forward(f.clone()); // [B, d, H/4, W/4]
-        let matched = self.matched.forward(Tensor::cat(vec![f, att], 1)); // [B, d, H/4, W/4]
+        let matched = self.matched.forward(Tensor::cat(vec![f, att, evidence], 1)); // [B, d, H/4, W/4]
         let x = prior * null_weight.clone() + matched * null_weight.clone().neg().add_scalar(1.0);
 
         let x = self
