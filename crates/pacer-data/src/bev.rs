@@ -973,4 +973,3 @@ mod tests {
         assert!(tested > 0);
     }
 }
-

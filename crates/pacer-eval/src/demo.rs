@@ -161,7 +161,7 @@ pub fn run(generator: &CostmapGenerator, terrain: &Path, cfg: &DemoConfig) -> Re
     let example = (0..300u64)
         .filter_map(|i| engine.example(cfg.seed, i, &[DatasetKind::Real]).ok())
         .filter(|e| e.terrains.len() >= 3)
-        .max_by_key(|e| third_largest_share(e))
+        .max_by_key(third_largest_share)
         .ok_or_else(|| {
             EvalError::Scenario("no view with three terrains in the demo world".into())
         })?;
@@ -176,7 +176,7 @@ pub fn run(generator: &CostmapGenerator, terrain: &Path, cfg: &DemoConfig) -> Re
     let (start, goal) = bev_endpoints(&example.valid, h, w).ok_or_else(|| {
         EvalError::Scenario("the BEV has no valid cell to start or end at".into())
     })?;
-    let mut planner = pacer_plan::Planner::new(cfg.planner.clone())?;
+    let mut planner = pacer_plan::Planner::new(cfg.planner)?;
     let mut sides = Vec::new();
     for ((name, ctx), map) in [("realistic", realistic), ("inverted", inverted)]
         .into_iter()
