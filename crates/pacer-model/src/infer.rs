@@ -142,7 +142,12 @@ impl CostmapGenerator {
     }
 
     /// The costmap of one BEV under one context.
-    pub fn costmap(&self, bev: &RgbImage, valid: &[bool], ctx: &PreferenceContext) -> Result<Costmap> {
+    pub fn costmap(
+        &self,
+        bev: &RgbImage,
+        valid: &[bool],
+        ctx: &PreferenceContext,
+    ) -> Result<Costmap> {
         let mut v = self.costmaps(bev, valid, &[ctx])?;
         v.pop()
             .ok_or_else(|| ModelError::Input("no costmap produced".into()))
