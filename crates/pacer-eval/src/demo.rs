@@ -316,7 +316,9 @@ mod tests {
         valid[(h - 1) * w + 4] = false; // bottom centre masked
         let (s, g) = bev_endpoints(&valid, h, w).unwrap();
         assert!(valid[s.0 * w + s.1] && valid[g.0 * w + g.1]);
-        assert_eq!(s.0, h - 1);
+        // The nearest valid cells to the masked bottom centre (9, 4) are one cell away.
+        let d2 = (s.0 as i64 - 9).pow(2) + (s.1 as i64 - 4).pow(2);
+        assert_eq!(d2, 1, "{s:?}");
         assert_eq!(g, (0, 4));
         assert!(bev_endpoints(&vec![false; h * w], h, w).is_none());
     }
