@@ -9,7 +9,7 @@ use image::RgbImage;
 use pacer_core::{Costmap, PreferenceContext};
 
 use crate::error::{ModelError, Result};
-use crate::input::{ModelInput, RawInput};
+use crate::input::{ModelInput, RawInput, Sample};
 use crate::model::{ModelConfig, PacerModel};
 use crate::store::load_model;
 
@@ -69,59 +69,18 @@ impl CostmapGenerator {
                 valid.len()
             )));
         }
-        let first = contexts
-            .first()
-            .ok_or_else(|| ModelError::Input("no context given".into()))?;
-        let (pw, ph) = first.patch_size();
-        let (pw, ph) = (pw as usize, ph as usize);
-        let b = contexts.len();
-        let p = contexts.iter().map(|c| c.len()).max().unwrap_or(1);
+        let samples: Vec<Sample<'_>> = contexts
+            .iter()
+            .map(|ctx| Sample {
+                bev,
+                valid,
+                context: ctx,
+                keep: ctx.len(),
+            })
+            .collect();
+        let b = samples.len();
         let plane = h * w;
-        let mut bev_buf = vec![0.0f32; b * 3 * plane];
-        for (i, px) in bev.pixels().enumerate() {
-            for c in 0..3 {
-                bev_buf[c * plane + i] = f32::from(px[c]) / 255.0;
-            }
-        }
-        for k in 1..b {
-            bev_buf.copy_within(0..3 * plane, k * 3 * plane);
-        }
-        let mask1: Vec<f32> = valid.iter().map(|&v| f32::from(u8::from(v))).collect();
-        let mask: Vec<f32> = (0..b).flat_map(|_| mask1.iter().copied()).collect();
-        let patch_len = 3 * ph * pw;
-        let mut context = vec![0.0f32; b * p * 2 * patch_len];
-        let mut pair_mask = vec![0.0f32; b * p];
-        for (i, ctx) in contexts.iter().enumerate() {
-            if ctx.patch_size() != first.patch_size() {
-                return Err(ModelError::Input(
-                    "all contexts must have one patch size".into(),
-                ));
-            }
-            for (k, pair) in ctx.pairs().iter().enumerate() {
-                pair_mask[i * p + k] = 1.0;
-                for (side, patch) in [&pair.preferred, &pair.other].into_iter().enumerate() {
-                    let base = ((i * p + k) * 2 + side) * patch_len;
-                    for (q, px) in patch.image.pixels().enumerate() {
-                        for c in 0..3 {
-                            context[base + c * ph * pw + q] = f32::from(px[c]) / 255.0;
-                        }
-                    }
-                }
-            }
-        }
-        let input = ModelInput::from_raw(
-            RawInput {
-                batch: b,
-                n_pairs: p,
-                bev_size: [h, w],
-                patch_size: [ph, pw],
-                bev: bev_buf,
-                mask,
-                context,
-                pair_mask: Some(pair_mask),
-            },
-            &self.device,
-        )?;
+        let input = ModelInput::from_raw(RawInput::from_samples(&samples)?, &self.device)?;
         self.model.check_input(&input)?;
         let out: Vec<f32> = self
             .model

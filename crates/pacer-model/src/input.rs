@@ -256,6 +256,80 @@ pub fn pairs_from_packed(
     Ok(out)
 }
 
+/// One sample for [`RawInput::from_samples`]: a BEV image, its validity mask and a context of
+/// which the first `keep` pairs are used (the rest become padding).
+#[derive(Debug, Clone, Copy)]
+pub struct Sample<'a> {
+    /// RGB BEV image.
+    pub bev: &'a image::RgbImage,
+    /// Row-major validity mask, one entry per pixel.
+    pub valid: &'a [bool],
+    /// The preference context.
+    pub context: &'a PreferenceContext,
+    /// Pairs to use, `1..=context.len()` (clamped).
+    pub keep: usize,
+}
+
+impl RawInput {
+    /// Packs samples into buffers (normalising pixels to `[0, 1]`): the one place images and
+    /// contexts become model buffers, for training batches and inference alike. `n_pairs` is
+    /// the longest context; shorter ones are padded and marked so in the pair mask.
+    pub fn from_samples(samples: &[Sample<'_>]) -> Result<Self> {
+        let first = samples
+            .first()
+            .ok_or_else(|| ModelError::Input("no sample given".into()))?;
+        let (w, h) = first.bev.dimensions();
+        let (w, h) = (w as usize, h as usize);
+        let (pw, ph) = first.context.patch_size();
+        let (pw, ph) = (pw as usize, ph as usize);
+        let plane = h * w;
+        let p = samples
+            .iter()
+            .map(|s| s.keep.clamp(1, s.context.len()))
+            .max()
+            .unwrap_or(1);
+        let pair_len = 2 * 3 * ph * pw;
+        let b = samples.len();
+        let mut bev = vec![0.0f32; b * 3 * plane];
+        let mut mask = vec![0.0f32; b * plane];
+        let mut context = vec![0.0f32; b * p * pair_len];
+        let mut pair_mask = vec![0.0f32; b * p];
+        for (i, s) in samples.iter().enumerate() {
+            if s.bev.dimensions() != first.bev.dimensions()
+                || s.context.patch_size() != first.context.patch_size()
+                || s.valid.len() != plane
+            {
+                return Err(ModelError::Input(format!(
+                    "sample {i}: BEV, mask or patch size differs from the first sample's"
+                )));
+            }
+            for (q, px) in s.bev.pixels().enumerate() {
+                for c in 0..3 {
+                    bev[(i * 3 + c) * plane + q] = f32::from(px[c]) / 255.0;
+                }
+            }
+            for (m, &v) in mask[i * plane..(i + 1) * plane].iter_mut().zip(s.valid) {
+                *m = f32::from(u8::from(v));
+            }
+            let keep = s.keep.clamp(1, s.context.len());
+            let pairs = context_pairs(s.context);
+            context[i * p * pair_len..(i * p + keep) * pair_len]
+                .copy_from_slice(&pairs[..keep * pair_len]);
+            pair_mask[i * p..i * p + keep].fill(1.0);
+        }
+        Ok(RawInput {
+            batch: b,
+            n_pairs: p,
+            bev_size: [h, w],
+            patch_size: [ph, pw],
+            bev,
+            mask,
+            context,
+            pair_mask: Some(pair_mask),
+        })
+    }
+}
+
 /// One context in the pair layout `[n, 2, 3, h, w]` of [`RawInput`], values in `[0, 1]`.
 pub fn context_pairs(context: &PreferenceContext) -> Vec<f32> {
     let (c, h2, w) = context.packed_shape();
@@ -279,6 +353,49 @@ mod tests {
             context: (0..b * p * 2 * 3 * ph * pw).map(|i| i as f32).collect(),
             pair_mask: None,
         }
+    }
+
+    #[test]
+    fn from_samples_normalises_pads_and_masks() {
+        use pacer_core::{Patch, PreferencePair};
+        let px = |c: u8| image::RgbImage::from_pixel(2, 2, image::Rgb([c, 0, 255]));
+        let pair = |a: u8, b: u8| PreferencePair {
+            preferred: Patch::new(px(a), "a"),
+            other: Patch::new(px(b), "b"),
+        };
+        let long = PreferenceContext::new(vec![pair(51, 102), pair(153, 204)]).unwrap();
+        let short = PreferenceContext::new(vec![pair(255, 0)]).unwrap();
+        let bev = image::RgbImage::from_pixel(4, 2, image::Rgb([255, 51, 0]));
+        let valid = [true, false, true, true, true, true, true, false];
+        let raw = RawInput::from_samples(&[
+            Sample {
+                bev: &bev,
+                valid: &valid,
+                context: &long,
+                keep: 2,
+            },
+            Sample {
+                bev: &bev,
+                valid: &valid,
+                context: &short,
+                keep: 5,
+            },
+        ])
+        .unwrap();
+        assert_eq!(
+            (raw.batch, raw.n_pairs, raw.bev_size, raw.patch_size),
+            (2, 2, [2, 4], [2, 2])
+        );
+        assert_eq!(raw.pair_mask.as_deref(), Some(&[1.0, 1.0, 1.0, 0.0][..]));
+        assert_eq!(raw.mask[1], 0.0);
+        assert_eq!(raw.mask[8 + 7], 0.0);
+        assert!((raw.bev[8] - 0.2).abs() < 1e-6); // sample 0, G plane
+        let pair_len = 2 * 3 * 4;
+        // Sample 0, pair 1, side 0 (preferred), R: 153 / 255.
+        assert!((raw.context[pair_len] - 0.6).abs() < 1e-6);
+        // Sample 1, pair 0, side 1 (other), B: 255 / 255; its padding pair stays zero.
+        assert_eq!(raw.context[2 * pair_len + 12 + 8], 1.0);
+        assert!(raw.context[3 * pair_len..].iter().all(|&v| v == 0.0));
     }
 
     #[test]
