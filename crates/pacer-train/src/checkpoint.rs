@@ -203,24 +203,7 @@ mod tests {
     }
 
     fn flat(m: &PacerModel) -> Vec<f32> {
-        let m = &m.valid();
-        let mut store = burn::store::SafetensorsStore::from_bytes(None);
-        m.save_into(&mut store).unwrap();
-        let bytes = store.get_bytes().unwrap();
-        let t = safetensors::SafeTensors::deserialize(&bytes).unwrap();
-        let mut names: Vec<_> = t.names().into_iter().cloned().collect();
-        names.sort();
-        names
-            .iter()
-            .flat_map(|n| {
-                t.tensor(n)
-                    .unwrap()
-                    .data()
-                    .chunks(4)
-                    .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                    .collect::<Vec<_>>()
-            })
-            .collect()
+        named(m).into_iter().flat_map(|(_, v)| v).collect()
     }
 
     #[test]
