@@ -7,6 +7,9 @@
 //!   condition (NC2), weighted by how badly they are violated.
 //! - *NC1 equivalence error*: mean absolute predicted difference over pairs with equal target
 //!   cost (the equivalence condition NC1).
+//! - *Spearman rank correlation* of two costmaps over their common valid pixels: how far one
+//!   preference context reorders the terrain costs of another (realistic vs inverted should be
+//!   strongly negative).
 
 /// Both ranking metrics over one set of points, plus the pair counts they average over.
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
@@ -75,9 +78,101 @@ pub fn ranking_errors(pred: &[f32], target: &[f32]) -> RankingErrors {
     }
 }
 
+/// Fractional ranks (1-based; tied values share the mean of their ranks), the convention
+/// that makes Spearman's rho the Pearson correlation of ranks.
+fn fractional_ranks(v: &[f32]) -> Vec<f64> {
+    let mut order: Vec<usize> = (0..v.len()).collect();
+    order.sort_by(|&a, &b| v[a].total_cmp(&v[b]));
+    let mut ranks = vec![0.0; v.len()];
+    let mut i = 0;
+    while i < order.len() {
+        let mut j = i + 1;
+        while j < order.len() && v[order[j]] == v[order[i]] {
+            j += 1;
+        }
+        // Positions i..j (0-based) hold equal values: ranks i+1..=j, mean (i + j + 1) / 2.
+        let mean = (i + j + 1) as f64 / 2.0;
+        for &k in &order[i..j] {
+            ranks[k] = mean;
+        }
+        i = j;
+    }
+    ranks
+}
+
+fn pearson(a: &[f64], b: &[f64]) -> Option<f64> {
+    let n = a.len() as f64;
+    let (ma, mb) = (a.iter().sum::<f64>() / n, b.iter().sum::<f64>() / n);
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for (&x, &y) in a.iter().zip(b) {
+        sab += (x - ma) * (y - mb);
+        saa += (x - ma) * (x - ma);
+        sbb += (y - mb) * (y - mb);
+    }
+    (saa > 0.0 && sbb > 0.0).then(|| sab / (saa * sbb).sqrt())
+}
+
+/// Spearman's rank correlation of `a` and `b` (ties get fractional ranks); `None` with fewer
+/// than two values or when either side is constant (the correlation is undefined).
+pub fn spearman(a: &[f32], b: &[f32]) -> Option<f64> {
+    assert_eq!(a.len(), b.len(), "spearman: lengths differ");
+    if a.len() < 2 {
+        return None;
+    }
+    pearson(&fractional_ranks(a), &fractional_ranks(b))
+}
+
+/// Spearman's rank correlation of two costmaps over the pixels valid in both.
+pub fn costmap_spearman(a: &crate::Costmap, b: &crate::Costmap) -> Option<f64> {
+    if a.height() != b.height() || a.width() != b.width() {
+        return None;
+    }
+    let (mut va, mut vb) = (Vec::new(), Vec::new());
+    for i in 0..a.height() * a.width() {
+        if a.mask()[i] && b.mask()[i] {
+            va.push(a.costs()[i]);
+            vb.push(b.costs()[i]);
+        }
+    }
+    spearman(&va, &vb)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn spearman_hand_computed_cases() {
+        // Monotone maps give +-1 whatever the spacing.
+        let s = spearman(&[0.1, 0.5, 0.9, 2.0], &[1.0, 2.0, 30.0, 31.0]).unwrap();
+        assert!((s - 1.0).abs() < 1e-12);
+        let s = spearman(&[0.1, 0.5, 0.9], &[3.0, 2.0, 1.0]).unwrap();
+        assert!((s + 1.0).abs() < 1e-12);
+        // No ties: rho = 1 - 6 sum d^2 / (n (n^2 - 1)); ranks a = 1,2,3,4, b = 2,1,4,3:
+        // sum d^2 = 4, rho = 1 - 24/60 = 0.6.
+        let s = spearman(&[1.0, 2.0, 3.0, 4.0], &[0.2, 0.1, 0.4, 0.3]).unwrap();
+        assert!((s - 0.6).abs() < 1e-12, "{s}");
+        // Ties: a ranks 1.5,1.5,3 ; b ranks 1,2,3 -> Pearson of those = sqrt(3)/2.
+        let s = spearman(&[0.0, 0.0, 1.0], &[0.0, 0.5, 1.0]).unwrap();
+        assert!((s - 3f64.sqrt() / 2.0).abs() < 1e-12, "{s}");
+        assert_eq!(spearman(&[1.0, 1.0], &[0.0, 1.0]), None);
+        assert_eq!(spearman(&[1.0], &[0.0]), None);
+    }
+
+    #[test]
+    fn costmap_spearman_uses_pixels_valid_in_both() {
+        let a = crate::Costmap::new(1, 4, vec![0.1, 0.2, 0.3, 0.9], vec![true; 4]).unwrap();
+        // The last pixel would break the inversion but is masked in b.
+        let b = crate::Costmap::new(
+            1,
+            4,
+            vec![0.9, 0.5, 0.1, 0.95],
+            vec![true, true, true, false],
+        )
+        .unwrap();
+        let s = costmap_spearman(&a, &b).unwrap();
+        assert!((s + 1.0).abs() < 1e-12, "{s}");
+    }
 
     #[test]
     fn hand_computed_case() {
