@@ -75,6 +75,9 @@ pub struct DemoResult {
     pub inference_s: f64,
     /// Wall time of scenario set-up (world, banks), seconds.
     pub setup_s: f64,
+    /// Per-pixel Spearman correlation of the realistic and the inverted costmap (strongly
+    /// negative when the network follows the context; `None` if a costmap is constant).
+    pub spearman: Option<f64>,
 }
 
 /// The same pairs with every preference reversed.
@@ -200,7 +203,9 @@ pub fn run(generator: &CostmapGenerator, terrain: &Path, cfg: &DemoConfig) -> Re
             plan,
         });
     }
+    let spearman = pacer_core::metrics::costmap_spearman(&sides[0].costmap, &sides[1].costmap);
     Ok(DemoResult {
+        spearman,
         example,
         sides,
         endpoints: (start, goal),

@@ -65,6 +65,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             side.plan.cost
         );
     }
+    if let Some(rho) = result.spearman {
+        println!("per-pixel Spearman correlation, realistic vs inverted: {rho:.3}");
+    }
     println!(
         "inference: {:.1} ms for both costmaps (set-up {:.1} s)",
         result.inference_s * 1e3,
