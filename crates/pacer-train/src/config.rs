@@ -163,6 +163,16 @@ impl TrainConfig {
         }
     }
 
+    /// The paper-topology network (`unet`, the narrow CPU widths of
+    /// [`pacer_model::UnetConfig::default`]) on the default preset's data and schedule, so the
+    /// benchmark compares the two networks trained alike.
+    pub fn unet_preset() -> Self {
+        TrainConfig {
+            model: ModelConfig::Unet(pacer_model::UnetConfig::default()),
+            ..Self::default_preset()
+        }
+    }
+
     /// A tiny run for tests and a first try: trains in well under a minute.
     pub fn smoke_preset() -> Self {
         let model = ModelConfig::Unet(pacer_model::UnetConfig {
@@ -219,9 +229,10 @@ impl TrainConfig {
         match name {
             "default" => Ok(Self::default_preset()),
             "smoke" => Ok(Self::smoke_preset()),
+            "unet" => Ok(Self::unet_preset()),
             other => Err(TrainError::Config {
                 path: "<preset>".into(),
-                problem: format!("unknown preset `{other}` (expected default or smoke)"),
+                problem: format!("unknown preset `{other}` (expected default, unet or smoke)"),
             }),
         }
     }
@@ -389,7 +400,7 @@ mod tests {
 
     #[test]
     fn presets_validate_and_round_trip_through_toml() {
-        for p in ["default", "smoke"] {
+        for p in ["default", "unet", "smoke"] {
             let c = TrainConfig::preset(p).unwrap();
             c.validate().unwrap();
             let text = c.to_toml().unwrap();

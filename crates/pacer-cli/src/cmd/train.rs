@@ -11,7 +11,8 @@ pub struct Args {
     /// Run directory: config, checkpoints, metrics.csv, curves.png, per-phase weights.
     #[arg(long, default_value = "runs/default")]
     pub run: PathBuf,
-    /// Start from a preset (`smoke`: tiny, under a minute; `default`: the shipped model).
+    /// Start from a preset (`smoke`: tiny, under a minute; `default`: the shipped model;
+    /// `unet`: the paper-topology network on the default schedule).
     #[arg(long, default_value = "default", conflicts_with = "config")]
     pub preset: String,
     /// Start from a TOML config file instead of a preset.
