@@ -34,6 +34,8 @@ enum Command {
     Data(cmd::data::DataCommand),
     /// Train PACER in the paper's three phases (checkpoints, resume, metrics, curves).
     Train(cmd::train::Args),
+    /// Train a baseline of the paper's evaluation (semantic classifier or STERLING).
+    TrainBaseline(cmd::train_baseline::Args),
 }
 
 fn init_logging(verbose: u8) {
@@ -58,6 +60,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Plan(args) => cmd::plan::run(args),
         Command::Data(args) => cmd::data::run(args),
         Command::Train(args) => cmd::train::run(args),
+        Command::TrainBaseline(args) => cmd::train_baseline::run(args),
     }
 }
 

@@ -7,3 +7,4 @@ pub mod data_world;
 pub mod demo;
 pub mod plan;
 pub mod train;
+pub mod train_baseline;

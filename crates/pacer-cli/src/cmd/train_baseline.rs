@@ -1,0 +1,132 @@
+//! `pacer train-baseline classifier|sterling`: trains one of the paper's baselines on
+//! rendered campus worlds and writes its weights folder (config.json, model.safetensors,
+//! train.json).
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+use pacer_baselines::train::{
+    save_classifier_run, save_sterling_run, train_classifier, train_sterling, ClassifierData,
+    ClassifierTrainConfig, Progress, SterlingData, SterlingTrainConfig,
+};
+
+/// Which baseline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Baseline {
+    /// Patch classifier over the campus classes (costs from a label ordering).
+    Classifier,
+    /// STERLING-style VICReg patch encoder (utility head fitted per preference).
+    Sterling,
+}
+
+/// Arguments of `pacer train-baseline`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The baseline to train.
+    #[arg(value_enum)]
+    pub baseline: Baseline,
+    /// Output folder for the weights (e.g. models/baselines/classifier).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Optimiser steps (default: classifier 800, sterling 500).
+    #[arg(long)]
+    pub steps: Option<u64>,
+    /// Seed of worlds, weights and batches.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Terrain folder (campus/ + novel/ layout); default: the shipped data/terrain.
+    #[arg(long)]
+    pub terrain: Option<PathBuf>,
+}
+
+fn bar(total: u64) -> ProgressBar {
+    let b = ProgressBar::new(total);
+    b.set_style(
+        ProgressStyle::with_template("[{bar:30}] {pos}/{len} steps  {msg}  {per_sec} ETA {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    b
+}
+
+/// Runs `pacer train-baseline`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let terrain = args
+        .terrain
+        .clone()
+        .unwrap_or_else(pacer_core::terrain::bundled_terrain_dir);
+    let started = std::time::Instant::now();
+    match args.baseline {
+        Baseline::Classifier => {
+            let mut cfg = ClassifierTrainConfig {
+                seed: args.seed,
+                ..ClassifierTrainConfig::default()
+            };
+            if let Some(s) = args.steps {
+                cfg.steps = s;
+            }
+            eprintln!("rendering campus worlds and cutting patch banks...");
+            let data = ClassifierData::build(&terrain, &cfg)
+                .with_context(|| format!("building banks from {}", terrain.display()))?;
+            let pb = bar(cfg.steps);
+            let mut tick = |p: &Progress| {
+                pb.set_position(p.step);
+                pb.set_message(format!("loss {:.4}", p.loss));
+            };
+            let (model, report) = train_classifier(&cfg, &data, &mut tick)?;
+            pb.finish_and_clear();
+            save_classifier_run(&args.out, &model, &report)
+                .with_context(|| format!("writing {}", args.out.display()))?;
+            println!(
+                "classifier: {} classes, held-out accuracy {:.3} on {} patches (chance {:.3}); \
+                 training {:.0} s, {:.0} s in all; weights in {}",
+                report.classes.len(),
+                report.val_accuracy,
+                report.val_patches,
+                report.chance,
+                report.wall_s,
+                started.elapsed().as_secs_f64(),
+                args.out.display()
+            );
+        }
+        Baseline::Sterling => {
+            let mut cfg = SterlingTrainConfig {
+                seed: args.seed,
+                ..SterlingTrainConfig::default()
+            };
+            if let Some(s) = args.steps {
+                cfg.steps = s;
+            }
+            eprintln!("rendering campus worlds and cutting view pairs...");
+            let data = SterlingData::build(&terrain, &cfg)
+                .with_context(|| format!("building view pairs from {}", terrain.display()))?;
+            let pb = bar(cfg.steps);
+            let mut tick = |p: &Progress| {
+                pb.set_position(p.step);
+                pb.set_message(format!("VICReg {:.3}", p.loss));
+            };
+            let (model, report) = train_sterling(&cfg, &data, &mut tick)?;
+            pb.finish_and_clear();
+            save_sterling_run(&args.out, &model, &report)
+                .with_context(|| format!("writing {}", args.out.display()))?;
+            println!(
+                "sterling: held-out VICReg loss {:.3} -> {:.3} on {} pairs; cluster purity {} \
+                 (k = {}); training {:.0} s, {:.0} s in all; weights in {}",
+                report.val_before.loss,
+                report.val_after.loss,
+                data.val.len(),
+                report
+                    .val_cluster_purity
+                    .map_or_else(|| "n/a".to_owned(), |p| format!("{p:.3}")),
+                report
+                    .val_k
+                    .map_or_else(|| "n/a".to_owned(), |k| k.to_string()),
+                report.wall_s,
+                started.elapsed().as_secs_f64(),
+                args.out.display()
+            );
+        }
+    }
+    Ok(())
+}
