@@ -42,6 +42,7 @@
 
 pub mod blocks;
 pub mod error;
+pub mod fast;
 pub mod infer;
 pub mod input;
 pub mod loss;

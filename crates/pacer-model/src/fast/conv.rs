@@ -1,0 +1,541 @@
+//! Kernels of the deployment path: channels-last (NHWC) convolutions lowered onto the `gemm`
+//! crate, with the per-pixel epilogues (bias, channel norm, ReLU) fused into the same pass.
+//!
+//! Layout: an activation of one sample is `[H, W, C]` row-major, so a pixel's channels are
+//! contiguous. That makes a 1x1 convolution a plain GEMM on the activation as it is, a 3x3 one
+//! a GEMM on an im2col copy whose rows are nine contiguous runs, and the channel norm of
+//! [`crate::blocks::ChannelNorm`] a pass over contiguous rows.
+//!
+//! Why chunks: the convolutions of these networks have few channels (3..64) over many pixels,
+//! so a whole-layer im2col would be several MB and stream through memory twice. Instead the
+//! output pixels are cut into chunks of a few hundred; one worker builds the chunk's im2col
+//! rows (a few hundred KB, in L2), multiplies them by the weights and applies the epilogue on
+//! the output rows while they are still in cache. Layers with few pixels and many channels
+//! (the deep levels of the paper-width U-Net) have too few chunks to feed the threads; they
+//! run as one GEMM that `gemm` parallelises internally.
+
+use std::cell::RefCell;
+
+use gemm::Parallelism;
+use rayon::prelude::*;
+
+use crate::blocks::NORM_EPS;
+
+thread_local! {
+    /// Per-thread im2col scratch, grown on first use and then reused by every call.
+    static SCRATCH: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+}
+
+/// `dst[m, n] (+)= a[m, k] · b[k, n]`; `a` has row stride `lda`, `b` is dense row-major,
+/// `dst` has row stride `ldd`. With `accumulate`, the product is added to `dst`.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn matmul(
+    m: usize,
+    n: usize,
+    k: usize,
+    a: &[f32],
+    lda: usize,
+    b: &[f32],
+    dst: &mut [f32],
+    ldd: usize,
+    accumulate: bool,
+    par: Parallelism,
+) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    assert!(a.len() >= (m - 1) * lda + k, "lhs too short");
+    assert!(b.len() >= k * n, "rhs too short");
+    assert!(dst.len() >= (m - 1) * ldd + n, "dst too short");
+    if k == 0 {
+        if !accumulate {
+            for r in 0..m {
+                dst[r * ldd..r * ldd + n].fill(0.0);
+            }
+        }
+        return;
+    }
+    // SAFETY: the asserts above bound every element gemm reads or writes: rows r < m of
+    // `a` end at (m-1)*lda + k, of `dst` at (m-1)*ldd + n; `b` is k x n dense. `dst` is a
+    // unique borrow, so it does not alias `a` or `b`.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            ldd as isize,
+            accumulate,
+            a.as_ptr(),
+            1,
+            lda as isize,
+            b.as_ptr(),
+            1,
+            n as isize,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            par,
+        );
+    }
+}
+
+/// What follows a convolution, applied per output pixel after the bias.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum Post<'a> {
+    /// Nothing.
+    Linear,
+    /// `max(x, 0)` (batch norm already folded into the weights).
+    Relu,
+    /// [`crate::blocks::ChannelNorm`] with `(gamma, beta)`, then ReLU.
+    NormRelu(&'a [f32], &'a [f32]),
+}
+
+/// Bias + epilogue on `rows` consecutive output pixels of `co` channels (row stride `co`).
+pub(crate) fn epilogue(out: &mut [f32], co: usize, bias: &[f32], post: Post<'_>) {
+    for px in out.chunks_exact_mut(co) {
+        for (v, b) in px.iter_mut().zip(bias) {
+            *v += b;
+        }
+        match post {
+            Post::Linear => {}
+            Post::Relu => px.iter_mut().for_each(|v| *v = v.max(0.0)),
+            Post::NormRelu(gamma, beta) => norm_relu(px, gamma, beta),
+        }
+    }
+}
+
+/// Channel norm of one pixel (two-pass variance, as burn computes it), affine, then ReLU.
+#[inline]
+pub(crate) fn norm_relu(px: &mut [f32], gamma: &[f32], beta: &[f32]) {
+    let inv_n = 1.0 / px.len() as f32;
+    let mean = px.iter().sum::<f32>() * inv_n;
+    let var = px.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() * inv_n;
+    let inv = 1.0 / (var + NORM_EPS as f32).sqrt();
+    for ((v, g), b) in px.iter_mut().zip(gamma).zip(beta) {
+        *v = ((*v - mean) * inv * g + b).max(0.0);
+    }
+}
+
+/// Layer norm without affine (the affine is folded into the projection that follows).
+#[inline]
+pub(crate) fn normalise(src: &[f32], dst: &mut [f32]) {
+    let inv_n = 1.0 / src.len() as f32;
+    let mean = src.iter().sum::<f32>() * inv_n;
+    let var = src.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() * inv_n;
+    let inv = 1.0 / (var + NORM_EPS as f32).sqrt();
+    for (d, s) in dst.iter_mut().zip(src) {
+        *d = (s - mean) * inv;
+    }
+}
+
+/// A convolution with a square `k x k` kernel (1 or 3), padding `k / 2`, and its bias, with the
+/// weights repacked for the GEMM as `[(ky, kx, ci), co]`.
+#[derive(Debug, Clone)]
+pub(crate) struct Conv {
+    pub k: usize,
+    pub stride: usize,
+    pub ci: usize,
+    pub co: usize,
+    /// `[k * k * ci, co]` row-major.
+    pub w: Vec<f32>,
+    /// `[co]`.
+    pub b: Vec<f32>,
+}
+
+impl Conv {
+    /// From burn's `[co, ci, k, k]` weight and an optional bias (zeros if absent).
+    pub fn from_burn(w: &[f32], shape: &[usize], bias: Option<&[f32]>, stride: usize) -> Self {
+        let (co, ci, k) = (shape[0], shape[1], shape[2]);
+        let mut packed = vec![0.0; k * k * ci * co];
+        for o in 0..co {
+            for c in 0..ci {
+                for ky in 0..k {
+                    for kx in 0..k {
+                        packed[((ky * k + kx) * ci + c) * co + o] =
+                            w[((o * ci + c) * k + ky) * k + kx];
+                    }
+                }
+            }
+        }
+        Conv {
+            k,
+            stride,
+            ci,
+            co,
+            w: packed,
+            b: bias.map_or_else(|| vec![0.0; co], <[f32]>::to_vec),
+        }
+    }
+
+    /// Multiplies output channel `o` by `scale[o]` and adds `shift[o]` to its bias (folds an
+    /// eval-mode batch norm: `y = (x - mean) / sqrt(var + eps) * gamma + beta`).
+    pub fn fold_affine(&mut self, scale: &[f32], shift: &[f32]) {
+        for row in self.w.chunks_exact_mut(self.co) {
+            for (v, s) in row.iter_mut().zip(scale) {
+                *v *= s;
+            }
+        }
+        for ((b, s), t) in self.b.iter_mut().zip(scale).zip(shift) {
+            *b = *b * s + t;
+        }
+    }
+
+    /// Output size for an `h x w` input.
+    pub fn out_size(&self, h: usize, w: usize) -> (usize, usize) {
+        if self.k == 1 {
+            (h.div_ceil(self.stride), w.div_ceil(self.stride))
+        } else {
+            ((h - 1) / self.stride + 1, (w - 1) / self.stride + 1)
+        }
+    }
+
+    /// Fills `rows` (row stride `k*k*ci`) with the im2col rows of output pixels `p0..p1`.
+    #[allow(clippy::too_many_arguments)]
+    fn im2col(
+        &self,
+        x: &[f32],
+        h: usize,
+        w: usize,
+        wo: usize,
+        p0: usize,
+        p1: usize,
+        rows: &mut [f32],
+    ) {
+        let (k, ci, s) = (self.k, self.ci, self.stride);
+        let kk = k * k * ci;
+        let pad = (k / 2) as isize;
+        for (r, p) in (p0..p1).enumerate() {
+            let (oy, ox) = (p / wo, p % wo);
+            let row = &mut rows[r * kk..(r + 1) * kk];
+            for ky in 0..k {
+                let iy = (oy * s) as isize + ky as isize - pad;
+                for kx in 0..k {
+                    let ix = (ox * s) as isize + kx as isize - pad;
+                    let dst = &mut row[(ky * k + kx) * ci..(ky * k + kx + 1) * ci];
+                    if iy < 0 || ix < 0 || iy >= h as isize || ix >= w as isize {
+                        dst.fill(0.0);
+                    } else {
+                        let src = (iy as usize * w + ix as usize) * ci;
+                        dst.copy_from_slice(&x[src..src + ci]);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Output pixels `p0..p1` into `out` (`(p1 - p0) * co` values): GEMM + epilogue.
+    #[allow(clippy::too_many_arguments)]
+    fn run_chunk(
+        &self,
+        x: &[f32],
+        h: usize,
+        w: usize,
+        wo: usize,
+        p0: usize,
+        p1: usize,
+        out: &mut [f32],
+        post: Post<'_>,
+        par: Parallelism,
+    ) {
+        let m = p1 - p0;
+        let kk = self.k * self.k * self.ci;
+        if self.k == 1 && self.stride == 1 {
+            matmul(
+                m,
+                self.co,
+                kk,
+                &x[p0 * kk..],
+                kk,
+                &self.w,
+                out,
+                self.co,
+                false,
+                par,
+            );
+        } else {
+            SCRATCH.with(|cell| {
+                let mut rows = cell.borrow_mut();
+                if rows.len() < m * kk {
+                    rows.resize(m * kk, 0.0);
+                }
+                self.im2col(x, h, w, wo, p0, p1, &mut rows);
+                matmul(m, self.co, kk, &rows, kk, &self.w, out, self.co, false, par);
+            });
+        }
+        epilogue(out, self.co, &self.b, post);
+    }
+
+    /// The convolution of `x: [h, w, ci]` into `out: [ho, wo, co]` on the current rayon pool.
+    ///
+    /// `threads` is the pool's size (1 runs everything on the calling thread).
+    pub fn forward(
+        &self,
+        x: &[f32],
+        h: usize,
+        w: usize,
+        out: &mut [f32],
+        post: Post<'_>,
+        threads: usize,
+    ) {
+        let (ho, wo) = self.out_size(h, w);
+        let total = ho * wo;
+        assert!(x.len() >= h * w * self.ci && out.len() >= total * self.co);
+        let out = &mut out[..total * self.co];
+        let kk = self.k * self.k * self.ci;
+        // About 192 KB of im2col rows per chunk (L2 holds several), and at least 4 chunks per
+        // thread so that uneven progress (a shared machine) balances out.
+        let mut chunk = (48 * 1024 / kk).clamp(16, 2048);
+        if threads > 1 {
+            chunk = chunk.min(total.div_ceil(4 * threads)).max(16);
+        }
+        let n_chunks = total.div_ceil(chunk);
+        if threads <= 1 {
+            for (i, o) in out.chunks_mut(chunk * self.co).enumerate() {
+                let p0 = i * chunk;
+                self.run_chunk(
+                    x,
+                    h,
+                    w,
+                    wo,
+                    p0,
+                    (p0 + chunk).min(total),
+                    o,
+                    post,
+                    Parallelism::None,
+                );
+            }
+        } else if n_chunks >= 2 * threads {
+            out.par_chunks_mut(chunk * self.co)
+                .enumerate()
+                .for_each(|(i, o)| {
+                    let p0 = i * chunk;
+                    self.run_chunk(
+                        x,
+                        h,
+                        w,
+                        wo,
+                        p0,
+                        (p0 + chunk).min(total),
+                        o,
+                        post,
+                        Parallelism::None,
+                    );
+                });
+        } else {
+            // Few pixels, many channels: one GEMM split by gemm itself (over output columns).
+            self.run_chunk(
+                x,
+                h,
+                w,
+                wo,
+                0,
+                total,
+                out,
+                post,
+                Parallelism::Rayon(threads),
+            );
+        }
+    }
+}
+
+/// A 2x2, stride-2 transposed convolution, weights repacked as `[ci, (u, v, co)]`.
+#[derive(Debug, Clone)]
+pub(crate) struct UpConv {
+    pub ci: usize,
+    pub co: usize,
+    pub w: Vec<f32>,
+    pub b: Vec<f32>,
+}
+
+impl UpConv {
+    /// From burn's `[ci, co, 2, 2]` weight and `[co]` bias.
+    pub fn from_burn(w: &[f32], shape: &[usize], bias: &[f32]) -> Self {
+        let (ci, co) = (shape[0], shape[1]);
+        let mut packed = vec![0.0; ci * 4 * co];
+        for c in 0..ci {
+            for o in 0..co {
+                for uv in 0..4 {
+                    packed[(c * 4 + uv) * co + o] = w[(c * co + o) * 4 + uv];
+                }
+            }
+        }
+        UpConv {
+            ci,
+            co,
+            w: packed,
+            b: bias.to_vec(),
+        }
+    }
+
+    /// `x: [h, w, ci]` to channels `off..off + co` of `out: [2h, 2w, ld]`; `tmp` holds
+    /// `h * w * 4 * co` values.
+    #[allow(clippy::too_many_arguments)]
+    pub fn forward(
+        &self,
+        x: &[f32],
+        h: usize,
+        w: usize,
+        tmp: &mut [f32],
+        out: &mut [f32],
+        ld: usize,
+        off: usize,
+        threads: usize,
+    ) {
+        let (ci, co) = (self.ci, self.co);
+        let n = 4 * co;
+        let tmp = &mut tmp[..h * w * n];
+        gemm_rows(h * w, n, ci, x, &self.w, tmp, threads);
+        // Scatter: input pixel (i, j), tap (u, v) -> output pixel (2i + u, 2j + v).
+        let w2 = 2 * w;
+        let row_len = 2 * w2 * ld; // two output rows per input row
+        let body = |i: usize, rows: &mut [f32]| {
+            for j in 0..w {
+                let src = &tmp[(i * w + j) * n..(i * w + j + 1) * n];
+                for u in 0..2 {
+                    for v in 0..2 {
+                        let dst = (u * w2 + 2 * j + v) * ld + off;
+                        let s = &src[(u * 2 + v) * co..(u * 2 + v + 1) * co];
+                        for ((d, s), b) in rows[dst..dst + co].iter_mut().zip(s).zip(&self.b) {
+                            *d = s + b;
+                        }
+                    }
+                }
+            }
+        };
+        let out = &mut out[..h * row_len];
+        if threads > 1 {
+            out.par_chunks_mut(row_len)
+                .enumerate()
+                .for_each(|(i, r)| body(i, r));
+        } else {
+            out.chunks_mut(row_len)
+                .enumerate()
+                .for_each(|(i, r)| body(i, r));
+        }
+    }
+}
+
+/// `dst[m, n] = a[m, k] · b[k, n]`, all dense, split over rows across the pool (or inside gemm
+/// when there are too few rows).
+pub(crate) fn gemm_rows(
+    m: usize,
+    n: usize,
+    k: usize,
+    a: &[f32],
+    b: &[f32],
+    dst: &mut [f32],
+    threads: usize,
+) {
+    let rows = (32 * 1024 / (k + n).max(1)).clamp(16, 1024);
+    if threads <= 1 {
+        matmul(m, n, k, a, k, b, dst, n, false, Parallelism::None);
+    } else if m >= 64 * threads {
+        let rows = rows.min(m.div_ceil(4 * threads)).max(16);
+        dst[..m * n]
+            .par_chunks_mut(rows * n)
+            .enumerate()
+            .for_each(|(i, d)| {
+                let r0 = i * rows;
+                let mm = d.len() / n;
+                matmul(mm, n, k, &a[r0 * k..], k, b, d, n, false, Parallelism::None);
+            });
+    } else {
+        matmul(m, n, k, a, k, b, dst, n, false, Parallelism::Rayon(threads));
+    }
+}
+
+/// 2x2 max-pool of `x: [h, w, c]` into `out: [h/2, w/2, c]`.
+pub(crate) fn maxpool2(x: &[f32], h: usize, w: usize, c: usize, out: &mut [f32], threads: usize) {
+    let (ho, wo) = (h / 2, w / 2);
+    let body = |oy: usize, row: &mut [f32]| {
+        for ox in 0..wo {
+            let a = ((2 * oy) * w + 2 * ox) * c;
+            let b = ((2 * oy + 1) * w + 2 * ox) * c;
+            let d = &mut row[ox * c..(ox + 1) * c];
+            for ch in 0..c {
+                d[ch] = x[a + ch]
+                    .max(x[a + c + ch])
+                    .max(x[b + ch].max(x[b + c + ch]));
+            }
+        }
+    };
+    let out = &mut out[..ho * wo * c];
+    if threads > 1 && ho * wo * c > 1 << 14 {
+        out.par_chunks_mut(wo * c)
+            .enumerate()
+            .for_each(|(i, r)| body(i, r));
+    } else {
+        out.chunks_mut(wo * c)
+            .enumerate()
+            .for_each(|(i, r)| body(i, r));
+    }
+}
+
+/// Mean over pixels of `x: [n_px, c]`.
+pub(crate) fn spatial_mean(x: &[f32], c: usize) -> Vec<f32> {
+    let mut acc = vec![0.0f64; c];
+    let mut n = 0usize;
+    for px in x.chunks_exact(c) {
+        for (a, v) in acc.iter_mut().zip(px) {
+            *a += f64::from(*v);
+        }
+        n += 1;
+    }
+    acc.iter().map(|a| (*a / n.max(1) as f64) as f32).collect()
+}
+
+/// `y = x · w + b` for a burn linear (`w: [d_in, d_out]`).
+pub(crate) fn linear(x: &[f32], w: &[f32], b: &[f32]) -> Vec<f32> {
+    let mut y = b.to_vec();
+    for (xi, row) in x.iter().zip(w.chunks_exact(b.len())) {
+        for (yo, wv) in y.iter_mut().zip(row) {
+            *yo += xi * wv;
+        }
+    }
+    y
+}
+
+/// Buffers reused across calls: `take` hands out the smallest free vector that holds `n`
+/// values (allocating only when none does), `give` returns it. A forward pass takes the same
+/// sizes every time, so after the first call nothing is allocated.
+#[derive(Debug, Default)]
+pub(crate) struct Pool {
+    free: Vec<Vec<f32>>,
+}
+
+impl Pool {
+    /// A buffer of length `n` with unspecified contents (every user overwrites it fully).
+    pub fn take(&mut self, n: usize) -> Vec<f32> {
+        let best = self
+            .free
+            .iter()
+            .enumerate()
+            .filter(|(_, v)| v.capacity() >= n)
+            .min_by_key(|(_, v)| v.capacity())
+            .map(|(i, _)| i);
+        let mut v = match best {
+            Some(i) => self.free.swap_remove(i),
+            None => Vec::with_capacity(n),
+        };
+        if v.len() >= n {
+            v.truncate(n);
+        } else {
+            v.resize(n, 0.0);
+        }
+        v
+    }
+
+    /// Empties the pool, handing out every free buffer.
+    pub fn drain(&mut self) -> Vec<Vec<f32>> {
+        std::mem::take(&mut self.free)
+    }
+
+    /// Returns buffers for reuse.
+    pub fn give(&mut self, bufs: impl IntoIterator<Item = Vec<f32>>) {
+        self.free.extend(bufs);
+    }
+}
