@@ -19,6 +19,9 @@ pub enum EvalError {
     /// From the planner.
     #[error(transparent)]
     Plan(#[from] pacer_plan::PlanError),
+    /// From the training crate's validation code (margin ranking error).
+    #[error(transparent)]
+    Train(#[from] pacer_train::TrainError),
     /// A scenario that cannot be set up.
     #[error("{0}")]
     Scenario(String),

@@ -1,0 +1,169 @@
+//! `pacer eval`: the navigation benchmark of the paper's section VI (issue #5): simulated
+//! deployments on held-out aerial worlds, tier shares and regret per method, margin ranking
+//! error per model; JSON, a Markdown report with the paper's tables, path figures.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+use pacer_data::{Ordering, Split};
+use pacer_eval::scenario::Orderings;
+use pacer_eval::suite::{run_suite, SimMode, SuiteConfig, SuiteKind};
+use pacer_eval::{figures, report, PacerMethod};
+use pacer_model::bundled_model_dir;
+
+/// Suite size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Suite {
+    /// About 3 minutes on 2 cores.
+    Quick,
+    /// About 20 minutes on 2 cores.
+    Full,
+    /// Seconds; for tests.
+    #[value(hide = true)]
+    Tiny,
+}
+
+/// Simulation mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Mode {
+    /// Re-render the BEV and replan at every step.
+    Receding,
+    /// Tile the world into BEV windows, plan once per pair.
+    Full,
+}
+
+/// Arguments of `pacer eval`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Suite size.
+    #[arg(long, value_enum, default_value = "quick")]
+    pub suite: Suite,
+    /// Terrain folder (`campus/` + `novel/` layout); default: the shipped data/terrain.
+    #[arg(long)]
+    pub terrain: Option<PathBuf>,
+    /// Textures of the unseen worlds: `test` (the unseen-test kinds) or `all` (every novel
+    /// kind of the folder).
+    #[arg(long, default_value = "test")]
+    pub split: Split,
+    /// Model directory; repeat for several (the first is the headline model, every one gets
+    /// ablation rows). Default: the shipped weights.
+    #[arg(long)]
+    pub model: Vec<PathBuf>,
+    /// Write the JSON results here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Write the Markdown report here.
+    #[arg(long)]
+    pub report: Option<PathBuf>,
+    /// Write path figures into this folder.
+    #[arg(long)]
+    pub figures: Option<PathBuf>,
+    /// Suite seed (other worlds, pairs and contexts).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Simulation mode.
+    #[arg(long, value_enum, default_value = "receding")]
+    pub mode: Mode,
+    /// Realistic ordering of the campus (seen) terrains, YAML; default: D_real's.
+    #[arg(long)]
+    pub seen_ordering: Option<PathBuf>,
+    /// Realistic ordering of the novel (unseen) terrains, YAML; default: the built-in one.
+    #[arg(long)]
+    pub unseen_ordering: Option<PathBuf>,
+    /// Planner weight of terrain cost against path length.
+    #[arg(long, default_value_t = pacer_plan::DEFAULT_LAMBDA)]
+    pub lambda: f32,
+}
+
+/// Runs `pacer eval`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let t0 = Instant::now();
+    let kind = match args.suite {
+        Suite::Quick => SuiteKind::Quick,
+        Suite::Full => SuiteKind::Full,
+        Suite::Tiny => SuiteKind::Tiny,
+    };
+    let mut cfg = SuiteConfig::preset(kind, args.seed);
+    cfg.scenario.split = args.split;
+    cfg.mode = match args.mode {
+        Mode::Receding => SimMode::Receding,
+        Mode::Full => SimMode::Full,
+    };
+    cfg.sim.lambda = args.lambda;
+    let device = burn::prelude::Device::flex();
+    let paths = if args.model.is_empty() {
+        vec![bundled_model_dir()]
+    } else {
+        args.model.clone()
+    };
+    let mut models = Vec::new();
+    for p in &paths {
+        models.push(
+            PacerMethod::load(p, &device)
+                .with_context(|| format!("{}: cannot load the model", p.display()))?,
+        );
+    }
+    let mut orderings = Orderings::default();
+    if let Some(p) = &args.seen_ordering {
+        orderings.seen = Ordering::load(p)?;
+    }
+    if let Some(p) = &args.unseen_ordering {
+        orderings.unseen = Ordering::load(p)?;
+    }
+    let terrain = args
+        .terrain
+        .clone()
+        .unwrap_or_else(pacer_core::terrain::bundled_terrain_dir);
+    let lib = pacer_core::TerrainLibrary::load(&terrain)?;
+
+    let bar = ProgressBar::new(0);
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} runs  {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    let mut progress = |done: usize, total: usize, msg: &str| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+        bar.set_message(msg.to_owned());
+    };
+    let out = run_suite(
+        &cfg,
+        &lib,
+        orderings,
+        &mut models,
+        &mut [],
+        &device,
+        &mut progress,
+    )?;
+    bar.finish_and_clear();
+
+    let md = report::markdown(&out);
+    let json = serde_json::to_string_pretty(&out.json)? + "\n";
+    if let Some(p) = &args.json {
+        pacer_core::atomic_write(p, json.as_bytes())?;
+        println!("wrote {}", p.display());
+    }
+    if let Some(p) = &args.report {
+        pacer_core::atomic_write(p, md.as_bytes())?;
+        println!("wrote {}", p.display());
+    }
+    if let Some(dir) = &args.figures {
+        for p in figures::write_figures(&out, dir)? {
+            println!("wrote {}", p.display());
+        }
+    }
+    if args.report.is_none() {
+        println!("{md}");
+    }
+    println!(
+        "wall time {:.1} s (set-up {:.1} s, simulation {:.1} s, ranking errors {:.1} s)",
+        t0.elapsed().as_secs_f64(),
+        out.timings.setup_s,
+        out.timings.sim_s,
+        out.timings.mre_s
+    );
+    Ok(())
+}

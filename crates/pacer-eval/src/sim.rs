@@ -1,0 +1,388 @@
+//! The aerial-map simulator (paper section VI-A: "given the robot's pose on the aerial map, the
+//! robot's projected BEV is used to generate the local costmap").
+//!
+//! # Receding horizon ([`receding_horizon`])
+//!
+//! The robot starts at the start cell facing the goal. Each step:
+//! 1. render the BEV at the robot's pose ([`BevRenderer::render`]);
+//! 2. the method makes the local costmap of that BEV;
+//! 3. the local costmap is written into a world-sized global costmap ([`GlobalMap::observe`]):
+//!    every world pixel whose centre falls in a valid BEV cell takes that cell's cost, newest
+//!    observation wins;
+//! 4. A* ([`pacer_plan::Planner`]) from the robot's cell to the goal on the global costmap,
+//!    where unobserved cells are passable at the prior cost [`SimConfig::prior_cost`] (0.5 by
+//!    default: the middle of the cost range, so the planner neither rushes through unseen
+//!    ground, as a prior of 0 would make it, nor refuses to leave what it has seen, as a prior
+//!    of 1 would);
+//! 5. the robot advances [`SimConfig::advance_m`] along the plan (ending exactly on a plan
+//!    cell) and turns towards the plan point [`SimConfig::lookahead_m`] further on.
+//!
+//! It stops at the goal or after [`SimConfig::max_steps`] steps. The executed path is the
+//! concatenation of the advanced plan prefixes (consecutive cells are 8-neighbours).
+//!
+//! A pose whose view would read ground outside the world observes nothing that step (the
+//! renderer cannot see past the map): the robot plans on what it saw before. Start and goal
+//! keep a margin from the edge so this stays rare; [`RunResult::blind_steps`] counts it.
+//!
+//! # Full map ([`tiled_map`])
+//!
+//! The world is cut into square tiles; each tile is seen once from a pose that puts it in the
+//! sharp, fully valid band of the BEV (2.6 m to 6.6 m ahead, +-2 m sideways, for 4 m tiles),
+//! facing +x, +y, -x or -y, whichever keeps the view inside the world. Tiles that no heading
+//! can see stay at the prior cost. One A* per start/goal pair on that map. Faster (one
+//! costmap per tile shared by every pair of a world), for ablations.
+//!
+//! # Scores ([`score_run`])
+//!
+//! Tier shares of the executed path by ground-truth label ([`crate::tiers::tier_shares`]), and
+//! regret: `(C(executed) - C(GT)) / C(GT)` where `C` is the planning objective
+//! ([`pacer_plan::path_cost`]: length + lambda x terrain cost) on the ground-truth costmap and
+//! GT is the A* path on that costmap. A run that did not reach the goal is completed by the
+//! ground-truth A* path from where it stopped, for the regret only.
+
+use std::f64::consts::{FRAC_PI_2, PI};
+
+use pacer_core::{Cell, Costmap};
+use pacer_data::{BevRenderer, Pose, World};
+use pacer_plan::{path_cost, Planner, PlannerConfig, Unknown};
+use serde::{Deserialize, Serialize};
+
+use crate::error::Result;
+use crate::method::CostmapMethod;
+use crate::tiers::{tier_shares, TierMap};
+
+/// Simulator settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SimConfig {
+    /// Distance advanced along the plan per step, metres.
+    pub advance_m: f64,
+    /// The robot turns towards the plan point this far beyond where it stops, metres.
+    pub lookahead_m: f64,
+    /// Step limit.
+    pub max_steps: usize,
+    /// Cost of unobserved cells.
+    pub prior_cost: f32,
+    /// Planner weight of terrain cost against length.
+    pub lambda: f32,
+    /// Tile side of [`tiled_map`], metres.
+    pub tile_m: f64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig {
+            advance_m: 2.0,
+            lookahead_m: 1.0,
+            max_steps: 80,
+            prior_cost: 0.5,
+            lambda: pacer_plan::DEFAULT_LAMBDA,
+            tile_m: 4.0,
+        }
+    }
+}
+
+impl SimConfig {
+    /// Planner of the simulated robot (unobserved cells at the prior cost).
+    pub fn robot_planner(&self) -> PlannerConfig {
+        PlannerConfig {
+            lambda: self.lambda,
+            unknown: Unknown::Cost(self.prior_cost),
+        }
+    }
+
+    /// Planner of the ground truth and of the regret (every cell is known).
+    pub fn truth_planner(&self) -> PlannerConfig {
+        PlannerConfig {
+            lambda: self.lambda,
+            unknown: Unknown::Impassable,
+        }
+    }
+}
+
+/// A world-sized costmap filled from local observations.
+#[derive(Debug, Clone)]
+pub struct GlobalMap {
+    /// The map (cells of the world's pixels; unobserved cells invalid).
+    pub map: Costmap,
+}
+
+/// A rectangle in the robot frame: `(fwd_min, fwd_max, left_min, left_max)`, metres.
+pub type RobotRect = (f64, f64, f64, f64);
+
+impl GlobalMap {
+    /// Nothing observed yet.
+    pub fn new(world: &World) -> Result<Self> {
+        let (h, w) = (world.height(), world.width());
+        let map = Costmap::new(h, w, vec![0.0; h * w], vec![false; h * w])?
+            .with_geometry(world.legend.resolution_m_per_px, [0.0, 0.0]);
+        Ok(GlobalMap { map })
+    }
+
+    /// Writes `local` (the costmap of the BEV seen from `pose`) into the map: each world pixel
+    /// whose centre lies in a valid local cell (and inside `clip`, if given) takes its cost.
+    /// Returns the number of pixels written.
+    pub fn observe(
+        &mut self,
+        world: &World,
+        renderer: &BevRenderer,
+        pose: &Pose,
+        local: &Costmap,
+        clip: Option<RobotRect>,
+    ) -> usize {
+        let cam = renderer.camera();
+        let (bh, bw) = (cam.height, cam.width);
+        if local.height() != bh || local.width() != bw {
+            return 0;
+        }
+        let res = world.resolution();
+        let (wh, ww) = (world.height(), world.width());
+        let (s, c) = pose.yaw.sin_cos();
+        let far = cam.near_m + bh as f64 * cam.cell_m;
+        let half = bw as f64 * 0.5 * cam.cell_m;
+        // Pixel bounding box of the BEV rectangle.
+        let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+        for (f, l) in [
+            (cam.near_m, -half),
+            (cam.near_m, half),
+            (far, -half),
+            (far, half),
+        ] {
+            let (x, y) = (pose.x + f * c - l * s, pose.y + f * s + l * c);
+            x0 = x0.min(x);
+            x1 = x1.max(x);
+            y0 = y0.min(y);
+            y1 = y1.max(y);
+        }
+        let col0 = (x0 / res).floor().max(0.0) as usize;
+        let col1 = ((x1 / res).ceil().max(0.0) as usize).min(ww);
+        let row0 = (wh as f64 - y1 / res).floor().max(0.0) as usize;
+        let row1 = ((wh as f64 - y0 / res).ceil().max(0.0) as usize).min(wh);
+        let mut written = 0;
+        for row in row0..row1 {
+            let y = (wh - row) as f64 * res - 0.5 * res;
+            for col in col0..col1 {
+                let x = (col as f64 + 0.5) * res;
+                let (dx, dy) = (x - pose.x, y - pose.y);
+                let fwd = dx * c + dy * s;
+                let left = -dx * s + dy * c;
+                if let Some((f0, f1, l0, l1)) = clip {
+                    if fwd < f0 || fwd >= f1 || left < l0 || left >= l1 {
+                        continue;
+                    }
+                }
+                let bc = (bw as f64 * 0.5 - left / cam.cell_m).floor();
+                let up = ((fwd - cam.near_m) / cam.cell_m).floor();
+                if bc < 0.0 || up < 0.0 || bc >= bw as f64 || up >= bh as f64 {
+                    continue;
+                }
+                let cell = (bh - 1 - up as usize, bc as usize);
+                if let Some(v) = local.get(cell) {
+                    self.map.set((row, col), v);
+                    written += 1;
+                }
+            }
+        }
+        written
+    }
+}
+
+/// Pose at the centre of world pixel `cell` with heading `yaw`.
+pub fn pose_of(world: &World, cell: Cell, yaw: f64) -> Pose {
+    let res = world.resolution();
+    Pose {
+        x: (cell.1 as f64 + 0.5) * res,
+        y: (world.height() - cell.0) as f64 * res - 0.5 * res,
+        yaw,
+    }
+}
+
+/// Heading (world frame) from cell `a` towards cell `b`.
+pub fn heading(a: Cell, b: Cell) -> f64 {
+    let dx = b.1 as f64 - a.1 as f64;
+    let dy = a.0 as f64 - b.0 as f64;
+    dy.atan2(dx)
+}
+
+/// One simulated deployment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunResult {
+    /// Executed path, start first.
+    pub path: Vec<Cell>,
+    /// Whether it ended on the goal.
+    pub reached: bool,
+    /// Planning steps taken.
+    pub steps: usize,
+    /// Steps whose view left the world (nothing observed).
+    pub blind_steps: usize,
+}
+
+/// Index of the path cell `dist` cells of length after `from` (or the last cell).
+fn advance_index(path: &[Cell], from: usize, dist: f64) -> usize {
+    let mut acc = 0.0;
+    let mut i = from;
+    while i + 1 < path.len() && acc < dist {
+        acc += pacer_plan::path_length(&path[i..i + 2]);
+        i += 1;
+    }
+    i
+}
+
+/// Runs the receding-horizon simulation of `method` (already prepared) from `start` to `goal`.
+pub fn receding_horizon(
+    world: &World,
+    renderer: &BevRenderer,
+    method: &dyn CostmapMethod,
+    start: Cell,
+    goal: Cell,
+    cfg: &SimConfig,
+    planner: &mut Planner,
+) -> Result<RunResult> {
+    let res = world.resolution();
+    let mut global = GlobalMap::new(world)?;
+    let mut cell = start;
+    let mut yaw = heading(start, goal);
+    let mut path = vec![start];
+    let (mut steps, mut blind) = (0, 0);
+    while cell != goal && steps < cfg.max_steps {
+        steps += 1;
+        let pose = pose_of(world, cell, yaw);
+        if renderer.fits(world, &pose) {
+            let view = renderer.render(world, &pose)?;
+            let local = method.costmap(&view.rgb, &view.valid)?;
+            global.observe(world, renderer, &pose, &local, None);
+        } else {
+            blind += 1;
+        }
+        let plan = planner.plan(&global.map, cell, goal)?;
+        let stop = advance_index(&plan.path, 0, cfg.advance_m / res);
+        path.extend_from_slice(&plan.path[1..=stop]);
+        cell = plan.path[stop];
+        let look = advance_index(&plan.path, stop, cfg.lookahead_m / res);
+        if look > stop {
+            yaw = heading(cell, plan.path[look]);
+        }
+    }
+    Ok(RunResult {
+        reached: cell == goal,
+        path,
+        steps,
+        blind_steps: blind,
+    })
+}
+
+/// The whole world seen tile by tile through `method` (already prepared), see the module
+/// docs. Returns the map and the number of tiles no heading could see.
+pub fn tiled_map(
+    world: &World,
+    renderer: &BevRenderer,
+    method: &dyn CostmapMethod,
+    cfg: &SimConfig,
+) -> Result<(GlobalMap, usize)> {
+    let mut global = GlobalMap::new(world)?;
+    let tile = cfg.tile_m;
+    // The band 2.6 m .. 2.6 m + tile ahead: fully inside the BEV's valid trapezoid for tiles up
+    // to 4 m (half-width there is about 2.5 m) and sharper than the far rows.
+    let f0 = 2.6;
+    let clip = (f0, f0 + tile, -0.5 * tile, 0.5 * tile);
+    let (wm, hm) = (world.width_m(), world.height_m());
+    let (nx, ny) = ((wm / tile).ceil() as usize, (hm / tile).ceil() as usize);
+    let mut unseen = 0;
+    for j in 0..ny {
+        for i in 0..nx {
+            let (cx, cy) = ((i as f64 + 0.5) * tile, (j as f64 + 0.5) * tile);
+            let back = f0 + 0.5 * tile;
+            let pose = [0.0, FRAC_PI_2, PI, -FRAC_PI_2]
+                .into_iter()
+                .map(|yaw: f64| Pose {
+                    x: cx - back * yaw.cos(),
+                    y: cy - back * yaw.sin(),
+                    yaw,
+                })
+                .find(|p| renderer.fits(world, p));
+            let Some(pose) = pose else {
+                unseen += 1;
+                continue;
+            };
+            let view = renderer.render(world, &pose)?;
+            let local = method.costmap(&view.rgb, &view.valid)?;
+            global.observe(world, renderer, &pose, &local, Some(clip));
+        }
+    }
+    Ok((global, unseen))
+}
+
+/// Scores of one run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RunScore {
+    /// Share of the executed path's length on `[low, medium, high]` terrain.
+    pub shares: [f64; 3],
+    /// `(C(executed) - C(GT)) / C(GT)`.
+    pub regret: f64,
+    /// Whether the goal was reached.
+    pub reached: bool,
+}
+
+/// What runs are scored against: the world, its tiers and ground-truth costmap under the
+/// hidden preference, and the objective.
+#[derive(Debug, Clone, Copy)]
+pub struct Truth<'a> {
+    /// The world (labels).
+    pub world: &'a World,
+    /// Tiers of its labels.
+    pub tiers: &'a TierMap,
+    /// Ground-truth costmap.
+    pub map: &'a Costmap,
+    /// Simulator settings (lambda).
+    pub cfg: &'a SimConfig,
+}
+
+/// Scores an executed path against the ground truth, see the module docs. `gt_cost` is the
+/// objective of the ground-truth A* path from `run.path[0]` to `goal`; `truth` plans the
+/// completion of runs that stopped short (a planner of [`SimConfig::truth_planner`]).
+pub fn score_run(
+    run: &RunResult,
+    goal: Cell,
+    t: &Truth<'_>,
+    gt_cost: f64,
+    truth: &mut Planner,
+) -> Result<RunScore> {
+    let w = t.world.width();
+    let labels = &t.world.labels;
+    let shares = tier_shares(&run.path, |c| t.tiers.tier(labels[c.0 * w + c.1]));
+    let mut cost = path_cost(t.map, &run.path, &t.cfg.truth_planner());
+    if let (false, Some(&last)) = (run.reached, run.path.last()) {
+        cost += truth.plan(t.map, last, goal)?.cost;
+    }
+    let regret = if gt_cost > 0.0 {
+        (cost - gt_cost) / gt_cost
+    } else {
+        0.0
+    };
+    Ok(RunScore {
+        shares,
+        regret,
+        reached: run.reached,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn advance_index_walks_path_length() {
+        let path: Vec<Cell> = (0..10).map(|c| (0, c)).collect();
+        assert_eq!(advance_index(&path, 0, 3.0), 3);
+        assert_eq!(advance_index(&path, 0, 2.5), 3);
+        assert_eq!(advance_index(&path, 8, 5.0), 9);
+        assert_eq!(advance_index(&path, 9, 5.0), 9);
+    }
+
+    #[test]
+    fn heading_follows_the_world_frame() {
+        // Column + is +x (yaw 0); row - is +y (yaw pi/2).
+        assert!((heading((5, 5), (5, 9)) - 0.0).abs() < 1e-12);
+        assert!((heading((5, 5), (1, 5)) - FRAC_PI_2).abs() < 1e-12);
+        assert!((heading((5, 5), (5, 1)).abs() - PI).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,580 @@
+//! The navigation benchmark: suites (sizes), the loop over environments x preferences x
+//! contexts x methods x start/goal pairs, aggregation into the JSON rows, and the
+//! margin ranking error table.
+//!
+//! Order of work (and of rows) is fixed: environments seen then unseen, worlds in index
+//! order, realistic then inverted, informative then uninformative, methods as given (PACER
+//! models first, then other methods), Ground Truth last. With every random choice seeded
+//! (see [`crate::scenario`]) and inference on the CPU, a seed gives the same JSON every run.
+//!
+//! Ground Truth (`ground_truth`) is A* on the ground-truth costmap of the world (true labels,
+//! hidden ordering; no BEV). It is the reference of every row's regret, so it is reported
+//! under both contexts. Methods that do not read the context
+//! ([`CostmapMethod::uses_context`]) are reported under the informative context only.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use burn::prelude::Device;
+use pacer_core::{Cell, TerrainLibrary};
+use pacer_data::{BevCamera, DatasetKind, Split};
+use pacer_plan::Planner;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{EvalError, Result};
+use crate::method::{CostmapMethod, PacerMethod, PreferenceSpec};
+use crate::mre::{held_out_examples, ranking_errors, MreConfig};
+use crate::scenario::{ContextKind, Env, Orderings, PreferenceKind, ScenarioConfig, Scenarios};
+use crate::sim::{receding_horizon, score_run, tiled_map, RunResult, RunScore, SimConfig, Truth};
+use crate::tiers::ground_truth_costmap;
+
+/// Name of the Ground Truth row.
+pub const GROUND_TRUTH: &str = "ground_truth";
+
+/// Suite sizes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SuiteKind {
+    /// Seconds: for tests.
+    Tiny,
+    /// About 3 minutes on 2 cores.
+    Quick,
+    /// About 20 minutes on 2 cores.
+    Full,
+}
+
+/// Receding horizon or whole map.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SimMode {
+    /// [`crate::sim::receding_horizon`].
+    Receding,
+    /// [`crate::sim::tiled_map`], one plan per pair.
+    Full,
+}
+
+/// Everything a suite run depends on.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SuiteConfig {
+    /// Size preset it came from.
+    pub kind: SuiteKind,
+    /// Worlds and pairs.
+    pub scenario: ScenarioConfig,
+    /// Simulator.
+    pub sim: SimConfig,
+    /// Simulation mode.
+    pub mode: SimMode,
+    /// Margin ranking error sets.
+    pub mre: MreConfig,
+}
+
+impl SuiteConfig {
+    /// The preset of a suite size with `seed`.
+    pub fn preset(kind: SuiteKind, seed: u64) -> Self {
+        let (worlds, size, k, dmin, dmax, margin, bank, views) = match kind {
+            SuiteKind::Tiny => (1, 448, 1, 6.0, 9.0, 7.0, 6, 40),
+            SuiteKind::Quick => (2, 768, 3, 12.0, 20.0, 7.0, 12, 150),
+            SuiteKind::Full => (4, 1024, 5, 18.0, 30.0, 7.5, 24, 300),
+        };
+        let (per_dataset, mre_size) = match kind {
+            SuiteKind::Tiny => (2, 448),
+            SuiteKind::Quick => (12, 768),
+            SuiteKind::Full => (32, 1024),
+        };
+        SuiteConfig {
+            kind,
+            scenario: ScenarioConfig {
+                seed,
+                worlds,
+                world_size: size,
+                runs_per_world: k,
+                min_distance_m: dmin,
+                max_distance_m: dmax,
+                margin_m: margin,
+                pairs: 3,
+                bank_per_terrain: bank,
+                bank_views: views,
+                split: Split::Test,
+            },
+            sim: SimConfig {
+                max_steps: match kind {
+                    SuiteKind::Tiny => 20,
+                    SuiteKind::Quick => 40,
+                    SuiteKind::Full => 60,
+                },
+                ..SimConfig::default()
+            },
+            mode: SimMode::Receding,
+            mre: MreConfig {
+                per_dataset,
+                points: 500,
+                worlds: 1,
+                world_size: mre_size,
+                bank_per_terrain: bank,
+                pairs: 3,
+                batch: 8,
+            },
+        }
+    }
+}
+
+/// One row of the JSON `scenarios` list (the shape; shares are fractions).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ScenarioRow {
+    /// `seen` or `unseen`.
+    pub env: Env,
+    /// `realistic` or `inverted`.
+    pub preference: PreferenceKind,
+    /// `informative` or `uninformative`.
+    pub context: ContextKind,
+    /// Method name.
+    pub method: String,
+    /// Mean share of path length on low-tier terrain.
+    pub low: f64,
+    /// Medium tier.
+    pub medium: f64,
+    /// High tier.
+    pub high: f64,
+    /// Mean regret.
+    pub regret: f64,
+    /// Runs averaged.
+    pub runs: usize,
+}
+
+/// One row of the JSON `margin_ranking_error` list.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MreRow {
+    /// Model name.
+    pub model: String,
+    /// `real`, `shuffled` or `synthetic`.
+    pub dataset: DatasetKind,
+    /// Margin ranking error.
+    pub mre: f64,
+    /// NC1 equivalence error.
+    pub nc1: f64,
+}
+
+/// The JSON file, exactly the shape.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct BenchmarkJson {
+    /// Navigation rows.
+    pub scenarios: Vec<ScenarioRow>,
+    /// Ranking error rows.
+    pub margin_ranking_error: Vec<MreRow>,
+}
+
+/// What a row averages, beyond the JSON (for the report).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RowDetail {
+    /// 90th percentile of regret.
+    pub regret_p90: f64,
+    /// Runs that reached the goal.
+    pub reached: usize,
+    /// Planning steps over all runs.
+    pub steps: usize,
+    /// Steps that observed nothing (view outside the world).
+    pub blind_steps: usize,
+}
+
+/// An executed path kept for the figures.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FigureRun {
+    /// Environment.
+    pub env: Env,
+    /// Preference.
+    pub preference: PreferenceKind,
+    /// Context.
+    pub context: ContextKind,
+    /// Method.
+    pub method: String,
+    /// Executed path.
+    pub path: Vec<Cell>,
+}
+
+/// What each world was.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WorldSummary {
+    /// Environment.
+    pub env: Env,
+    /// World seed.
+    pub seed: u64,
+    /// Scene kind.
+    pub scene: String,
+    /// Terrain names per realistic tier `[low, medium, high]`.
+    pub tiers: [Vec<String>; 3],
+}
+
+/// Wall times, seconds.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Timings {
+    /// Worlds, banks, pairs.
+    pub setup_s: f64,
+    /// Simulations.
+    pub sim_s: f64,
+    /// Held-out sets and ranking errors.
+    pub mre_s: f64,
+    /// Everything.
+    pub total_s: f64,
+}
+
+/// Everything a suite run made.
+#[derive(Debug, Clone)]
+pub struct SuiteOutput {
+    /// The JSON.
+    pub json: BenchmarkJson,
+    /// Per JSON scenario row, in the same order.
+    pub details: Vec<RowDetail>,
+    /// First world of each environment, first pair: every method's path.
+    pub figure_runs: Vec<FigureRun>,
+    /// The world of those paths per environment (RGB), with its start and goal.
+    pub figure_worlds: Vec<(Env, image::RgbImage, Cell, Cell)>,
+    /// The worlds.
+    pub worlds: Vec<WorldSummary>,
+    /// Context pairs of the first world of each env: `(env, preference, context, pairs)`.
+    pub contexts: Vec<(Env, PreferenceKind, ContextKind, Vec<(String, String)>)>,
+    /// PACER models: `(name, path)`.
+    pub models: Vec<(String, PathBuf)>,
+    /// Other methods' names.
+    pub other_methods: Vec<String>,
+    /// The configuration.
+    pub config: SuiteConfig,
+    /// Wall times.
+    pub timings: Timings,
+}
+
+/// A progress report: `done` of `total` simulated runs, what is being done.
+pub type ProgressFn<'a> = dyn FnMut(usize, usize, &str) + 'a;
+
+#[derive(Default)]
+struct Acc {
+    scores: Vec<RunScore>,
+    steps: usize,
+    blind: usize,
+}
+
+impl Acc {
+    fn push(&mut self, run: &RunResult, score: RunScore) {
+        self.scores.push(score);
+        self.steps += run.steps;
+        self.blind += run.blind_steps;
+    }
+}
+
+/// 90th percentile (nearest rank) of `v`.
+pub fn percentile90(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    let rank = (0.9 * s.len() as f64).ceil() as usize;
+    s[rank.clamp(1, s.len()) - 1]
+}
+
+type Key = (Env, PreferenceKind, ContextKind, String);
+
+/// Runs the suite over the textures of `terrain`.
+///
+/// `pacer` are the PACER models (the first is the headline one of Tables I-II; all of them
+/// appear in Tables III-IV and V); `others` are further methods (baselines).
+#[allow(clippy::too_many_arguments)]
+pub fn run_suite(
+    cfg: &SuiteConfig,
+    lib: &TerrainLibrary,
+    orderings: Orderings,
+    pacer: &mut [PacerMethod],
+    others: &mut [Box<dyn CostmapMethod>],
+    device: &Device,
+    progress: &mut ProgressFn<'_>,
+) -> Result<SuiteOutput> {
+    let t0 = Instant::now();
+    progress(0, 0, "building worlds");
+    let camera = BevCamera::default();
+    let scen = Scenarios::build(lib, &cfg.scenario, orderings, &camera)?;
+    let banks = [scen.env_bank(Env::Seen), scen.env_bank(Env::Unseen)];
+    let setup_s = t0.elapsed().as_secs_f64();
+
+    let mut methods: Vec<&mut dyn CostmapMethod> = Vec::new();
+    for p in pacer.iter_mut() {
+        methods.push(p);
+    }
+    for o in others.iter_mut() {
+        methods.push(o.as_mut());
+    }
+    let names: Vec<String> = methods.iter().map(|m| m.name()).collect();
+    for (i, n) in names.iter().enumerate() {
+        if names[..i].contains(n) || n == GROUND_TRUTH {
+            return Err(EvalError::Scenario(format!("two methods are named `{n}`")));
+        }
+    }
+
+    // Progress total: every (method, context, pair) and the ground truth's pairs.
+    let k = cfg.scenario.runs_per_world;
+    let mut total = 0;
+    for w in &scen.worlds {
+        for m in &methods {
+            if m.supports(w.env) {
+                let ctxs = if m.uses_context() { 2 } else { 1 };
+                total += 2 * ctxs * k;
+            }
+        }
+        total += 2 * k;
+    }
+    let mut done = 0;
+
+    let t1 = Instant::now();
+    let mut acc: Vec<(Key, Acc)> = Vec::new();
+    let mut slot = |key: Key| -> usize {
+        if let Some(i) = acc.iter().position(|(k, _)| *k == key) {
+            i
+        } else {
+            acc.push((key, Acc::default()));
+            acc.len() - 1
+        }
+    };
+    let mut slots: Vec<(usize, RunResult, RunScore)> = Vec::new();
+    let mut figure_runs = Vec::new();
+    let mut figure_worlds = Vec::new();
+    let mut contexts = Vec::new();
+    let mut robot = Planner::new(cfg.sim.robot_planner())?;
+    let mut truth_planner = Planner::new(cfg.sim.truth_planner())?;
+
+    for w in &scen.worlds {
+        let world = w.world();
+        let renderer = w.source.renderer();
+        let other_bank = &banks[w.env.other() as usize];
+        let first = w.index == 0;
+        if first {
+            let (s, g) = w.pairs[0];
+            figure_worlds.push((w.env, world.rgb.clone(), s, g));
+        }
+        for pref in PreferenceKind::ALL {
+            let tiers = w.tiers(pref);
+            let gt_map = ground_truth_costmap(
+                &world.labels,
+                world.height(),
+                world.width(),
+                tiers,
+                world.legend.resolution_m_per_px,
+            )?;
+            let truth = Truth {
+                world,
+                tiers,
+                map: &gt_map,
+                cfg: &cfg.sim,
+            };
+            // Ground truth first: its costs are every other run's reference.
+            let mut gt_costs = Vec::with_capacity(k);
+            for (j, &(s, g)) in w.pairs.iter().enumerate() {
+                let plan = truth_planner.plan(&gt_map, s, g)?;
+                gt_costs.push(plan.cost);
+                let run = RunResult {
+                    path: plan.path,
+                    reached: true,
+                    steps: 1,
+                    blind_steps: 0,
+                };
+                let score = score_run(&run, g, &truth, plan.cost, &mut truth_planner)?;
+                for ctx in ContextKind::ALL {
+                    let i = slot((w.env, pref, ctx, GROUND_TRUTH.into()));
+                    slots.push((i, run.clone(), score));
+                }
+                if first && j == 0 {
+                    for ctx in ContextKind::ALL {
+                        figure_runs.push(FigureRun {
+                            env: w.env,
+                            preference: pref,
+                            context: ctx,
+                            method: GROUND_TRUTH.into(),
+                            path: run.path.clone(),
+                        });
+                    }
+                }
+                done += 1;
+                progress(
+                    done,
+                    total,
+                    &format!("{} world {} ground truth", w.env.name(), w.index),
+                );
+            }
+            for ctx in ContextKind::ALL {
+                let Some(sc) = scen.context(w, pref, ctx, other_bank)? else {
+                    tracing::warn!(
+                        "{} world {}: no {} context can be made; its runs are skipped",
+                        w.env.name(),
+                        w.index,
+                        ctx.name()
+                    );
+                    continue;
+                };
+                if first {
+                    contexts.push((w.env, pref, ctx, sc.pairs.clone()));
+                }
+                let spec = PreferenceSpec {
+                    env: w.env,
+                    preference: pref,
+                    context_kind: ctx,
+                    ordering: &tiers.ordering,
+                    context: &sc.context,
+                    context_pairs: &sc.pairs,
+                    patches: &w.bank,
+                };
+                for m in methods.iter_mut() {
+                    if !m.supports(w.env) || (!m.uses_context() && ctx != ContextKind::Informative)
+                    {
+                        continue;
+                    }
+                    let name = m.name();
+                    m.prepare(&spec)?;
+                    let i = slot((w.env, pref, ctx, name.clone()));
+                    let tiled = match cfg.mode {
+                        SimMode::Full => Some(tiled_map(world, renderer, &**m, &cfg.sim)?.0),
+                        SimMode::Receding => None,
+                    };
+                    for (j, &(s, g)) in w.pairs.iter().enumerate() {
+                        let run = match &tiled {
+                            Some(map) => {
+                                let plan = robot.plan(&map.map, s, g)?;
+                                RunResult {
+                                    path: plan.path,
+                                    reached: true,
+                                    steps: 1,
+                                    blind_steps: 0,
+                                }
+                            }
+                            None => {
+                                receding_horizon(world, renderer, &**m, s, g, &cfg.sim, &mut robot)?
+                            }
+                        };
+                        let score = score_run(&run, g, &truth, gt_costs[j], &mut truth_planner)?;
+                        if first && j == 0 {
+                            figure_runs.push(FigureRun {
+                                env: w.env,
+                                preference: pref,
+                                context: ctx,
+                                method: name.clone(),
+                                path: run.path.clone(),
+                            });
+                        }
+                        slots.push((i, run, score));
+                        done += 1;
+                        progress(
+                            done,
+                            total,
+                            &format!(
+                                "{} world {} {} {} {name}",
+                                w.env.name(),
+                                w.index,
+                                pref.name(),
+                                ctx.name()
+                            ),
+                        );
+                    }
+                }
+            }
+        }
+    }
+    for (i, run, score) in slots {
+        acc[i].1.push(&run, score);
+    }
+    let sim_s = t1.elapsed().as_secs_f64();
+
+    // Rows: environment, preference, context, then methods in the given order, GT last.
+    let mut order: Vec<String> = names.clone();
+    order.push(GROUND_TRUTH.into());
+    acc.sort_by_key(|((e, p, c, m), _)| (*e, *p, *c, order.iter().position(|o| o == m)));
+    let mut json = BenchmarkJson::default();
+    let mut details = Vec::new();
+    for ((env, pref, ctx, method), a) in &acc {
+        let n = a.scores.len();
+        if n == 0 {
+            continue;
+        }
+        let mean = |f: &dyn Fn(&RunScore) -> f64| a.scores.iter().map(f).sum::<f64>() / n as f64;
+        let regrets: Vec<f64> = a.scores.iter().map(|s| s.regret).collect();
+        json.scenarios.push(ScenarioRow {
+            env: *env,
+            preference: *pref,
+            context: *ctx,
+            method: method.clone(),
+            low: mean(&|s| s.shares[0]),
+            medium: mean(&|s| s.shares[1]),
+            high: mean(&|s| s.shares[2]),
+            regret: mean(&|s| s.regret),
+            runs: n,
+        });
+        details.push(RowDetail {
+            regret_p90: percentile90(&regrets),
+            reached: a.scores.iter().filter(|s| s.reached).count(),
+            steps: a.steps,
+            blind_steps: a.blind,
+        });
+    }
+
+    let t2 = Instant::now();
+    if !pacer.is_empty() {
+        progress(done, total, "margin ranking error: held-out examples");
+        let examples = held_out_examples(lib, &cfg.mre, cfg.scenario.seed)?;
+        for p in pacer.iter() {
+            progress(done, total, &format!("margin ranking error: {}", p.name()));
+            for (dataset, r) in ranking_errors(p.model(), &examples, &cfg.mre, device)? {
+                json.margin_ranking_error.push(MreRow {
+                    model: p.name(),
+                    dataset,
+                    mre: r.mre,
+                    nc1: r.nc1,
+                });
+            }
+        }
+    }
+    let mre_s = t2.elapsed().as_secs_f64();
+
+    let worlds = scen
+        .worlds
+        .iter()
+        .map(|w| WorldSummary {
+            env: w.env,
+            seed: w.world().legend.world.as_ref().map_or(0, |i| i.seed),
+            scene: w
+                .world()
+                .legend
+                .world
+                .as_ref()
+                .map_or_else(String::new, |i| i.scene.clone()),
+            tiers: w.realistic.names_by_tier(),
+        })
+        .collect();
+    Ok(SuiteOutput {
+        json,
+        details,
+        figure_runs,
+        figure_worlds,
+        worlds,
+        contexts,
+        models: pacer
+            .iter()
+            .map(|p| (p.name(), p.path().to_owned()))
+            .collect(),
+        other_methods: others.iter().map(|o| o.name()).collect(),
+        config: cfg.clone(),
+        timings: Timings {
+            setup_s,
+            sim_s,
+            mre_s,
+            total_s: t0.elapsed().as_secs_f64(),
+        },
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn p90_is_nearest_rank() {
+        let v: Vec<f64> = (1..=10).map(f64::from).collect();
+        assert_eq!(percentile90(&v), 9.0);
+        assert_eq!(percentile90(&[3.0]), 3.0);
+        assert_eq!(percentile90(&[]), 0.0);
+    }
+}
