@@ -34,6 +34,8 @@ enum Command {
     Data(cmd::data::DataCommand),
     /// Train PACER in the paper's three phases (checkpoints, resume, metrics, curves).
     Train(cmd::train::Args),
+    /// Benchmarks: costmap inference (burn and fast path), training step, A*, renders.
+    Bench(cmd::bench::Args),
     /// Navigation benchmark (paper section VI): tier shares, regret, margin ranking error.
     Eval(cmd::eval::Args),
     /// Train a baseline of the paper's evaluation (semantic classifier or STERLING).
@@ -62,6 +64,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Plan(args) => cmd::plan::run(args),
         Command::Data(args) => cmd::data::run(args),
         Command::Train(args) => cmd::train::run(args),
+        Command::Bench(args) => cmd::bench::run(args),
         Command::Eval(args) => cmd::eval::run(args),
         Command::TrainBaseline(args) => cmd::train_baseline::run(args),
     }

@@ -1,5 +1,6 @@
 //! One module per subcommand.
 
+pub mod bench;
 pub mod costmap;
 pub mod data;
 pub mod data_examples;

@@ -1,0 +1,544 @@
+//! The measured items of `pacer bench`, one function each, returning [`Figure`]s (medians).
+//!
+//! Timings are wall-clock medians after a warm-up; nothing here asserts a speed. Thread
+//! counts: the fast path runs on its own rayon pool of N threads; burn's flex backend runs its
+//! kernels on the *current* rayon pool (`rayon::current_num_threads()`, and gemm's
+//! `Parallelism::Rayon(0)`), so burn on N threads is burn called inside
+//! `ThreadPool::install` of an N-thread pool.
+
+pub mod flops;
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use burn::optim::{AdamWConfig, GradientsParams};
+use burn::prelude::*;
+use image::{Rgb, RgbImage};
+use pacer_core::{Costmap, Patch, PreferenceContext, PreferencePair};
+use pacer_model::fast::FastGenerator;
+use pacer_model::{
+    save_model, soft_bce_with_logits, CostmapGenerator, MatchConfig, ModelConfig, ModelInput,
+    RawInput, UnetConfig, BEV_HEIGHT, BEV_WIDTH, PATCH_SIZE,
+};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+/// Errors of the benchmark setup (a measured call that fails is an error too).
+#[derive(Debug, thiserror::Error)]
+pub enum BenchError {
+    /// From the model crate.
+    #[error(transparent)]
+    Model(#[from] pacer_model::ModelError),
+    /// From the data crate.
+    #[error(transparent)]
+    Data(#[from] pacer_data::DataError),
+    /// From the planner.
+    #[error(transparent)]
+    Plan(#[from] pacer_plan::PlanError),
+    /// From the core crate.
+    #[error(transparent)]
+    Core(#[from] pacer_core::CoreError),
+    /// Anything else (thread pools, files).
+    #[error("{0}")]
+    Other(String),
+}
+
+/// Result alias of this crate.
+pub type Result<T> = std::result::Result<T, BenchError>;
+
+/// One measured item.
+#[derive(Debug, Clone, Serialize)]
+pub struct Figure {
+    /// Item name, e.g. `infer/fast/2t/cached`.
+    pub name: String,
+    /// Median wall time of one call, milliseconds.
+    pub median_ms: f64,
+    /// Fastest call, milliseconds.
+    pub min_ms: f64,
+    /// Calls timed (after warm-up).
+    pub samples: usize,
+    /// Items per second at the median (costmaps/s, examples/s, ...), with its unit.
+    pub rate: Option<f64>,
+    /// Unit of `rate`.
+    pub rate_unit: Option<String>,
+    /// Extra facts (peak RSS, parameters, GFLOP/s).
+    pub note: Option<String>,
+}
+
+impl Figure {
+    fn new(name: impl Into<String>, times_ms: &[f64]) -> Self {
+        let mut v = times_ms.to_vec();
+        v.sort_by(f64::total_cmp);
+        Figure {
+            name: name.into(),
+            median_ms: v.get(v.len() / 2).copied().unwrap_or(f64::NAN),
+            min_ms: v.first().copied().unwrap_or(f64::NAN),
+            samples: v.len(),
+            rate: None,
+            rate_unit: None,
+            note: None,
+        }
+    }
+
+    /// Adds a rate of `items` per call.
+    pub fn per_call(mut self, items: f64, unit: &str) -> Self {
+        self.rate = Some(items * 1e3 / self.median_ms);
+        self.rate_unit = Some(unit.into());
+        self
+    }
+
+    /// Adds a note.
+    pub fn with_note(mut self, note: impl Into<String>) -> Self {
+        self.note = Some(note.into());
+        self
+    }
+}
+
+/// Times `f` `samples` times after `warmup` calls; milliseconds per call.
+pub fn time_ms<F: FnMut() -> Result<()>>(
+    warmup: usize,
+    samples: usize,
+    mut f: F,
+) -> Result<Vec<f64>> {
+    for _ in 0..warmup {
+        f()?;
+    }
+    let mut out = Vec::with_capacity(samples);
+    for _ in 0..samples {
+        let t0 = Instant::now();
+        f()?;
+        out.push(t0.elapsed().as_secs_f64() * 1e3);
+    }
+    Ok(out)
+}
+
+/// The 1-, 5- and 15-minute load averages (Linux; zeros elsewhere).
+pub fn load_average() -> [f64; 3] {
+    let text = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    let mut it = text.split_whitespace().map(|v| v.parse().unwrap_or(0.0));
+    [
+        it.next().unwrap_or(0.0),
+        it.next().unwrap_or(0.0),
+        it.next().unwrap_or(0.0),
+    ]
+}
+
+/// Peak resident set size of this process in KiB (`VmHWM`, Linux).
+pub fn peak_rss_kib() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = text.lines().find(|l| l.starts_with("VmHWM:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+/// An N-thread rayon pool.
+pub fn pool(threads: usize) -> Result<rayon::ThreadPool> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| BenchError::Other(format!("thread pool: {e}")))
+}
+
+/// A paper-sized frame: a 128 x 256 BEV of terrain-like blobs, its camera-trapezoid-like
+/// validity mask, and a context of `pairs` pairs of 32 x 32 patches. Deterministic.
+#[derive(Debug, Clone)]
+pub struct Frame {
+    /// The BEV image.
+    pub bev: RgbImage,
+    /// Row-major validity mask.
+    pub valid: Vec<bool>,
+    /// The preference context.
+    pub context: PreferenceContext,
+}
+
+fn blob_image(rng: &mut ChaCha8Rng, w: u32, h: u32, regions: usize) -> RgbImage {
+    let centres: Vec<(f32, f32, [u8; 3])> = (0..regions)
+        .map(|_| {
+            (
+                rng.random_range(0.0..w as f32),
+                rng.random_range(0.0..h as f32),
+                [rng.random(), rng.random(), rng.random()],
+            )
+        })
+        .collect();
+    let mut img = RgbImage::new(w, h);
+    for (x, y, px) in img.enumerate_pixels_mut() {
+        let c = centres
+            .iter()
+            .min_by(|a, b| {
+                let da = (a.0 - x as f32).powi(2) + (a.1 - y as f32).powi(2);
+                let db = (b.0 - x as f32).powi(2) + (b.1 - y as f32).powi(2);
+                da.total_cmp(&db)
+            })
+            .map_or([0; 3], |c| c.2);
+        let n: u8 = rng.random_range(0..32);
+        *px = Rgb(c.map(|v| v.saturating_add(n)));
+    }
+    img
+}
+
+impl Frame {
+    /// The benchmark frame with `pairs` pairs, from `seed`.
+    pub fn new(pairs: usize, seed: u64) -> Result<Self> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let (w, h) = (BEV_WIDTH as u32, BEV_HEIGHT as u32);
+        let bev = blob_image(&mut rng, w, h, 12);
+        // Valid where a forward camera sees: a trapezoid widening towards the far (top) edge.
+        let valid = (0..BEV_HEIGHT * BEV_WIDTH)
+            .map(|q| {
+                let (r, c) = ((q / BEV_WIDTH) as f32, (q % BEV_WIDTH) as f32);
+                let half = 40.0 + (BEV_HEIGHT as f32 - r) * 0.7;
+                (c - BEV_WIDTH as f32 / 2.0).abs() <= half
+            })
+            .collect();
+        let p = PATCH_SIZE as u32;
+        let context = PreferenceContext::new(
+            (0..pairs)
+                .map(|_| PreferencePair {
+                    preferred: Patch::new(blob_image(&mut rng, p, p, 1), "bench"),
+                    other: Patch::new(blob_image(&mut rng, p, p, 1), "bench"),
+                })
+                .collect(),
+        )?;
+        Ok(Frame {
+            bev,
+            valid,
+            context,
+        })
+    }
+
+    /// The frame as model buffers (batch 1).
+    pub fn raw(&self) -> Result<RawInput> {
+        Ok(RawInput::from_samples(&[pacer_model::input::Sample {
+            bev: &self.bev,
+            valid: &self.valid,
+            context: &self.context,
+            keep: self.context.len(),
+        }])?)
+    }
+}
+
+/// Writes a model of `cfg` with seeded random (burn-initialised) weights into `dir`.
+pub fn write_random_model(cfg: &ModelConfig, dir: &Path, seed: u64) -> Result<PathBuf> {
+    let dev = Device::flex();
+    dev.seed(seed);
+    let model = cfg.init(&dev)?;
+    Ok(save_model(dir, &model, cfg)?)
+}
+
+/// The default model to time: the shipped weights if present, else random weights of the
+/// default `match` config written into `scratch`.
+pub fn default_model(scratch: &Path) -> Result<(PathBuf, bool)> {
+    let bundled = pacer_model::bundled_model_dir();
+    if bundled.join("config.json").is_file() {
+        return Ok((bundled, true));
+    }
+    let cfg = ModelConfig::Match(MatchConfig::default());
+    write_random_model(&cfg, scratch, 0)?;
+    Ok((scratch.to_path_buf(), false))
+}
+
+/// Costmap inference of the model in `dir` on `frame`, batch 1: burn (context encoded every
+/// call, as `CostmapGenerator` does) and the fast path, cached and not, on each thread count.
+pub fn inference(
+    dir: &Path,
+    frame: &Frame,
+    threads: &[usize],
+    samples: usize,
+) -> Result<Vec<Figure>> {
+    let mut out = Vec::new();
+    let cfg = pacer_model::load_config(dir)?;
+    let (h, w) = (frame.bev.height() as usize, frame.bev.width() as usize);
+    let macs = flops::macs(&cfg, h, w, frame.context.len(), [PATCH_SIZE, PATCH_SIZE]);
+    let gflops = |ms: f64, m: f64| 2.0 * m / (ms * 1e-3) / 1e9;
+    for &n in threads {
+        let p = pool(n)?;
+        let burn = CostmapGenerator::load(dir, &Device::flex())?;
+        let times = p.install(|| {
+            time_ms(3, samples, || {
+                burn.costmap(&frame.bev, &frame.valid, &frame.context)?;
+                Ok(())
+            })
+        })?;
+        let f =
+            Figure::new(format!("infer/burn/{n}t/uncached"), &times).per_call(1.0, "costmaps/s");
+        let note = format!("{:.1} GFLOP/s", gflops(f.median_ms, macs.total()));
+        out.push(f.with_note(note));
+
+        let fast = FastGenerator::load_with_threads(dir, n)?;
+        let times = time_ms(3, samples, || {
+            fast.costmaps(&frame.bev, &frame.valid, &[&frame.context])?;
+            Ok(())
+        })?;
+        let f =
+            Figure::new(format!("infer/fast/{n}t/uncached"), &times).per_call(1.0, "costmaps/s");
+        let note = format!("{:.1} GFLOP/s", gflops(f.median_ms, macs.total()));
+        out.push(f.with_note(note));
+
+        let enc = fast.encode_context(&frame.context)?;
+        let times = time_ms(3, samples, || {
+            fast.costmap(&frame.bev, &frame.valid, &enc)?;
+            Ok(())
+        })?;
+        let f = Figure::new(format!("infer/fast/{n}t/cached"), &times).per_call(1.0, "costmaps/s");
+        let note = format!("{:.1} GFLOP/s", gflops(f.median_ms, macs.bev));
+        out.push(f.with_note(note));
+    }
+    Ok(out)
+}
+
+/// The costmaps of both paths for `frame` (for the side-by-side check and `--dump`).
+pub fn both_costmaps(dir: &Path, frame: &Frame) -> Result<(Costmap, Costmap)> {
+    let burn = CostmapGenerator::load(dir, &Device::flex())?;
+    let fast = FastGenerator::load(dir)?;
+    Ok((
+        burn.costmap(&frame.bev, &frame.valid, &frame.context)?,
+        fast.costmaps(&frame.bev, &frame.valid, &[&frame.context])?
+            .remove(0),
+    ))
+}
+
+/// A training step of `cfg` (forward, backward, AdamW) on a batch of `batch` paper-sized
+/// examples with 3 pairs, on all threads of the current rayon pool.
+pub fn training_step(cfg: &ModelConfig, batch: usize, samples: usize) -> Result<Figure> {
+    let dev = Device::flex().autodiff();
+    dev.seed(0);
+    let frame = Frame::new(3, 1)?;
+    let one = frame.raw()?;
+    let mut raw = one.clone();
+    raw.batch = batch;
+    raw.bev = one.bev.repeat(batch);
+    raw.mask = one.mask.repeat(batch);
+    raw.context = one.context.repeat(batch);
+    raw.pair_mask = one.pair_mask.as_ref().map(|m| m.repeat(batch));
+    let input = ModelInput::from_raw(raw, &dev)?;
+    let target = input.bev.clone().narrow(1, 0, 1);
+    let mut model = Some(cfg.init(&dev)?);
+    let mut optim = AdamWConfig::new().init();
+    let times = time_ms(2, samples, || {
+        let m = model
+            .take()
+            .ok_or_else(|| BenchError::Other("model lost".into()))?;
+        let loss = soft_bce_with_logits(m.forward(&input), target.clone(), input.mask.clone());
+        let grads = GradientsParams::from_grads(loss.backward(), &m);
+        let m = optim.step(1e-3, m, grads);
+        let v: f32 = loss.into_scalar();
+        if !v.is_finite() {
+            return Err(BenchError::Other(format!("training loss {v}")));
+        }
+        model = Some(m);
+        Ok(())
+    })?;
+    Ok(
+        Figure::new(format!("train/{}/b{batch}", cfg.kind()), &times)
+            .per_call(batch as f64, "examples/s"),
+    )
+}
+
+/// A terrain-like costmap: three octaves of bilinear value noise, stretched to [0, 1].
+pub fn terrain(size: usize, seed: u64) -> Result<Costmap> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut cost = vec![0.0f32; size * size];
+    for (cell, weight) in [(size / 8, 0.5f32), (size / 32, 0.3), (size / 128, 0.2)] {
+        let cell = cell.max(2);
+        let n = size / cell + 2;
+        let lattice: Vec<f32> = (0..n * n).map(|_| rng.random::<f32>()).collect();
+        for r in 0..size {
+            let (lr, fr) = (r / cell, (r % cell) as f32 / cell as f32);
+            for c in 0..size {
+                let (lc, fc) = (c / cell, (c % cell) as f32 / cell as f32);
+                let v = |i: usize, j: usize| lattice[(lr + i) * n + lc + j];
+                let top = v(0, 0) * (1.0 - fc) + v(0, 1) * fc;
+                let bottom = v(1, 0) * (1.0 - fc) + v(1, 1) * fc;
+                cost[r * size + c] += weight * (top * (1.0 - fr) + bottom * fr);
+            }
+        }
+    }
+    let (lo, hi) = cost
+        .iter()
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), &c| {
+            (l.min(c), h.max(c))
+        });
+    cost.iter_mut()
+        .for_each(|c| *c = (*c - lo) / (hi - lo).max(1e-9));
+    Ok(Costmap::new(size, size, cost, vec![true; size * size])?)
+}
+
+/// A* corner to corner on a `size` x `size` terrain costmap (default planner config).
+pub fn astar(size: usize, samples: usize) -> Result<Figure> {
+    let map = terrain(size, 42)?;
+    let mut planner = pacer_plan::Planner::new(pacer_plan::PlannerConfig::default())?;
+    let (start, goal) = ((8, 8), (size - 9, size - 9));
+    let times = time_ms(1, samples, || {
+        planner.plan(&map, start, goal)?;
+        Ok(())
+    })?;
+    Ok(Figure::new(format!("astar/{size}"), &times))
+}
+
+/// Generating (layout + texturing) one 1024 x 1024 campus world from the bundled terrain.
+pub fn world_render(samples: usize) -> Result<Figure> {
+    use pacer_data::{Split, TerrainSplits, World, WorldConfig};
+    let lib = pacer_core::TerrainLibrary::load(&pacer_core::terrain::bundled_terrain_dir())?;
+    let splits = TerrainSplits::new(&lib);
+    let cfg = WorldConfig {
+        width: 1024,
+        height: 1024,
+        seed: 3,
+        ..WorldConfig::default()
+    };
+    let times = time_ms(1, samples, || {
+        World::generate(&lib, &splits, Split::Train, &cfg)?;
+        Ok(())
+    })?;
+    Ok(Figure::new("world/1024", &times))
+}
+
+/// Rendering one BEV view (camera homography, footprint blur) from a 1024 x 1024 world.
+pub fn bev_render(samples: usize) -> Result<Figure> {
+    use pacer_data::{BevCamera, BevRenderer, Split, TerrainSplits, World, WorldConfig};
+    let lib = pacer_core::TerrainLibrary::load(&pacer_core::terrain::bundled_terrain_dir())?;
+    let splits = TerrainSplits::new(&lib);
+    let cfg = WorldConfig {
+        width: 1024,
+        height: 1024,
+        seed: 3,
+        ..WorldConfig::default()
+    };
+    let world = World::generate(&lib, &splits, Split::Train, &cfg)?;
+    let renderer = BevRenderer::new(&BevCamera::default())?;
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let poses = (0..16)
+        .map(|_| renderer.random_pose(&world, &mut rng))
+        .collect::<std::result::Result<Vec<_>, _>>()?;
+    let mut i = 0;
+    let times = time_ms(2, samples, || {
+        renderer.render(&world, &poses[i % poses.len()])?;
+        i += 1;
+        Ok(())
+    })?;
+    Ok(Figure::new("bev/128x256", &times).per_call(1.0, "views/s"))
+}
+
+/// One frame of a U-Net config through the fast path with random weights: (load seconds,
+/// latency figure). Run it in a child process to read its peak RSS alone.
+pub fn unet_fast_frame(cfg: &UnetConfig, threads: usize, samples: usize) -> Result<Figure> {
+    let model = ModelConfig::Unet(cfg.clone());
+    let t0 = Instant::now();
+    let fast = FastGenerator::random(&model, 7, threads)?;
+    let load_s = t0.elapsed().as_secs_f64();
+    let frame = Frame::new(cfg.n_pairs, 2)?;
+    let enc = fast.encode_context(&frame.context)?;
+    let times = time_ms(1, samples, || {
+        fast.costmap(&frame.bev, &frame.valid, &enc)?;
+        Ok(())
+    })?;
+    let macs = flops::macs(
+        &model,
+        BEV_HEIGHT,
+        BEV_WIDTH,
+        cfg.n_pairs,
+        [PATCH_SIZE, PATCH_SIZE],
+    );
+    let f = Figure::new(format!("unet-paper/fast/{threads}t/cached"), &times);
+    let note = format!(
+        "{} params, {:.1} GMAC/frame, {:.1} GFLOP/s, built in {load_s:.1} s",
+        cfg.param_count(),
+        macs.bev / 1e9,
+        2.0 * macs.bev / (f.median_ms * 1e-3) / 1e9
+    );
+    Ok(f.with_note(note))
+}
+
+/// One frame of a U-Net config through burn with its own random initialisation.
+pub fn unet_burn_frame(cfg: &UnetConfig, samples: usize) -> Result<Figure> {
+    let model = ModelConfig::Unet(cfg.clone());
+    let dev = Device::flex();
+    let net = model.init(&dev)?;
+    let gen = CostmapGenerator::new(net, model, dev);
+    let frame = Frame::new(cfg.n_pairs, 2)?;
+    let times = time_ms(1, samples, || {
+        gen.costmap(&frame.bev, &frame.valid, &frame.context)?;
+        Ok(())
+    })?;
+    Ok(Figure::new("unet-paper/burn/uncached", &times))
+}
+
+/// Peak RSS of the default model's fast path after a few frames (for a child process).
+pub fn fast_rss(dir: &Path, threads: usize) -> Result<Figure> {
+    let fast = FastGenerator::load_with_threads(dir, threads)?;
+    let frame = Frame::new(3, 1)?;
+    let enc = fast.encode_context(&frame.context)?;
+    let times = time_ms(2, 10, || {
+        fast.costmap(&frame.bev, &frame.valid, &enc)?;
+        Ok(())
+    })?;
+    Ok(Figure::new(format!("rss/fast/{threads}t"), &times))
+}
+
+/// Peak RSS of the default model's burn path after a few frames (for a child process).
+pub fn burn_rss(dir: &Path) -> Result<Figure> {
+    let burn = CostmapGenerator::load(dir, &Device::flex())?;
+    let frame = Frame::new(3, 1)?;
+    let times = time_ms(2, 10, || {
+        burn.costmap(&frame.bev, &frame.valid, &frame.context)?;
+        Ok(())
+    })?;
+    Ok(Figure::new("rss/burn", &times))
+}
+
+/// Writes what the PyTorch reference needs into `dir`: the model (`config.json`,
+/// `model.safetensors`), `io.safetensors` (the frame's `bev` `[1,3,H,W]`, `mask`, `context`
+/// `[1,P,2,3,h,w]`, `pair_mask`, and the logits of both paths, `logits_burn` and
+/// `logits_fast`, `[1,1,H,W]`), and the training batch shape.
+pub fn dump(model_dir: &Path, frame: &Frame, dir: &Path) -> Result<()> {
+    let io = |e: std::io::Error| BenchError::Other(format!("{}: {e}", dir.display()));
+    std::fs::create_dir_all(dir).map_err(io)?;
+    let (w_src, c_src) = pacer_model::model_paths(model_dir);
+    std::fs::copy(&w_src, dir.join("model.safetensors")).map_err(io)?;
+    std::fs::copy(&c_src, dir.join("config.json")).map_err(io)?;
+    let raw = frame.raw()?;
+    let dev = Device::flex();
+    let (model, _) = pacer_model::load_model(model_dir, &dev)?;
+    let input = ModelInput::from_raw(raw.clone(), &dev)?;
+    let burn: Vec<f32> = model
+        .forward(&input)
+        .into_data()
+        .try_to_vec::<f32>()
+        .map_err(|e| BenchError::Other(format!("{e:?}")))?;
+    let fast = FastGenerator::load(model_dir)?.logits(&raw)?;
+    let [h, w] = raw.bev_size;
+    let [ph, pw] = raw.patch_size;
+    let p = raw.n_pairs;
+    let pm = raw.pair_mask.clone().unwrap_or_else(|| vec![1.0; p]);
+    let tensors: Vec<(&str, Vec<usize>, &[f32])> = vec![
+        ("bev", vec![1, 3, h, w], &raw.bev),
+        ("mask", vec![1, 1, h, w], &raw.mask),
+        ("context", vec![1, p, 2, 3, ph, pw], &raw.context),
+        ("pair_mask", vec![1, p], &pm),
+        ("logits_burn", vec![1, 1, h, w], &burn),
+        ("logits_fast", vec![1, 1, h, w], &fast),
+    ];
+    let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = tensors
+        .into_iter()
+        .map(|(n, s, v)| {
+            (
+                n.to_string(),
+                s,
+                v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+            )
+        })
+        .collect();
+    let views = bytes
+        .iter()
+        .map(|(n, s, b)| {
+            safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), b)
+                .map(|v| (n.clone(), v))
+                .map_err(|e| BenchError::Other(e.to_string()))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let data =
+        safetensors::serialize(views, &None).map_err(|e| BenchError::Other(e.to_string()))?;
+    std::fs::write(dir.join("io.safetensors"), data).map_err(io)?;
+    Ok(())
+}
