@@ -400,7 +400,7 @@ pub fn make_context(
     allowed: impl Fn(&str) -> bool,
     n: usize,
     rng: &mut ChaCha8Rng,
-) -> Result<Option<(PreferenceContext, Vec<(String, String)>)>> {
+) -> Result<Option<ScenarioContext>> {
     let names = choose_pairs(ordering, |_| true, |t| bank.has(t) && allowed(t), n, rng);
     if names.is_empty() {
         return Ok(None);
@@ -415,7 +415,10 @@ pub fn make_context(
             other: pb.clone(),
         });
     }
-    Ok(Some((PreferenceContext::new(pairs)?, names)))
+    Ok(Some(ScenarioContext {
+        context: PreferenceContext::new(pairs)?,
+        pairs: names,
+    }))
 }
 
 /// The context of one (world, preference, context kind), with the names of its pairs.
@@ -424,8 +427,11 @@ pub struct ScenarioContext {
     /// Patches.
     pub context: PreferenceContext,
     /// `(preferred, other)` terrain names per pair.
-    pub pairs: Vec<(String, String)>,
+    pub pairs: NamedPairs,
 }
+
+/// Terrain names of context pairs, `(preferred, other)`.
+pub type NamedPairs = Vec<(String, String)>;
 
 impl Scenarios {
     /// Generates the worlds, their banks and start/goal pairs.
@@ -532,7 +538,7 @@ impl Scenarios {
                 &mut rng,
             )?,
         };
-        let Some((context, pairs)) = found else {
+        let Some(ScenarioContext { context, pairs }) = found else {
             return Ok(None);
         };
         Ok(Some(match pref {

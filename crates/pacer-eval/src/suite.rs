@@ -24,7 +24,9 @@ use serde::{Deserialize, Serialize};
 use crate::error::{EvalError, Result};
 use crate::method::{CostmapMethod, PacerMethod, PreferenceSpec};
 use crate::mre::{held_out_examples, ranking_errors, MreConfig};
-use crate::scenario::{ContextKind, Env, Orderings, PreferenceKind, ScenarioConfig, Scenarios};
+use crate::scenario::{
+    ContextKind, Env, NamedPairs, Orderings, PreferenceKind, ScenarioConfig, Scenarios,
+};
 use crate::sim::{receding_horizon, score_run, tiled_map, RunResult, RunScore, SimConfig, Truth};
 use crate::tiers::ground_truth_costmap;
 
@@ -231,7 +233,7 @@ pub struct SuiteOutput {
     /// The worlds.
     pub worlds: Vec<WorldSummary>,
     /// Context pairs of the first world of each env: `(env, preference, context, pairs)`.
-    pub contexts: Vec<(Env, PreferenceKind, ContextKind, Vec<(String, String)>)>,
+    pub contexts: Vec<(Env, PreferenceKind, ContextKind, NamedPairs)>,
     /// PACER models: `(name, path)`.
     pub models: Vec<(String, PathBuf)>,
     /// Other methods' names.
