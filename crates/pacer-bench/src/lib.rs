@@ -464,12 +464,13 @@ pub fn unet_burn_frame(cfg: &UnetConfig, samples: usize) -> Result<Figure> {
     Ok(Figure::new("unet-paper/burn/uncached", &times))
 }
 
-/// Peak RSS of the default model's fast path after a few frames (for a child process).
-pub fn fast_rss(dir: &Path, threads: usize) -> Result<Figure> {
+/// `frames` cached-context frames of the default model's fast path: for the peak RSS of a
+/// child process, and as a profiling target (`pacer bench --child loop-fast-1`).
+pub fn fast_rss(dir: &Path, threads: usize, frames: usize) -> Result<Figure> {
     let fast = FastGenerator::load_with_threads(dir, threads)?;
     let frame = Frame::new(3, 1)?;
     let enc = fast.encode_context(&frame.context)?;
-    let times = time_ms(2, 10, || {
+    let times = time_ms(2, frames, || {
         fast.costmap(&frame.bev, &frame.valid, &enc)?;
         Ok(())
     })?;

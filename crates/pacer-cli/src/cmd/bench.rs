@@ -65,7 +65,8 @@ fn child(item: &str, model: &std::path::Path) -> Result<Figure> {
         "paper-fast-1" => pacer_bench::unet_fast_frame(&UnetConfig::paper(), 1, 3)?,
         "paper-fast-2" => pacer_bench::unet_fast_frame(&UnetConfig::paper(), 2, 3)?,
         "paper-burn" => pacer_bench::unet_burn_frame(&UnetConfig::paper(), 2)?,
-        "rss-fast-2" => pacer_bench::fast_rss(model, 2)?,
+        "rss-fast-2" => pacer_bench::fast_rss(model, 2, 10)?,
+        "loop-fast-1" => pacer_bench::fast_rss(model, 1, 1000)?,
         "rss-burn" => pacer_bench::burn_rss(model)?,
         other => bail!("unknown child item {other}"),
     };
