@@ -137,26 +137,43 @@ fn reading(out: &SuiteOutput) -> String {
             checks.push((
                 format!(
                     "{} / {} / informative: low share >= GT - 3 points (gap {gap:.1} points) and \
-                     high share <= 3 % ({})",
+                     high share <= 3 % ({}; GT itself: {})",
                     env.name(),
                     pref.name(),
-                    pct(m.high)
+                    pct(m.high),
+                    pct(g.high)
                 ),
                 gap <= 3.0 && m.high <= 0.03,
             ));
         }
-        if let (Some((r, _)), Some((i, _))) = (
-            find(out, env, PreferenceKind::Realistic, inf, p),
-            find(out, env, PreferenceKind::Inverted, inf, p),
+        let get = |pref, method: &str| find(out, env, pref, inf, method).map(|(r, _)| r);
+        if let (Some(r), Some(i), Some(gr), Some(gi)) = (
+            get(PreferenceKind::Realistic, p),
+            get(PreferenceKind::Inverted, p),
+            get(PreferenceKind::Realistic, GROUND_TRUTH),
+            get(PreferenceKind::Inverted, GROUND_TRUTH),
         ) {
-            let d = 100.0 * (r.low - i.low);
+            let d = 100.0 * (i.low - r.low);
             checks.push((
                 format!(
-                    "{}: inverted low share within 3 points of realistic ({:+.1} points)",
+                    "{}: inverted low share within 3 points of realistic ({d:+.1} points; Ground \
+                     Truth itself differs by {:+.1})",
                     env.name(),
-                    -d
+                    100.0 * (gi.low - gr.low)
                 ),
                 d.abs() <= 3.0,
+            ));
+            // The worlds have much less low-tier ground under one preference than under the
+            // other, so the same comparison relative to Ground Truth is the one a model can
+            // meet: the shortfall from GT should not grow when the preference is inverted.
+            let (sr, si) = (100.0 * (gr.low - r.low), 100.0 * (gi.low - i.low));
+            checks.push((
+                format!(
+                    "{}: shortfall from GT's low share, inverted within 3 points of realistic \
+                     ({si:.1} vs {sr:.1} points)",
+                    env.name()
+                ),
+                si - sr <= 3.0,
             ));
         }
     }

@@ -75,12 +75,12 @@ impl SuiteConfig {
     pub fn preset(kind: SuiteKind, seed: u64) -> Self {
         let (worlds, size, k, dmin, dmax, margin, bank, views) = match kind {
             SuiteKind::Tiny => (1, 448, 1, 6.0, 9.0, 7.0, 6, 40),
-            SuiteKind::Quick => (2, 768, 3, 12.0, 20.0, 7.0, 12, 150),
-            SuiteKind::Full => (4, 1024, 5, 18.0, 30.0, 7.5, 24, 300),
+            SuiteKind::Quick => (3, 1024, 4, 15.0, 28.0, 7.5, 16, 200),
+            SuiteKind::Full => (6, 1024, 6, 20.0, 35.0, 7.5, 24, 300),
         };
         let (per_dataset, mre_size) = match kind {
             SuiteKind::Tiny => (2, 448),
-            SuiteKind::Quick => (12, 768),
+            SuiteKind::Quick => (16, 1024),
             SuiteKind::Full => (32, 1024),
         };
         SuiteConfig {

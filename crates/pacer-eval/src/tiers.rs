@@ -87,7 +87,7 @@ impl TierMap {
         if let Some((_, missing)) = terrains.iter().find(|(_, n)| !ordering.contains(n)) {
             return Err(EvalError::Scenario(format!(
                 "terrain `{missing}` of the world is not in the hidden ordering {ordering} \
-                 (give an ordering that covers it)"
+                 (pass an ordering that covers it: `pacer eval --seen-ordering` or `--unseen-ordering`)"
             )));
         }
         let restricted = ordering
