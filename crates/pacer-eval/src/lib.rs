@@ -28,5 +28,5 @@ pub mod suite;
 pub mod tiers;
 
 pub use error::{EvalError, Result};
-pub use method::{CostmapMethod, PacerMethod, PreferenceSpec};
+pub use method::{CostmapMethod, Inference, PacerMethod, PreferenceSpec};
 pub use suite::{run_suite, BenchmarkJson, SimMode, SuiteConfig, SuiteKind, SuiteOutput};

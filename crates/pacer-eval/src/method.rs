@@ -40,6 +40,7 @@ use image::RgbImage;
 use pacer_core::{Costmap, PreferenceContext};
 use pacer_data::bank::PatchBank;
 use pacer_data::Ordering;
+use pacer_model::fast::{EncodedContext, FastGenerator};
 use pacer_model::{CostmapGenerator, ModelConfig, PacerModel};
 
 use crate::error::{EvalError, Result};
@@ -97,20 +98,46 @@ pub trait CostmapMethod {
     fn costmap(&self, bev: &RgbImage, valid: &[bool]) -> Result<Costmap>;
 }
 
+/// Which implementation of the network makes the costmaps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Inference {
+    /// [`pacer_model::fast::FastGenerator`]: the same network rebuilt for CPU inference
+    /// (folded norms, GEMM convolutions, the context encoded once per deployment); tested
+    /// against burn to 1e-4 on the logits.
+    #[default]
+    Fast,
+    /// [`pacer_model::CostmapGenerator`]: the burn network itself (the reference).
+    Burn,
+}
+
 /// PACER: a trained network and the context of the current deployment.
-#[derive(Debug, Clone)]
+///
+/// The burn network is always loaded (the ranking errors run through training's validation
+/// code on it); costmaps come from the fast path unless [`Inference::Burn`] is asked for.
 pub struct PacerMethod {
     name: String,
     path: PathBuf,
     model: PacerModel,
     generator: CostmapGenerator,
+    fast: Option<FastGenerator>,
     context: Option<PreferenceContext>,
+    encoded: Option<EncodedContext>,
+}
+
+impl std::fmt::Debug for PacerMethod {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PacerMethod")
+            .field("name", &self.name)
+            .field("path", &self.path)
+            .field("fast", &self.fast.is_some())
+            .finish()
+    }
 }
 
 impl PacerMethod {
     /// Loads the model in `path` (a directory with `config.json` and `model.safetensors`),
     /// named `pacer:<directory name>`.
-    pub fn load(path: &Path, device: &Device) -> Result<Self> {
+    pub fn load(path: &Path, device: &Device, inference: Inference) -> Result<Self> {
         if !path.exists() {
             return Err(EvalError::Scenario(format!(
                 "model {} does not exist (train one with `pacer train`, or pass a checkpoint \
@@ -123,16 +150,20 @@ impl PacerMethod {
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_else(|| "model".into());
-        Ok(Self::new(
+        let mut method = Self::new(
             format!("pacer:{name}"),
             path.to_owned(),
             model,
             config,
             device,
-        ))
+        );
+        if inference == Inference::Fast {
+            method.fast = Some(FastGenerator::load(path)?);
+        }
+        Ok(method)
     }
 
-    /// Wraps a model already in memory.
+    /// Wraps a model already in memory (burn inference).
     pub fn new(
         name: String,
         path: PathBuf,
@@ -146,7 +177,9 @@ impl PacerMethod {
             path,
             model,
             generator,
+            fast: None,
             context: None,
+            encoded: None,
         }
     }
 
@@ -167,14 +200,22 @@ impl CostmapMethod for PacerMethod {
     }
 
     fn prepare(&mut self, pref: &PreferenceSpec<'_>) -> Result<()> {
+        self.encoded = match &self.fast {
+            Some(f) => Some(f.encode_context(pref.context)?),
+            None => None,
+        };
         self.context = Some(pref.context.clone());
         Ok(())
     }
 
     fn costmap(&self, bev: &RgbImage, valid: &[bool]) -> Result<Costmap> {
-        let ctx = self.context.as_ref().ok_or_else(|| {
-            EvalError::Scenario(format!("{}: costmap asked before prepare", self.name))
-        })?;
+        let not_ready =
+            || EvalError::Scenario(format!("{}: costmap asked before prepare", self.name));
+        if let Some(f) = &self.fast {
+            let enc = self.encoded.as_ref().ok_or_else(not_ready)?;
+            return Ok(f.costmap(bev, valid, enc)?);
+        }
+        let ctx = self.context.as_ref().ok_or_else(not_ready)?;
         Ok(self.generator.costmap(bev, valid, ctx)?)
     }
 }

@@ -10,7 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use pacer_data::{Ordering, Split};
 use pacer_eval::scenario::Orderings;
 use pacer_eval::suite::{run_suite, SimMode, SuiteConfig, SuiteKind};
-use pacer_eval::{figures, report, PacerMethod};
+use pacer_eval::{figures, report, Inference, PacerMethod};
 use pacer_model::bundled_model_dir;
 
 /// Suite size.
@@ -32,6 +32,15 @@ pub enum Mode {
     Receding,
     /// Tile the world into BEV windows, plan once per pair.
     Full,
+}
+
+/// Network implementation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum InferenceArg {
+    /// Folded, GEMM-based CPU path (same costmaps to 1e-4).
+    Fast,
+    /// The burn network.
+    Burn,
 }
 
 /// Arguments of `pacer eval`.
@@ -72,6 +81,9 @@ pub struct Args {
     /// Realistic ordering of the novel (unseen) terrains, YAML; default: the built-in one.
     #[arg(long)]
     pub unseen_ordering: Option<PathBuf>,
+    /// Network implementation: `fast` (the CPU inference path) or `burn` (the reference).
+    #[arg(long, value_enum, default_value = "fast")]
+    pub inference: InferenceArg,
     /// Planner weight of terrain cost against path length.
     #[arg(long, default_value_t = pacer_plan::DEFAULT_LAMBDA)]
     pub lambda: f32,
@@ -98,10 +110,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     } else {
         args.model.clone()
     };
+    let inference = match args.inference {
+        InferenceArg::Fast => Inference::Fast,
+        InferenceArg::Burn => Inference::Burn,
+    };
     let mut models = Vec::new();
     for p in &paths {
         models.push(
-            PacerMethod::load(p, &device)
+            PacerMethod::load(p, &device, inference)
                 .with_context(|| format!("{}: cannot load the model", p.display()))?,
         );
     }
