@@ -27,7 +27,7 @@ pub struct TrunkConfig {
 impl TrunkConfig {
     /// Checks the sizes against the patch side the trunk will see.
     pub fn validate(&self, patch: usize) -> Result<()> {
-        if self.stem_width == 0 || self.widths.iter().any(|&w| w == 0) {
+        if self.stem_width == 0 || self.widths.contains(&0) {
             return Err(BaselineError::Config("zero channel width".into()));
         }
         if !(1..=2).contains(&self.stem_stride) {
@@ -37,7 +37,7 @@ impl TrunkConfig {
             )));
         }
         let down = self.stem_stride << self.widths.len();
-        if patch < down || patch % down != 0 {
+        if patch < down || !patch.is_multiple_of(down) {
             return Err(BaselineError::Config(format!(
                 "a {patch} px patch does not survive {} halvings (needs a multiple of {down})",
                 self.widths.len() + usize::from(self.stem_stride == 2)

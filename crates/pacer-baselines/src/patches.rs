@@ -94,15 +94,8 @@ pub fn masked_crop(rgb: &RgbImage, valid: &[bool], x0: i64, y0: i64, size: u32) 
             }
         }
     }
-    let fill = if n == 0 {
-        image::Rgb([0, 0, 0])
-    } else {
-        image::Rgb([
-            ((sum[0] + n / 2) / n) as u8,
-            ((sum[1] + n / 2) / n) as u8,
-            ((sum[2] + n / 2) / n) as u8,
-        ])
-    };
+    // Rounded mean; black when nothing is seen (such a window is never scored).
+    let fill = image::Rgb(sum.map(|s| (s + n / 2).checked_div(n).unwrap_or(0) as u8));
     let crop = RgbImage::from_fn(size, size, |x, y| {
         let (sx, sy) = (x0 + i64::from(x), y0 + i64::from(y));
         if seen(sx, sy) {
@@ -145,6 +138,19 @@ pub fn random_mean_fill<R: Rng + ?Sized>(img: &mut RgbImage, rng: &mut R) {
     for (x, y, p) in img.enumerate_pixels_mut() {
         if hidden(x, y) {
             *p = fill;
+        }
+    }
+}
+
+/// Scales the brightness of `img` by a factor in `[0.85, 1.15]` and each channel by another
+/// in `[0.95, 1.05]`: photos of one terrain class differ this much in exposure and white
+/// balance, and the classifier must name the class, not the photo.
+pub fn colour_jitter<R: Rng + ?Sized>(img: &mut RgbImage, rng: &mut R) {
+    let b: f32 = rng.random_range(0.85..1.15);
+    let f: [f32; 3] = std::array::from_fn(|_| b * rng.random_range(0.95f32..1.05));
+    for p in img.pixels_mut() {
+        for c in 0..3 {
+            p[c] = (f32::from(p[c]) * f[c] + 0.5).clamp(0.0, 255.0) as u8;
         }
     }
 }

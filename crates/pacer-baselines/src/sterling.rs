@@ -31,7 +31,10 @@ use burn::prelude::*;
 use burn::tensor::activation::relu;
 use image::RgbImage;
 use pacer_core::Costmap;
+use pacer_data::source::ViewSource;
 use pacer_data::Ordering;
+use rand::seq::SliceRandom;
+use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{BaselineError, Result};
@@ -321,6 +324,106 @@ impl Sterling {
             report,
         })
     }
+}
+
+/// Smallest share of a labelled patch's valid pixels that carry its label.
+pub const LABEL_SHARE: f32 = 0.85;
+/// Views [`labelled_patches`] renders at most.
+const LABEL_MAX_VIEWS: u64 = 600;
+
+/// Labelled patches for [`Sterling::fit_preference`]: up to `per_terrain` `size x size`
+/// patches of each terrain of `source`, cut from its BEV views (so they carry the BEV's warp
+/// and blur), each with at most 5 % invalid pixels and at least [`LABEL_SHARE`] of its valid
+/// pixels on its terrain. The share is below 1 because 64 x 64 patches (3.2 m) of one
+/// terrain alone are rare for hedges, flower beds and narrow paths; the label is what the
+/// patch mostly shows, as a person labelling it would say. At most 2 patches of a terrain per
+/// view, from at most 600 views; deterministic for `seed`.
+pub fn labelled_patches(
+    source: &dyn ViewSource,
+    size: u32,
+    per_terrain: usize,
+    seed: u64,
+) -> Result<Vec<(RgbImage, String)>> {
+    let mut out: BTreeMap<String, Vec<RgbImage>> = BTreeMap::new();
+    let wanted = source.terrain_names();
+    if per_terrain == 0 || size == 0 {
+        return Ok(Vec::new());
+    }
+    let (w, h) = source.view_size();
+    for v in 0..LABEL_MAX_VIEWS {
+        if wanted
+            .iter()
+            .all(|n| out.get(n).is_some_and(|p| p.len() >= per_terrain))
+        {
+            break;
+        }
+        let mut rng = pacer_data::source::derive_rng(seed, 0x5e71_0002, v);
+        let key = source.sample_key(&mut rng)?;
+        let names = source.scene_labels(key.scene);
+        let (labels, valid) = source.view_labels(&key)?;
+        let mut found: Vec<(String, u32, u32)> = Vec::new();
+        let mut per_view: BTreeMap<String, usize> = BTreeMap::new();
+        let (ox, oy) = (rng.random_range(0..16u32), rng.random_range(0..16u32));
+        let mut cands: Vec<(u32, u32)> = (0..)
+            .map(|j| oy + 16 * j)
+            .take_while(|&y| y + size <= h)
+            .flat_map(|y| {
+                (0..)
+                    .map(|i| ox + 16 * i)
+                    .take_while(|&x| x + size <= w)
+                    .map(move |x| (x, y))
+            })
+            .collect();
+        cands.shuffle(&mut rng);
+        for (x0, y0) in cands {
+            let mut counts: BTreeMap<u16, u32> = BTreeMap::new();
+            let mut invalid = 0u32;
+            for y in y0..y0 + size {
+                for x in x0..x0 + size {
+                    let i = (y * w + x) as usize;
+                    if valid[i] {
+                        *counts.entry(labels[i]).or_default() += 1;
+                    } else {
+                        invalid += 1;
+                    }
+                }
+            }
+            if invalid as f32 > 0.05 * (size * size) as f32 {
+                continue;
+            }
+            let seen = size * size - invalid;
+            let Some((&label, &n)) = counts
+                .iter()
+                .max_by_key(|&(l, n)| (*n, std::cmp::Reverse(*l)))
+            else {
+                continue;
+            };
+            if (n as f32) < LABEL_SHARE * seen as f32 {
+                continue;
+            }
+            let Some((_, name)) = names.iter().find(|(l, _)| *l == label) else {
+                continue;
+            };
+            let have = out.get(name).map_or(0, Vec::len) + per_view.get(name).copied().unwrap_or(0);
+            if have >= per_terrain || per_view.get(name).copied().unwrap_or(0) >= 2 {
+                continue;
+            }
+            *per_view.entry(name.clone()).or_default() += 1;
+            found.push((name.clone(), x0, y0));
+        }
+        if found.is_empty() {
+            continue;
+        }
+        let view = source.render(&key)?;
+        for (name, x0, y0) in found {
+            let crop = image::imageops::crop_imm(&view.rgb, x0, y0, size, size).to_image();
+            out.entry(name).or_default().push(crop);
+        }
+    }
+    Ok(out
+        .into_iter()
+        .flat_map(|(name, v)| v.into_iter().map(move |p| (p, name.clone())))
+        .collect())
 }
 
 /// The per-preference step on given representations: k-means with k by silhouette, clusters

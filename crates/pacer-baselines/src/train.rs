@@ -33,8 +33,8 @@ use serde::{Deserialize, Serialize};
 use crate::classifier::{Classifier, ClassifierConfig, ClassifierNet};
 use crate::error::{BaselineError, Result};
 use crate::pairs::{viewpoint_pairs, ViewPair};
-use crate::patches::{dihedral, push_planar, random_mean_fill};
-use crate::sterling::{Projector, Sterling, SterlingConfig, SterlingEncoder};
+use crate::patches::{colour_jitter, dihedral, push_planar, random_mean_fill};
+use crate::sterling::{labelled_patches, Projector, Sterling, SterlingConfig, SterlingEncoder};
 use crate::vicreg::{vicreg, VicRegWeights};
 
 const DOMAIN_CLS_BATCH: u64 = 0xc1a5_0001;
@@ -57,9 +57,9 @@ pub struct WorldData {
 impl Default for WorldData {
     fn default() -> Self {
         WorldData {
-            worlds: 4,
-            val_worlds: 2,
-            world_size: 768,
+            worlds: 16,
+            val_worlds: 4,
+            world_size: 512,
         }
     }
 }
@@ -138,15 +138,19 @@ impl Default for ClassifierTrainConfig {
     fn default() -> Self {
         ClassifierTrainConfig {
             seed: 0,
-            steps: 800,
+            steps: 3000,
             batch_size: 64,
             optim: Optim {
                 lr: 3e-3,
                 weight_decay: 1e-4,
                 warmup_steps: 30,
             },
-            data: WorldData::default(),
-            per_class: 256,
+            data: WorldData {
+                worlds: 32,
+                val_worlds: 6,
+                world_size: 512,
+            },
+            per_class: 384,
             val_per_class: 96,
         }
     }
@@ -251,7 +255,9 @@ pub fn train_classifier(
             let c = rng.random_range(0..k);
             let bank = data.train.patches(&classes[c]);
             let p = &bank[rng.random_range(0..bank.len())].image;
-            push_planar(&augment(p, &mut rng), &mut pixels);
+            let mut q = augment(p, &mut rng);
+            colour_jitter(&mut q, &mut rng);
+            push_planar(&q, &mut pixels);
             onehot[b * k + c] = 1.0;
         }
         let x = Tensor::<4>::from_data(TensorData::new(pixels, [cfg.batch_size, 3, s, s]), &dev);
@@ -353,15 +359,15 @@ impl Default for SterlingTrainConfig {
     fn default() -> Self {
         SterlingTrainConfig {
             seed: 0,
-            steps: 500,
-            batch_size: 32,
+            steps: 800,
+            batch_size: 64,
             optim: Optim {
                 lr: 2e-3,
                 weight_decay: 1e-4,
                 warmup_steps: 30,
             },
             data: WorldData::default(),
-            pairs: 3000,
+            pairs: 6000,
             val_pairs: 256,
             val_labelled_per_class: 24,
             model: SterlingConfig::default(),
@@ -378,7 +384,7 @@ pub struct SterlingData {
     /// Held-out pairs (other worlds).
     pub val: Vec<ViewPair>,
     /// Labelled 64 x 64 patches of the validation worlds (may be empty).
-    pub val_labelled: PatchBank,
+    pub val_labelled: Vec<(RgbImage, String)>,
 }
 
 impl SterlingData {
@@ -392,17 +398,7 @@ impl SterlingData {
         let vseed = cfg.seed + VALIDATION_WORLD_SEED;
         let vsrc = campus_source(&lib, &splits, &cfg.data, cfg.data.val_worlds, vseed)?;
         let val = viewpoint_pairs(&vsrc, cfg.val_pairs, size, vseed)?;
-        let val_labelled = if cfg.val_labelled_per_class > 0 {
-            let bc = BankConfig {
-                patch_size: size,
-                per_terrain: cfg.val_labelled_per_class,
-                per_view: 2,
-                ..BankConfig::default()
-            };
-            PatchBank::build(&vsrc, &bc, vseed)?
-        } else {
-            PatchBank::new()
-        };
+        let val_labelled = labelled_patches(&vsrc, size, cfg.val_labelled_per_class, vseed)?;
         Ok(SterlingData {
             train,
             val,
@@ -589,23 +585,17 @@ pub fn train_sterling(
 /// fewer than 3 patches).
 fn labelled_purity(
     sterling: &Sterling,
-    bank: &PatchBank,
+    patches: &[(RgbImage, String)],
     seed: u64,
 ) -> Result<(Option<f32>, Option<usize>)> {
-    let patches: Vec<(RgbImage, String)> = bank
-        .keys()
-        .flat_map(|k| {
-            bank.patches(k)
-                .iter()
-                .map(move |p| (p.image.clone(), k.to_owned()))
-        })
-        .collect();
     if patches.len() < 3 {
         return Ok((None, None));
     }
-    let names: Vec<String> = bank.keys().map(str::to_owned).collect();
+    let mut names: Vec<String> = patches.iter().map(|(_, n)| n.clone()).collect();
+    names.sort();
+    names.dedup();
     let ordering = pacer_data::Ordering::strict(names)?;
-    let fit = sterling.fit_preference(&patches, &ordering, seed)?;
+    let fit = sterling.fit_preference(patches, &ordering, seed)?;
     Ok((Some(fit.report().purity), Some(fit.report().k)))
 }
 
