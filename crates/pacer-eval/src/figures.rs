@@ -10,7 +10,7 @@ use pacer_plan::{draw_path, PathStyle};
 
 use crate::error::Result;
 use crate::scenario::{ContextKind, Env, PreferenceKind};
-use crate::suite::{SuiteOutput, GROUND_TRUTH};
+use crate::suite::{SuiteOutput, GROUND_TRUTH, ORACLE};
 
 /// Longest side of a world panel, pixels.
 const PANEL: u32 = 512;
@@ -53,6 +53,14 @@ fn legend(out: &SuiteOutput) -> Vec<(String, ContextKind, String, Rgb<u8>)> {
     }
     for name in &out.other_methods {
         v.push((name.clone(), ContextKind::Informative, name.clone(), next()));
+    }
+    if out.figure_runs.iter().any(|r| r.method == ORACLE) {
+        v.push((
+            "local oracle (true local costs)".into(),
+            ContextKind::Informative,
+            ORACLE.into(),
+            Rgb([120, 120, 120]),
+        ));
     }
     v
 }

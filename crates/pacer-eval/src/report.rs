@@ -8,7 +8,7 @@ use std::fmt::Write as _;
 use pacer_data::DatasetKind;
 
 use crate::scenario::{ContextKind, Env, PreferenceKind};
-use crate::suite::{RowDetail, ScenarioRow, SuiteOutput, GROUND_TRUTH};
+use crate::suite::{RowDetail, ScenarioRow, SuiteOutput, GROUND_TRUTH, ORACLE};
 
 /// Looks a row up.
 pub fn find<'a>(
@@ -59,6 +59,9 @@ fn nav_table(out: &SuiteOutput, env: Env, pref: PreferenceKind) -> String {
     }
     for m in &out.other_methods {
         s += &row_line(m, find(out, env, pref, ContextKind::Informative, m));
+    }
+    if let Some(r) = find(out, env, pref, ContextKind::Informative, ORACLE) {
+        s += &row_line("Local oracle (true local costs, same simulator)", Some(r));
     }
     s += &row_line(
         "Ground Truth",
@@ -280,7 +283,8 @@ pub fn markdown(out: &SuiteOutput) -> String {
     s += "\nShares are of executed path length by ground-truth label; regret is the executed \
           path's planning cost on the ground-truth costmap over the Ground Truth path's, minus \
           one. Runs that did not reach the goal are completed by the ground-truth path for the \
-          regret.\n\n";
+          regret. The local oracle drives the same simulator on the true costs of what it sees: \
+          its gap to Ground Truth is what the receding horizon alone costs.\n\n";
     for (n, env) in [("I", Env::Seen), ("II", Env::Unseen)] {
         for pref in PreferenceKind::ALL {
             let _ = writeln!(

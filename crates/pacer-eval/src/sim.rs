@@ -43,7 +43,7 @@
 use std::f64::consts::{FRAC_PI_2, PI};
 
 use pacer_core::{Cell, Costmap};
-use pacer_data::{BevRenderer, Pose, World};
+use pacer_data::{BevRenderer, BevView, Pose, World};
 use pacer_plan::{path_cost, Planner, PlannerConfig, Unknown};
 use serde::{Deserialize, Serialize};
 
@@ -237,6 +237,35 @@ pub fn receding_horizon(
     cfg: &SimConfig,
     planner: &mut Planner,
 ) -> Result<RunResult> {
+    let mut local = |v: &BevView| method.costmap(&v.rgb, &v.valid);
+    receding_horizon_with(world, renderer, &mut local, start, goal, cfg, planner)
+}
+
+/// The local costmap of a view under perfect perception: every valid cell costs its true
+/// terrain's ground-truth cost (the world's costs, not stretched per view). Run through the
+/// simulator it measures what the receding horizon alone (seeing 6.8 m ahead, planning over
+/// unobserved ground at the prior) costs against the all-knowing Ground Truth.
+pub fn oracle_costmap(view: &BevView, tiers: &TierMap, renderer: &BevRenderer) -> Result<Costmap> {
+    let cam = renderer.camera();
+    let cost = view.labels.iter().map(|&l| tiers.cost(l)).collect();
+    Ok(Costmap::new(
+        cam.height,
+        cam.width,
+        cost,
+        view.valid.clone(),
+    )?)
+}
+
+/// [`receding_horizon`] with any source of local costmaps (a method, the oracle).
+pub fn receding_horizon_with(
+    world: &World,
+    renderer: &BevRenderer,
+    local: &mut dyn FnMut(&BevView) -> Result<Costmap>,
+    start: Cell,
+    goal: Cell,
+    cfg: &SimConfig,
+    planner: &mut Planner,
+) -> Result<RunResult> {
     let res = world.resolution();
     let mut global = GlobalMap::new(world)?;
     let mut cell = start;
@@ -248,8 +277,8 @@ pub fn receding_horizon(
         let pose = pose_of(world, cell, yaw);
         if renderer.fits(world, &pose) {
             let view = renderer.render(world, &pose)?;
-            let local = method.costmap(&view.rgb, &view.valid)?;
-            global.observe(world, renderer, &pose, &local, None);
+            let map = local(&view)?;
+            global.observe(world, renderer, &pose, &map, None);
         } else {
             blind += 1;
         }

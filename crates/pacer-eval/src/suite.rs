@@ -9,7 +9,9 @@
 //!
 //! Ground Truth (`ground_truth`) is A* on the ground-truth costmap of the world (true labels,
 //! hidden ordering; no BEV). It is the reference of every row's regret, so it is reported
-//! under both contexts. Methods that do not read the context
+//! under both contexts. In receding mode a perfect-perception row (`local_oracle`, informative
+//! context) runs the simulator on the true local costs: the part of every method's regret that
+//! comes from seeing only 6.8 m ahead rather than from its costmaps. Methods that do not read the context
 //! ([`CostmapMethod::uses_context`]) are reported under the informative context only.
 
 use std::path::PathBuf;
@@ -27,11 +29,18 @@ use crate::mre::{held_out_examples, ranking_errors, MreConfig};
 use crate::scenario::{
     ContextKind, Env, NamedPairs, Orderings, PreferenceKind, ScenarioConfig, Scenarios,
 };
-use crate::sim::{receding_horizon, score_run, tiled_map, RunResult, RunScore, SimConfig, Truth};
+use crate::sim::{
+    oracle_costmap, receding_horizon, receding_horizon_with, score_run, tiled_map, RunResult,
+    RunScore, SimConfig, Truth,
+};
 use crate::tiers::ground_truth_costmap;
 
 /// Name of the Ground Truth row.
 pub const GROUND_TRUTH: &str = "ground_truth";
+
+/// Name of the perfect-perception row (receding mode only): the true local costs through the
+/// same simulator, see [`crate::sim::oracle_costmap`].
+pub const ORACLE: &str = "local_oracle";
 
 /// Suite sizes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -305,7 +314,7 @@ pub fn run_suite(
     }
     let names: Vec<String> = methods.iter().map(|m| m.name()).collect();
     for (i, n) in names.iter().enumerate() {
-        if names[..i].contains(n) || n == GROUND_TRUTH {
+        if names[..i].contains(n) || n == GROUND_TRUTH || n == ORACLE {
             return Err(EvalError::Scenario(format!("two methods are named `{n}`")));
         }
     }
@@ -321,6 +330,9 @@ pub fn run_suite(
             }
         }
         total += 2 * k;
+        if cfg.mode == SimMode::Receding {
+            total += 2 * k;
+        }
     }
     let mut done = 0;
 
@@ -398,6 +410,32 @@ pub fn run_suite(
                     total,
                     &format!("{} world {} ground truth", w.env.name(), w.index),
                 );
+            }
+            if cfg.mode == SimMode::Receding {
+                let i = slot((w.env, pref, ContextKind::Informative, ORACLE.into()));
+                for (j, &(s, g)) in w.pairs.iter().enumerate() {
+                    let mut local = |v: &pacer_data::BevView| oracle_costmap(v, tiers, renderer);
+                    let run = receding_horizon_with(
+                        world, renderer, &mut local, s, g, &cfg.sim, &mut robot,
+                    )?;
+                    let score = score_run(&run, g, &truth, gt_costs[j], &mut truth_planner)?;
+                    if first && j == 0 {
+                        figure_runs.push(FigureRun {
+                            env: w.env,
+                            preference: pref,
+                            context: ContextKind::Informative,
+                            method: ORACLE.into(),
+                            path: run.path.clone(),
+                        });
+                    }
+                    slots.push((i, run, score));
+                    done += 1;
+                    progress(
+                        done,
+                        total,
+                        &format!("{} world {} local oracle", w.env.name(), w.index),
+                    );
+                }
             }
             for ctx in ContextKind::ALL {
                 let Some(sc) = scen.context(w, pref, ctx, other_bank)? else {
@@ -483,6 +521,7 @@ pub fn run_suite(
 
     // Rows: environment, preference, context, then methods in the given order, GT last.
     let mut order: Vec<String> = names.clone();
+    order.push(ORACLE.into());
     order.push(GROUND_TRUTH.into());
     acc.sort_by_key(|((e, p, c, m), _)| (*e, *p, *c, order.iter().position(|o| o == m)));
     let mut json = BenchmarkJson::default();
