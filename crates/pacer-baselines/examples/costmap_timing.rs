@@ -52,9 +52,34 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         utility.report().purity
     );
 
+    // The same fit from 32 x 32 bank patches (mirror-tiled to 64 by `embed`).
+    let bank = pacer_data::PatchBank::build(
+        &src,
+        &pacer_data::BankConfig {
+            per_terrain: 24,
+            ..Default::default()
+        },
+        1,
+    )?;
+    let small: Vec<(image::RgbImage, String)> = bank
+        .keys()
+        .flat_map(|k| {
+            bank.patches(k)
+                .iter()
+                .map(move |p| (p.image.clone(), k.to_owned()))
+        })
+        .collect();
+    let utility32 = sterling.fit_preference(&small, &ordering, 0)?;
+    println!(
+        "sterling fit on {} 32 px bank patches: k = {}, purity {:.3}",
+        small.len(),
+        utility32.report().k,
+        utility32.report().purity
+    );
+
     let mut rng = derive_rng(7, 7, 7);
     let (mut tc, mut ts) = (Vec::new(), Vec::new());
-    let (mut err_c, mut err_s, mut n) = (0.0f64, 0.0f64, 0usize);
+    let (mut err_c, mut err_s, mut err_s32, mut n) = (0.0f64, 0.0f64, 0.0f64, 0usize);
     for _ in 0..20 {
         let key = src.sample_key(&mut rng)?;
         let view = src.render(&key)?;
@@ -65,6 +90,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let t = Instant::now();
         let ms = utility.costmap(&view.rgb, &view.valid)?;
         ts.push(t.elapsed().as_secs_f64() * 1e3);
+        let m32 = utility32.costmap(&view.rgb, &view.valid)?;
         for (i, &v) in view.valid.iter().enumerate() {
             if !v {
                 continue;
@@ -76,6 +102,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             if let Some(truth) = name.and_then(|n| ordering.cost(n)) {
                 err_c += f64::from((mc.costs()[i] - truth).abs());
                 err_s += f64::from((ms.costs()[i] - truth).abs());
+                err_s32 += f64::from((m32.costs()[i] - truth).abs());
                 n += 1;
             }
         }
@@ -86,9 +113,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         median(ts)
     );
     println!(
-        "mean |cost - true cost| over valid pixels: classifier {:.3}, sterling {:.3}",
+        "mean |cost - true cost| over valid pixels: classifier {:.3}, sterling {:.3} \
+         (fitted on 32 px patches: {:.3})",
         err_c / n as f64,
-        err_s / n as f64
+        err_s / n as f64,
+        err_s32 / n as f64
     );
     Ok(())
 }

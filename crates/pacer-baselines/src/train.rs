@@ -9,7 +9,10 @@
 //!
 //! Both augment each patch with a random symmetry of the square (terrain in a BEV turns with
 //! the robot's heading) and, for a quarter of the patches, a mean-filled half-plane (what a
-//! window at the edge of the BEV's valid area looks like at inference). Every random choice
+//! window at the edge of the BEV's valid area looks like at inference). The classifier also
+//! gets a mild colour jitter (photos of one class differ in exposure); STERLING does not,
+//! since jittering its two views independently would teach it to ignore colour, the main cue
+//! between terrains. Every random choice
 //! of step `s` comes from `derive_rng(seed, _, s)` and weights from the device seed, so a run
 //! is the same for a seed (burn's device seed is process-wide: do not train two models at
 //! once in one process).
