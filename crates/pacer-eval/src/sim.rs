@@ -44,7 +44,7 @@ use std::f64::consts::{FRAC_PI_2, PI};
 
 use pacer_core::{Cell, Costmap};
 use pacer_data::{BevRenderer, BevView, Pose, World};
-use pacer_plan::{path_cost, Planner, PlannerConfig, Unknown};
+use pacer_plan::{path_cost, Plan, Planner, PlannerConfig, Unknown};
 use serde::{Deserialize, Serialize};
 
 use crate::error::Result;
@@ -66,6 +66,11 @@ pub struct SimConfig {
     pub lambda: f32,
     /// Tile side of [`tiled_map`], metres.
     pub tile_m: f64,
+    /// Plans (the robot's and Ground Truth's) are confined to the bounding box of start and
+    /// goal grown by this margin, metres, clipped to the world; `None` plans over the whole
+    /// world. A* cost grows with the area it may explore, so this keeps replanning cheap; the
+    /// same window binds every method and the Ground Truth, so regrets stay comparable.
+    pub window_margin_m: Option<f64>,
 }
 
 impl Default for SimConfig {
@@ -77,6 +82,7 @@ impl Default for SimConfig {
             prior_cost: 0.5,
             lambda: pacer_plan::DEFAULT_LAMBDA,
             tile_m: 4.0,
+            window_margin_m: Some(10.0),
         }
     }
 }
@@ -90,12 +96,87 @@ impl SimConfig {
         }
     }
 
+    /// The planning window of a start/goal pair on `world` (the whole world without a margin).
+    pub fn window(&self, world: &World, a: Cell, b: Cell) -> Window {
+        let (h, w) = (world.height(), world.width());
+        match self.window_margin_m {
+            None => Window {
+                row0: 0,
+                col0: 0,
+                height: h,
+                width: w,
+            },
+            Some(m) => {
+                let m = (m / world.resolution()).ceil() as usize;
+                let (r0, r1) = (
+                    a.0.min(b.0).saturating_sub(m),
+                    (a.0.max(b.0) + m + 1).min(h),
+                );
+                let (c0, c1) = (
+                    a.1.min(b.1).saturating_sub(m),
+                    (a.1.max(b.1) + m + 1).min(w),
+                );
+                Window {
+                    row0: r0,
+                    col0: c0,
+                    height: r1 - r0,
+                    width: c1 - c0,
+                }
+            }
+        }
+    }
+
     /// Planner of the ground truth and of the regret (every cell is known).
     pub fn truth_planner(&self) -> PlannerConfig {
         PlannerConfig {
             lambda: self.lambda,
             unknown: Unknown::Impassable,
         }
+    }
+}
+
+/// A rectangle of cells of a world-sized map.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Window {
+    /// First row.
+    pub row0: usize,
+    /// First column.
+    pub col0: usize,
+    /// Rows.
+    pub height: usize,
+    /// Columns.
+    pub width: usize,
+}
+
+impl Window {
+    /// The part of `map` inside the window.
+    pub fn crop(&self, map: &Costmap) -> Result<Costmap> {
+        let n = self.height * self.width;
+        let (mut cost, mut valid) = (Vec::with_capacity(n), Vec::with_capacity(n));
+        for r in self.row0..self.row0 + self.height {
+            let i = r * map.width() + self.col0;
+            cost.extend_from_slice(&map.costs()[i..i + self.width]);
+            valid.extend_from_slice(&map.mask()[i..i + self.width]);
+        }
+        Ok(Costmap::new(self.height, self.width, cost, valid)?)
+    }
+
+    /// A* from `start` to `goal` (world cells, both inside the window) on the window of `map`;
+    /// the plan's path in world cells.
+    pub fn plan(
+        &self,
+        planner: &mut Planner,
+        map: &Costmap,
+        start: Cell,
+        goal: Cell,
+    ) -> Result<Plan> {
+        let local = |c: Cell| (c.0 - self.row0, c.1 - self.col0);
+        let sub = self.crop(map)?;
+        let mut plan = planner.plan(&sub, local(start), local(goal))?;
+        for c in &mut plan.path {
+            *c = (c.0 + self.row0, c.1 + self.col0);
+        }
+        Ok(plan)
     }
 }
 
@@ -267,6 +348,7 @@ pub fn receding_horizon_with(
     planner: &mut Planner,
 ) -> Result<RunResult> {
     let res = world.resolution();
+    let window = cfg.window(world, start, goal);
     let mut global = GlobalMap::new(world)?;
     let mut cell = start;
     let mut yaw = heading(start, goal);
@@ -282,7 +364,7 @@ pub fn receding_horizon_with(
         } else {
             blind += 1;
         }
-        let plan = planner.plan(&global.map, cell, goal)?;
+        let plan = window.plan(planner, &global.map, cell, goal)?;
         let stop = advance_index(&plan.path, 0, cfg.advance_m / res);
         path.extend_from_slice(&plan.path[1..=stop]);
         cell = plan.path[stop];
@@ -380,7 +462,8 @@ pub fn score_run(
     let shares = tier_shares(&run.path, |c| t.tiers.tier(labels[c.0 * w + c.1]));
     let mut cost = path_cost(t.map, &run.path, &t.cfg.truth_planner());
     if let (false, Some(&last)) = (run.reached, run.path.last()) {
-        cost += truth.plan(t.map, last, goal)?.cost;
+        let window = t.cfg.window(t.world, run.path[0], goal);
+        cost += window.plan(truth, t.map, last, goal)?.cost;
     }
     let regret = if gt_cost > 0.0 {
         (cost - gt_cost) / gt_cost

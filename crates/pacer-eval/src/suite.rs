@@ -380,7 +380,10 @@ pub fn run_suite(
             // Ground truth first: its costs are every other run's reference.
             let mut gt_costs = Vec::with_capacity(k);
             for (j, &(s, g)) in w.pairs.iter().enumerate() {
-                let plan = truth_planner.plan(&gt_map, s, g)?;
+                let plan = cfg
+                    .sim
+                    .window(world, s, g)
+                    .plan(&mut truth_planner, &gt_map, s, g)?;
                 gt_costs.push(plan.cost);
                 let run = RunResult {
                     path: plan.path,
@@ -474,7 +477,10 @@ pub fn run_suite(
                     for (j, &(s, g)) in w.pairs.iter().enumerate() {
                         let run = match &tiled {
                             Some(map) => {
-                                let plan = robot.plan(&map.map, s, g)?;
+                                let plan = cfg
+                                    .sim
+                                    .window(world, s, g)
+                                    .plan(&mut robot, &map.map, s, g)?;
                                 RunResult {
                                     path: plan.path,
                                     reached: true,
