@@ -135,8 +135,8 @@ impl std::fmt::Debug for PacerMethod {
 }
 
 impl PacerMethod {
-    /// Loads the model in `path` (a directory with `config.json` and `model.safetensors`),
-    /// named `pacer:<directory name>`.
+    /// Loads the model in `path` (a directory with `config.json` and `model.safetensors`, or
+    /// the weights file in one), named `pacer:<directory name>`.
     pub fn load(path: &Path, device: &Device, inference: Inference) -> Result<Self> {
         if !path.exists() {
             return Err(EvalError::Scenario(format!(
@@ -146,8 +146,14 @@ impl PacerMethod {
             )));
         }
         let (model, config) = pacer_model::load_model(path, device)?;
-        let name = path
-            .file_name()
+        // A directory names the model; a weights file is named by its folder.
+        let named = if path.is_dir() {
+            Some(path)
+        } else {
+            path.parent()
+        };
+        let name = named
+            .and_then(Path::file_name)
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_else(|| "model".into());
         let mut method = Self::new(
