@@ -362,7 +362,7 @@ impl Default for SterlingTrainConfig {
     fn default() -> Self {
         SterlingTrainConfig {
             seed: 0,
-            steps: 800,
+            steps: 2000,
             batch_size: 64,
             optim: Optim {
                 lr: 2e-3,

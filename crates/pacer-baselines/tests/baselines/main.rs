@@ -14,3 +14,39 @@ fn baselines_are_send_and_sync() {
     check::<pacer_baselines::Sterling>();
     check::<pacer_baselines::SterlingUtility>();
 }
+
+/// The shipped weights load and give costmaps in range on a rendered view.
+#[test]
+fn shipped_weights_load_and_make_costmaps() {
+    use pacer_data::source::ViewSource;
+    let dev = burn::prelude::Device::flex();
+    let c = pacer_baselines::Classifier::load(&pacer_baselines::bundled_dir("classifier"), &dev)
+        .unwrap();
+    let s =
+        pacer_baselines::Sterling::load(&pacer_baselines::bundled_dir("sterling"), &dev).unwrap();
+    assert_eq!(c.classes().len(), 9);
+    let lib =
+        pacer_core::TerrainLibrary::load(&pacer_core::terrain::bundled_terrain_dir()).unwrap();
+    let splits = pacer_data::TerrainSplits::new(&lib);
+    let src = pacer_data::world_source::WorldSource::generate(
+        &lib,
+        &splits,
+        1,
+        512,
+        77,
+        &pacer_data::BevCamera::default(),
+    )
+    .unwrap();
+    let patches = pacer_baselines::sterling::labelled_patches(&src, 64, 6, 0).unwrap();
+    let ordering = pacer_data::Ordering::realistic();
+    let u = s.fit_preference(&patches, &ordering, 0).unwrap();
+    let mut rng = pacer_data::source::derive_rng(1, 2, 3);
+    let view = src.render(&src.sample_key(&mut rng).unwrap()).unwrap();
+    for map in [
+        c.costmap(&view.rgb, &view.valid, &ordering).unwrap(),
+        u.costmap(&view.rgb, &view.valid).unwrap(),
+    ] {
+        assert_eq!(map.mask(), view.valid.as_slice());
+        assert!(map.costs().iter().all(|v| (0.0..=1.0).contains(v)));
+    }
+}

@@ -29,7 +29,7 @@ pub struct Args {
     /// Output folder for the weights (e.g. models/baselines/classifier).
     #[arg(long)]
     pub out: PathBuf,
-    /// Optimiser steps (default: classifier 3000, sterling 800).
+    /// Optimiser steps (default: classifier 3000, sterling 2000).
     #[arg(long)]
     pub steps: Option<u64>,
     /// Seed of worlds, weights and batches.
