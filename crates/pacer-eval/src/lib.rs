@@ -7,6 +7,7 @@
 //!     informative and uninformative contexts, start/goal pairs;
 //!   - [`tiers`]: the low / medium / high tier rule, tier shares of a path, ground-truth costs;
 //!   - [`method`]: the [`CostmapMethod`] trait every method implements, [`PacerMethod`];
+//!   - [`baselines`]: the semantic classifier and STERLING as methods;
 //!   - [`sim`]: the receding-horizon simulator (and the whole-map variant) and run scores;
 //!   - [`mre`]: margin ranking error and NC1 per model and held-out dataset;
 //!   - [`suite`]: suite sizes, the benchmark loop, the JSON rows;
@@ -16,6 +17,7 @@
 //! This crate sees models only through [`pacer_model::CostmapGenerator`] (and the network for
 //! the ranking errors) and costmaps only as [`pacer_core::Costmap`].
 
+pub mod baselines;
 pub mod demo;
 pub mod error;
 pub mod figures;
