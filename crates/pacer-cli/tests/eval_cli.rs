@@ -18,7 +18,15 @@ fn save_random_model(dir: &Path) {
 fn eval(model: &Path, out: &Path) -> std::process::Output {
     Command::cargo_bin("pacer")
         .unwrap()
-        .args(["eval", "--suite", "tiny", "--seed", "1", "--model"])
+        .args([
+            "eval",
+            "--suite",
+            "tiny",
+            "--seed",
+            "1",
+            "--no-baselines",
+            "--model",
+        ])
         .arg(model)
         .arg("--json")
         .arg(out.join("eval.json"))

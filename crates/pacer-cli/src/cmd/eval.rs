@@ -8,9 +8,10 @@ use std::time::Instant;
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use pacer_data::{Ordering, Split};
+use pacer_eval::baselines::{ClassifierMethod, SterlingMethod};
 use pacer_eval::scenario::Orderings;
 use pacer_eval::suite::{run_suite, SimMode, SuiteConfig, SuiteKind};
-use pacer_eval::{figures, report, Inference, PacerMethod};
+use pacer_eval::{figures, report, CostmapMethod, Inference, PacerMethod};
 use pacer_model::bundled_model_dir;
 
 /// Suite size.
@@ -87,6 +88,49 @@ pub struct Args {
     /// Planner weight of terrain cost against path length.
     #[arg(long, default_value_t = pacer_plan::DEFAULT_LAMBDA)]
     pub lambda: f32,
+    /// Semantic-classifier baseline weights; default: the shipped ones, when present.
+    #[arg(long)]
+    pub classifier: Option<PathBuf>,
+    /// STERLING baseline weights; default: the shipped ones, when present.
+    #[arg(long)]
+    pub sterling: Option<PathBuf>,
+    /// Leave the baselines out (PACER and Ground Truth only).
+    #[arg(long)]
+    pub no_baselines: bool,
+}
+
+/// The baselines to run: given folders (which must exist), else the shipped ones if present.
+fn baselines(
+    args: &Args,
+    device: &burn::prelude::Device,
+) -> anyhow::Result<Vec<Box<dyn CostmapMethod>>> {
+    let mut out: Vec<Box<dyn CostmapMethod>> = Vec::new();
+    if args.no_baselines {
+        return Ok(out);
+    }
+    let pick = |given: &Option<PathBuf>, name: &str| -> anyhow::Result<Option<PathBuf>> {
+        match given {
+            Some(p) if !p.exists() => {
+                anyhow::bail!("{name} baseline {} does not exist", p.display())
+            }
+            Some(p) => Ok(Some(p.clone())),
+            None => {
+                let d = pacer_baselines::bundled_dir(name);
+                Ok(d.join("model.safetensors").exists().then_some(d))
+            }
+        }
+    };
+    if let Some(d) = pick(&args.classifier, "classifier")? {
+        let m = ClassifierMethod::load(&d, device)
+            .with_context(|| format!("{}: cannot load the classifier", d.display()))?;
+        out.push(Box::new(m));
+    }
+    if let Some(d) = pick(&args.sterling, "sterling")? {
+        let m = SterlingMethod::load(&d, device, args.seed)
+            .with_context(|| format!("{}: cannot load STERLING", d.display()))?;
+        out.push(Box::new(m));
+    }
+    Ok(out)
 }
 
 /// Runs `pacer eval`.
@@ -128,6 +172,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(p) = &args.unseen_ordering {
         orderings.unseen = Ordering::load(p)?;
     }
+    let mut others = baselines(&args, &device)?;
     let terrain = args
         .terrain
         .clone()
@@ -150,7 +195,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &lib,
         orderings,
         &mut models,
-        &mut [],
+        &mut others,
         &device,
         &mut progress,
     )?;
