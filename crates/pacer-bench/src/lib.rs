@@ -39,6 +39,9 @@ pub enum BenchError {
     /// From the core crate.
     #[error(transparent)]
     Core(#[from] pacer_core::CoreError),
+    /// From the evaluation crate (the simulator).
+    #[error(transparent)]
+    Eval(#[from] pacer_eval::EvalError),
     /// Anything else (thread pools, files).
     #[error("{0}")]
     Other(String),
@@ -392,6 +395,52 @@ pub fn world_render(samples: usize) -> Result<Figure> {
         Ok(())
     })?;
     Ok(Figure::new("world/1024", &times))
+}
+
+/// One step of the benchmark's receding-horizon simulation (render the BEV at the pose, the
+/// model's costmap through the fast path with the context cached, write it into the global
+/// map, A* to the goal over the start/goal window): a whole simulated run on a 1024 x 1024
+/// campus world, timed and divided by its steps.
+pub fn eval_step(model_dir: &Path, frame: &Frame, samples: usize) -> Result<Figure> {
+    use pacer_data::{BevCamera, BevRenderer, Split, TerrainSplits, World, WorldConfig};
+    use pacer_eval::sim::{receding_horizon_with, SimConfig};
+    let lib = pacer_core::TerrainLibrary::load(&pacer_core::terrain::bundled_terrain_dir())?;
+    let splits = TerrainSplits::new(&lib);
+    let cfg = WorldConfig {
+        width: 1024,
+        height: 1024,
+        seed: 3,
+        ..WorldConfig::default()
+    };
+    let world = World::generate(&lib, &splits, Split::Train, &cfg)?;
+    let renderer = BevRenderer::new(&BevCamera::default())?;
+    let generator = FastGenerator::load(model_dir)?;
+    let ctx = generator.encode_context(&frame.context)?;
+    let sim = SimConfig::default();
+    let mut planner = pacer_plan::Planner::new(sim.robot_planner())?;
+    // About 35 m corner to corner, the full suite's longest start/goal distance.
+    let (start, goal) = ((200, 200), (700, 700));
+    let mut steps = 0usize;
+    let times = time_ms(0, samples, || {
+        let mut local = |v: &pacer_data::BevView| -> pacer_eval::Result<Costmap> {
+            Ok(generator.costmap(&v.rgb, &v.valid, &ctx)?)
+        };
+        let run = receding_horizon_with(
+            &world,
+            &renderer,
+            &mut local,
+            start,
+            goal,
+            &sim,
+            &mut planner,
+        )?;
+        steps = run.steps.max(1);
+        Ok(())
+    })?;
+    let per_step: Vec<f64> = times.iter().map(|t| t / steps as f64).collect();
+    Ok(Figure::new("eval/receding-step", &per_step)
+        .per_call(1.0, "steps/s")
+        .with_note(format!("{steps} steps per run")))
 }
 
 /// Rendering one BEV view (camera homography, footprint blur) from a 1024 x 1024 world.

@@ -22,7 +22,7 @@ pub struct Args {
     /// Timed calls per item (after warm-up).
     #[arg(long, default_value_t = 30)]
     samples: usize,
-    /// Comma-separated groups to run: infer, train, astar, render, rss, paper, paper-burn
+    /// Comma-separated groups to run: infer, train, astar, render, eval, rss, paper, paper-burn
     /// (default: all but paper-burn, which takes minutes).
     #[arg(long, value_delimiter = ',')]
     only: Vec<String>,
@@ -189,6 +189,9 @@ pub fn run(args: Args) -> Result<()> {
     if want("render") {
         emit(pacer_bench::world_render((s / 10).max(3))?, &mut figures);
         emit(pacer_bench::bev_render(s)?, &mut figures);
+    }
+    if want("eval") {
+        emit(pacer_bench::eval_step(&model, &frame, 3)?, &mut figures);
     }
     if want("rss") {
         emit(in_child("rss-fast-2", &model)?, &mut figures);
