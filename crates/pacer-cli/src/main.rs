@@ -10,6 +10,13 @@ use clap::{Parser, Subcommand};
 
 mod cmd;
 
+// burn's flex backend allocates a fresh buffer for nearly every tensor op; with glibc's malloc,
+// buffers above the mmap threshold go back to the OS on free and are faulted in again (zeroed
+// pages, TLB shootdowns) on the next op: a quarter of a training step was in the kernel.
+// mimalloc keeps them. Measured by `pacer bench --only train` (see docs/PERFORMANCE.md).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// Preference-conditioned terrain costmaps for ground robots (PACER, RA-L 2025).
 #[derive(Debug, Parser)]
 #[command(name = "pacer", version, about, long_about = None)]
