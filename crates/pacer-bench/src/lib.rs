@@ -379,6 +379,20 @@ pub fn astar(size: usize, samples: usize) -> Result<Figure> {
     Ok(Figure::new(format!("astar/{size}"), &times))
 }
 
+/// The 1024 x 1024 campus world (seed 3) the render and eval-step items run on.
+fn bench_world() -> Result<pacer_data::World> {
+    use pacer_data::{Split, TerrainSplits, World, WorldConfig};
+    let lib = pacer_core::TerrainLibrary::load(&pacer_core::terrain::bundled_terrain_dir())?;
+    let splits = TerrainSplits::new(&lib);
+    let cfg = WorldConfig {
+        width: 1024,
+        height: 1024,
+        seed: 3,
+        ..WorldConfig::default()
+    };
+    Ok(World::generate(&lib, &splits, Split::Train, &cfg)?)
+}
+
 /// Generating (layout + texturing) one 1024 x 1024 campus world from the bundled terrain.
 pub fn world_render(samples: usize) -> Result<Figure> {
     use pacer_data::{Split, TerrainSplits, World, WorldConfig};
@@ -402,17 +416,9 @@ pub fn world_render(samples: usize) -> Result<Figure> {
 /// map, A* to the goal over the start/goal window): a whole simulated run on a 1024 x 1024
 /// campus world, timed and divided by its steps.
 pub fn eval_step(model_dir: &Path, frame: &Frame, samples: usize) -> Result<Figure> {
-    use pacer_data::{BevCamera, BevRenderer, Split, TerrainSplits, World, WorldConfig};
+    use pacer_data::{BevCamera, BevRenderer};
     use pacer_eval::sim::{receding_horizon_with, SimConfig};
-    let lib = pacer_core::TerrainLibrary::load(&pacer_core::terrain::bundled_terrain_dir())?;
-    let splits = TerrainSplits::new(&lib);
-    let cfg = WorldConfig {
-        width: 1024,
-        height: 1024,
-        seed: 3,
-        ..WorldConfig::default()
-    };
-    let world = World::generate(&lib, &splits, Split::Train, &cfg)?;
+    let world = bench_world()?;
     let renderer = BevRenderer::new(&BevCamera::default())?;
     let generator = FastGenerator::load(model_dir)?;
     let ctx = generator.encode_context(&frame.context)?;
@@ -445,16 +451,8 @@ pub fn eval_step(model_dir: &Path, frame: &Frame, samples: usize) -> Result<Figu
 
 /// Rendering one BEV view (camera homography, footprint blur) from a 1024 x 1024 world.
 pub fn bev_render(samples: usize) -> Result<Figure> {
-    use pacer_data::{BevCamera, BevRenderer, Split, TerrainSplits, World, WorldConfig};
-    let lib = pacer_core::TerrainLibrary::load(&pacer_core::terrain::bundled_terrain_dir())?;
-    let splits = TerrainSplits::new(&lib);
-    let cfg = WorldConfig {
-        width: 1024,
-        height: 1024,
-        seed: 3,
-        ..WorldConfig::default()
-    };
-    let world = World::generate(&lib, &splits, Split::Train, &cfg)?;
+    use pacer_data::{BevCamera, BevRenderer};
+    let world = bench_world()?;
     let renderer = BevRenderer::new(&BevCamera::default())?;
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     let poses = (0..16)
