@@ -23,10 +23,19 @@ use safetensors::{serialize, Dtype, SafeTensors};
 
 const TOLERANCE: f32 = 1e-4;
 
+/// burn's device seed is process-wide and the tests of this file run on parallel threads: the
+/// lock makes seeding and initialisation one step, so every test gets the same weights on every
+/// run (unseeded, a narrow U-Net now and then came out with logits too small to compare).
+static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// Writes a model of `cfg` with perturbed random weights into `dir`.
 fn random_model(cfg: &ModelConfig, dir: &Path, seed: u64) {
     let train_dev = Device::flex().autodiff();
-    let model = cfg.init(&train_dev).unwrap();
+    let model = {
+        let _guard = INIT.lock().unwrap_or_else(|e| e.into_inner());
+        train_dev.seed(seed);
+        cfg.init(&train_dev).unwrap()
+    };
     // One training-mode forward moves the batch-norm running statistics off (0, 1).
     let warm = raw(cfg, 2, 2, [64, 128], [16, 16], seed, None);
     let _ = model.forward(&ModelInput::from_raw(warm, &train_dev).unwrap());
