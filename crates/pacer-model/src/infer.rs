@@ -9,7 +9,7 @@ use image::RgbImage;
 use pacer_core::{Costmap, PreferenceContext};
 
 use crate::error::{ModelError, Result};
-use crate::input::{ModelInput, RawInput, Sample};
+use crate::input::{bev_dims, ModelInput, RawInput, Sample};
 use crate::model::{ModelConfig, PacerModel};
 use crate::store::load_model;
 
@@ -61,14 +61,7 @@ impl CostmapGenerator {
         valid: &[bool],
         contexts: &[&PreferenceContext],
     ) -> Result<Vec<Costmap>> {
-        let (w, h) = bev.dimensions();
-        let (w, h) = (w as usize, h as usize);
-        if valid.len() != w * h {
-            return Err(ModelError::Input(format!(
-                "mask has {} entries for a {w}x{h} BEV",
-                valid.len()
-            )));
-        }
+        let (h, w) = bev_dims(bev, valid)?;
         let samples: Vec<Sample<'_>> = contexts
             .iter()
             .map(|ctx| Sample {

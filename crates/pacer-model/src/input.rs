@@ -8,6 +8,7 @@
 //! ([`pacer_core::PreferenceContext::pack`]).
 
 use burn::prelude::*;
+use image::RgbImage;
 use pacer_core::PreferenceContext;
 
 use crate::error::{ModelError, Result};
@@ -303,14 +304,8 @@ impl RawInput {
                     "sample {i}: BEV, mask or patch size differs from the first sample's"
                 )));
             }
-            for (q, px) in s.bev.pixels().enumerate() {
-                for c in 0..3 {
-                    bev[(i * 3 + c) * plane + q] = f32::from(px[c]) / 255.0;
-                }
-            }
-            for (m, &v) in mask[i * plane..(i + 1) * plane].iter_mut().zip(s.valid) {
-                *m = f32::from(u8::from(v));
-            }
+            write_planar_rgb(s.bev, &mut bev[i * 3 * plane..(i + 1) * 3 * plane]);
+            write_mask(s.valid, &mut mask[i * plane..(i + 1) * plane]);
             let keep = s.keep.clamp(1, s.context.len());
             let pairs = context_pairs(s.context);
             context[i * p * pair_len..(i * p + keep) * pair_len]
@@ -327,6 +322,37 @@ impl RawInput {
             context,
             pair_mask: Some(pair_mask),
         })
+    }
+}
+
+/// The `(height, width)` of a BEV whose row-major validity mask is `valid`, or an error when
+/// the mask has another length.
+pub(crate) fn bev_dims(bev: &RgbImage, valid: &[bool]) -> Result<(usize, usize)> {
+    let (w, h) = bev.dimensions();
+    let (w, h) = (w as usize, h as usize);
+    if valid.len() != w * h {
+        return Err(ModelError::Input(format!(
+            "mask has {} entries for a {w}x{h} BEV",
+            valid.len()
+        )));
+    }
+    Ok((h, w))
+}
+
+/// A BEV's pixels normalised to `[0, 1]`, as three planar channels into `out` (`3 h w`).
+pub(crate) fn write_planar_rgb(bev: &RgbImage, out: &mut [f32]) {
+    let plane = out.len() / 3;
+    for (q, px) in bev.pixels().enumerate() {
+        for c in 0..3 {
+            out[c * plane + q] = f32::from(px[c]) / 255.0;
+        }
+    }
+}
+
+/// A validity mask as 0 / 1 floats into `out`.
+pub(crate) fn write_mask(valid: &[bool], out: &mut [f32]) {
+    for (m, &v) in out.iter_mut().zip(valid) {
+        *m = f32::from(u8::from(v));
     }
 }
 

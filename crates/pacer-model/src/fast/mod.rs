@@ -459,22 +459,12 @@ impl FastGenerator {
         valid: &[bool],
         contexts: &[&EncodedContext],
     ) -> Result<Vec<Costmap>> {
-        let (w, h) = bev.dimensions();
-        let (w, h) = (w as usize, h as usize);
+        let (h, w) = crate::input::bev_dims(bev, valid)?;
         let plane = h * w;
-        if valid.len() != plane {
-            return Err(ModelError::Input(format!(
-                "mask has {} entries for a {w}x{h} BEV",
-                valid.len()
-            )));
-        }
         let mut rgb = vec![0.0f32; 3 * plane];
-        for (q, px) in bev.pixels().enumerate() {
-            for c in 0..3 {
-                rgb[c * plane + q] = f32::from(px[c]) / 255.0;
-            }
-        }
-        let mask: Vec<f32> = valid.iter().map(|&v| f32::from(u8::from(v))).collect();
+        crate::input::write_planar_rgb(bev, &mut rgb);
+        let mut mask = vec![0.0f32; plane];
+        crate::input::write_mask(valid, &mut mask);
         let logits = self.logits_encoded(&rgb, &mask, [h, w], contexts)?;
         logits
             .chunks_exact(plane)
