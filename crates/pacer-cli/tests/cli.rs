@@ -180,18 +180,21 @@ fn costmap_command_writes_all_formats_and_reports_bad_context() {
     )
     .unwrap();
     let out = dir.path().join("out");
-    let o = pacer()
-        .arg("costmap")
-        .arg("--bev")
-        .arg(dir.path().join("bev.png"))
-        .arg("--context")
-        .arg(dir.path().join("ctx.yaml"))
-        .arg("--model")
-        .arg(&model)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let costmap = |ctx: &str| {
+        pacer()
+            .arg("costmap")
+            .arg("--bev")
+            .arg(dir.path().join("bev.png"))
+            .arg("--context")
+            .arg(dir.path().join(ctx))
+            .arg("--model")
+            .arg(&model)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap()
+    };
+    let o = costmap("ctx.yaml");
     assert!(o.status.success(), "{}", stderr_of(&o));
     let map = pacer_core::Costmap::read_npy(&out.join("costmap.npy")).unwrap();
     assert_eq!((map.height(), map.width()), (128, 256));
@@ -199,18 +202,7 @@ fn costmap_command_writes_all_formats_and_reports_bad_context() {
     assert!(out.join("costmap.png").is_file());
 
     std::fs::write(dir.path().join("bad.yaml"), "pairs: []\n").unwrap();
-    let o = pacer()
-        .arg("costmap")
-        .arg("--bev")
-        .arg(dir.path().join("bev.png"))
-        .arg("--context")
-        .arg(dir.path().join("bad.yaml"))
-        .arg("--model")
-        .arg(&model)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let o = costmap("bad.yaml");
     assert_eq!(o.status.code(), Some(1));
     let err = stderr_of(&o);
     assert!(err.contains("bad.yaml") && err.contains("n = 0"), "{err}");
