@@ -15,7 +15,7 @@ use pacer_data::dataset::{ExampleConfig, ExampleEngine};
 use pacer_data::splits::TerrainSplits;
 use pacer_data::world_source::WorldSource;
 use pacer_data::{BevCamera, DatasetKind, Example};
-use pacer_model::CostmapGenerator;
+use pacer_model::CostmapModel;
 use pacer_plan::{draw_path, PathStyle, Plan, PlannerConfig};
 
 use crate::error::{EvalError, Result};
@@ -155,7 +155,7 @@ fn third_largest_share(e: &Example) -> usize {
 }
 
 /// Runs the demo scenario with `generator` on textures from `terrain`.
-pub fn run(generator: &CostmapGenerator, terrain: &Path, cfg: &DemoConfig) -> Result<DemoResult> {
+pub fn run(generator: &dyn CostmapModel, terrain: &Path, cfg: &DemoConfig) -> Result<DemoResult> {
     let t0 = Instant::now();
     let lib = TerrainLibrary::load(terrain)?;
     let engine = demo_engine(&lib, cfg)?;

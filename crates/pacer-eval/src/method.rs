@@ -98,17 +98,7 @@ pub trait CostmapMethod {
     fn costmap(&self, bev: &RgbImage, valid: &[bool]) -> Result<Costmap>;
 }
 
-/// Which implementation of the network makes the costmaps.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Inference {
-    /// [`pacer_model::fast::FastGenerator`]: the same network rebuilt for CPU inference
-    /// (folded norms, GEMM convolutions, the context encoded once per deployment); tested
-    /// against burn to 1e-4 on the logits.
-    #[default]
-    Fast,
-    /// [`pacer_model::CostmapGenerator`]: the burn network itself (the reference).
-    Burn,
-}
+pub use pacer_model::Inference;
 
 /// PACER: a trained network and the context of the current deployment.
 ///

@@ -8,7 +8,7 @@ use std::fmt::Write as _;
 use pacer_data::DatasetKind;
 
 use crate::scenario::{ContextKind, Env, PreferenceKind};
-use crate::suite::{RowDetail, ScenarioRow, SuiteOutput, GROUND_TRUTH, ORACLE};
+use crate::suite::{RowDetail, ScenarioRow, SuiteOutput, GROUND_TRUTH, ORACLE, ORACLE_IN_VIEW};
 
 /// Looks a row up.
 pub fn find<'a>(
@@ -62,6 +62,12 @@ fn nav_table(out: &SuiteOutput, env: Env, pref: PreferenceKind) -> String {
     }
     if let Some(r) = find(out, env, pref, ContextKind::Informative, ORACLE) {
         s += &row_line("Local oracle (true local costs, same simulator)", Some(r));
+    }
+    if let Some(r) = find(out, env, pref, ContextKind::Informative, ORACLE_IN_VIEW) {
+        s += &row_line(
+            "Local oracle, costs re-ranked per view (perfect training targets)",
+            Some(r),
+        );
     }
     s += &row_line(
         "Ground Truth",

@@ -337,6 +337,44 @@ pub fn oracle_costmap(view: &BevView, tiers: &TierMap, renderer: &BevRenderer) -
     )?)
 }
 
+/// [`oracle_costmap`] re-scaled the way training targets are made
+/// ([`pacer_data::TargetRule::InView`]): each terrain in the view costs its rank among the
+/// distinct true costs of the view's terrains, spread over `[0, 1]` (cheapest 0, costliest 1;
+/// a single cost level gives 0). This is the best a network can do that has learnt those
+/// targets perfectly; its gap to [`oracle_costmap`] is what the per-view target costs
+/// the receding horizon, which pastes views of different terrain mixes into one map.
+pub fn oracle_costmap_in_view(
+    view: &BevView,
+    tiers: &TierMap,
+    renderer: &BevRenderer,
+) -> Result<Costmap> {
+    let cam = renderer.camera();
+    let truth: Vec<f32> = view.labels.iter().map(|&l| tiers.cost(l)).collect();
+    Ok(Costmap::new(
+        cam.height,
+        cam.width,
+        rank_in_view(&truth, &view.valid),
+        view.valid.clone(),
+    )?)
+}
+
+/// Each cost replaced by its rank among the distinct costs of the valid cells, over `[0, 1]`.
+fn rank_in_view(costs: &[f32], valid: &[bool]) -> Vec<f32> {
+    let mut levels: Vec<f32> = costs
+        .iter()
+        .zip(valid)
+        .filter(|(_, &ok)| ok)
+        .map(|(&c, _)| c)
+        .collect();
+    levels.sort_by(f32::total_cmp);
+    levels.dedup();
+    let top = levels.len().saturating_sub(1).max(1) as f32;
+    costs
+        .iter()
+        .map(|c| levels.partition_point(|l| l < c) as f32 / top)
+        .collect()
+}
+
 /// [`receding_horizon`] with any source of local costmaps (a method, the oracle).
 pub fn receding_horizon_with(
     world: &World,
@@ -488,6 +526,18 @@ mod tests {
         assert_eq!(advance_index(&path, 0, 2.5), 3);
         assert_eq!(advance_index(&path, 8, 5.0), 9);
         assert_eq!(advance_index(&path, 9, 5.0), 9);
+    }
+
+    #[test]
+    fn rank_in_view_spreads_the_distinct_valid_costs() {
+        // Valid costs {0.1, 0.5, 0.9} -> 0, 0.5, 1; the invalid 0.7 is not a level.
+        let costs = [0.5, 0.1, 0.9, 0.5, 0.7];
+        let valid = [true, true, true, true, false];
+        let got = rank_in_view(&costs, &valid);
+        assert_eq!(&got[..4], &[0.5, 0.0, 1.0, 0.5]);
+        // Two levels -> 0 and 1, whatever their gap; one level -> 0.
+        assert_eq!(rank_in_view(&[0.4, 0.45], &[true, true]), vec![0.0, 1.0]);
+        assert_eq!(rank_in_view(&[0.3, 0.3], &[true, true]), vec![0.0, 0.0]);
     }
 
     #[test]

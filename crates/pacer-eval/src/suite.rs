@@ -30,8 +30,8 @@ use crate::scenario::{
     ContextKind, Env, NamedPairs, Orderings, PreferenceKind, ScenarioConfig, Scenarios,
 };
 use crate::sim::{
-    oracle_costmap, receding_horizon, receding_horizon_with, score_run, tiled_map, RunResult,
-    RunScore, SimConfig, Truth,
+    oracle_costmap, oracle_costmap_in_view, receding_horizon, receding_horizon_with, score_run,
+    tiled_map, RunResult, RunScore, SimConfig, Truth,
 };
 use crate::tiers::ground_truth_costmap;
 
@@ -41,6 +41,17 @@ pub const GROUND_TRUTH: &str = "ground_truth";
 /// Name of the perfect-perception row (receding mode only): the true local costs through the
 /// same simulator, see [`crate::sim::oracle_costmap`].
 pub const ORACLE: &str = "local_oracle";
+
+/// A local costmap source of perfect perception (see [`crate::sim`]).
+type OracleFn = fn(
+    &pacer_data::BevView,
+    &crate::tiers::TierMap,
+    &pacer_data::BevRenderer,
+) -> Result<pacer_core::Costmap>;
+
+/// Row name of the local oracle whose costs are re-ranked per view like training targets, see
+/// [`crate::sim::oracle_costmap_in_view`].
+pub const ORACLE_IN_VIEW: &str = "local_oracle_in_view";
 
 /// Suite sizes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -314,7 +325,7 @@ pub fn run_suite(
     }
     let names: Vec<String> = methods.iter().map(|m| m.name()).collect();
     for (i, n) in names.iter().enumerate() {
-        if names[..i].contains(n) || n == GROUND_TRUTH || n == ORACLE {
+        if names[..i].contains(n) || n == GROUND_TRUTH || n == ORACLE || n == ORACLE_IN_VIEW {
             return Err(EvalError::Scenario(format!("two methods are named `{n}`")));
         }
     }
@@ -331,7 +342,8 @@ pub fn run_suite(
         }
         total += 2 * k;
         if cfg.mode == SimMode::Receding {
-            total += 2 * k;
+            // Two oracles.
+            total += 4 * k;
         }
     }
     let mut done = 0;
@@ -415,29 +427,34 @@ pub fn run_suite(
                 );
             }
             if cfg.mode == SimMode::Receding {
-                let i = slot((w.env, pref, ContextKind::Informative, ORACLE.into()));
-                for (j, &(s, g)) in w.pairs.iter().enumerate() {
-                    let mut local = |v: &pacer_data::BevView| oracle_costmap(v, tiers, renderer);
-                    let run = receding_horizon_with(
-                        world, renderer, &mut local, s, g, &cfg.sim, &mut robot,
-                    )?;
-                    let score = score_run(&run, g, &truth, gt_costs[j], &mut truth_planner)?;
-                    if first && j == 0 {
-                        figure_runs.push(FigureRun {
-                            env: w.env,
-                            preference: pref,
-                            context: ContextKind::Informative,
-                            method: ORACLE.into(),
-                            path: run.path.clone(),
-                        });
+                for (name, oracle) in [
+                    (ORACLE, oracle_costmap as OracleFn),
+                    (ORACLE_IN_VIEW, oracle_costmap_in_view as OracleFn),
+                ] {
+                    let i = slot((w.env, pref, ContextKind::Informative, name.into()));
+                    for (j, &(s, g)) in w.pairs.iter().enumerate() {
+                        let mut local = |v: &pacer_data::BevView| oracle(v, tiers, renderer);
+                        let run = receding_horizon_with(
+                            world, renderer, &mut local, s, g, &cfg.sim, &mut robot,
+                        )?;
+                        let score = score_run(&run, g, &truth, gt_costs[j], &mut truth_planner)?;
+                        if first && j == 0 {
+                            figure_runs.push(FigureRun {
+                                env: w.env,
+                                preference: pref,
+                                context: ContextKind::Informative,
+                                method: name.into(),
+                                path: run.path.clone(),
+                            });
+                        }
+                        slots.push((i, run, score));
+                        done += 1;
+                        progress(
+                            done,
+                            total,
+                            &format!("{} world {} {name}", w.env.name(), w.index),
+                        );
                     }
-                    slots.push((i, run, score));
-                    done += 1;
-                    progress(
-                        done,
-                        total,
-                        &format!("{} world {} local oracle", w.env.name(), w.index),
-                    );
                 }
             }
             for ctx in ContextKind::ALL {
@@ -528,6 +545,7 @@ pub fn run_suite(
     // Rows: environment, preference, context, then methods in the given order, GT last.
     let mut order: Vec<String> = names.clone();
     order.push(ORACLE.into());
+    order.push(ORACLE_IN_VIEW.into());
     order.push(GROUND_TRUTH.into());
     acc.sort_by_key(|((e, p, c, m), _)| (*e, *p, *c, order.iter().position(|o| o == m)));
     let mut json = BenchmarkJson::default();

@@ -7,7 +7,7 @@ use pacer_data::{BevCamera, BevRenderer, Legend, LegendEntry, Ordering, World};
 use pacer_eval::method::{CostmapMethod, PacerMethod, PreferenceSpec};
 use pacer_eval::scenario::{ContextKind, Env, Orderings, PreferenceKind};
 use pacer_eval::sim::{receding_horizon, score_run, tiled_map, RunResult, SimConfig, Truth};
-use pacer_eval::suite::{run_suite, SuiteConfig, SuiteKind, GROUND_TRUTH, ORACLE};
+use pacer_eval::suite::{run_suite, SuiteConfig, SuiteKind, GROUND_TRUTH, ORACLE, ORACLE_IN_VIEW};
 use pacer_eval::tiers::{ground_truth_costmap, tier_shares, Tier, TierMap};
 use pacer_plan::Planner;
 
@@ -283,13 +283,13 @@ fn tiny_suite_rows_are_complete_consistent_and_deterministic() {
     let jb = serde_json::to_string(&b.json).unwrap();
     assert_eq!(ja, jb, "two runs with one seed differ");
 
-    // 2 envs x 2 preferences x (2 contexts x (PACER + GT) + the local oracle).
-    assert_eq!(a.json.scenarios.len(), 20);
+    // 2 envs x 2 preferences x (2 contexts x (PACER + GT) + the two local oracles).
+    assert_eq!(a.json.scenarios.len(), 24);
     for env in Env::ALL {
         for pref in PreferenceKind::ALL {
             for ctx in ContextKind::ALL {
-                for m in ["pacer:random", GROUND_TRUTH, ORACLE] {
-                    if m == ORACLE && ctx == ContextKind::Uninformative {
+                for m in ["pacer:random", GROUND_TRUTH, ORACLE, ORACLE_IN_VIEW] {
+                    if (m == ORACLE || m == ORACLE_IN_VIEW) && ctx == ContextKind::Uninformative {
                         continue;
                     }
                     let row = a

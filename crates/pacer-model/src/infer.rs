@@ -19,6 +19,69 @@ pub fn bundled_model_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/default")
 }
 
+/// A loaded network that turns one BEV and several contexts into costmaps. Implemented by the
+/// burn forward ([`CostmapGenerator`]) and the deployment path ([`crate::fast::FastGenerator`]),
+/// which are tested to agree, so callers such as `pacer demo` pick one at run time.
+pub trait CostmapModel {
+    /// One costmap per context for the same BEV; `valid` is the BEV's row-major validity mask
+    /// and masked pixels come back masked.
+    fn costmaps(
+        &self,
+        bev: &RgbImage,
+        valid: &[bool],
+        contexts: &[&PreferenceContext],
+    ) -> Result<Vec<Costmap>>;
+
+    /// The costmap of one BEV under one context.
+    fn costmap(&self, bev: &RgbImage, valid: &[bool], ctx: &PreferenceContext) -> Result<Costmap> {
+        let mut v = self.costmaps(bev, valid, &[ctx])?;
+        v.pop()
+            .ok_or_else(|| ModelError::Input("no costmap produced".into()))
+    }
+}
+
+/// Which implementation of the network makes the costmaps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Inference {
+    /// [`crate::fast::FastGenerator`]: the same network rebuilt for CPU inference (folded
+    /// norms, GEMM convolutions, the context encoded once per deployment); tested against
+    /// burn to 1e-4 on the logits.
+    #[default]
+    Fast,
+    /// [`CostmapGenerator`]: the burn network itself on the flex CPU backend (the reference).
+    Burn,
+}
+
+/// Loads the model at `path` (directory or `.safetensors`) with `inference`.
+pub fn load_costmap_model(path: &Path, inference: Inference) -> Result<Box<dyn CostmapModel>> {
+    Ok(match inference {
+        Inference::Fast => Box::new(crate::fast::FastGenerator::load(path)?),
+        Inference::Burn => Box::new(CostmapGenerator::load(path, &Device::flex())?),
+    })
+}
+
+impl CostmapModel for CostmapGenerator {
+    fn costmaps(
+        &self,
+        bev: &RgbImage,
+        valid: &[bool],
+        contexts: &[&PreferenceContext],
+    ) -> Result<Vec<Costmap>> {
+        CostmapGenerator::costmaps(self, bev, valid, contexts)
+    }
+}
+
+impl CostmapModel for crate::fast::FastGenerator {
+    fn costmaps(
+        &self,
+        bev: &RgbImage,
+        valid: &[bool],
+        contexts: &[&PreferenceContext],
+    ) -> Result<Vec<Costmap>> {
+        crate::fast::FastGenerator::costmaps(self, bev, valid, contexts)
+    }
+}
+
 /// A loaded network ready to produce costmaps.
 #[derive(Debug, Clone)]
 pub struct CostmapGenerator {

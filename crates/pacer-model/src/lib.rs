@@ -52,7 +52,7 @@ pub mod store;
 pub mod unet;
 
 pub use error::{ModelError, Result};
-pub use infer::{bundled_model_dir, CostmapGenerator};
+pub use infer::{bundled_model_dir, load_costmap_model, CostmapGenerator, CostmapModel, Inference};
 pub use input::{
     context_pairs, pairs_from_packed, ModelInput, RawInput, BEV_HEIGHT, BEV_WIDTH, PATCH_SIZE,
 };

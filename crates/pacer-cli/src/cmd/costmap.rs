@@ -4,7 +4,9 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use pacer_core::PreferenceContext;
-use pacer_model::{bundled_model_dir, CostmapGenerator};
+use pacer_model::{bundled_model_dir, load_costmap_model};
+
+use super::InferenceArg;
 
 /// Arguments of `pacer costmap`.
 #[derive(Debug, clap::Args)]
@@ -24,6 +26,9 @@ pub struct Args {
     /// Model directory (config.json + model.safetensors); default: the shipped weights.
     #[arg(long)]
     pub model: Option<PathBuf>,
+    /// Network implementation: `fast` (the CPU inference path) or `burn` (the reference).
+    #[arg(long, value_enum, default_value = "fast")]
+    pub inference: InferenceArg,
 }
 
 /// Runs `pacer costmap`.
@@ -51,8 +56,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let ctx = PreferenceContext::load_yaml(&args.context)?;
     let model_dir = args.model.clone().unwrap_or_else(bundled_model_dir);
-    let device = burn::prelude::Device::flex();
-    let gen = CostmapGenerator::load(&model_dir, &device)
+    let gen = load_costmap_model(&model_dir, args.inference.into())
         .with_context(|| format!("{}: cannot load the model", model_dir.display()))?;
     let t = std::time::Instant::now();
     let map = gen

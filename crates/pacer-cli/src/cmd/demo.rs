@@ -5,7 +5,9 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use pacer_eval::demo::{self, DemoConfig};
-use pacer_model::{bundled_model_dir, CostmapGenerator};
+use pacer_model::{bundled_model_dir, load_costmap_model};
+
+use super::InferenceArg;
 
 /// Arguments of `pacer demo`.
 #[derive(Debug, clap::Args)]
@@ -19,6 +21,9 @@ pub struct Args {
     /// Model directory; default: the shipped weights.
     #[arg(long)]
     pub model: Option<PathBuf>,
+    /// Network implementation: `fast` (the CPU inference path) or `burn` (the reference).
+    #[arg(long, value_enum, default_value = "fast")]
+    pub inference: InferenceArg,
     /// Terrain folder; default: the shipped data/terrain.
     #[arg(long)]
     pub terrain: Option<PathBuf>,
@@ -30,8 +35,7 @@ pub struct Args {
 /// Runs `pacer demo`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let model_dir = args.model.clone().unwrap_or_else(bundled_model_dir);
-    let device = burn::prelude::Device::flex();
-    let gen = CostmapGenerator::load(&model_dir, &device)
+    let gen = load_costmap_model(&model_dir, args.inference.into())
         .with_context(|| format!("{}: cannot load the model", model_dir.display()))?;
     let terrain = args
         .terrain
@@ -45,7 +49,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         },
         ..DemoConfig::default()
     };
-    let result = demo::run(&gen, &terrain, &cfg)?;
+    let result = demo::run(gen.as_ref(), &terrain, &cfg)?;
     let written = demo::write(&result, &args.out)?;
     println!(
         "held-out campus view with terrains: {}",

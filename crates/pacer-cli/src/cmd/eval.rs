@@ -14,6 +14,8 @@ use pacer_eval::suite::{run_suite, SimMode, SuiteConfig, SuiteKind};
 use pacer_eval::{figures, report, CostmapMethod, Inference, PacerMethod};
 use pacer_model::bundled_model_dir;
 
+use super::InferenceArg;
+
 /// Suite size.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Suite {
@@ -33,15 +35,6 @@ pub enum Mode {
     Receding,
     /// Tile the world into BEV windows, plan once per pair.
     Full,
-}
-
-/// Network implementation.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum InferenceArg {
-    /// Folded, GEMM-based CPU path (same costmaps to 1e-4).
-    Fast,
-    /// The burn network.
-    Burn,
 }
 
 /// Arguments of `pacer eval`.
@@ -154,10 +147,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     } else {
         args.model.clone()
     };
-    let inference = match args.inference {
-        InferenceArg::Fast => Inference::Fast,
-        InferenceArg::Burn => Inference::Burn,
-    };
+    let inference: Inference = args.inference.into();
     let mut models = Vec::new();
     for p in &paths {
         models.push(
