@@ -12,7 +12,9 @@
 //! - **context**: n ordered pairs drawn without replacement from the ordering's pairs, first
 //!   among pairs of two terrains in the view, then pairs with one terrain in the view, then any
 //!   other pair of ordered terrains that have a bank (the *fill* rule): the paper's context
-//!   always has n pairs, and a view rarely shows more than two or three terrains. Only if the
+//!   always has n pairs, and a view rarely shows more than two or three terrains. A share of
+//!   examples ([`ExampleConfig::uniform_context_share`], default 0) instead draws the n pairs
+//!   uniformly from all eligible pairs, as a deployed context is drawn. Only if the
 //!   whole ordering implies fewer than n usable pairs are pairs drawn again (with new patches),
 //!   so the context keeps its fixed size. The chosen pairs are presented in random order; each
 //!   patch is drawn uniformly from its bank.
@@ -183,6 +185,13 @@ pub struct ExampleConfig {
     pub min_terrain_share: f32,
     /// Target cost rule.
     pub target_rule: TargetRule,
+    /// Share of examples whose context pairs are drawn uniformly from the ordering's pairs
+    /// (the paper's rule, section V-A) instead of view-first (module docs). A deployed context
+    /// is fixed while the views change, so it often says nothing about the terrains in view;
+    /// view-first contexts almost never train that case. 0 (the default) draws nothing from
+    /// the random stream, so existing seeds give the same examples.
+    #[serde(default)]
+    pub uniform_context_share: f64,
     /// Random orderings (D_shuffled's non-inverted half, D_synthetic) keep the realistic
     /// ordering's tie sizes ([`Ordering::shuffled`]) instead of being strict permutations
     /// ([`Ordering::permuted`], the default and the paper's choice).
@@ -201,6 +210,7 @@ impl Default for ExampleConfig {
             min_terrains: 2,
             min_terrain_share: 0.02,
             target_rule: TargetRule::InView,
+            uniform_context_share: 0.0,
             random_ties: false,
             max_tries: 64,
         }
@@ -564,9 +574,11 @@ impl ExampleEngine {
                 self.terrain_bank.has(&k)
             }
         };
+        let share = self.config.uniform_context_share;
+        let uniform = share > 0.0 && rng.random_bool(share.min(1.0));
         let pairs = choose_pairs(
             &ordering,
-            |t| in_view.contains(t),
+            |t| !uniform && in_view.contains(t),
             has_bank,
             self.config.pairs,
             rng,
@@ -1252,6 +1264,50 @@ mod tests {
                 .count();
             assert_eq!(in_view, 2, "{:?}", ex.pairs);
         }
+    }
+
+    #[test]
+    fn uniform_contexts_leave_the_view() {
+        // (pairs not both in view, of the example's in-view strict pairs the most that fit)
+        let count = |share: f64| {
+            let e = engine_with(
+                vec![
+                    three_way(["concrete", "grass", "bush"]),
+                    three_way(["asphalt", "red_brick", "marble_rock"]),
+                ],
+                ExampleConfig {
+                    uniform_context_share: share,
+                    ..ExampleConfig::default()
+                },
+            )
+            .unwrap();
+            let ord = Ordering::realistic();
+            let (mut outside, mut avoidable) = (0, 0);
+            for i in 0..30 {
+                let ex = e.example(4, i, &[DatasetKind::Real]).unwrap();
+                let t = &ex.terrains;
+                let in_view_pairs = t
+                    .iter()
+                    .enumerate()
+                    .flat_map(|(i, a)| t[i + 1..].iter().map(move |b| (a, b)))
+                    .filter(|(a, b)| ord.compare(a, b) != Some(std::cmp::Ordering::Equal))
+                    .count();
+                let out = ex
+                    .pairs
+                    .iter()
+                    .filter(|(a, b)| !(t.contains(a) && t.contains(b)))
+                    .count();
+                outside += out;
+                // Out-of-view pairs beyond what the view's own pairs could not fill.
+                avoidable += out.saturating_sub(ex.pairs.len().saturating_sub(in_view_pairs));
+            }
+            (outside, avoidable)
+        };
+        // View-first: out-of-view pairs only fill up what the view's pairs cannot.
+        assert_eq!(count(0.0).1, 0);
+        // Uniform over the six terrains' pairs: most leave the view, needed or not.
+        let (outside, avoidable) = count(1.0);
+        assert!(outside > 30 && avoidable > 10, "{outside} {avoidable}");
     }
 
     #[test]

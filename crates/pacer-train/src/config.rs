@@ -80,6 +80,9 @@ pub struct DataConfig {
     pub val_examples: usize,
     /// Valid points sampled per validation example for the ranking error (paper: 500).
     pub val_points: usize,
+    /// Share of examples whose context is drawn uniformly from the ordering rather than
+    /// view-first ([`pacer_data::dataset::ExampleConfig::uniform_context_share`]).
+    pub uniform_context_share: f64,
 }
 
 impl Default for DataConfig {
@@ -90,6 +93,7 @@ impl Default for DataConfig {
             bank_per_terrain: 256,
             val_examples: 32,
             val_points: 500,
+            uniform_context_share: 0.0,
         }
     }
 }
@@ -122,6 +126,11 @@ pub struct TrainConfig {
     /// Training data.
     #[serde(default)]
     pub data: DataConfig,
+    /// Model directory (or `.safetensors`) whose weights start the run instead of a random
+    /// initialisation (fine-tuning); its network config must equal `model`. The optimiser
+    /// starts fresh.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init: Option<std::path::PathBuf>,
 }
 
 fn one() -> usize {
@@ -160,7 +169,24 @@ impl TrainConfig {
             val_every: 200,
             checkpoint_every: 100,
             data: DataConfig::default(),
+            init: None,
         }
+    }
+
+    /// Fine-tunes the shipped `models/default` (path relative to the repository root) for
+    /// 600 phase-3 steps at half the learning rate, half of the contexts drawn uniformly from
+    /// the ordering (see [`DataConfig::uniform_context_share`]), on a fresh data seed.
+    pub fn finetune_preset() -> Self {
+        let mut c = Self::default_preset();
+        c.seed = 1;
+        c.init = Some("models/default".into());
+        c.phases = vec![PhaseConfig {
+            phase: 3,
+            steps: 600,
+            lr: Some(5e-4),
+        }];
+        c.data.uniform_context_share = 0.5;
+        c
     }
 
     /// The paper-topology network (`unet`, the narrow CPU widths of
@@ -220,7 +246,9 @@ impl TrainConfig {
                 bank_per_terrain: 32,
                 val_examples: 4,
                 val_points: 200,
+                uniform_context_share: 0.0,
             },
+            init: None,
         }
     }
 
@@ -228,11 +256,14 @@ impl TrainConfig {
     pub fn preset(name: &str) -> Result<Self> {
         match name {
             "default" => Ok(Self::default_preset()),
+            "finetune" => Ok(Self::finetune_preset()),
             "smoke" => Ok(Self::smoke_preset()),
             "unet" => Ok(Self::unet_preset()),
             other => Err(TrainError::Config {
                 path: "<preset>".into(),
-                problem: format!("unknown preset `{other}` (expected default, unet or smoke)"),
+                problem: format!(
+                    "unknown preset `{other}` (expected default, finetune, unet or smoke)"
+                ),
             }),
         }
     }
@@ -400,7 +431,7 @@ mod tests {
 
     #[test]
     fn presets_validate_and_round_trip_through_toml() {
-        for p in ["default", "unet", "smoke"] {
+        for p in ["default", "finetune", "unet", "smoke"] {
             let c = TrainConfig::preset(p).unwrap();
             c.validate().unwrap();
             let text = c.to_toml().unwrap();

@@ -44,6 +44,7 @@ fn engine(
     source.prepare(synthetic.iter().flat_map(|c| c.textures.iter()));
     let config = ExampleConfig {
         pairs: cfg.pairs,
+        uniform_context_share: cfg.data.uniform_context_share,
         ..ExampleConfig::default()
     };
     let bank = BankConfig {

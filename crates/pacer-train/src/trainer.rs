@@ -11,7 +11,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use pacer_data::dataset::{ExampleEngine, ExampleStream};
 use pacer_data::source::derive_rng;
 use pacer_data::Example;
-use pacer_model::{save_model, soft_bce_with_logits, PacerModel};
+use pacer_model::{save_model, soft_bce_with_logits, ModelConfig, PacerModel};
 use rand::Rng;
 
 use crate::batcher::raw_batch;
@@ -122,6 +122,21 @@ fn check_run_dir(run: &Path, cfg: &TrainConfig, resume: bool) -> Result<()> {
     }
 }
 
+/// Loads the weights of `init` into `model` (fine-tuning); its config must be `expected`.
+fn warm_start(model: &mut PacerModel, init: &Path, expected: &ModelConfig) -> Result<()> {
+    let found = pacer_model::load_config(init)?;
+    if &found != expected {
+        return Err(TrainError::Config {
+            path: init.into(),
+            problem: "the initial weights are of another network config than `model`".into(),
+        });
+    }
+    let (weights, _) = pacer_model::model_paths(init);
+    pacer_model::load_weights(model, &weights)?;
+    tracing::info!("initialised from {}", init.display());
+    Ok(())
+}
+
 /// Trains `cfg` on examples of `engine`, validating on `val` (a fixed held-out set).
 pub fn train(
     cfg: &TrainConfig,
@@ -151,6 +166,11 @@ pub fn train(
             wall_prev = meta.wall_s;
             pending = meta.pending_loss;
             tracing::info!("resuming {} at step {step}", dir.display());
+        }
+    }
+    if step == 0 {
+        if let Some(init) = &cfg.init {
+            warm_start(&mut model, init, &cfg.model)?;
         }
     }
     rows.retain(|r| r.step <= step);
@@ -339,6 +359,43 @@ mod tests {
         }
         assert!(dir.path().join("curves.png").is_file());
         assert!(dir.path().join("metrics.csv").is_file());
+    }
+
+    #[test]
+    fn warm_start_begins_where_the_initial_model_ended() {
+        let _guard = model_lock();
+        let engine = frame_engine(3, 1);
+        let val = val_set(&engine);
+        let mut cfg = TrainConfig::smoke_preset();
+        for p in &mut cfg.phases {
+            p.steps = 2;
+        }
+        let a = tempfile::tempdir().unwrap();
+        let first = train(&cfg, engine.clone(), &val, &opts(a.path(), false, None)).unwrap();
+        let ended = first.rows.last().unwrap().val_bce;
+
+        let mut tuned = cfg.clone();
+        tuned.init = Some(final_dir(a.path()));
+        tuned.phases.truncate(1);
+        let b = tempfile::tempdir().unwrap();
+        let second = train(&tuned, engine.clone(), &val, &opts(b.path(), false, None)).unwrap();
+        // The row before any step scores the loaded weights: the first run's final ones.
+        let start = second.rows.first().unwrap();
+        assert_eq!(start.step, 0);
+        assert!(
+            (start.val_bce - ended).abs() < 1e-6,
+            "{} vs {ended}",
+            start.val_bce
+        );
+
+        // Weights of another network are refused with the path in the message.
+        let mut other = tuned.clone();
+        if let ModelConfig::Unet(u) = &mut other.model {
+            u.base_width = 8;
+        }
+        let c = tempfile::tempdir().unwrap();
+        let err = train(&other, engine, &val, &opts(c.path(), false, None)).unwrap_err();
+        assert!(err.to_string().contains("another network config"), "{err}");
     }
 
     #[test]
