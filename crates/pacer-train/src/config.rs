@@ -173,19 +173,18 @@ impl TrainConfig {
         }
     }
 
-    /// Fine-tunes the shipped `models/default` (path relative to the repository root) for
-    /// 600 phase-3 steps at half the learning rate, half of the contexts drawn uniformly from
-    /// the ordering (see [`DataConfig::uniform_context_share`]), on a fresh data seed.
+    /// The shipped `models/default`: `models/match-phase3` (the end of the default preset's
+    /// run; path relative to the repository root) trained for 600 more phase-3 steps at half
+    /// the learning rate, on a fresh data seed.
     pub fn finetune_preset() -> Self {
         let mut c = Self::default_preset();
         c.seed = 1;
-        c.init = Some("models/default".into());
+        c.init = Some("models/match-phase3".into());
         c.phases = vec![PhaseConfig {
             phase: 3,
             steps: 600,
             lr: Some(5e-4),
         }];
-        c.data.uniform_context_share = 0.5;
         c
     }
 
