@@ -71,8 +71,12 @@ fn eval_tiny_suite_writes_json_report_and_figures_deterministically() {
     let datasets: Vec<&str> = mre.iter().map(|r| r["dataset"].as_str().unwrap()).collect();
     assert_eq!(datasets, ["real", "shuffled", "synthetic"]);
     let md = std::fs::read_to_string(a.join("eval.md")).unwrap();
-    for t in ["Table I:", "Table II:", "Table III", "Table IV", "Table V"] {
+    for t in ["Table I:", "Table II:", "Table V"] {
         assert!(md.contains(t), "{t} missing");
+    }
+    // One model: the per-model tables would repeat Tables I and II.
+    for t in ["Table III", "Table IV"] {
+        assert!(!md.contains(t), "{t} present with one model");
     }
     for f in ["paths_seen.png", "paths_unseen.png"] {
         let img = image::open(a.join("figs").join(f)).unwrap();

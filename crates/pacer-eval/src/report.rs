@@ -308,7 +308,13 @@ pub fn markdown(out: &SuiteOutput) -> String {
             s.push('\n');
         }
     }
-    for (n, env) in [("III", Env::Seen), ("IV", Env::Unseen)] {
+    // With one model the ablation tables would only repeat Tables I and II.
+    let ablations = if out.models.len() > 1 {
+        &[("III", Env::Seen), ("IV", Env::Unseen)][..]
+    } else {
+        &[]
+    };
+    for &(n, env) in ablations {
         let _ = writeln!(
             s,
             "## Table {n}: {} environment, each model (training phase), informative context\n",
