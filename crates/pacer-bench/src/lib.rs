@@ -14,7 +14,7 @@ use std::time::Instant;
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
 use image::{Rgb, RgbImage};
-use pacer_core::{Costmap, Patch, PreferenceContext, PreferencePair};
+use pacer_core::{Costmap, Patch, PreferenceContext, PreferencePair, TerrainLibrary};
 use pacer_model::fast::FastGenerator;
 use pacer_model::{
     save_model, soft_bce_with_logits, CostmapGenerator, MatchConfig, ModelConfig, ModelInput,
@@ -379,33 +379,39 @@ pub fn astar(size: usize, samples: usize) -> Result<Figure> {
     Ok(Figure::new(format!("astar/{size}"), &times))
 }
 
-/// The 1024 x 1024 campus world (seed 3) the render and eval-step items run on.
-fn bench_world() -> Result<pacer_data::World> {
-    use pacer_data::{Split, TerrainSplits, World, WorldConfig};
-    let lib = pacer_core::TerrainLibrary::load(&pacer_core::terrain::bundled_terrain_dir())?;
-    let splits = TerrainSplits::new(&lib);
-    let cfg = WorldConfig {
+/// What the 1024 x 1024 campus world (seed 3) of the render and eval-step items is made from.
+fn bench_world_inputs() -> Result<(
+    TerrainLibrary,
+    pacer_data::TerrainSplits,
+    pacer_data::WorldConfig,
+)> {
+    let lib = TerrainLibrary::load(&pacer_core::terrain::bundled_terrain_dir())?;
+    let splits = pacer_data::TerrainSplits::new(&lib);
+    let cfg = pacer_data::WorldConfig {
         width: 1024,
         height: 1024,
         seed: 3,
-        ..WorldConfig::default()
+        ..pacer_data::WorldConfig::default()
     };
-    Ok(World::generate(&lib, &splits, Split::Train, &cfg)?)
+    Ok((lib, splits, cfg))
+}
+
+/// The 1024 x 1024 campus world (seed 3) the render and eval-step items run on.
+fn bench_world() -> Result<pacer_data::World> {
+    let (lib, splits, cfg) = bench_world_inputs()?;
+    Ok(pacer_data::World::generate(
+        &lib,
+        &splits,
+        pacer_data::Split::Train,
+        &cfg,
+    )?)
 }
 
 /// Generating (layout + texturing) one 1024 x 1024 campus world from the bundled terrain.
 pub fn world_render(samples: usize) -> Result<Figure> {
-    use pacer_data::{Split, TerrainSplits, World, WorldConfig};
-    let lib = pacer_core::TerrainLibrary::load(&pacer_core::terrain::bundled_terrain_dir())?;
-    let splits = TerrainSplits::new(&lib);
-    let cfg = WorldConfig {
-        width: 1024,
-        height: 1024,
-        seed: 3,
-        ..WorldConfig::default()
-    };
+    let (lib, splits, cfg) = bench_world_inputs()?;
     let times = time_ms(1, samples, || {
-        World::generate(&lib, &splits, Split::Train, &cfg)?;
+        pacer_data::World::generate(&lib, &splits, pacer_data::Split::Train, &cfg)?;
         Ok(())
     })?;
     Ok(Figure::new("world/1024", &times))

@@ -213,6 +213,24 @@ pub struct FigureRun {
     pub path: Vec<Cell>,
 }
 
+impl FigureRun {
+    fn of(
+        env: Env,
+        preference: PreferenceKind,
+        context: ContextKind,
+        method: &str,
+        run: &RunResult,
+    ) -> Self {
+        FigureRun {
+            env,
+            preference,
+            context,
+            method: method.into(),
+            path: run.path.clone(),
+        }
+    }
+}
+
 /// What each world was.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct WorldSummary {
@@ -410,13 +428,7 @@ pub fn run_suite(
                 }
                 if first && j == 0 {
                     for ctx in ContextKind::ALL {
-                        figure_runs.push(FigureRun {
-                            env: w.env,
-                            preference: pref,
-                            context: ctx,
-                            method: GROUND_TRUTH.into(),
-                            path: run.path.clone(),
-                        });
+                        figure_runs.push(FigureRun::of(w.env, pref, ctx, GROUND_TRUTH, &run));
                     }
                 }
                 done += 1;
@@ -439,13 +451,8 @@ pub fn run_suite(
                         )?;
                         let score = score_run(&run, g, &truth, gt_costs[j], &mut truth_planner)?;
                         if first && j == 0 {
-                            figure_runs.push(FigureRun {
-                                env: w.env,
-                                preference: pref,
-                                context: ContextKind::Informative,
-                                method: name.into(),
-                                path: run.path.clone(),
-                            });
+                            let inf = ContextKind::Informative;
+                            figure_runs.push(FigureRun::of(w.env, pref, inf, name, &run));
                         }
                         slots.push((i, run, score));
                         done += 1;
@@ -511,13 +518,7 @@ pub fn run_suite(
                         };
                         let score = score_run(&run, g, &truth, gt_costs[j], &mut truth_planner)?;
                         if first && j == 0 {
-                            figure_runs.push(FigureRun {
-                                env: w.env,
-                                preference: pref,
-                                context: ctx,
-                                method: name.clone(),
-                                path: run.path.clone(),
-                            });
+                            figure_runs.push(FigureRun::of(w.env, pref, ctx, &name, &run));
                         }
                         slots.push((i, run, score));
                         done += 1;

@@ -1,4 +1,5 @@
-//! Shared helpers: the lock for burn's process-wide device seed and hand-made data.
+//! Shared helpers: the lock for burn's process-wide device seed, hand-made data and a small
+//! rendered world.
 
 use std::sync::{Mutex, MutexGuard};
 
@@ -48,4 +49,20 @@ pub fn colour_bank(per: usize, seed: u64) -> PatchBank {
 /// The BEV camera's validity mask.
 pub fn bev_mask() -> Vec<bool> {
     pacer_data::BevCamera::default().valid_mask()
+}
+
+/// One 512 x 512 campus world of the bundled terrain (seed `seed`), ready to render views.
+pub fn bundled_world_source(seed: u64) -> pacer_data::world_source::WorldSource {
+    let lib =
+        pacer_core::TerrainLibrary::load(&pacer_core::terrain::bundled_terrain_dir()).unwrap();
+    let splits = pacer_data::TerrainSplits::new(&lib);
+    pacer_data::world_source::WorldSource::generate(
+        &lib,
+        &splits,
+        1,
+        512,
+        seed,
+        &pacer_data::BevCamera::default(),
+    )
+    .unwrap()
 }

@@ -25,18 +25,7 @@ fn shipped_weights_load_and_make_costmaps() {
     let s =
         pacer_baselines::Sterling::load(&pacer_baselines::bundled_dir("sterling"), &dev).unwrap();
     assert_eq!(c.classes().len(), 9);
-    let lib =
-        pacer_core::TerrainLibrary::load(&pacer_core::terrain::bundled_terrain_dir()).unwrap();
-    let splits = pacer_data::TerrainSplits::new(&lib);
-    let src = pacer_data::world_source::WorldSource::generate(
-        &lib,
-        &splits,
-        1,
-        512,
-        77,
-        &pacer_data::BevCamera::default(),
-    )
-    .unwrap();
+    let src = crate::common::bundled_world_source(77);
     let patches = pacer_baselines::sterling::labelled_patches(&src, 64, 6, 0).unwrap();
     let ordering = pacer_data::Ordering::realistic();
     let u = s.fit_preference(&patches, &ordering, 0).unwrap();

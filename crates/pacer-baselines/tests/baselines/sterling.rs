@@ -234,18 +234,7 @@ fn mean_rgb(img: &RgbImage) -> [f64; 3] {
 
 #[test]
 fn view_pairs_show_the_same_ground() {
-    let lib =
-        pacer_core::TerrainLibrary::load(&pacer_core::terrain::bundled_terrain_dir()).unwrap();
-    let splits = pacer_data::TerrainSplits::new(&lib);
-    let src = pacer_data::world_source::WorldSource::generate(
-        &lib,
-        &splits,
-        1,
-        512,
-        11,
-        &pacer_data::BevCamera::default(),
-    )
-    .unwrap();
+    let src = crate::common::bundled_world_source(11);
     let pairs = viewpoint_pairs(&src, 40, 64, 5).unwrap();
     assert_eq!(pairs.len(), 40);
     assert_eq!(pairs, viewpoint_pairs(&src, 40, 64, 5).unwrap());
