@@ -46,6 +46,55 @@ pub fn atomic_write_with(
     Ok(())
 }
 
+/// Writes several files as one set: every file is first written to its temp file beside it
+/// (so a full disk or an unwritable directory fails before any target is touched), then all
+/// temp files are renamed into place. If any file cannot be staged, no target changes and no
+/// temp file is left: a failed command leaves the earlier outputs intact rather than a mix of
+/// new and old files. A target that is a directory is refused up front.
+pub fn atomic_write_set(files: &[(PathBuf, Vec<u8>)]) -> Result<()> {
+    for (path, _) in files {
+        if path.is_dir() {
+            return Err(CoreError::io(
+                path,
+                std::io::Error::other("is a directory, cannot write a file there"),
+            ));
+        }
+    }
+    let mut staged: Vec<(PathBuf, &Path)> = Vec::with_capacity(files.len());
+    let clean = |staged: &[(PathBuf, &Path)]| {
+        for (tmp, _) in staged {
+            let _ = fs::remove_file(tmp);
+        }
+    };
+    for (path, bytes) in files {
+        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+            if let Err(e) = fs::create_dir_all(parent) {
+                clean(&staged);
+                return Err(CoreError::io(parent, e));
+            }
+        }
+        let tmp = temp_path(path);
+        let written = (|| -> std::io::Result<()> {
+            let mut file = fs::File::create(&tmp)?;
+            file.write_all(bytes)?;
+            file.sync_all()
+        })();
+        if let Err(e) = written {
+            let _ = fs::remove_file(&tmp);
+            clean(&staged);
+            return Err(CoreError::io(path, e));
+        }
+        staged.push((tmp, path));
+    }
+    for (i, (tmp, path)) in staged.iter().enumerate() {
+        if let Err(e) = fs::rename(tmp, path) {
+            clean(&staged[i..]);
+            return Err(CoreError::io(*path, e));
+        }
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -59,6 +108,32 @@ mod tests {
         assert_eq!(fs::read(&p).unwrap(), b"two");
         let names: Vec<_> = fs::read_dir(p.parent().unwrap()).unwrap().collect();
         assert_eq!(names.len(), 1);
+    }
+
+    #[test]
+    fn a_set_with_one_unwritable_target_changes_none() {
+        let dir = tempfile::tempdir().unwrap();
+        let a = dir.path().join("a.txt");
+        let b = dir.path().join("b.txt");
+        atomic_write(&a, b"old").unwrap();
+        fs::create_dir(&b).unwrap();
+        let set = vec![(a.clone(), b"new".to_vec()), (b.clone(), b"new".to_vec())];
+        let e = atomic_write_set(&set).unwrap_err().to_string();
+        assert!(e.contains("b.txt"), "{e}");
+        assert_eq!(fs::read(&a).unwrap(), b"old");
+        // Staging fails too when the directory cannot be created (a file is in its way).
+        let blocked = dir.path().join("a.txt/sub/c.txt");
+        let set = vec![(dir.path().join("d.txt"), b"x".to_vec()), (blocked, b"x".to_vec())];
+        assert!(atomic_write_set(&set).is_err());
+        let mut names: Vec<String> = fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        assert_eq!(names, ["a.txt", "b.txt"], "no temp file or partial output left");
+        fs::remove_dir(&b).unwrap();
+        atomic_write_set(&[(a.clone(), b"1".to_vec()), (b.clone(), b"2".to_vec())]).unwrap();
+        assert_eq!(fs::read(&b).unwrap(), b"2");
     }
 
     #[test]

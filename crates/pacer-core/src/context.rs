@@ -7,9 +7,18 @@
 use image::RgbImage;
 
 use crate::error::{CoreError, Result};
+use crate::limits::{InputLimits, MAX_PATCH_SIZE};
 
 /// Default patch side in pixels (the paper's 32 x 32 patches).
 pub const DEFAULT_PATCH_SIZE: u32 = 32;
+
+/// Most pairs a context may hold. The networks are trained on contexts of 1..=8 pairs (the
+/// paper's range, `pacer_data::dataset::MAX_PAIRS`); a longer context runs, but on inputs the
+/// network never saw, so it is refused rather than answered silently.
+pub const MAX_PAIRS: usize = 8;
+
+/// Largest context YAML read (a context of 8 pairs is well under 4 KiB).
+const MAX_CONTEXT_FILE_BYTES: u64 = 1 << 20;
 
 /// One RGB terrain patch.
 #[derive(Debug, Clone, PartialEq)]
@@ -53,12 +62,18 @@ pub struct PreferenceContext {
 }
 
 impl PreferenceContext {
-    /// Builds a context; fails on n = 0 or patches of different sizes.
+    /// Builds a context; fails on n = 0, n > [`MAX_PAIRS`] or patches of different sizes.
     pub fn new(pairs: Vec<PreferencePair>) -> Result<Self> {
         let first = pairs.first().ok_or_else(|| CoreError::Context {
             path: "<memory>".into(),
             problem: "a context needs at least one pair (n = 0)".into(),
         })?;
+        if pairs.len() > MAX_PAIRS {
+            return Err(CoreError::Context {
+                path: "<memory>".into(),
+                problem: too_many_pairs(pairs.len()),
+            });
+        }
         let (patch_w, patch_h) = first.preferred.dimensions();
         for (i, p) in pairs.iter().enumerate() {
             for patch in [&p.preferred, &p.other] {
@@ -66,7 +81,7 @@ impl PreferenceContext {
                     return Err(CoreError::Context {
                         path: "<memory>".into(),
                         problem: format!(
-                            "pair {i}: patch {} is {}x{}, expected {patch_w}x{patch_h} like the first",
+                            "pair {i}: patch {} is {} x {}, expected {patch_w} x {patch_h} (width x height) like the first",
                             patch.source,
                             patch.dimensions().0,
                             patch.dimensions().1
@@ -186,51 +201,90 @@ pub struct PatchEntry {
     pub terrain: Option<String>,
 }
 
+fn too_many_pairs(n: usize) -> String {
+    format!(
+        "{n} pairs, but contexts hold 1..={MAX_PAIRS} pairs (the range the networks are trained on)"
+    )
+}
+
 impl PatchEntry {
-    fn identity(&self) -> String {
+    /// The terrain this entry names for the cycle check: its `terrain`, or else its file (and
+    /// crop) with the path resolved against `base`, so `../p/grass.png` and `./../p/grass.png`
+    /// are one terrain.
+    fn identity(&self, base: &std::path::Path) -> String {
         if let Some(t) = &self.terrain {
-            return t.clone();
+            return format!("terrain `{t}`");
         }
+        let resolved = |p: &std::path::Path| same_file_key(&base.join(p));
         match (&self.file, &self.image, &self.crop) {
-            (Some(f), _, _) => f.display().to_string(),
+            (Some(f), _, _) => resolved(f),
             (None, Some(i), Some(c)) => {
-                format!("{}[{},{},{},{}]", i.display(), c[0], c[1], c[2], c[3])
+                format!("{}[{},{},{},{}]", resolved(i), c[0], c[1], c[2], c[3])
             }
-            (None, Some(i), None) => i.display().to_string(),
+            (None, Some(i), None) => resolved(i),
             _ => "<empty>".into(),
         }
     }
 }
 
+/// One spelling per file: the canonical path where the file exists (symlinks and `..`
+/// resolved), else the path with `.` and `..` removed lexically.
+fn same_file_key(p: &std::path::Path) -> String {
+    if let Ok(c) = std::fs::canonicalize(p) {
+        return c.display().to_string();
+    }
+    let mut out = std::path::PathBuf::new();
+    for comp in p.components() {
+        match comp {
+            std::path::Component::CurDir => {}
+            std::path::Component::ParentDir => {
+                if !out.pop() {
+                    out.push("..");
+                }
+            }
+            other => out.push(other),
+        }
+    }
+    out.display().to_string()
+}
+
 impl PreferenceContext {
+    /// Loads a context from a YAML file (see [`ContextFile`]) under the default
+    /// [`InputLimits`].
+    pub fn load_yaml(path: &std::path::Path) -> Result<Self> {
+        Self::load_yaml_limited(path, &InputLimits::default())
+    }
+
     /// Loads a context from a YAML file (see [`ContextFile`]).
     ///
     /// Patches whose size differs from `patch_size` are resized (bilinear) with a warning that
     /// names the entry: a crop box drawn by hand on a BEV frame rarely has the exact size, and
     /// refusing it would only make the user redo it. Errors name the file and the entry:
-    /// missing files, crops outside their image, n = 0, and pairs forming a cycle.
-    pub fn load_yaml(path: &std::path::Path) -> Result<Self> {
+    /// missing files, crops outside their image, grayscale patches, n = 0 or n > [`MAX_PAIRS`],
+    /// `patch_size` outside `1..=`[`MAX_PATCH_SIZE`], images over `limits`, and pairs forming a
+    /// cycle.
+    pub fn load_yaml_limited(path: &std::path::Path, limits: &InputLimits) -> Result<Self> {
         let ctx_err = |problem: String| CoreError::Context {
             path: path.to_path_buf(),
             problem,
         };
+        let len = std::fs::metadata(path)
+            .map_err(|e| CoreError::io(path, e))?
+            .len();
+        if len > MAX_CONTEXT_FILE_BYTES {
+            return Err(ctx_err(format!(
+                "the file is {len} bytes; a context YAML is a few KiB (limit {MAX_CONTEXT_FILE_BYTES})"
+            )));
+        }
         let text = std::fs::read_to_string(path).map_err(|e| CoreError::io(path, e))?;
         let file: ContextFile =
             serde_yaml::from_str(&text).map_err(|e| ctx_err(format!("bad YAML: {e}")))?;
-        if file.pairs.is_empty() {
-            return Err(ctx_err(
-                "no pairs (n = 0); a context needs at least one".into(),
-            ));
-        }
-        if file.patch_size == 0 {
-            return Err(ctx_err("patch_size must be positive".into()));
-        }
-        check_acyclic(&file.pairs).map_err(ctx_err)?;
         let base = path.parent().unwrap_or(std::path::Path::new("."));
+        file.check(base).map_err(ctx_err)?;
         let mut pairs = Vec::with_capacity(file.pairs.len());
         for (i, entry) in file.pairs.iter().enumerate() {
             let load = |side: &str, e: &PatchEntry| {
-                load_patch(base, e, file.patch_size)
+                load_patch(base, e, file.patch_size, limits)
                     .map_err(|p| ctx_err(format!("pair {i} {side}: {p}")))
             };
             pairs.push(PreferencePair {
@@ -238,7 +292,30 @@ impl PreferenceContext {
                 other: load("other", &entry.other)?,
             });
         }
-        PreferenceContext::new(pairs).map_err(|e| ctx_err(e.to_string()))
+        PreferenceContext::new(pairs).map_err(|e| match e {
+            CoreError::Context { problem, .. } => ctx_err(problem),
+            other => ctx_err(other.to_string()),
+        })
+    }
+}
+
+impl ContextFile {
+    /// The checks that need no image: pair count, patch size, cycles (paths resolved against
+    /// `base`, the YAML's folder). Returns the problem.
+    pub fn check(&self, base: &std::path::Path) -> std::result::Result<(), String> {
+        if self.pairs.is_empty() {
+            return Err("no pairs (n = 0); a context needs at least one".into());
+        }
+        if self.pairs.len() > MAX_PAIRS {
+            return Err(too_many_pairs(self.pairs.len()));
+        }
+        if !(1..=MAX_PATCH_SIZE).contains(&self.patch_size) {
+            return Err(format!(
+                "patch_size {} is outside 1..={MAX_PATCH_SIZE} px (the paper's patches are {DEFAULT_PATCH_SIZE})",
+                self.patch_size
+            ));
+        }
+        check_acyclic(&self.pairs, base)
     }
 }
 
@@ -246,6 +323,7 @@ fn load_patch(
     base: &std::path::Path,
     e: &PatchEntry,
     size: u32,
+    limits: &InputLimits,
 ) -> std::result::Result<Patch, String> {
     let (img_path, crop) = match (&e.file, &e.image, e.crop) {
         (Some(f), None, None) => (base.join(f), None),
@@ -253,9 +331,9 @@ fn load_patch(
         (None, Some(i), None) => (base.join(i), None),
         _ => return Err("give either `file`, or `image` with an optional `crop`".into()),
     };
-    let full = image::open(&img_path)
-        .map_err(|err| format!("{}: {err}", img_path.display()))?
-        .to_rgb8();
+    let full = limits
+        .read_rgb(&img_path, "patch image")
+        .map_err(|err| err.to_string())?;
     let (mut img, source) = match crop {
         None => (full, img_path.display().to_string()),
         Some([x, y, w, h]) => {
@@ -265,7 +343,7 @@ fn load_patch(
                 || y.saturating_add(h) > full.height()
             {
                 return Err(format!(
-                    "crop [{x}, {y}, {w}, {h}] is outside {} ({}x{})",
+                    "crop [{x}, {y}, {w}, {h}] is outside {} ({} x {}, width x height)",
                     img_path.display(),
                     full.width(),
                     full.height()
@@ -277,7 +355,7 @@ fn load_patch(
     };
     if img.dimensions() != (size, size) {
         tracing::warn!(
-            "{source}: patch is {}x{}, resized to {size}x{size}",
+            "{source}: patch is {} x {}, resized to {size} x {size}",
             img.width(),
             img.height()
         );
@@ -287,7 +365,7 @@ fn load_patch(
 }
 
 /// Fails if the pairs' "preferred to" relation has a cycle (including a > a), naming the pairs.
-fn check_acyclic(pairs: &[PairEntry]) -> std::result::Result<(), String> {
+fn check_acyclic(pairs: &[PairEntry], base: &std::path::Path) -> std::result::Result<(), String> {
     let mut names: Vec<String> = Vec::new();
     let mut id = |s: String| -> usize {
         if let Some(i) = names.iter().position(|n| *n == s) {
@@ -299,7 +377,7 @@ fn check_acyclic(pairs: &[PairEntry]) -> std::result::Result<(), String> {
     };
     let edges: Vec<(usize, usize)> = pairs
         .iter()
-        .map(|p| (id(p.preferred.identity()), id(p.other.identity())))
+        .map(|p| (id(p.preferred.identity(base)), id(p.other.identity(base))))
         .collect();
     // Depth-first search for a back edge; the graph has at most 2n nodes, so simplicity wins.
     let n = names.len();

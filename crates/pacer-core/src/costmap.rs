@@ -51,12 +51,12 @@ impl Costmap {
     pub fn new(height: usize, width: usize, cost: Vec<f32>, valid: Vec<bool>) -> Result<Self> {
         if height == 0 || width == 0 {
             return Err(CoreError::Invalid(format!(
-                "costmap must not be empty (got {height} x {width})"
+                "costmap must not be empty (got {width} x {height}, width x height)"
             )));
         }
         if cost.len() != height * width || valid.len() != height * width {
             return Err(CoreError::Invalid(format!(
-                "costmap of {height} x {width} needs {} costs and mask entries, got {} and {}",
+                "costmap of {width} x {height} (width x height) needs {} costs and mask entries, got {} and {}",
                 height * width,
                 cost.len(),
                 valid.len()

@@ -24,14 +24,15 @@
 
 use std::path::{Path, PathBuf};
 
-use ndarray::Array2;
-use ndarray_npy::{ReadNpyExt, WriteNpyExt};
+use ndarray::{Array2, ArrayView2};
+use ndarray_npy::{ViewNpyExt, WriteNpyExt};
 use serde::{Deserialize, Serialize};
 
-use crate::atomic::{atomic_write, atomic_write_with};
+use crate::atomic::{atomic_write, atomic_write_set};
 use crate::colormap::heatmap_image;
 use crate::costmap::Costmap;
 use crate::error::{CoreError, Result};
+use crate::limits::InputLimits;
 
 /// Pixel value meaning "unknown" in the Nav2 raw-mode PGM.
 pub const NAV2_UNKNOWN: u8 = 255;
@@ -60,6 +61,74 @@ pub struct Nav2MapYaml {
 impl Costmap {
     /// Writes the costmap as a float32 `.npy` (masked cells NaN), atomically.
     pub fn write_npy(&self, path: &Path) -> Result<()> {
+        atomic_write(path, &self.npy_bytes()?)
+    }
+
+    /// Reads a float32 `(H, W)` `.npy` under the default [`InputLimits`]; NaN cells become
+    /// masked.
+    pub fn read_npy(path: &Path) -> Result<Costmap> {
+        Self::read_npy_limited(path, &InputLimits::default())
+    }
+
+    /// Reads a float32 `(H, W)` `.npy`; NaN cells become masked.
+    ///
+    /// The file is read whole (its size is checked against `limits` first) and viewed in place,
+    /// so a header that claims more cells than the file holds is an error, never an allocation
+    /// of the claimed size.
+    pub fn read_npy_limited(path: &Path, limits: &InputLimits) -> Result<Costmap> {
+        let file = std::fs::File::open(path).map_err(|e| CoreError::io(path, e))?;
+        let len = file.metadata().map_err(|e| CoreError::io(path, e))?.len();
+        let max_len = 4 * limits.max_cells() + (1 << 16);
+        if len > max_len {
+            return Err(CoreError::format(
+                path,
+                format!(
+                    "the file is {len} bytes, more than a float32 costmap of {side} x {side} cells                      (the limit; raise it with --max-image-side)",
+                    side = limits.max_side
+                ),
+            ));
+        }
+        let mut bytes = Vec::with_capacity(len as usize);
+        std::io::Read::read_to_end(&mut std::io::BufReader::new(file), &mut bytes)
+            .map_err(|e| CoreError::io(path, e))?;
+        Self::from_npy_bytes(&bytes, limits).map_err(|p| CoreError::format(path, p))
+    }
+
+    /// Parses the bytes of a float32 `(H, W)` `.npy`; the error is the problem, without a path.
+    pub fn from_npy_bytes(bytes: &[u8], limits: &InputLimits) -> std::result::Result<Costmap, String> {
+        let arr = ArrayView2::<f32>::view_npy(bytes).map_err(|e| {
+            format!(
+                "not a 2-D float32 .npy array of the size its header says ({e}; the file has {} bytes)",
+                bytes.len()
+            )
+        })?;
+        let (h, w) = arr.dim();
+        limits
+            .dims_problem("costmap", w as u64, h as u64)
+            .map_or(Ok(()), Err)?;
+        let mut cost = Vec::with_capacity(h * w);
+        let mut valid = Vec::with_capacity(h * w);
+        for ((r, c), &x) in arr.indexed_iter() {
+            if x.is_nan() {
+                cost.push(0.0);
+                valid.push(false);
+            } else if !(0.0..=1.0).contains(&x) {
+                return Err(format!("cost {x} at cell ({r}, {c}) is outside [0, 1]"));
+            } else {
+                cost.push(x);
+                valid.push(true);
+            }
+        }
+        Costmap::new(h, w, cost, valid).map_err(|e| e.to_string())
+    }
+
+    /// Writes the heatmap PNG (see [`crate::colormap`]), atomically.
+    pub fn write_png(&self, path: &Path) -> Result<()> {
+        write_rgb_png(&heatmap_image(self), path)
+    }
+
+    /// The float32 `.npy` bytes of [`Self::write_npy`].
+    pub fn npy_bytes(&self) -> Result<Vec<u8>> {
         let data: Vec<f32> = self
             .costs()
             .iter()
@@ -68,50 +137,15 @@ impl Costmap {
             .collect();
         let arr = Array2::from_shape_vec((self.height(), self.width()), data)
             .map_err(|e| CoreError::Invalid(e.to_string()))?;
-        atomic_write_with(path, |w| {
-            arr.write_npy(w)
-                .map_err(|e| std::io::Error::other(e.to_string()))
-        })
+        let mut buf = Vec::new();
+        arr.write_npy(&mut buf)
+            .map_err(|e| CoreError::Invalid(e.to_string()))?;
+        Ok(buf)
     }
 
-    /// Reads a float32 `(H, W)` `.npy`; NaN cells become masked.
-    pub fn read_npy(path: &Path) -> Result<Costmap> {
-        let file = std::fs::File::open(path).map_err(|e| CoreError::io(path, e))?;
-        let arr = Array2::<f32>::read_npy(std::io::BufReader::new(file))
-            .map_err(|e| CoreError::format(path, format!("not a 2-D float32 .npy array ({e})")))?;
-        let (h, w) = arr.dim();
-        let mut cost = Vec::with_capacity(h * w);
-        let mut valid = Vec::with_capacity(h * w);
-        for ((r, c), &x) in arr.indexed_iter() {
-            if x.is_nan() {
-                cost.push(0.0);
-                valid.push(false);
-            } else if !(0.0..=1.0).contains(&x) {
-                return Err(CoreError::format(
-                    path,
-                    format!("cost {x} at cell ({r}, {c}) is outside [0, 1]"),
-                ));
-            } else {
-                cost.push(x);
-                valid.push(true);
-            }
-        }
-        Costmap::new(h, w, cost, valid).map_err(|e| CoreError::format(path, e.to_string()))
-    }
-
-    /// Writes the heatmap PNG (see [`crate::colormap`]), atomically.
-    pub fn write_png(&self, path: &Path) -> Result<()> {
-        write_rgb_png(&heatmap_image(self), path)
-    }
-
-    /// Writes `NAME.yaml` + `NAME.pgm` for Nav2's `map_server` (see the module doc), atomically.
-    /// `yaml_path` must end in `.yaml`; the PGM goes beside it.
-    pub fn write_nav2(&self, yaml_path: &Path) -> Result<()> {
-        let pgm_path = yaml_path.with_extension("pgm");
-        let pgm_name = pgm_path
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .ok_or_else(|| CoreError::format(yaml_path, "not a file path"))?;
+    /// The `(yaml, pgm)` bytes of [`Self::write_nav2`]; `pgm_name` is what the YAML's `image`
+    /// says.
+    pub fn nav2_bytes(&self, pgm_name: &str) -> Result<(Vec<u8>, Vec<u8>)> {
         let mut pgm = format!("P5\n{} {}\n255\n", self.width(), self.height()).into_bytes();
         pgm.extend(self.costs().iter().zip(self.mask()).map(|(&c, &v)| {
             if v {
@@ -120,61 +154,140 @@ impl Costmap {
                 NAV2_UNKNOWN
             }
         }));
-        atomic_write(&pgm_path, &pgm)?;
         let yaml = Nav2MapYaml {
-            image: pgm_name,
+            image: pgm_name.to_owned(),
             mode: "raw".into(),
-            resolution: f64::from(self.resolution),
+            resolution: f32_shortest(self.resolution),
             origin: [self.origin[0], self.origin[1], 0.0],
             negate: 0,
             occupied_thresh: 0.65,
             free_thresh: 0.25,
         };
         let text = serde_yaml::to_string(&yaml).map_err(|e| CoreError::Invalid(e.to_string()))?;
-        atomic_write(yaml_path, text.as_bytes())
+        Ok((text.into_bytes(), pgm))
     }
 
-    /// Reads a Nav2 YAML + PGM pair written by [`Costmap::write_nav2`] (raw mode, binary P5).
+    /// Writes `NAME.yaml` + `NAME.pgm` for Nav2's `map_server` (see the module doc), as one
+    /// set (see [`crate::atomic::atomic_write_set`]). `yaml_path` must end in `.yaml`; the PGM
+    /// goes beside it.
+    pub fn write_nav2(&self, yaml_path: &Path) -> Result<()> {
+        let pgm_path = yaml_path.with_extension("pgm");
+        let pgm_name = pgm_path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .ok_or_else(|| CoreError::format(yaml_path, "not a file path"))?;
+        let (yaml, pgm) = self.nav2_bytes(&pgm_name)?;
+        atomic_write_set(&[(pgm_path, pgm), (yaml_path.to_path_buf(), yaml)])
+    }
+
+    /// Writes `DIR/STEM.png`, `.npy`, `.yaml` and `.pgm` (every format pacer exports) as one
+    /// set: either all four are replaced or, if any of them cannot be written, none is; returns
+    /// the paths written.
+    pub fn write_all_formats(&self, dir: &Path, stem: &str) -> Result<Vec<PathBuf>> {
+        let png = dir.join(format!("{stem}.png"));
+        let npy = dir.join(format!("{stem}.npy"));
+        let yaml = dir.join(format!("{stem}.yaml"));
+        let pgm = dir.join(format!("{stem}.pgm"));
+        let (yaml_bytes, pgm_bytes) = self.nav2_bytes(&format!("{stem}.pgm"))?;
+        let files = vec![
+            (png, png_bytes(&heatmap_image(self))?),
+            (npy, self.npy_bytes()?),
+            (pgm, pgm_bytes),
+            (yaml, yaml_bytes),
+        ];
+        atomic_write_set(&files)?;
+        Ok(files.into_iter().map(|(p, _)| p).collect())
+    }
+
+    /// Reads a Nav2 YAML + PGM pair written by [`Costmap::write_nav2`] (raw mode, binary P5),
+    /// under the default [`InputLimits`].
     pub fn read_nav2(yaml_path: &Path) -> Result<Costmap> {
+        Self::read_nav2_limited(yaml_path, &InputLimits::default())
+    }
+
+    /// [`Self::read_nav2`] under explicit limits (the PGM's size is checked before reading).
+    pub fn read_nav2_limited(yaml_path: &Path, limits: &InputLimits) -> Result<Costmap> {
         let text = std::fs::read_to_string(yaml_path).map_err(|e| CoreError::io(yaml_path, e))?;
-        let yaml: Nav2MapYaml = serde_yaml::from_str(&text)
-            .map_err(|e| CoreError::format(yaml_path, format!("bad map YAML: {e}")))?;
-        if yaml.mode != "raw" {
-            return Err(CoreError::format(
-                yaml_path,
-                format!("mode `{}` is not supported, only `raw`", yaml.mode),
-            ));
-        }
+        let yaml = parse_nav2_yaml(&text).map_err(|p| CoreError::format(yaml_path, p))?;
         let pgm_path: PathBuf = yaml_path
             .parent()
             .unwrap_or(Path::new("."))
             .join(&yaml.image);
+        let len = std::fs::metadata(&pgm_path)
+            .map_err(|e| CoreError::io(&pgm_path, e))?
+            .len();
+        if len > limits.max_cells() + 1024 {
+            return Err(CoreError::format(
+                &pgm_path,
+                format!(
+                    "the file is {len} bytes, more than a {side} x {side} PGM (the limit; raise it \
+                     with --max-image-side)",
+                    side = limits.max_side
+                ),
+            ));
+        }
         let bytes = std::fs::read(&pgm_path).map_err(|e| CoreError::io(&pgm_path, e))?;
-        let (w, h, pixels) = parse_pgm(&bytes).map_err(|p| CoreError::format(&pgm_path, p))?;
-        let mut cost = Vec::with_capacity(w * h);
-        let mut valid = Vec::with_capacity(w * h);
-        for &p in pixels {
-            match p {
-                NAV2_UNKNOWN => {
-                    cost.push(0.0);
-                    valid.push(false);
-                }
-                0..=NAV2_MAX_OCCUPANCY => {
-                    cost.push(occupancy_to_cost(p));
-                    valid.push(true);
-                }
-                other => {
-                    return Err(CoreError::format(
-                        &pgm_path,
-                        format!("pixel value {other} is neither 0..=99 nor 255 (unknown)"),
-                    ))
-                }
+        costmap_from_pgm(&bytes, &yaml, limits).map_err(|p| CoreError::format(&pgm_path, p))
+    }
+}
+
+/// Parses and checks a map YAML: mode `raw`, a positive finite resolution, a finite origin.
+pub fn parse_nav2_yaml(text: &str) -> std::result::Result<Nav2MapYaml, String> {
+    let yaml: Nav2MapYaml =
+        serde_yaml::from_str(text).map_err(|e| format!("bad map YAML: {e}"))?;
+    if yaml.mode != "raw" {
+        return Err(format!(
+            "mode `{}` is not supported, only `raw`",
+            yaml.mode
+        ));
+    }
+    if !(yaml.resolution.is_finite() && yaml.resolution > 0.0) {
+        return Err(format!(
+            "resolution {} is not a positive number of metres per cell",
+            yaml.resolution
+        ));
+    }
+    if !yaml.origin.iter().all(|x| x.is_finite()) {
+        return Err(format!("origin {:?} is not finite", yaml.origin));
+    }
+    Ok(yaml)
+}
+
+/// The costmap of a raw-mode PGM described by `yaml` (see the module doc for the values).
+pub fn costmap_from_pgm(
+    bytes: &[u8],
+    yaml: &Nav2MapYaml,
+    limits: &InputLimits,
+) -> std::result::Result<Costmap, String> {
+    let (w, h, pixels) = parse_pgm(bytes, limits)?;
+    let mut cost = Vec::with_capacity(w * h);
+    let mut valid = Vec::with_capacity(w * h);
+    for &p in pixels {
+        match p {
+            NAV2_UNKNOWN => {
+                cost.push(0.0);
+                valid.push(false);
+            }
+            0..=NAV2_MAX_OCCUPANCY => {
+                cost.push(occupancy_to_cost(p));
+                valid.push(true);
+            }
+            other => {
+                return Err(format!(
+                    "pixel value {other} is neither 0..=99 nor 255 (unknown)"
+                ))
             }
         }
-        Ok(Costmap::new(h, w, cost, valid)
-            .map_err(|e| CoreError::format(&pgm_path, e.to_string()))?
-            .with_geometry(yaml.resolution as f32, [yaml.origin[0], yaml.origin[1]]))
     }
+    Ok(Costmap::new(h, w, cost, valid)
+        .map_err(|e| e.to_string())?
+        .with_geometry(yaml.resolution as f32, [yaml.origin[0], yaml.origin[1]]))
+}
+
+/// The f64 whose shortest decimal form is `x`'s: 0.05f32 is 0.05, not the 0.05000000074505806
+/// that `f64::from` gives, which is the f32's exact binary value printed in full.
+pub fn f32_shortest(x: f32) -> f64 {
+    x.to_string().parse().unwrap_or(f64::from(x))
 }
 
 /// Cost in `[0, 1]` to the occupancy value 0..=99 written to the PGM.
@@ -187,18 +300,34 @@ pub fn occupancy_to_cost(o: u8) -> f32 {
     f32::from(o.min(NAV2_MAX_OCCUPANCY)) / f32::from(NAV2_MAX_OCCUPANCY)
 }
 
-/// Writes an RGB PNG atomically.
+/// The PNG encoding of an RGB image.
+pub fn png_bytes(img: &image::RgbImage) -> Result<Vec<u8>> {
+    let mut buf = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png)
+        .map_err(|e| CoreError::Invalid(format!("encoding a PNG: {e}")))?;
+    Ok(buf)
+}
+
+/// Writes an RGB PNG atomically. The name must end in `.png`: PNG bytes under a `.jpg` name
+/// are a file that viewers and scripts misread.
 pub fn write_rgb_png(img: &image::RgbImage, path: &Path) -> Result<()> {
-    atomic_write_with(path, |w| {
-        let mut buf = Vec::new();
-        img.write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png)
-            .map_err(std::io::Error::other)?;
-        w.write_all(&buf)
-    })
+    if !path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("png"))
+    {
+        return Err(CoreError::format(
+            path,
+            "pacer writes images as PNG: give a file name ending in .png",
+        ));
+    }
+    atomic_write(path, &png_bytes(img)?)
 }
 
 /// Parses a binary (P5) 8-bit PGM: returns (width, height, pixels).
-fn parse_pgm(bytes: &[u8]) -> std::result::Result<(usize, usize, &[u8]), String> {
+fn parse_pgm<'a>(
+    bytes: &'a [u8],
+    limits: &InputLimits,
+) -> std::result::Result<(usize, usize, &'a [u8]), String> {
     let mut pos = 0;
     let mut fields = Vec::new();
     while fields.len() < 4 {
@@ -235,9 +364,13 @@ fn parse_pgm(bytes: &[u8]) -> std::result::Result<(usize, usize, &[u8]), String>
     if maxval != 255 {
         return Err(format!("PGM maxval {maxval} is not 255"));
     }
-    let pixels = bytes
-        .get(pos..pos + w * h)
-        .ok_or_else(|| format!("PGM holds fewer than {w} x {h} pixels"))?;
+    limits
+        .dims_problem("PGM", w as u64, h as u64)
+        .map_or(Ok(()), Err)?;
+    let pixels = w
+        .checked_mul(h)
+        .and_then(|n| bytes.get(pos..pos.checked_add(n)?))
+        .ok_or_else(|| format!("PGM holds fewer than {w} x {h} pixels (width x height)"))?;
     Ok((w, h, pixels))
 }
 

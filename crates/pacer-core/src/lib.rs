@@ -9,6 +9,7 @@
 //! - [`TerrainLibrary`]: the `campus/CLASS/*.png` + `novel/KIND/*.png` texture layout of
 //!   `data/terrain`, see [`terrain`].
 //! - [`atomic_write`]: every file pacer writes goes through a temp file + rename.
+//! - [`InputLimits`]: how large an input may be; the one image reader that enforces it.
 //!
 //! This crate knows nothing about neural networks, planning or world generation: it only owns
 //! the types that cross those boundaries and how they are stored.
@@ -21,6 +22,7 @@ pub mod costmap_io;
 pub mod error;
 pub mod figure;
 pub mod font;
+pub mod limits;
 pub mod metrics;
 pub mod terrain;
 
@@ -28,4 +30,5 @@ pub use atomic::{atomic_write, atomic_write_with};
 pub use context::{ContextFile, Patch, PreferenceContext, PreferencePair, DEFAULT_PATCH_SIZE};
 pub use costmap::{Cell, Costmap};
 pub use error::{CoreError, Result};
+pub use limits::{InputLimits, MAX_PATCH_SIZE};
 pub use terrain::{TerrainClass, TerrainGroup, TerrainLibrary, Texture};

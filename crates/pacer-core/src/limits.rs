@@ -1,0 +1,202 @@
+//! [`InputLimits`]: how large an input may be before pacer refuses it, and the one image
+//! reader that enforces them.
+//!
+//! Every file pacer reads on a user's behalf is bounded *before* anything sized from its header
+//! is allocated: an image's dimensions are checked against [`InputLimits::max_side`] from the
+//! header and decoding runs under the `image` crate's allocation limit, a `.npy` file's header
+//! is checked against the file's own size, a context's `patch_size` against
+//! [`MAX_PATCH_SIZE`]. So peak memory is a function of what the user meant (documented per
+//! command in the README), not of what a header claims.
+
+use std::path::Path;
+
+use image::{DynamicImage, ImageDecoder, ImageReader, RgbImage};
+
+use crate::error::{CoreError, Result};
+
+/// Default largest side, in pixels, of an image or a costmap pacer reads (BEVs, masks, patch
+/// sources, imported frames, `.npy` and PGM costmaps). 8192 px is 410 m at 5 cm per cell,
+/// far beyond any BEV, and bounds one decoded RGBA image at 256 MiB.
+pub const DEFAULT_MAX_SIDE: u32 = 8192;
+
+/// Largest context patch side. The paper's patches are 32 px; 256 px is a whole BEV's height
+/// twice over, so anything larger is a typo, and a 100000 px patch would allocate 30 GB.
+pub const MAX_PATCH_SIZE: u32 = 256;
+
+/// Size limits of the inputs of one command. `Default` is what the CLI uses unless
+/// `--max-image-side` says otherwise.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct InputLimits {
+    /// Largest width or height of an image or costmap, in pixels / cells.
+    pub max_side: u32,
+}
+
+impl Default for InputLimits {
+    fn default() -> Self {
+        InputLimits {
+            max_side: DEFAULT_MAX_SIDE,
+        }
+    }
+}
+
+impl InputLimits {
+    /// Limits with `max_side`; 0 is refused (nothing could be read).
+    pub fn with_max_side(max_side: u32) -> Result<Self> {
+        if max_side == 0 {
+            return Err(CoreError::Invalid(
+                "the largest image side must be at least 1 px".into(),
+            ));
+        }
+        Ok(InputLimits { max_side })
+    }
+
+    /// Largest number of cells (pixels) of one image or costmap.
+    pub fn max_cells(&self) -> u64 {
+        u64::from(self.max_side) * u64::from(self.max_side)
+    }
+
+    /// What is wrong with a `width x height` input called `what`, if it is empty or over the
+    /// limit.
+    pub fn dims_problem(&self, what: &str, width: u64, height: u64) -> Option<String> {
+        let side = u64::from(self.max_side);
+        if width == 0 || height == 0 {
+            Some(format!(
+                "the {what} is empty ({width} x {height}, width x height)"
+            ))
+        } else if width > side || height > side {
+            Some(format!(
+                "the {what} is {width} x {height} (width x height), above the limit of {side} px \
+                 per side (raise it with --max-image-side)"
+            ))
+        } else {
+            None
+        }
+    }
+
+    /// [`Self::dims_problem`] as an error naming `path`.
+    pub fn check_dims(&self, path: &Path, what: &str, width: u64, height: u64) -> Result<()> {
+        match self.dims_problem(what, width, height) {
+            Some(problem) => Err(CoreError::format(path, problem)),
+            None => Ok(()),
+        }
+    }
+
+    /// Reads an image whose dimensions are checked from its header before decoding, and decodes
+    /// it under an allocation limit; `what` names it in errors ("BEV", "mask"...).
+    pub fn read_image(&self, path: &Path, what: &str) -> Result<DynamicImage> {
+        let image_err = |source| CoreError::Image {
+            path: path.to_path_buf(),
+            source,
+        };
+        let reader = ImageReader::open(path)
+            .map_err(|e| CoreError::io(path, e))?
+            .with_guessed_format()
+            .map_err(|e| CoreError::io(path, e))?;
+        let mut decoder = reader.into_decoder().map_err(image_err)?;
+        let (w, h) = decoder.dimensions();
+        self.check_dims(path, what, u64::from(w), u64::from(h))?;
+        let mut limits = image::Limits::default();
+        limits.max_image_width = Some(self.max_side);
+        limits.max_image_height = Some(self.max_side);
+        // The largest layout `image` decodes to is 16-bit RGBA (8 bytes per pixel).
+        limits.max_alloc = Some(8 * self.max_cells() + (1 << 20));
+        decoder.set_limits(limits).map_err(image_err)?;
+        DynamicImage::from_decoder(decoder).map_err(image_err)
+    }
+
+    /// [`Self::read_image`] for an image the networks read as colour: grayscale images are
+    /// refused (the networks were trained on RGB photographs, and a gray image replicated to
+    /// three channels gives a confident but meaningless costmap); alpha is dropped.
+    pub fn read_rgb(&self, path: &Path, what: &str) -> Result<RgbImage> {
+        let img = self.read_image(path, what)?;
+        if !img.color().has_color() {
+            return Err(CoreError::format(
+                path,
+                format!(
+                    "the {what} is a grayscale image ({:?}); pacer reads colour: give an RGB or \
+                     RGBA image",
+                    img.color()
+                ),
+            ));
+        }
+        Ok(img.to_rgb8())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A valid PNG whose IHDR claims `w x h`, with almost no data: what a decompression bomb
+    /// or a forged header looks like to the reader.
+    fn png_claiming(w: u32, h: u32) -> Vec<u8> {
+        let small = image::RgbImage::new(1, 1);
+        let mut buf = Vec::new();
+        small
+            .write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png)
+            .unwrap();
+        // IHDR data starts at byte 16: width, height big-endian; then fix the chunk's CRC.
+        buf[16..20].copy_from_slice(&w.to_be_bytes());
+        buf[20..24].copy_from_slice(&h.to_be_bytes());
+        let crc = crc32(&buf[12..29]);
+        buf[29..33].copy_from_slice(&crc.to_be_bytes());
+        buf
+    }
+
+    /// Bitwise CRC-32 (PNG's polynomial), the reference for re-signing the forged header.
+    fn crc32(bytes: &[u8]) -> u32 {
+        let mut c = 0xFFFF_FFFFu32;
+        for &b in bytes {
+            c ^= u32::from(b);
+            for _ in 0..8 {
+                c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
+            }
+        }
+        !c
+    }
+
+    #[test]
+    fn huge_claimed_dimensions_are_refused_before_decoding() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("bomb.png");
+        std::fs::write(&p, png_claiming(100_000, 100_000)).unwrap();
+        let e = InputLimits::default()
+            .read_image(&p, "BEV")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("bomb.png") && e.contains("100000 x 100000") && e.contains("8192"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn limit_is_overridable_and_applies_per_side() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("wide.png");
+        image::RgbImage::new(40, 10).save(&p).unwrap();
+        let tight = InputLimits::with_max_side(32).unwrap();
+        assert!(tight.read_image(&p, "BEV").is_err());
+        let loose = InputLimits::with_max_side(40).unwrap();
+        assert_eq!(loose.read_image(&p, "BEV").unwrap().width(), 40);
+        assert!(InputLimits::with_max_side(0).is_err());
+    }
+
+    #[test]
+    fn grayscale_is_refused_for_colour_inputs() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("gray.png");
+        image::GrayImage::new(8, 8).save(&p).unwrap();
+        let e = InputLimits::default()
+            .read_rgb(&p, "BEV")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("gray.png") && e.contains("grayscale"), "{e}");
+        let q = dir.path().join("rgba.png");
+        image::RgbaImage::new(8, 8).save(&q).unwrap();
+        assert_eq!(
+            InputLimits::default().read_rgb(&q, "BEV").unwrap().width(),
+            8
+        );
+    }
+}
