@@ -31,6 +31,26 @@ pub enum ModelError {
         /// Underlying error.
         source: serde_json::Error,
     },
+    /// `config.json` parsed but describes no valid network (a value out of range, or
+    /// inconsistent with another).
+    #[error("{path}: invalid model config: {problem}")]
+    ConfigInvalid {
+        /// The config file.
+        path: PathBuf,
+        /// What is wrong with it.
+        problem: String,
+    },
+    /// The weight file does not match the checksum file beside it
+    /// (`model.safetensors.sha256`).
+    #[error("{weights} does not match {checksum}: the file is damaged or was replaced; {detail}")]
+    Checksum {
+        /// The safetensors file.
+        weights: PathBuf,
+        /// Its checksum file.
+        checksum: PathBuf,
+        /// The two digests and what to do.
+        detail: String,
+    },
     /// The weight file could not be written, read, or does not fit the configured network.
     #[error("{path}: weights: {problem}")]
     Weights {

@@ -68,7 +68,9 @@ fn random_model(cfg: &ModelConfig, dir: &Path, seed: u64) {
             )
         })
         .collect();
-    std::fs::write(&path, serialize(&views, &None).unwrap()).unwrap();
+    // Rewritten weights get a new checksum (the old one would refuse them).
+    pacer_model::store::write_weights_with_checksum(&path, &serialize(&views, &None).unwrap())
+        .unwrap();
 }
 
 /// Random inputs: BEV and context in [0, 1], ~20% masked pixels, the given pair mask.

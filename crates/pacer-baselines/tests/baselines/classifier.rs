@@ -118,13 +118,16 @@ fn save_load_round_trip_and_determinism() {
     assert_eq!(back.config(), a.config());
     let (x, y) = (logits(&a), logits(&back));
     assert!(x.iter().zip(&y).all(|(p, q)| p.to_bits() == q.to_bits()));
-    // Only the two files, no temp files.
+    // Only the weights, their checksum and the config, no temp files.
     let mut names: Vec<String> = std::fs::read_dir(dir.path())
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();
     names.sort();
-    assert_eq!(names, ["config.json", "model.safetensors"]);
+    assert_eq!(
+        names,
+        ["config.json", "model.safetensors", "model.safetensors.sha256"]
+    );
     // A config that does not fit the weights is refused.
     let mut cfg = a.config().clone();
     cfg.trunk.widths = vec![8, 8];

@@ -34,12 +34,11 @@ use std::sync::Mutex;
 
 use image::RgbImage;
 use pacer_core::{Costmap, PreferenceContext};
-use safetensors::{Dtype, SafeTensors};
 
 use crate::error::{ModelError, Result};
 use crate::input::{context_pairs, RawInput};
 use crate::model::ModelConfig;
-use crate::store::{load_config, model_paths};
+use crate::store::{load_config, model_paths, read_weight_file, WeightFile};
 
 use conv::Pool;
 use matchnet::{FastMatch, MatchContext};
@@ -62,36 +61,23 @@ struct FileSource {
 
 impl FileSource {
     fn open(path: &Path, prefix: &'static str) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|e| ModelError::Io {
-            path: path.to_path_buf(),
-            source: e,
-        })?;
-        let err = |problem: String| ModelError::Weights {
-            path: path.to_path_buf(),
-            problem,
-        };
-        let st = SafeTensors::deserialize(&bytes).map_err(|e| err(e.to_string()))?;
-        let mut tensors = HashMap::new();
-        for (name, view) in st.tensors() {
-            if view.dtype() != Dtype::F32 {
-                return Err(err(format!(
-                    "{name}: dtype {:?}, expected F32",
-                    view.dtype()
-                )));
-            }
-            let values = view
-                .data()
-                .chunks_exact(4)
-                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-                .collect();
-            tensors.insert(name, (view.shape().to_vec(), values));
-        }
-        Ok(FileSource {
+        let file = read_weight_file(path)?;
+        Ok(Self::new(path, prefix, &file))
+    }
+
+    /// The tensors of an already checked file (see [`read_weight_file`]).
+    fn new(path: &Path, prefix: &'static str, file: &WeightFile) -> Self {
+        let tensors = file
+            .tensors()
+            .iter()
+            .map(|t| (t.name.clone(), (t.shape.clone(), file.values(t))))
+            .collect();
+        FileSource {
             path: path.to_path_buf(),
             prefix,
             tensors,
             used: HashSet::new(),
-        })
+        }
     }
 
     fn finish(&self) -> Result<()> {
@@ -117,17 +103,34 @@ impl Source for FileSource {
         let full = format!("{}{name}", self.prefix);
         let (got, values) = self.tensors.get(&full).ok_or_else(|| ModelError::Weights {
             path: self.path.clone(),
-            problem: format!("missing tensor {full}"),
+            problem: format!("missing tensor {full}, which the configured network needs"),
         })?;
         if got != shape {
             return Err(ModelError::Weights {
                 path: self.path.clone(),
-                problem: format!("{full}: shape {got:?}, the config needs {shape:?}"),
+                problem: format!("tensor {full} has shape {got:?}, the config needs {shape:?}"),
             });
         }
         self.used.insert(full);
         Ok(values.clone())
     }
+}
+
+/// The tensor prefix of a config's network in weight files.
+fn prefix(config: &ModelConfig) -> &'static str {
+    match config {
+        ModelConfig::Match(_) => "Match.",
+        ModelConfig::Unet(_) => "Unet.",
+    }
+}
+
+/// Checks the tensors of a parsed weight file (named `path` in errors) against the network
+/// `config` describes, by building the fast network from them: every tensor of the network
+/// present with its shape, and no other. See [`crate::store::check_weight_bytes`].
+pub(crate) fn check_weights(path: &Path, file: &WeightFile, config: &ModelConfig) -> Result<()> {
+    let mut src = FileSource::new(path, prefix(config), file);
+    FastGenerator::build(config, &mut src)?;
+    src.finish()
 }
 
 /// Random weights of plausible scale (He-normal weights, batch-norm statistics near 1 / 0),
@@ -245,11 +248,7 @@ impl FastGenerator {
     pub fn load_with_threads(path: &Path, threads: usize) -> Result<Self> {
         let config = load_config(path)?;
         let (weights, _) = model_paths(path);
-        let prefix = match config {
-            ModelConfig::Match(_) => "Match.",
-            ModelConfig::Unet(_) => "Unet.",
-        };
-        let mut src = FileSource::open(&weights, prefix)?;
+        let mut src = FileSource::open(&weights, prefix(&config))?;
         let net = Self::build(&config, &mut src)?;
         src.finish()?;
         Self::assemble(net, config, threads)
