@@ -24,6 +24,11 @@ struct Cli {
     /// Log more (repeat for debug output). Logs go to stderr.
     #[arg(short, long, global = true, action = clap::ArgAction::Count)]
     verbose: u8,
+    /// Largest width or height, in pixels or cells, of an image or costmap read (BEVs, masks,
+    /// patch images, .npy and PGM costmaps); larger inputs are refused before decoding.
+    #[arg(long, global = true, value_name = "PX", default_value_t = pacer_core::limits::DEFAULT_MAX_SIDE,
+          value_parser = clap::value_parser!(u32).range(1..=65_536))]
+    max_image_side: u32,
     #[command(subcommand)]
     command: Command,
 }
@@ -65,10 +70,11 @@ fn init_logging(verbose: u8) {
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
+    let limits = pacer_core::InputLimits::with_max_side(cli.max_image_side)?;
     match cli.command {
         Command::Demo(args) => cmd::demo::run(args),
-        Command::Costmap(args) => cmd::costmap::run(args),
-        Command::Plan(args) => cmd::plan::run(args),
+        Command::Costmap(args) => cmd::costmap::run(args, &limits),
+        Command::Plan(args) => cmd::plan::run(args, &limits),
         Command::Data(args) => cmd::data::run(args),
         Command::Train(args) => cmd::train::run(args),
         Command::Bench(args) => cmd::bench::run(args),

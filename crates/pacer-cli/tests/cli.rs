@@ -4,6 +4,9 @@ use std::path::{Path, PathBuf};
 
 use assert_cmd::Command;
 
+mod errors;
+mod fuzz;
+
 fn pacer() -> Command {
     Command::cargo_bin("pacer").unwrap()
 }

@@ -83,7 +83,7 @@ impl Costmap {
             return Err(CoreError::format(
                 path,
                 format!(
-                    "the file is {len} bytes, more than a float32 costmap of {side} x {side} cells                      (the limit; raise it with --max-image-side)",
+                    "the file is {len} bytes, more than a float32 costmap of {side} x {side} cells (the limit; raise it with --max-image-side)",
                     side = limits.max_side
                 ),
             ));

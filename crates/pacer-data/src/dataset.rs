@@ -67,7 +67,7 @@ const DOMAIN_EXAMPLE: u64 = 0xe8a3_0001;
 pub const NO_LABEL: u16 = u16::MAX;
 
 /// Largest supported number of context pairs.
-pub const MAX_PAIRS: usize = 8;
+pub const MAX_PAIRS: usize = pacer_core::context::MAX_PAIRS;
 
 /// Which of the paper's three datasets an example belongs to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]

@@ -283,31 +283,30 @@ pub fn figure(result: &DemoResult) -> RgbImage {
     vstack(&rows, 4)
 }
 
-/// Writes the demo's files into `out`; returns their paths.
+/// Writes the demo's files into `out` as one set (all replaced, or none if any cannot be
+/// written); returns their paths.
 pub fn write(result: &DemoResult, out: &Path) -> Result<Vec<PathBuf>> {
-    let mut written = Vec::new();
-    let fig = out.join("demo.png");
-    pacer_core::costmap_io::write_rgb_png(&figure(result), &fig)?;
-    written.push(fig);
-    let bev = out.join("bev.png");
-    pacer_core::costmap_io::write_rgb_png(&result.example.bev, &bev)?;
-    written.push(bev);
+    use pacer_core::costmap_io::png_bytes;
+    let mut files: Vec<(PathBuf, Vec<u8>)> = vec![
+        (out.join("demo.png"), png_bytes(&figure(result))?),
+        (out.join("bev.png"), png_bytes(&result.example.bev)?),
+    ];
     for side in &result.sides {
-        let base = out.join(format!("costmap_{}", side.name));
-        let png = base.with_extension("png");
-        side.costmap.write_png(&png)?;
-        let npy = base.with_extension("npy");
-        side.costmap.write_npy(&npy)?;
-        let yaml = base.with_extension("yaml");
-        side.costmap.write_nav2(&yaml)?;
-        written.extend([png, npy, yaml.clone(), yaml.with_extension("pgm")]);
-        let path_json = out.join(format!("path_{}.json", side.name));
+        let stem = format!("costmap_{}", side.name);
+        let (yaml, pgm) = side.costmap.nav2_bytes(&format!("{stem}.pgm"))?;
+        files.push((
+            out.join(format!("{stem}.png")),
+            png_bytes(&pacer_core::colormap::heatmap_image(&side.costmap))?,
+        ));
+        files.push((out.join(format!("{stem}.npy")), side.costmap.npy_bytes()?));
+        files.push((out.join(format!("{stem}.pgm")), pgm));
+        files.push((out.join(format!("{stem}.yaml")), yaml));
         let json =
             serde_json::to_string(&side.plan).map_err(|e| EvalError::Scenario(e.to_string()))?;
-        pacer_core::atomic_write(&path_json, json.as_bytes())?;
-        written.push(path_json);
+        files.push((out.join(format!("path_{}.json", side.name)), json.into_bytes()));
     }
-    Ok(written)
+    pacer_core::atomic::atomic_write_set(&files)?;
+    Ok(files.into_iter().map(|(p, _)| p).collect())
 }
 
 #[cfg(test)]

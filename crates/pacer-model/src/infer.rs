@@ -32,6 +32,16 @@ pub trait CostmapModel {
         contexts: &[&PreferenceContext],
     ) -> Result<Vec<Costmap>>;
 
+    /// The network's config.
+    fn model_config(&self) -> &ModelConfig;
+
+    /// Whether `ctx` fits the network (pair count, patch size), before any BEV is read.
+    fn check_context(&self, ctx: &PreferenceContext) -> Result<()> {
+        let (w, h) = ctx.patch_size();
+        self.model_config()
+            .check_context(ctx.len(), w as usize, h as usize)
+    }
+
     /// The costmap of one BEV under one context.
     fn costmap(&self, bev: &RgbImage, valid: &[bool], ctx: &PreferenceContext) -> Result<Costmap> {
         let mut v = self.costmaps(bev, valid, &[ctx])?;
@@ -69,6 +79,10 @@ impl CostmapModel for CostmapGenerator {
     ) -> Result<Vec<Costmap>> {
         CostmapGenerator::costmaps(self, bev, valid, contexts)
     }
+
+    fn model_config(&self) -> &ModelConfig {
+        self.config()
+    }
 }
 
 impl CostmapModel for crate::fast::FastGenerator {
@@ -79,6 +93,10 @@ impl CostmapModel for crate::fast::FastGenerator {
         contexts: &[&PreferenceContext],
     ) -> Result<Vec<Costmap>> {
         crate::fast::FastGenerator::costmaps(self, bev, valid, contexts)
+    }
+
+    fn model_config(&self) -> &ModelConfig {
+        self.config()
     }
 }
 

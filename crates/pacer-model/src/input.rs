@@ -135,7 +135,7 @@ impl ModelInput {
         } = raw;
         if [b, p, h, w, ph, pw].contains(&0) {
             return Err(ModelError::Input(format!(
-                "zero size: batch {b}, pairs {p}, bev {h}x{w}, patch {ph}x{pw}"
+                "zero size: batch {b}, pairs {p}, bev {w} x {h}, patch {pw} x {ph} (width x height)"
             )));
         }
         check_len("bev", bev.len(), &[b, 3, h, w])?;
@@ -332,7 +332,7 @@ pub(crate) fn bev_dims(bev: &RgbImage, valid: &[bool]) -> Result<(usize, usize)>
     let (w, h) = (w as usize, h as usize);
     if valid.len() != w * h {
         return Err(ModelError::Input(format!(
-            "mask has {} entries for a {w}x{h} BEV",
+            "mask has {} entries for a {w} x {h} (width x height) BEV",
             valid.len()
         )));
     }

@@ -13,6 +13,8 @@
 //!   [`ModelInput::from_raw`]); contexts are `[B, P, 2, 3, h, w]` plus a `[B, P]` pair mask.
 //! - [`soft_bce_with_logits`]: the training loss (soft targets, valid pixels only).
 //! - [`save_model`] / [`load_model`]: safetensors weights with `config.json` beside them.
+//! - [`fit_bev`]: the one rule for BEV sizes (native `256 x 128`, same-shape sizes resized,
+//!   others refused) that every front end applies before the network.
 //!
 //! [`PacerModel::forward`] gives logits `[B, 1, H, W]`, already multiplied by the mask; the
 //! costmap is their sigmoid ([`PacerModel::costmap`]).
@@ -43,6 +45,7 @@
 pub mod blocks;
 pub mod error;
 pub mod fast;
+pub mod fit;
 pub mod infer;
 pub mod input;
 pub mod loss;
@@ -52,6 +55,7 @@ pub mod store;
 pub mod unet;
 
 pub use error::{ModelError, Result};
+pub use fit::{fit_bev, FittedBev};
 pub use infer::{bundled_model_dir, load_costmap_model, CostmapGenerator, CostmapModel, Inference};
 pub use input::{
     context_pairs, pairs_from_packed, ModelInput, RawInput, BEV_HEIGHT, BEV_WIDTH, PATCH_SIZE,

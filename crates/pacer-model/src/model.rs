@@ -36,6 +36,34 @@ impl Default for ModelConfig {
 }
 
 impl ModelConfig {
+    /// Whether a context of `n` pairs of `side x side` patches fits this network (the checks
+    /// of [`PacerModel::check_input`] that concern the context alone), so a front end can
+    /// blame the context file rather than the BEV.
+    pub fn check_context(&self, n: usize, side_w: usize, side_h: usize) -> Result<()> {
+        let (mult, cth) = match self {
+            ModelConfig::Unet(u) => {
+                if n > u.n_pairs {
+                    return Err(ModelError::Input(format!(
+                        "{n} pairs, but this unet takes at most n = {}",
+                        u.n_pairs
+                    )));
+                }
+                (1usize << u.ctx_depth.saturating_sub(1), 2 * side_h)
+            }
+            ModelConfig::Match(_) => (8, side_h),
+        };
+        if cth % mult != 0 || side_w % mult != 0 {
+            return Err(ModelError::Input(format!(
+                "patches of {side_w} x {side_h} (width x height): the {} network needs patch \
+                 sides that are multiples of {}{} (32 is the paper's size)",
+                self.kind(),
+                mult,
+                if cth == side_h { "" } else { " (twice the height, for unet)" }
+            )));
+        }
+        Ok(())
+    }
+
     /// The `kind` tag: `"unet"` or `"match"`.
     pub fn kind(&self) -> &'static str {
         match self {
@@ -133,13 +161,13 @@ impl PacerModel {
         };
         if h % bev_mult != 0 || w % bev_mult != 0 {
             return Err(ModelError::Input(format!(
-                "BEV {h}x{w}: {} needs sides that are multiples of {bev_mult}",
+                "BEV {w} x {h} (width x height): {} needs sides that are multiples of {bev_mult}",
                 self.kind()
             )));
         }
         if cth % ctx_mult[0] != 0 || ctw % ctx_mult[1] != 0 {
             return Err(ModelError::Input(format!(
-                "patches {ph}x{pw}: {} needs a context of sides multiple of {} ({cth}x{ctw} here)",
+                "patches {pw} x {ph} (width x height): {} needs a context of sides multiple of {} ({ctw} x {cth} here)",
                 self.kind(),
                 ctx_mult[0]
             )));

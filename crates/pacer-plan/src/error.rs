@@ -29,7 +29,7 @@ impl std::fmt::Display for Endpoint {
 #[non_exhaustive]
 pub enum PlanError {
     /// The start or goal is not inside the map.
-    #[error("{which} ({}, {}) is outside the {height} x {width} costmap", cell.0, cell.1)]
+    #[error("{which} (row {}, col {}) is outside the costmap of {width} x {height} (width x height): rows 0..{height}, cols 0..{width}", cell.0, cell.1)]
     OutOfMap {
         /// Start or goal.
         which: Endpoint,
@@ -61,7 +61,7 @@ pub enum PlanError {
     #[error("invalid planner configuration: {0}")]
     InvalidConfig(String),
     /// The map is too large for the planner's 32-bit cell coordinates.
-    #[error("costmap of {height} x {width} is too large to plan on")]
+    #[error("costmap of {width} x {height} (width x height) is too large to plan on")]
     TooLarge {
         /// Map rows.
         height: usize,

@@ -107,12 +107,12 @@ fn in_child(item: &str, model: &std::path::Path) -> Result<Figure> {
         .with_context(|| format!("child {item} printed no figure"))
 }
 
-fn print(f: &Figure) {
+fn print(f: &Figure) -> Result<()> {
     let rate = match (f.rate, &f.rate_unit) {
         (Some(r), Some(u)) => format!("{r:9.1} {u}"),
         _ => String::new(),
     };
-    println!(
+    say!(
         "{:32} median {:10.2} ms  min {:10.2} ms  n={:<3} {rate:24} {}",
         f.name,
         f.median_ms,
@@ -120,7 +120,20 @@ fn print(f: &Figure) {
         f.samples,
         f.note.as_deref().unwrap_or("")
     );
+    Ok(())
 }
+
+/// The groups `--only` may name.
+const GROUPS: [&str; 8] = [
+    "infer",
+    "train",
+    "astar",
+    "render",
+    "eval",
+    "rss",
+    "paper",
+    "paper-burn",
+];
 
 /// Runs `pacer bench`.
 pub fn run(args: Args) -> Result<()> {
@@ -131,8 +144,14 @@ pub fn run(args: Args) -> Result<()> {
     };
     if let Some(item) = &args.child {
         let fig = child(item, &model)?;
-        println!("{}", serde_json::to_string(&fig)?);
+        say!("{}", serde_json::to_string(&fig)?);
         return Ok(());
+    }
+    if let Some(bad) = args.only.iter().find(|o| !GROUPS.contains(&o.as_str())) {
+        anyhow::bail!(
+            "--only: unknown group `{bad}`; the groups are {}",
+            GROUPS.join(", ")
+        );
     }
     let want = |g: &str| {
         if args.only.is_empty() {
@@ -144,7 +163,7 @@ pub fn run(args: Args) -> Result<()> {
     let cfg = pacer_model::load_config(&model)?;
     let load_before = pacer_bench::load_average();
     let busy = training_running();
-    println!(
+    say!(
         "model {} ({}, {}), load {:.2} {:.2} {:.2}{}",
         model.display(),
         cfg.kind(),
@@ -166,43 +185,44 @@ pub fn run(args: Args) -> Result<()> {
     let frame = Frame::new(3, 1)?;
     if let Some(dir) = &args.dump {
         pacer_bench::dump(&model, &frame, dir)?;
-        println!("reference inputs written to {}", dir.display());
+        say!("reference inputs written to {}", dir.display());
     }
     let mut figures = Vec::new();
-    let emit = |f: Figure, figures: &mut Vec<Figure>| {
-        print(&f);
+    let emit = |f: Figure, figures: &mut Vec<Figure>| -> Result<()> {
+        print(&f)?;
         figures.push(f);
+        Ok(())
     };
     if want("infer") {
         for f in pacer_bench::inference(&model, &frame, &[1, 2], s)? {
-            emit(f, &mut figures);
+            emit(f, &mut figures)?;
         }
     }
     if want("train") {
         let f = pacer_bench::training_step(&cfg, 16, (s / 3).max(3))?;
-        emit(f, &mut figures);
+        emit(f, &mut figures)?;
     }
     if want("astar") {
-        emit(pacer_bench::astar(1024, s.min(20))?, &mut figures);
-        emit(pacer_bench::astar(4096, (s / 6).max(3))?, &mut figures);
+        emit(pacer_bench::astar(1024, s.min(20))?, &mut figures)?;
+        emit(pacer_bench::astar(4096, (s / 6).max(3))?, &mut figures)?;
     }
     if want("render") {
-        emit(pacer_bench::world_render((s / 10).max(3))?, &mut figures);
-        emit(pacer_bench::bev_render(s)?, &mut figures);
+        emit(pacer_bench::world_render((s / 10).max(3))?, &mut figures)?;
+        emit(pacer_bench::bev_render(s)?, &mut figures)?;
     }
     if want("eval") {
-        emit(pacer_bench::eval_step(&model, &frame, 3)?, &mut figures);
+        emit(pacer_bench::eval_step(&model, &frame, 3)?, &mut figures)?;
     }
     if want("rss") {
-        emit(in_child("rss-fast-2", &model)?, &mut figures);
-        emit(in_child("rss-burn", &model)?, &mut figures);
+        emit(in_child("rss-fast-2", &model)?, &mut figures)?;
+        emit(in_child("rss-burn", &model)?, &mut figures)?;
     }
     if want("paper") {
-        emit(in_child("paper-fast-1", &model)?, &mut figures);
-        emit(in_child("paper-fast-2", &model)?, &mut figures);
+        emit(in_child("paper-fast-1", &model)?, &mut figures)?;
+        emit(in_child("paper-fast-2", &model)?, &mut figures)?;
     }
     if want("paper-burn") {
-        emit(in_child("paper-burn", &model)?, &mut figures);
+        emit(in_child("paper-burn", &model)?, &mut figures)?;
     }
     let report = Report {
         load_before,
@@ -212,7 +232,7 @@ pub fn run(args: Args) -> Result<()> {
         trained_weights: trained,
         figures,
     };
-    println!(
+    say!(
         "load after {:.2} {:.2} {:.2}",
         report.load_after[0], report.load_after[1], report.load_after[2]
     );

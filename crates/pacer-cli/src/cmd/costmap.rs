@@ -1,17 +1,18 @@
 //! `pacer costmap`: one BEV image + a preference context -> costmap files.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use pacer_core::PreferenceContext;
-use pacer_model::{bundled_model_dir, load_costmap_model};
+use pacer_core::{InputLimits, PreferenceContext};
+use pacer_model::{bundled_model_dir, fit_bev, load_costmap_model};
 
 use super::InferenceArg;
 
 /// Arguments of `pacer costmap`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// BEV image (PNG), 256 x 128 for the shipped model.
+    /// BEV image (PNG, RGB or RGBA), 256 x 128 (width x height) = 12.8 m x 6.4 m; other 2:1
+    /// sizes are resized with a warning and the costmap comes back at the BEV's size.
     #[arg(long)]
     pub bev: PathBuf,
     /// Validity mask of the BEV (PNG, non-zero = valid); default: every pixel valid.
@@ -32,46 +33,69 @@ pub struct Args {
 }
 
 /// Runs `pacer costmap`.
-pub fn run(args: Args) -> anyhow::Result<()> {
-    let bev = image::open(&args.bev)
-        .with_context(|| format!("{}: cannot read the BEV image", args.bev.display()))?
-        .to_rgb8();
-    let (w, h) = bev.dimensions();
-    let valid: Vec<bool> = match &args.mask {
-        None => vec![true; (w * h) as usize],
-        Some(p) => {
-            let m = image::open(p)
-                .with_context(|| format!("{}: cannot read the mask", p.display()))?
-                .to_luma8();
-            if m.dimensions() != (w, h) {
-                anyhow::bail!(
-                    "{}: mask is {}x{} but the BEV is {w}x{h}",
-                    p.display(),
-                    m.width(),
-                    m.height()
-                );
-            }
-            m.pixels().map(|p| p[0] > 0).collect()
-        }
-    };
-    let ctx = PreferenceContext::load_yaml(&args.context)?;
+///
+/// Everything is read and checked before anything is written, and the four outputs are
+/// written as one set, so a failed run leaves an earlier run's files as they were.
+pub fn run(args: Args, limits: &InputLimits) -> anyhow::Result<()> {
+    let ctx = PreferenceContext::load_yaml_limited(&args.context, limits)?;
     let model_dir = args.model.clone().unwrap_or_else(bundled_model_dir);
     let gen = load_costmap_model(&model_dir, args.inference.into())
         .with_context(|| format!("{}: cannot load the model", model_dir.display()))?;
+    gen.check_context(&ctx).map_err(|e| {
+        anyhow::anyhow!(
+            "{}: the context does not fit the model in {}: {e}",
+            args.context.display(),
+            model_dir.display()
+        )
+    })?;
+    let bev = limits.read_rgb(&args.bev, "BEV")?;
+    let (w, h) = bev.dimensions();
+    let valid: Vec<bool> = match &args.mask {
+        None => vec![true; (w as usize) * (h as usize)],
+        Some(p) => read_mask(p, (w, h), limits)?,
+    };
+    let fitted = fit_bev(bev, valid).map_err(|e| match &args.mask {
+        Some(m) if e.to_string().contains("mask") => {
+            anyhow::anyhow!("{}: {e}", m.display())
+        }
+        _ => anyhow::anyhow!("{}: {e}", args.bev.display()),
+    })?;
     let t = std::time::Instant::now();
     let map = gen
-        .costmap(&bev, &valid, &ctx)
-        .with_context(|| format!("{}: cannot make a costmap", args.bev.display()))?;
+        .costmap(&fitted.image, &fitted.valid, &ctx)
+        .and_then(|m| fitted.restore(m))
+        .with_context(|| {
+            format!(
+                "{} with the model in {}: cannot make a costmap",
+                args.bev.display(),
+                model_dir.display()
+            )
+        })?;
     let ms = t.elapsed().as_secs_f64() * 1e3;
-    let png = args.out.join("costmap.png");
-    let npy = args.out.join("costmap.npy");
-    let yaml = args.out.join("costmap.yaml");
-    map.write_png(&png)?;
-    map.write_npy(&npy)?;
-    map.write_nav2(&yaml)?;
-    println!("costmap of {w}x{h} from {} pairs in {ms:.1} ms", ctx.len());
-    for p in [png, npy, yaml.clone(), yaml.with_extension("pgm")] {
-        println!("wrote {}", p.display());
+    let written = map.write_all_formats(&args.out, "costmap")?;
+    say!(
+        "costmap of {w} x {h} (width x height, {} m per cell) from {} pairs in {ms:.1} ms",
+        pacer_core::costmap_io::f32_shortest(map.resolution),
+        ctx.len()
+    );
+    for p in written {
+        say!("wrote {}", p.display());
     }
     Ok(())
+}
+
+/// A validity mask of the BEV's size: non-zero pixels are valid.
+fn read_mask(path: &Path, bev: (u32, u32), limits: &InputLimits) -> anyhow::Result<Vec<bool>> {
+    let m = limits.read_image(path, "mask")?.to_luma8();
+    if m.dimensions() != bev {
+        anyhow::bail!(
+            "{}: the mask is {} x {} but the BEV is {} x {} (width x height); they must match",
+            path.display(),
+            m.width(),
+            m.height(),
+            bev.0,
+            bev.1
+        );
+    }
+    Ok(m.pixels().map(|p| p[0] > 0).collect())
 }

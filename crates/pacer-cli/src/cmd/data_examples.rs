@@ -9,7 +9,8 @@ use std::time::Instant;
 use anyhow::Context as _;
 use pacer_core::terrain::bundled_terrain_dir;
 use pacer_core::TerrainLibrary;
-use pacer_data::import::{import_frames, ImportLegend, ImportOptions};
+use pacer_data::import::{import_frames, ImportLegend, ImportOptions, MAX_FRAME_SIDE};
+use pacer_data::layout::MAX_WORLD_SIDE;
 use pacer_data::preview::{describe, preview_grid};
 use pacer_data::world_source::{world_engine, WorldSource};
 use pacer_data::{
@@ -23,7 +24,7 @@ pub struct PreviewArgs {
     /// Dataset to draw from (`all`: the three mixed uniformly, as in training phase 3).
     #[arg(long, default_value = "real", value_parser = ["real", "shuffled", "synthetic", "all"])]
     pub dataset: String,
-    /// Number of rows (examples).
+    /// Number of rows (examples), at most 256.
     #[arg(long, default_value_t = 8)]
     pub n: usize,
     /// Context pairs per example (the paper: 3).
@@ -38,7 +39,7 @@ pub struct PreviewArgs {
     /// Number of campus training worlds to generate.
     #[arg(long, default_value_t = 1)]
     pub worlds: usize,
-    /// Side of each generated world in pixels (5 cm each).
+    /// Side of each generated world in pixels (5 cm each), 16..=8192.
     #[arg(long, default_value_t = 1024)]
     pub world_size: usize,
     /// Use saved worlds (folders written by `pacer data world`) instead of generating; repeat.
@@ -61,13 +62,19 @@ pub struct ImportArgs {
     /// Legend YAML: `classes: {VALUE or "#rrggbb": class name, ...}`; `~` ignores a value.
     #[arg(long, value_name = "FILE.yaml")]
     pub legend: PathBuf,
-    /// Output folder: report.json, banks/, preview.png, examples/.
+    /// Output folder: report.json, banks/, preview.png, examples/. It is built beside itself
+    /// and moved into place only when the whole import succeeded; an existing folder that is
+    /// not empty is refused unless --force.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
+    /// Replace an existing, non-empty --out folder as a whole (nothing of it survives).
+    #[arg(long)]
+    pub force: bool,
     /// Ordering YAML (`[best, [tied, tied], ..., worst]`); default: the realistic campus one.
     #[arg(long, value_name = "FILE.yaml")]
     pub ordering: Option<PathBuf>,
-    /// Resize frames to WIDTHxHEIGHT, or `native` to keep their size (all must then match).
+    /// Resize frames to WIDTHxHEIGHT (each side at most 4096), or `native` to keep their size
+    /// (all must then match).
     #[arg(long, default_value = "256x128")]
     pub size: String,
     /// Context pairs per example.
@@ -89,6 +96,9 @@ pub struct ImportArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
 }
+
+/// Most rows of a preview picture (each row is about 1 MB of pixels).
+const MAX_PREVIEW_ROWS: usize = 256;
 
 fn load_lib(terrain: &Option<PathBuf>) -> anyhow::Result<TerrainLibrary> {
     let dir = terrain.clone().unwrap_or_else(bundled_terrain_dir);
@@ -118,8 +128,14 @@ fn write_preview(out: &Path, examples: &[pacer_data::Example]) -> anyhow::Result
 
 /// Runs `pacer data preview`.
 pub fn run_preview(a: PreviewArgs) -> anyhow::Result<()> {
-    if a.n == 0 {
-        anyhow::bail!("--n must be at least 1");
+    if a.n == 0 || a.n > MAX_PREVIEW_ROWS {
+        anyhow::bail!("--n {}: expected 1..={MAX_PREVIEW_ROWS} rows", a.n);
+    }
+    if !(16..=MAX_WORLD_SIDE).contains(&a.world_size) {
+        anyhow::bail!(
+            "--world-size {}: expected 16..={MAX_WORLD_SIDE} px",
+            a.world_size
+        );
     }
     let mix = mix_of(&a.dataset)?;
     let lib = load_lib(&a.terrain)?;
@@ -154,14 +170,14 @@ pub fn run_preview(a: PreviewArgs) -> anyhow::Result<()> {
     let mut stream = ExampleStream::new(Arc::new(engine), a.seed);
     let examples = stream.batch(&mix, a.n)?;
     let caption = write_preview(&a.out, &examples)?;
-    println!(
+    say!(
         "wrote {} ({} rows of {}) and {}",
         a.out.display(),
         examples.len(),
         a.dataset,
         caption.display()
     );
-    print!("{}", describe(&examples));
+    say_inline!("{}", describe(&examples));
     Ok(())
 }
 
@@ -172,38 +188,132 @@ fn parse_size(s: &str) -> anyhow::Result<Option<(u32, u32)>> {
     let (w, h) = s
         .split_once(['x', 'X'])
         .with_context(|| format!("--size: expected WIDTHxHEIGHT or native, got {s:?}"))?;
-    let w: u32 = w.trim().parse().with_context(|| format!("--size {s:?}"))?;
-    let h: u32 = h.trim().parse().with_context(|| format!("--size {s:?}"))?;
-    if w == 0 || h == 0 {
-        anyhow::bail!("--size {s:?} is empty");
-    }
-    Ok(Some((w, h)))
+    let side = |v: &str| -> anyhow::Result<u32> {
+        let n: u64 = v
+            .trim()
+            .parse()
+            .with_context(|| format!("--size {s:?}: expected WIDTHxHEIGHT in pixels or native"))?;
+        if n == 0 || n > u64::from(MAX_FRAME_SIDE) {
+            anyhow::bail!(
+                "--size {s:?}: each side must be 1..={MAX_FRAME_SIDE} px (the model's input is \
+                 256 x 128)"
+            );
+        }
+        Ok(n as u32)
+    };
+    Ok(Some((side(w)?, side(h)?)))
 }
 
-/// Runs `pacer data import`.
+/// Where an import into `out` is built: a hidden folder beside it (same parent, so the final
+/// rename stays on one file system), named after it and this process.
+fn staging_dir(out: &Path, what: &str) -> PathBuf {
+    let name = out
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "import".to_owned());
+    out.with_file_name(format!(".{name}.{what}-{}", std::process::id()))
+}
+
+/// Refuses an `--out` that is a file, or a folder that is not empty (unless `force`).
+fn check_out(out: &Path, force: bool) -> anyhow::Result<()> {
+    if out.file_name().is_none() {
+        anyhow::bail!(
+            "--out {}: name a folder (not `.`, `..` or `/`)",
+            out.display()
+        );
+    }
+    match std::fs::metadata(out) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+        Err(e) => Err(anyhow::anyhow!("--out {}: {e}", out.display())),
+        Ok(m) if !m.is_dir() => anyhow::bail!(
+            "--out {} exists and is not a folder (choose a folder for the import)",
+            out.display()
+        ),
+        Ok(_) => {
+            let used = std::fs::read_dir(out)
+                .with_context(|| format!("--out {}: cannot read it", out.display()))?
+                .next()
+                .is_some();
+            if used && !force {
+                anyhow::bail!(
+                    "--out {} is not empty: pass --force to replace it as a whole, or choose \
+                     another folder",
+                    out.display()
+                );
+            }
+            Ok(())
+        }
+    }
+}
+
+/// Moves a finished import from `staging` to `out`, replacing what was there.
+fn publish(staging: &Path, out: &Path) -> anyhow::Result<()> {
+    if !out.exists() {
+        return std::fs::rename(staging, out)
+            .with_context(|| format!("moving the import into {}", out.display()));
+    }
+    let old = staging_dir(out, "old");
+    std::fs::rename(out, &old)
+        .with_context(|| format!("moving the previous {} aside", out.display()))?;
+    if let Err(e) = std::fs::rename(staging, out) {
+        // Put the previous import back; the new one stays in `staging` for removal.
+        let _ = std::fs::rename(&old, out);
+        return Err(e).with_context(|| format!("moving the import into {}", out.display()));
+    }
+    std::fs::remove_dir_all(&old)
+        .with_context(|| format!("removing the previous import {}", old.display()))
+}
+
+/// Runs `pacer data import`: the output is built in a staging folder beside `--out` and
+/// renamed into place only when everything succeeded, so a failed import leaves no partial
+/// output and a re-import (`--force`) no stale file of the previous one.
 pub fn run_import(a: ImportArgs) -> anyhow::Result<()> {
+    check_out(&a.out, a.force)?;
+    let staging = staging_dir(&a.out, "import");
+    if staging.exists() {
+        std::fs::remove_dir_all(&staging)
+            .with_context(|| format!("removing {}", staging.display()))?;
+    }
+    std::fs::create_dir_all(&staging)
+        .with_context(|| format!("creating {} (beside --out)", staging.display()))?;
+    let result = import_into(&a, &staging).and_then(|()| publish(&staging, &a.out));
+    if result.is_err() {
+        let _ = std::fs::remove_dir_all(&staging);
+    }
+    result
+}
+
+/// The import itself, writing into `dir` (the staging folder) and naming `a.out` in messages.
+fn import_into(a: &ImportArgs, dir: &Path) -> anyhow::Result<()> {
     let legend = ImportLegend::load(&a.legend)?;
     let opts = ImportOptions {
         size: parse_size(&a.size)?,
+    };
+    // Inputs that cannot fail late are read before the frames.
+    let ordering = match &a.ordering {
+        Some(p) => Ordering::load(p)?,
+        None => Ordering::realistic(),
+    };
+    let lib = if a.synthetic {
+        Some(load_lib(&a.terrain)?)
+    } else {
+        None
     };
     let (frames, report) = import_frames(&a.images, &a.labels, &legend, &opts)?;
     for m in report.messages() {
         eprintln!("{m}");
     }
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    let report_path = a.out.join("report.json");
-    pacer_core::atomic_write(&report_path, &serde_json::to_vec_pretty(&report)?)?;
-    println!(
+    pacer_core::atomic_write(
+        &dir.join("report.json"),
+        &serde_json::to_vec_pretty(&report)?,
+    )?;
+    say!(
         "imported {} of {} frames from {} (report: {})",
         report.imported(),
         report.files.len(),
         a.images.display(),
-        report_path.display()
+        a.out.join("report.json").display()
     );
-    let ordering = match &a.ordering {
-        Some(p) => Ordering::load(p)?,
-        None => Ordering::realistic(),
-    };
     let bank_cfg = BankConfig {
         per_terrain: a.per_class,
         max_views: 64 * frames.frames().len().max(1),
@@ -215,12 +325,9 @@ pub fn run_import(a: ImportArgs) -> anyhow::Result<()> {
         realistic: ordering,
         ..ExampleConfig::default()
     };
-    let lib;
-    let synthetic = if a.synthetic {
-        lib = load_lib(&a.terrain)?;
-        TerrainSplits::new(&lib).synthetic_train_classes(&lib)
-    } else {
-        Vec::new()
+    let synthetic = match &lib {
+        Some(lib) => TerrainSplits::new(lib).synthetic_train_classes(lib),
+        None => Vec::new(),
     };
     let engine = ExampleEngine::build(source, &synthetic, config, &bank_cfg, a.seed)
         .context("building patch banks and the example engine from the imported frames")?;
@@ -228,17 +335,16 @@ pub fn run_import(a: ImportArgs) -> anyhow::Result<()> {
         let n = engine.terrain_bank().len_of(class);
         if n == 0 && !report.empty_classes.contains(class) {
             eprintln!(
-                "warning: class `{class}`: no clean {0}x{0} patch (too small regions or too near \
+                "warning: class `{class}`: no clean {0} x {0} patch (too small regions or too near \
                  invalid pixels): it cannot appear in contexts",
                 bank_cfg.patch_size
             );
         }
-        println!("bank {class}: {n} patches");
+        say!("bank {class}: {n} patches");
     }
     let mut bank = engine.terrain_bank().clone();
     bank.extend(engine.texture_bank().clone());
-    let banks_dir = a.out.join("banks");
-    bank.write(&banks_dir)?;
+    bank.write(&dir.join("banks"))?;
     let mut mix = vec![DatasetKind::Real, DatasetKind::Shuffled];
     if engine.has_synthetic() {
         mix.push(DatasetKind::Synthetic);
@@ -246,19 +352,21 @@ pub fn run_import(a: ImportArgs) -> anyhow::Result<()> {
     let engine = Arc::new(engine);
     let mut stream = ExampleStream::new(engine.clone(), a.seed);
     let preview = stream.batch(&mix, 8)?;
-    let preview_path = a.out.join("preview.png");
-    write_preview(&preview_path, &preview)?;
-    println!(
+    write_preview(&dir.join("preview.png"), &preview)?;
+    say!(
         "wrote {} and {}",
-        banks_dir.display(),
-        preview_path.display()
+        a.out.join("banks").display(),
+        a.out.join("preview.png").display()
     );
     if a.count > 0 {
         // A seed apart from the preview's so the set is not the preview's rows.
         let set = ExampleSet::generate(&engine, &mix, a.count, a.seed ^ 0x5e7)?;
-        let dir = a.out.join("examples");
-        set.write(&dir)?;
-        println!("wrote {} examples to {}", set.examples.len(), dir.display());
+        set.write(&dir.join("examples"))?;
+        say!(
+            "wrote {} examples to {}",
+            set.examples.len(),
+            a.out.join("examples").display()
+        );
     }
     Ok(())
 }

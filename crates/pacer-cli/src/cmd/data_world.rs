@@ -6,6 +6,7 @@ use std::time::Instant;
 use anyhow::Context as _;
 use pacer_core::terrain::bundled_terrain_dir;
 use pacer_core::TerrainLibrary;
+use pacer_data::layout::MAX_WORLD_SIDE;
 use pacer_data::{BevCamera, BevRenderer, Split, TerrainSplits, World, WorldConfig, WorldStyle};
 use rand::SeedableRng;
 
@@ -32,7 +33,7 @@ pub struct WorldArgs {
     /// Output folder (world.png, labels.png, legend.json).
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
-    /// Size in pixels, WIDTHxHEIGHT.
+    /// Size in pixels, WIDTHxHEIGHT (each side 16..=8192).
     #[arg(long, default_value = "2048x2048", value_parser = parse_size)]
     pub size: (usize, usize),
     /// Metres per pixel.
@@ -58,9 +59,14 @@ fn parse_size(s: &str) -> Result<(usize, usize), String> {
         .split_once(['x', 'X'])
         .ok_or_else(|| format!("expected WIDTHxHEIGHT, got {s:?}"))?;
     let p = |v: &str| {
-        v.trim()
+        let n = v
+            .trim()
             .parse::<usize>()
-            .map_err(|e| format!("bad size {s:?}: {e}"))
+            .map_err(|e| format!("bad size {s:?}: {e}"))?;
+        if !(16..=MAX_WORLD_SIDE).contains(&n) {
+            return Err(format!("{s:?}: each side must be 16..={MAX_WORLD_SIDE} px"));
+        }
+        Ok(n)
     };
     Ok((p(w)?, p(h)?))
 }
@@ -68,20 +74,6 @@ fn parse_size(s: &str) -> Result<(usize, usize), String> {
 fn load_lib(terrain: &Option<PathBuf>) -> anyhow::Result<TerrainLibrary> {
     let dir = terrain.clone().unwrap_or_else(bundled_terrain_dir);
     TerrainLibrary::load(&dir).with_context(|| format!("loading terrain from {}", dir.display()))
-}
-
-/// `println!` that ends quietly when stdout is closed (`pacer data splits | head`).
-macro_rules! say {
-    ($($t:tt)*) => {{
-        use std::io::Write as _;
-        let mut out = std::io::stdout().lock();
-        if let Err(e) = writeln!(out, $($t)*) {
-            if e.kind() == std::io::ErrorKind::BrokenPipe {
-                std::process::exit(0);
-            }
-            return Err(e.into());
-        }
-    }};
 }
 
 fn root_display(lib: &TerrainLibrary) -> String {
@@ -154,7 +146,12 @@ pub fn run_world(a: WorldArgs) -> anyhow::Result<()> {
         shadows: !a.no_shadows,
     };
     let t0 = Instant::now();
-    let layout = World::layout(&lib, &splits, split, &cfg)?;
+    let layout = World::layout(&lib, &splits, split, &cfg).with_context(|| {
+        format!(
+            "laying out a {style} world from terrain folder {}",
+            lib.root.display()
+        )
+    })?;
     let t_layout = t0.elapsed();
     let world = World::from_layout(&lib, &splits, split, &cfg, &layout)?;
     let t_total = t0.elapsed();

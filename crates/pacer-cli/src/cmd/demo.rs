@@ -28,12 +28,14 @@ pub struct Args {
     #[arg(long)]
     pub terrain: Option<PathBuf>,
     /// Planner weight of terrain cost against path length.
-    #[arg(long, default_value_t = pacer_plan::DEFAULT_LAMBDA)]
+    #[arg(long, default_value_t = pacer_plan::DEFAULT_LAMBDA,
+          value_parser = super::plan::parse_weight, allow_negative_numbers = true)]
     pub lambda: f32,
 }
 
 /// Runs `pacer demo`.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    super::check_writable_dir(&args.out, "--out")?;
     let model_dir = args.model.clone().unwrap_or_else(bundled_model_dir);
     let gen = load_costmap_model(&model_dir, args.inference.into())
         .with_context(|| format!("{}: cannot load the model", model_dir.display()))?;
@@ -51,7 +53,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let result = demo::run(gen.as_ref(), &terrain, &cfg)?;
     let written = demo::write(&result, &args.out)?;
-    println!(
+    say!(
         "held-out campus view with terrains: {}",
         result.example.terrains.join(", ")
     );
@@ -61,7 +63,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .iter()
             .map(|(a, b)| format!("{a} > {b}"))
             .collect();
-        println!(
+        say!(
             "{:>9} context [{}]: path {:.0} cells, cost {:.1}",
             side.name,
             pairs.join(", "),
@@ -70,15 +72,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     if let Some(rho) = result.spearman {
-        println!("per-pixel Spearman correlation, realistic vs inverted: {rho:.3}");
+        say!("per-pixel Spearman correlation, realistic vs inverted: {rho:.3}");
     }
-    println!(
+    say!(
         "inference: {:.1} ms for both costmaps (set-up {:.1} s)",
         result.inference_s * 1e3,
         result.setup_s
     );
     for p in written {
-        println!("wrote {}", p.display());
+        say!("wrote {}", p.display());
     }
     Ok(())
 }

@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use pacer_core::{Cell, Costmap};
+use pacer_core::{Cell, Costmap, InputLimits};
 use pacer_plan::{PathStyle, Planner, PlannerConfig, Unknown, DEFAULT_LAMBDA, MAX_WEIGHT};
 
 /// Smallest side, in pixels, of an overlay image: small maps are scaled up (nearest neighbour)
@@ -18,18 +18,19 @@ pub struct Args {
     #[arg(long, value_name = "FILE.npy")]
     pub costmap: PathBuf,
     /// Start cell as ROW,COL (row 0 is the top row).
-    #[arg(long, value_name = "ROW,COL", value_parser = parse_cell)]
+    #[arg(long, value_name = "ROW,COL", value_parser = parse_cell, allow_hyphen_values = true)]
     pub start: Cell,
     /// Goal cell as ROW,COL.
-    #[arg(long, value_name = "ROW,COL", value_parser = parse_cell)]
+    #[arg(long, value_name = "ROW,COL", value_parser = parse_cell, allow_hyphen_values = true)]
     pub goal: Cell,
     /// Weight of terrain cost against path length: each step costs its length x
     /// (1 + lambda x mean cost of its two cells).
-    #[arg(long, value_name = "L", default_value_t = DEFAULT_LAMBDA, value_parser = parse_weight)]
+    #[arg(long, value_name = "L", default_value_t = DEFAULT_LAMBDA, value_parser = parse_weight,
+          allow_negative_numbers = true)]
     pub lambda: f32,
     /// Let the path cross unknown (NaN) cells at this prior cost; without it they are
     /// impassable.
-    #[arg(long, value_name = "C", value_parser = parse_weight)]
+    #[arg(long, value_name = "C", value_parser = parse_weight, allow_negative_numbers = true)]
     pub unknown_cost: Option<f32>,
     /// Print exactly one JSON object {"cost", "length_cells", "path": [[row, col], ...]}.
     #[arg(long)]
@@ -53,7 +54,7 @@ fn parse_cell(s: &str) -> Result<Cell, String> {
 }
 
 /// Parses a weight in `[0, MAX_WEIGHT]`.
-fn parse_weight(s: &str) -> Result<f32, String> {
+pub(crate) fn parse_weight(s: &str) -> Result<f32, String> {
     let x: f32 = s.trim().parse().map_err(|e| format!("{s:?}: {e}"))?;
     if (0.0..=MAX_WEIGHT).contains(&x) {
         Ok(x)
@@ -62,11 +63,28 @@ fn parse_weight(s: &str) -> Result<f32, String> {
     }
 }
 
+/// Refuses an overlay name that does not end in `.png` before any planning is done.
+fn check_png_name(out: &std::path::Path) -> anyhow::Result<()> {
+    if !out
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("png"))
+    {
+        anyhow::bail!(
+            "{}: --overlay writes a PNG image: give a file name ending in .png",
+            out.display()
+        );
+    }
+    Ok(())
+}
+
 /// Runs `pacer plan`.
-pub fn run(args: Args) -> anyhow::Result<()> {
+pub fn run(args: Args, limits: &InputLimits) -> anyhow::Result<()> {
+    if let Some(out) = &args.overlay {
+        check_png_name(out)?;
+    }
     // Formatted rather than chained: the core error already names the file, and its I/O
     // source would otherwise be printed a second time on the one error line.
-    let map = Costmap::read_npy(&args.costmap)
+    let map = Costmap::read_npy_limited(&args.costmap, limits)
         .map_err(|e| anyhow::anyhow!("cannot read the costmap: {e}"))?;
     let cfg = PlannerConfig {
         lambda: args.lambda,
@@ -104,13 +122,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
 
     if args.json {
-        println!("{}", serde_json::to_string(&plan)?);
+        say!("{}", serde_json::to_string(&plan)?);
     } else {
         let unknown = match cfg.unknown {
             Unknown::Impassable => "impassable".to_owned(),
             Unknown::Cost(c) => format!("cost {c}"),
         };
-        println!(
+        say!(
             "path of {} cells from ({}, {}) to ({}, {}): length {:.2} cells ({:.2} m), \
              cost {:.4} (lambda {}, unknown cells {unknown})",
             plan.path.len(),
@@ -124,7 +142,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             cfg.lambda,
         );
         if let Some(out) = &args.overlay {
-            println!("overlay: {}", out.display());
+            say!("overlay: {}", out.display());
         }
     }
     Ok(())

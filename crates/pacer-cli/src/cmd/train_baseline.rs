@@ -52,6 +52,10 @@ fn bar(total: u64) -> ProgressBar {
 
 /// Runs `pacer train-baseline`.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    super::check_writable_dir(&args.out, "--out")?;
+    if args.steps == Some(0) {
+        anyhow::bail!("--steps 0: a baseline needs at least one optimiser step");
+    }
     let terrain = args
         .terrain
         .clone()
@@ -78,7 +82,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             pb.finish_and_clear();
             save_classifier_run(&args.out, &model, &report)
                 .with_context(|| format!("writing {}", args.out.display()))?;
-            println!(
+            say!(
                 "classifier: {} classes, held-out accuracy {:.3} on {} patches (chance {:.3}); \
                  training {:.0} s, {:.0} s in all; weights in {}",
                 report.classes.len(),
@@ -110,7 +114,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             pb.finish_and_clear();
             save_sterling_run(&args.out, &model, &report)
                 .with_context(|| format!("writing {}", args.out.display()))?;
-            println!(
+            say!(
                 "sterling: held-out VICReg loss {:.3} -> {:.3} on {} pairs; cluster purity {} \
                  (k = {}); training {:.0} s, {:.0} s in all; weights in {}",
                 report.val_before.loss,

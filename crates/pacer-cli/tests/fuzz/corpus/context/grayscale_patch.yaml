@@ -1,0 +1,3 @@
+pairs:
+  - preferred: {file: p/g.png}
+    other: {file: p/b.png}

@@ -1,0 +1,19 @@
+pairs:
+  - preferred: {file: p/a.png}
+    other: {file: p/b.png}
+  - preferred: {file: p/a.png}
+    other: {file: p/b.png}
+  - preferred: {file: p/a.png}
+    other: {file: p/b.png}
+  - preferred: {file: p/a.png}
+    other: {file: p/b.png}
+  - preferred: {file: p/a.png}
+    other: {file: p/b.png}
+  - preferred: {file: p/a.png}
+    other: {file: p/b.png}
+  - preferred: {file: p/a.png}
+    other: {file: p/b.png}
+  - preferred: {file: p/a.png}
+    other: {file: p/b.png}
+  - preferred: {file: p/a.png}
+    other: {file: p/b.png}
