@@ -20,17 +20,27 @@
 //!   "128,64,0": mulch
 //! ```
 //!
-//! Grey values and colours cannot be mixed in one legend. Problems are reported per file in
+//! `classes:` is the only key; any other key is an error naming the file. Grey values and
+//! colours cannot be mixed in one legend. Problems are reported per file in
 //! an [`ImportReport`]: a frame without label file, of a size different from its label file, or
 //! that does not decode is skipped; label values the legend does not know are made invalid and
 //! reported with their pixel counts; legend classes that no frame shows are reported too.
+//!
+//! # Limits
+//!
+//! Images and label files are decoded with the `image` crate's limits: at most
+//! [`MAX_DECODE_SIDE`] pixels per side and [`MAX_DECODE_BYTES`] of decoded pixels, so a small
+//! file that claims huge dimensions is skipped with a message naming it instead of being
+//! allocated. Frames are resized to at most [`MAX_FRAME_SIDE`] pixels per side
+//! ([`ImportOptions::size`]). Peak memory is therefore bounded by the number of decoding
+//! threads times [`MAX_DECODE_BYTES`] plus the imported frames at their final size.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 use image::{DynamicImage, RgbImage};
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::bev::BevView;
 use crate::error::{DataError, Result};
@@ -71,11 +81,21 @@ impl ImportLegend {
 
     /// Parses legend YAML text; the error says what is wrong.
     pub fn parse(text: &str) -> std::result::Result<Self, String> {
-        let doc: serde_yaml::Value = serde_yaml::from_str(text).map_err(|e| e.to_string())?;
+        /// The file: `classes:` only (a misspelt key is an error, not ignored).
+        #[derive(Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct LegendFile {
+            classes: Option<serde_yaml::Value>,
+        }
+        const EXPECTED: &str =
+            "expected a `classes:` mapping of label value or colour to class name";
+        let doc: LegendFile =
+            serde_yaml::from_str(text).map_err(|e| format!("{e} ({EXPECTED})"))?;
         let classes = doc
-            .get("classes")
+            .classes
+            .as_ref()
             .and_then(|c| c.as_mapping())
-            .ok_or("expected a `classes:` mapping of label value or colour to class name")?;
+            .ok_or(EXPECTED)?;
         let mut entries = Vec::new();
         let mut modes = BTreeSet::new();
         for (k, v) in classes {
@@ -181,12 +201,74 @@ fn key_text(mode: LabelMode, key: u32) -> String {
     }
 }
 
+/// Largest side, in pixels, of an image or label file that import decodes; a larger file is
+/// skipped (and reported) without decoding its pixels.
+pub const MAX_DECODE_SIDE: u32 = 8192;
+
+/// Most bytes the decoder of one image or label file may allocate (512 MiB: an 8192 x 8192
+/// 16-bit RGBA image).
+pub const MAX_DECODE_BYTES: u64 = 512 << 20;
+
+/// Largest side, in pixels, of the frames an import produces ([`ImportOptions::size`]); the
+/// model's own input is 256 x 128.
+pub const MAX_FRAME_SIDE: u32 = 4096;
+
 /// Import settings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ImportOptions {
     /// Resize every frame to `(width, height)` (images bilinear, labels nearest) so they match
     /// the model's input; `None` keeps sizes, then all frames must share the first one's size.
+    /// Each side must be in `1..=`[`MAX_FRAME_SIDE`].
     pub size: Option<(u32, u32)>,
+}
+
+impl ImportOptions {
+    /// Checks the requested frame size against [`MAX_FRAME_SIDE`]; the error says what is
+    /// allowed.
+    pub fn validate(&self) -> Result<()> {
+        if let Some((w, h)) = self.size {
+            if w == 0 || h == 0 || w > MAX_FRAME_SIDE || h > MAX_FRAME_SIDE {
+                return Err(DataError::Invalid(format!(
+                    "import frame size {w} x {h}: each side must be 1..={MAX_FRAME_SIDE} px"
+                )));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Decodes an image file within [`MAX_DECODE_SIDE`] and [`MAX_DECODE_BYTES`]; the error is a
+/// sentence (the caller names the file).
+pub fn decode_limited(path: &Path) -> std::result::Result<DynamicImage, String> {
+    let open = || {
+        image::ImageReader::open(path)
+            .map_err(|e| e.to_string())?
+            .with_guessed_format()
+            .map_err(|e| e.to_string())
+    };
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(MAX_DECODE_SIDE);
+    limits.max_image_height = Some(MAX_DECODE_SIDE);
+    limits.max_alloc = Some(MAX_DECODE_BYTES);
+    let mut reader = open()?;
+    reader.limits(limits);
+    match reader.decode() {
+        Ok(img) => Ok(img),
+        Err(image::ImageError::Limits(e)) => {
+            // Say what the file claims, read from its header alone.
+            let claimed = open()
+                .ok()
+                .and_then(|r| r.into_dimensions().ok())
+                .map(|(w, h)| format!("it claims {w} x {h} px; "))
+                .unwrap_or_default();
+            Err(format!(
+                "too large to decode ({claimed}at most {MAX_DECODE_SIDE} x {MAX_DECODE_SIDE} px \
+                 and {} MiB decoded): {e}",
+                MAX_DECODE_BYTES >> 20
+            ))
+        }
+        Err(e) => Err(e.to_string()),
+    }
 }
 
 impl Default for ImportOptions {
@@ -280,6 +362,7 @@ pub fn import_frames(
     legend: &ImportLegend,
     opts: &ImportOptions,
 ) -> Result<(FrameSource, ImportReport)> {
+    opts.validate()?;
     let image_files = files_with_ext(images, &IMAGE_EXTENSIONS)?;
     let label_files = files_with_ext(labels, &["png"])?;
     let stem = |p: &Path| p.file_stem().map(|s| s.to_string_lossy().into_owned());
@@ -318,7 +401,7 @@ pub fn import_frames(
                     report.imported = false;
                     report.class_pixels.clear();
                     report.problems.push(format!(
-                        "{}x{} differs from the first frame's {}x{} (pass a size to resize all)",
+                        "{} x {} differs from the first frame's {} x {} (pass a size to resize all)",
                         dims.0, dims.1, s.0, s.1
                     ));
                 }
@@ -371,7 +454,7 @@ fn import_one(
             .push("no label PNG of the same name in the labels folder".into());
         return (report, None);
     };
-    let rgb = match image::open(img_path) {
+    let rgb = match decode_limited(img_path) {
         Ok(i) => i.to_rgb8(),
         Err(e) => {
             report
@@ -380,7 +463,7 @@ fn import_one(
             return (report, None);
         }
     };
-    let label_img = match image::open(label_path) {
+    let label_img = match decode_limited(label_path) {
         Ok(i) => i,
         Err(e) => {
             report.problems.push(format!(
@@ -392,7 +475,7 @@ fn import_one(
     };
     if rgb.dimensions() != (label_img.width(), label_img.height()) {
         report.problems.push(format!(
-            "image is {}x{} but label file {} is {}x{}",
+            "image is {} x {} but label file {} is {} x {}",
             rgb.width(),
             rgb.height(),
             label_path.display(),
@@ -562,6 +645,108 @@ mod tests {
         assert!(ImportLegend::parse("nothing: 1\n").is_err());
     }
 
+    /// Issue #13: the legend ignored unknown keys (a misspelt `classes:` read as no legend).
+    #[test]
+    fn legend_rejects_unknown_keys_naming_the_file() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("labels.yaml");
+        std::fs::write(&p, "classes:\n  1: grass\nignore_value: 0\n").unwrap();
+        let err = ImportLegend::load(&p).unwrap_err().to_string();
+        assert!(
+            err.contains("labels.yaml") && err.contains("unknown field `ignore_value`"),
+            "{err}"
+        );
+        let err = ImportLegend::parse("clases:\n  1: grass\n").unwrap_err();
+        assert!(err.contains("unknown field `clases`"), "{err}");
+    }
+
+    fn crc32(bytes: &[u8]) -> u32 {
+        let mut c = 0xffff_ffffu32;
+        for &b in bytes {
+            c ^= u32::from(b);
+            for _ in 0..8 {
+                c = if c & 1 == 1 {
+                    (c >> 1) ^ 0xedb8_8320
+                } else {
+                    c >> 1
+                };
+            }
+        }
+        !c
+    }
+
+    /// A valid 1 x 1 PNG whose header then claims `w x h` (with a correct CRC).
+    fn png_claiming(w: u32, h: u32) -> Vec<u8> {
+        let mut bytes = Vec::new();
+        RgbImage::new(1, 1)
+            .write_to(
+                &mut std::io::Cursor::new(&mut bytes),
+                image::ImageFormat::Png,
+            )
+            .unwrap();
+        // Signature (8), IHDR length (4), "IHDR" (4), width, height, ..., CRC over type+data.
+        bytes[16..20].copy_from_slice(&w.to_be_bytes());
+        bytes[20..24].copy_from_slice(&h.to_be_bytes());
+        let crc = crc32(&bytes[12..29]);
+        bytes[29..33].copy_from_slice(&crc.to_be_bytes());
+        bytes
+    }
+
+    /// Issue #13: a small PNG claiming huge dimensions was allocated in full (an abort).
+    #[test]
+    fn png_claiming_huge_dimensions_is_skipped_without_decoding() {
+        let d = setup();
+        std::fs::write(
+            d.path().join("images/big.png"),
+            png_claiming(100_000, 100_000),
+        )
+        .unwrap();
+        std::fs::write(
+            d.path().join("labels/big.png"),
+            png_claiming(100_000, 100_000),
+        )
+        .unwrap();
+        let err = decode_limited(&d.path().join("images/big.png")).unwrap_err();
+        assert!(err.contains("100000 x 100000"), "{err}");
+        let legend = ImportLegend::parse(LEGEND).unwrap();
+        let err = import_frames(
+            &d.path().join("images"),
+            &d.path().join("labels"),
+            &legend,
+            &ImportOptions::default(),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.contains("big.png") && err.contains("too large to decode"),
+            "{err}"
+        );
+    }
+
+    /// Issue #13: `--size 100000x100000` aborted on allocation.
+    #[test]
+    fn import_frame_size_is_capped() {
+        let d = setup();
+        write_frame(d.path(), "a", 16, 8, |_, _| 1);
+        let legend = ImportLegend::parse(LEGEND).unwrap();
+        for size in [(100_000, 100_000), (MAX_FRAME_SIDE + 1, 8), (0, 8)] {
+            let err = import_frames(
+                &d.path().join("images"),
+                &d.path().join("labels"),
+                &legend,
+                &ImportOptions { size: Some(size) },
+            )
+            .unwrap_err()
+            .to_string();
+            assert!(err.contains("1..=4096"), "{size:?}: {err}");
+        }
+        assert!(ImportOptions {
+            size: Some((MAX_FRAME_SIDE, 1))
+        }
+        .validate()
+        .is_ok());
+    }
+
     #[test]
     fn imports_tiny_set_and_reports_per_file() {
         let d = setup();
@@ -611,7 +796,7 @@ mod tests {
         );
         assert!(!by("c.png").imported);
         assert!(
-            by("c.png").problems[0].contains("10x10"),
+            by("c.png").problems[0].contains("10 x 10"),
             "{:?}",
             by("c.png").problems
         );

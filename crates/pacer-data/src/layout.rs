@@ -591,6 +591,11 @@ pub struct LayoutRequest<'a> {
     pub classes: Vec<(u16, &'a TerrainClass)>,
 }
 
+/// Largest side of a world in pixels. A world holds about 20 bytes per pixel while it is
+/// laid out and textured (labels, regions, RGB, noise fields), so 8192 x 8192 is about 1.3 GB;
+/// the training and benchmark worlds are 1024 to 2048 px.
+pub const MAX_WORLD_SIDE: usize = 8192;
+
 /// Builds the label map of a world (no texturing).
 pub fn generate_layout(req: &LayoutRequest<'_>) -> Result<Layout> {
     if req.classes.is_empty() {
@@ -601,7 +606,13 @@ pub fn generate_layout(req: &LayoutRequest<'_>) -> Result<Layout> {
     }
     if req.width < 16 || req.height < 16 {
         return Err(DataError::Invalid(format!(
-            "world of {}x{} px is too small (at least 16x16)",
+            "world of {} x {} px is too small (at least 16 x 16)",
+            req.width, req.height
+        )));
+    }
+    if req.width > MAX_WORLD_SIDE || req.height > MAX_WORLD_SIDE {
+        return Err(DataError::Invalid(format!(
+            "world of {} x {} px is too large (at most {MAX_WORLD_SIDE} x {MAX_WORLD_SIDE})",
             req.width, req.height
         )));
     }
@@ -1455,10 +1466,18 @@ fn novel(cv: &mut Canvas, rng: &mut ChaCha8Rng, classes: &[(u16, &TerrainClass)]
         }
         v
     };
-    let n_ground = rng.random_range(2..=3);
+    // With few kinds (a small terrain folder), the ground keeps at least one kind back for
+    // the paths; with a single kind, that kind is ground and path at once. Libraries of four
+    // kinds or more draw exactly as before.
+    let n_ground = rng
+        .random_range(2..=3)
+        .min(named.len().saturating_sub(1).max(1));
     let ground = pick(rng, &grounds, n_ground, &mut taken);
     let n_path = rng.random_range(1..=2);
-    let path = pick(rng, &paths, n_path, &mut taken);
+    let mut path = pick(rng, &paths, n_path, &mut taken);
+    if path.is_empty() {
+        path = ground.clone();
+    }
     let n_feat = usize::from(rng.random_bool(0.8)) + usize::from(rng.random_bool(0.3));
     let feat = pick(rng, &feats, n_feat, &mut taken);
     let name_of = |l: u16| named.iter().find(|x| x.0 == l).map(|x| x.1).unwrap_or("");
@@ -1706,6 +1725,100 @@ mod tests {
             d: 2.0,
         };
         assert!(hp.contains([3.0, -9.0]) && !hp.contains([1.0, 0.0]));
+    }
+
+    fn classes_named(group: TerrainGroup, names: &[&str]) -> Vec<TerrainClass> {
+        names
+            .iter()
+            .map(|n| TerrainClass {
+                name: (*n).to_owned(),
+                group,
+                textures: vec![pacer_core::terrain::Texture {
+                    file: format!("{}/{n}/t.png", group.dir_name()),
+                    image: image::RgbImage::new(4, 4),
+                }],
+            })
+            .collect()
+    }
+
+    fn layout_of(style: WorldStyle, classes: &[TerrainClass], seed: u64) -> Result<Layout> {
+        let lib = TerrainLibrary {
+            root: "mem".into(),
+            classes: classes.to_vec(),
+        };
+        generate_layout(&LayoutRequest {
+            style,
+            seed,
+            width: 160,
+            height: 160,
+            resolution: 0.1,
+            lib: &lib,
+            classes: lib
+                .classes
+                .iter()
+                .enumerate()
+                .map(|(i, c)| (i as u16, c))
+                .collect(),
+        })
+    }
+
+    /// Issue #13: a novel world of one or two kinds (none a path kind) divided by zero
+    /// picking its trail kinds.
+    #[test]
+    fn novel_world_with_one_two_or_three_kinds_does_not_panic() {
+        let sets: [&[&str]; 4] = [
+            &["moss"],
+            &["moss", "forest_floor"],
+            &["moss", "water"],
+            &["moss", "forest_floor", "dry_grass"],
+        ];
+        for names in sets {
+            let classes = classes_named(TerrainGroup::Novel, names);
+            for seed in 0..12 {
+                let l = layout_of(WorldStyle::Novel, &classes, seed)
+                    .unwrap_or_else(|e| panic!("{names:?} seed {seed}: {e}"));
+                let used = l.label_counts();
+                // Every kind is used once there are enough of them for ground and paths.
+                assert_eq!(used.len(), names.len(), "{names:?} seed {seed}: {used:?}");
+            }
+        }
+    }
+
+    /// Issue #13: memory is a function of the requested size; a world beyond the cap is
+    /// refused before anything is allocated.
+    #[test]
+    fn world_larger_than_the_cap_is_refused() {
+        let classes = classes_named(TerrainGroup::Novel, &["moss"]);
+        let lib = TerrainLibrary {
+            root: "mem".into(),
+            classes,
+        };
+        let err = generate_layout(&LayoutRequest {
+            style: WorldStyle::Novel,
+            seed: 0,
+            width: 100_000,
+            height: 100_000,
+            resolution: 0.05,
+            lib: &lib,
+            classes: vec![(0, &lib.classes[0])],
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.contains("100000 x 100000") && err.contains("8192"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn campus_world_with_one_or_two_classes_does_not_panic() {
+        for names in [&["grass"][..], &["grass", "concrete"], &["bush", "mulch"]] {
+            let classes = classes_named(TerrainGroup::Campus, names);
+            for seed in 0..6 {
+                layout_of(WorldStyle::Campus, &classes, seed)
+                    .unwrap_or_else(|e| panic!("{names:?} seed {seed}: {e}"));
+            }
+        }
     }
 
     #[test]

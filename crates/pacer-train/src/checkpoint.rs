@@ -11,9 +11,10 @@
 //! RUN/phases/phase1/                  final weights of each phase (for ablations)
 //! ```
 //!
-//! A checkpoint directory is filled under a temporary name and renamed when complete; then
-//! `latest.json` is replaced atomically. A kill at any point leaves the previous checkpoint
-//! intact and pointed to. Safetensors carries no parameter identity, and AdamW's state is
+//! A checkpoint directory is filled under a temporary name (`.step-N.tmp-PID`) and renamed
+//! when complete; then `latest.json` is replaced atomically. A kill at any point leaves the
+//! previous checkpoint intact and pointed to; the temporary directory it may leave is removed
+//! by the next start or resume ([`remove_stale_temps`]). Safetensors carries no parameter identity, and AdamW's state is
 //! keyed by parameter id, hence the burnpack copy for resuming.
 
 use std::path::{Path, PathBuf};
@@ -105,6 +106,46 @@ pub fn save(
     Ok(final_dir)
 }
 
+/// Whether `name` is a temporary checkpoint directory name of [`save`] (`.step-N.tmp-PID`).
+fn is_temp_name(name: &str) -> bool {
+    name.strip_prefix(".step-")
+        .and_then(|rest| rest.split_once(".tmp-"))
+        .is_some_and(|(step, pid)| {
+            !step.is_empty()
+                && step.bytes().all(|b| b.is_ascii_digit())
+                && !pid.is_empty()
+                && pid.bytes().all(|b| b.is_ascii_digit())
+        })
+}
+
+/// Removes the temporary checkpoint directories that a save killed mid-write left in
+/// `RUN/checkpoints` (call it before a run starts or resumes, when no save is under way);
+/// returns what it removed, each logged at info level.
+pub fn remove_stale_temps(run: &Path) -> Result<Vec<PathBuf>> {
+    let root = checkpoints_dir(run);
+    let entries = match std::fs::read_dir(&root) {
+        Ok(e) => e,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(ck_err(&root, e)),
+    };
+    let mut removed = Vec::new();
+    for entry in entries {
+        let entry = entry.map_err(|e| ck_err(&root, e))?;
+        let path = entry.path();
+        let temp = entry.file_name().to_str().is_some_and(is_temp_name);
+        if temp && entry.file_type().is_ok_and(|t| t.is_dir()) {
+            std::fs::remove_dir_all(&path).map_err(|e| ck_err(&path, e))?;
+            tracing::info!(
+                "removed {}, a checkpoint whose save was interrupted",
+                path.display()
+            );
+            removed.push(path);
+        }
+    }
+    removed.sort();
+    Ok(removed)
+}
+
 fn prune(root: &Path, keep: usize) -> Result<()> {
     let mut dirs: Vec<PathBuf> = std::fs::read_dir(root)
         .map_err(|e| ck_err(root, e))?
@@ -138,6 +179,12 @@ pub fn latest(run: &Path) -> Result<Option<PathBuf>> {
         return Err(ck_err(&dir, "latest.json points to a missing checkpoint"));
     }
     Ok(Some(dir))
+}
+
+/// The metadata of the checkpoint a resume of `run` would continue from (its newest one), if
+/// any.
+pub fn resume_point(run: &Path) -> Result<Option<CheckpointMeta>> {
+    latest(run)?.map(|dir| read_meta(&dir)).transpose()
 }
 
 /// Reads a checkpoint's metadata.
@@ -204,6 +251,31 @@ mod tests {
 
     fn flat(m: &PacerModel) -> Vec<f32> {
         named(m).into_iter().flat_map(|(_, v)| v).collect()
+    }
+
+    #[test]
+    fn only_save_temp_names_count_as_stale_checkpoints() {
+        assert!(is_temp_name(".step-00000500.tmp-4242"));
+        for n in [
+            "step-00000500",
+            ".step-00000500.tmp-",
+            ".step-.tmp-1",
+            ".step-5.tmp-1x",
+            "latest.json",
+            ".step-5",
+        ] {
+            assert!(!is_temp_name(n), "{n}");
+        }
+        let run = tempfile::tempdir().unwrap();
+        assert!(remove_stale_temps(run.path()).unwrap().is_empty());
+        let root = checkpoints_dir(run.path());
+        std::fs::create_dir_all(root.join(".step-00000004.tmp-77")).unwrap();
+        std::fs::write(root.join(".step-00000004.tmp-77/model.bpk"), b"partial").unwrap();
+        std::fs::create_dir_all(root.join("step-00000002")).unwrap();
+        let removed = remove_stale_temps(run.path()).unwrap();
+        assert_eq!(removed, vec![root.join(".step-00000004.tmp-77")]);
+        assert!(!root.join(".step-00000004.tmp-77").exists());
+        assert!(root.join("step-00000002").is_dir());
     }
 
     #[test]

@@ -34,6 +34,12 @@ pub enum TrainError {
         /// What is wrong.
         problem: String,
     },
+    /// `--resume` on a directory that holds no run.
+    #[error("no run to resume: {} has no train.toml (start the run without --resume)", run.display())]
+    NothingToResume {
+        /// The run directory.
+        run: PathBuf,
+    },
     /// The loss became NaN or infinite.
     #[error("training diverged at step {step}: loss {loss}")]
     Diverged {

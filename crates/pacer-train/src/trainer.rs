@@ -146,8 +146,12 @@ pub fn train(
 ) -> Result<TrainSummary> {
     cfg.validate()?;
     let run = opts.run_dir.as_path();
+    if opts.resume && !run.join("train.toml").is_file() {
+        return Err(TrainError::NothingToResume { run: run.into() });
+    }
     std::fs::create_dir_all(run).map_err(|e| pacer_core::CoreError::io(run, e))?;
     check_run_dir(run, cfg, opts.resume)?;
+    checkpoint::remove_stale_temps(run)?;
 
     let dev = opts.device.clone().autodiff();
     dev.seed(cfg.seed);
@@ -396,6 +400,57 @@ mod tests {
         let c = tempfile::tempdir().unwrap();
         let err = train(&other, engine, &val, &opts(c.path(), false, None)).unwrap_err();
         assert!(err.to_string().contains("another network config"), "{err}");
+    }
+
+    /// Issue #13: `--resume` on a directory without a run silently started a new one.
+    #[test]
+    fn resume_without_a_run_is_an_error_naming_the_run_dir() {
+        let engine = frame_engine(3, 1);
+        let dir = tempfile::tempdir().unwrap();
+        let run = dir.path().join("does_not_exist");
+        let cfg = TrainConfig::smoke_preset();
+        let err = train(&cfg, engine, &[], &opts(&run, true, Some(1))).unwrap_err();
+        let msg = err.to_string();
+        assert!(
+            msg.contains("no run to resume") && msg.contains("does_not_exist"),
+            "{msg}"
+        );
+        assert!(!run.exists(), "a failed resume created {}", run.display());
+    }
+
+    /// Issue #13: a checkpoint save killed mid-write left `checkpoints/.step-N.tmp-PID/`
+    /// behind for ever.
+    #[test]
+    fn resume_removes_stale_temp_checkpoint_dirs() {
+        let _guard = model_lock();
+        let engine = frame_engine(3, 1);
+        let val = val_set(&engine);
+        let mut cfg = TrainConfig::smoke_preset();
+        for p in &mut cfg.phases {
+            p.steps = 2;
+        }
+        cfg.checkpoint_every = 1;
+        let dir = tempfile::tempdir().unwrap();
+        let part = train(
+            &cfg,
+            engine.clone(),
+            &val,
+            &opts(dir.path(), false, Some(1)),
+        )
+        .unwrap();
+        assert_eq!(part.steps, 1);
+        let stale = checkpoint::checkpoints_dir(dir.path()).join(".step-00000002.tmp-999999");
+        std::fs::create_dir_all(&stale).unwrap();
+        std::fs::write(stale.join("model.bpk"), b"half a checkpoint").unwrap();
+        assert_eq!(
+            checkpoint::resume_point(dir.path())
+                .unwrap()
+                .map(|m| m.step),
+            Some(1)
+        );
+        let resumed = train(&cfg, engine, &val, &opts(dir.path(), true, Some(1))).unwrap();
+        assert_eq!(resumed.steps, 2);
+        assert!(!stale.exists(), "{} survived the resume", stale.display());
     }
 
     #[test]
