@@ -342,6 +342,27 @@ fn import_into(a: &ImportArgs, dir: &Path) -> anyhow::Result<()> {
         }
         say!("bank {class}: {n} patches");
     }
+    let banked: Vec<&str> = legend
+        .classes()
+        .iter()
+        .filter(|c| engine.terrain_bank().len_of(c) > 0)
+        .map(String::as_str)
+        .collect();
+    if banked.len() < 2 {
+        anyhow::bail!(
+            "{}: the frames of {} give patches of {} class{} ({}); a preference pair needs \
+             two, so the frames must show at least 2 legend classes",
+            a.legend.display(),
+            a.images.display(),
+            banked.len(),
+            if banked.len() == 1 { "" } else { "es" },
+            if banked.is_empty() {
+                "none".to_owned()
+            } else {
+                banked.join(", ")
+            }
+        );
+    }
     let mut bank = engine.terrain_bank().clone();
     bank.extend(engine.texture_bank().clone());
     bank.write(&dir.join("banks"))?;

@@ -2,12 +2,13 @@
 //! deployments on held-out aerial worlds, tier shares and regret per method, margin ranking
 //! error per model; JSON, a Markdown report with the paper's tables, path figures.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
-use pacer_data::{Ordering, Split};
+use pacer_core::{TerrainGroup, TerrainLibrary};
+use pacer_data::{Ordering, Split, TerrainSplits};
 use pacer_eval::baselines::{ClassifierMethod, SterlingMethod};
 use pacer_eval::scenario::Orderings;
 use pacer_eval::suite::{run_suite, SimMode, SuiteConfig, SuiteKind};
@@ -126,9 +127,117 @@ fn baselines(
     Ok(out)
 }
 
+/// Writes and removes a probe file in `dir`, so an unwritable output is found before the
+/// suite runs rather than after it.
+fn probe_dir(dir: &Path) -> std::io::Result<()> {
+    let probe = dir.join(format!(".pacer-eval-probe-{}", std::process::id()));
+    std::fs::write(&probe, b"probe")?;
+    std::fs::remove_file(&probe)
+}
+
+/// Checks, before the minutes of the suite, that every output path can be written: the
+/// parent folders of `--json` and `--report` are created and take a file, the path is not a
+/// folder, and the `--figures` folder is created and takes a file.
+fn preflight_outputs(args: &Args) -> anyhow::Result<()> {
+    for (flag, path) in [("--json", &args.json), ("--report", &args.report)] {
+        let Some(p) = path else { continue };
+        if p.is_dir() {
+            anyhow::bail!("{flag} {} is a folder; expected a file path", p.display());
+        }
+        let parent = match p.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d,
+            _ => Path::new("."),
+        };
+        std::fs::create_dir_all(parent)
+            .and_then(|()| probe_dir(parent))
+            .with_context(|| format!("{flag} {}: cannot write there", p.display()))?;
+    }
+    if let Some(dir) = &args.figures {
+        std::fs::create_dir_all(dir)
+            .and_then(|()| probe_dir(dir))
+            .with_context(|| format!("--figures {}: cannot write there", dir.display()))?;
+    }
+    Ok(())
+}
+
+/// Checks up front that the terrain folder can make the suite's worlds: each environment
+/// needs two terrains of different cost under its ordering, or no start/goal pair can cross
+/// two cost tiers.
+fn check_terrain(
+    terrain: &Path,
+    lib: &TerrainLibrary,
+    split: Split,
+    orderings: &Orderings,
+) -> anyhow::Result<()> {
+    let splits = TerrainSplits::new(lib);
+    let envs = [
+        (
+            "seen",
+            TerrainGroup::Campus,
+            Split::Test,
+            &orderings.seen,
+            "classes",
+        ),
+        (
+            "unseen",
+            TerrainGroup::Novel,
+            split,
+            &orderings.unseen,
+            "kinds",
+        ),
+    ];
+    for (env, group, split, ordering, what) in envs {
+        let names: Vec<&str> = splits
+            .classes(lib, group, split)
+            .iter()
+            .map(|c| c.name.as_str())
+            .collect();
+        let dir = terrain.join(group.dir_name());
+        let which = match group {
+            TerrainGroup::Campus => String::new(),
+            TerrainGroup::Novel => format!(" of the `{split}` split"),
+        };
+        if names.len() < 2 {
+            anyhow::bail!(
+                "terrain folder {}: the {env} worlds need at least 2 {} {what}{which} (start/goal \
+                 pairs must cross two cost tiers), found {}{}; add textures under {}",
+                terrain.display(),
+                group.dir_name(),
+                names.len(),
+                if names.is_empty() {
+                    String::new()
+                } else {
+                    format!(": {}", names.join(", "))
+                },
+                dir.display()
+            );
+        }
+        // Terrains missing from the ordering are reported, with the flag, when a world uses
+        // them; here only whether the ordered ones differ at all.
+        if names.iter().all(|n| ordering.contains(n)) {
+            let levels = ordering
+                .restrict(|n| names.contains(&n))
+                .map_or(0, |o| o.num_tiers());
+            if levels < 2 {
+                anyhow::bail!(
+                    "terrain folder {}: its {} {what}{which} ({}) are all tied in the {env} \
+                     ordering, so no start/goal pair crosses two cost tiers; add a terrain of \
+                     another cost under {} or pass --{env}-ordering",
+                    terrain.display(),
+                    group.dir_name(),
+                    names.join(", "),
+                    dir.display()
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Runs `pacer eval`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let t0 = Instant::now();
+    preflight_outputs(&args)?;
     let kind = match args.suite {
         Suite::Quick => SuiteKind::Quick,
         Suite::Full => SuiteKind::Full,
@@ -141,6 +250,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Mode::Full => SimMode::Full,
     };
     cfg.sim.lambda = args.lambda;
+    let mut orderings = Orderings::default();
+    if let Some(p) = &args.seen_ordering {
+        orderings.seen = Ordering::load(p)?;
+    }
+    if let Some(p) = &args.unseen_ordering {
+        orderings.unseen = Ordering::load(p)?;
+    }
+    let terrain = args
+        .terrain
+        .clone()
+        .unwrap_or_else(pacer_core::terrain::bundled_terrain_dir);
+    let lib = TerrainLibrary::load(&terrain)?;
+    check_terrain(&terrain, &lib, args.split, &orderings)?;
     let device = burn::prelude::Device::flex();
     let paths = if args.model.is_empty() {
         vec![bundled_model_dir()]
@@ -155,19 +277,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .with_context(|| format!("{}: cannot load the model", p.display()))?,
         );
     }
-    let mut orderings = Orderings::default();
-    if let Some(p) = &args.seen_ordering {
-        orderings.seen = Ordering::load(p)?;
-    }
-    if let Some(p) = &args.unseen_ordering {
-        orderings.unseen = Ordering::load(p)?;
-    }
     let mut others = baselines(&args, &device)?;
-    let terrain = args
-        .terrain
-        .clone()
-        .unwrap_or_else(pacer_core::terrain::bundled_terrain_dir);
-    let lib = pacer_core::TerrainLibrary::load(&terrain)?;
 
     let bar = ProgressBar::new(0);
     bar.set_style(
@@ -195,21 +305,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let json = serde_json::to_string_pretty(&out.json)? + "\n";
     if let Some(p) = &args.json {
         pacer_core::atomic_write(p, json.as_bytes())?;
-        println!("wrote {}", p.display());
+        say!("wrote {}", p.display());
     }
     if let Some(p) = &args.report {
         pacer_core::atomic_write(p, md.as_bytes())?;
-        println!("wrote {}", p.display());
+        say!("wrote {}", p.display());
     }
     if let Some(dir) = &args.figures {
         for p in figures::write_figures(&out, dir)? {
-            println!("wrote {}", p.display());
+            say!("wrote {}", p.display());
         }
     }
     if args.report.is_none() {
-        println!("{md}");
+        say!("{md}");
     }
-    println!(
+    say!(
         "wall time {:.1} s (set-up {:.1} s, simulation {:.1} s, ranking errors {:.1} s)",
         t0.elapsed().as_secs_f64(),
         out.timings.setup_s,

@@ -11,18 +11,26 @@ pub struct Args {
     /// Run directory: config, checkpoints, metrics.csv, curves.png, per-phase weights.
     #[arg(long, default_value = "runs/default")]
     pub run: PathBuf,
-    /// Start from a preset (`smoke`: tiny, under a minute; `default`: the shipped model;
-    /// `unet`: the paper-topology network on the default schedule).
-    #[arg(long, default_value = "default", conflicts_with = "config")]
-    pub preset: String,
+    /// Start from a preset (`smoke`: tiny, under a minute; `default`: the schedule of the
+    /// shipped model's base; `unet`: the paper-topology network on the default schedule;
+    /// `finetune`: continue `models/match-phase3` into the shipped `models/default`).
+    /// Default: `default`.
+    #[arg(
+        long,
+        value_name = "NAME",
+        conflicts_with = "config",
+        value_parser = ["smoke", "default", "unet", "finetune"]
+    )]
+    pub preset: Option<String>,
     /// Start from a TOML config file instead of a preset.
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Override a config value, e.g. `--set batch_size=8 --set phases.0.steps=100`.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub overrides: Vec<String>,
-    /// Continue the run in `--run` from its newest checkpoint (uses the run's own config).
-    #[arg(long)]
+    /// Continue the run in `--run` from its newest checkpoint, with the run's own config
+    /// (`RUN/train.toml`; so not with --preset, --config or --set).
+    #[arg(long, conflicts_with_all = ["preset", "config", "overrides"])]
     pub resume: bool,
     /// Stop after this many steps in this invocation (resume later with --resume).
     #[arg(long)]
@@ -42,17 +50,23 @@ pub struct Args {
 /// Runs `pacer train`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let stored = args.run.join("train.toml");
-    let cfg = if args.resume && stored.is_file() {
+    let cfg = if args.resume {
+        if !stored.is_file() {
+            anyhow::bail!(
+                "no run to resume: {} has no train.toml (start the run without --resume)",
+                args.run.display()
+            );
+        }
         TrainConfig::load(&stored)?
     } else {
         let base = match &args.config {
             Some(p) => TrainConfig::load(p)?,
-            None => TrainConfig::preset(&args.preset)?,
+            None => TrainConfig::preset(args.preset.as_deref().unwrap_or("default"))?,
         };
         base.with_overrides(&args.overrides)?
     };
     if args.print_config {
-        print!("{}", cfg.to_toml()?);
+        say_inline!("{}", cfg.to_toml()?);
         return Ok(());
     }
     let terrain = args
@@ -64,6 +78,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if !args.validate.is_empty() {
         return validate(&args.validate, &cfg, &data);
     }
+    if args.resume {
+        let total = cfg.total_steps();
+        match pacer_train::checkpoint::resume_point(&args.run)? {
+            Some(meta) => say!(
+                "resumed from step {} of {total} ({})",
+                meta.step,
+                args.run.display()
+            ),
+            None => say!(
+                "resumed from step 0 of {total}: {} has no checkpoint yet",
+                args.run.display()
+            ),
+        }
+    }
     let opts = RunOptions {
         run_dir: args.run.clone(),
         resume: args.resume,
@@ -74,7 +102,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         split_version: data.split_version.clone(),
     };
     let summary = pacer_train::train(&cfg, data.engine.clone(), &data.validation, &opts)?;
-    println!(
+    say!(
         "{} at step {}/{} ({:.0} s in total); run directory {}",
         if summary.finished {
             "finished"
@@ -87,9 +115,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.run.display()
     );
     if let Some(v) = summary.last_val {
-        println!(
+        say!(
             "last validation: BCE {:.4}, margin ranking error {:.4}, NC1 {:.4}",
-            v.overall.bce, v.overall.ranking.mre, v.overall.ranking.nc1
+            v.overall.bce,
+            v.overall.ranking.mre,
+            v.overall.ranking.nc1
         );
     }
     Ok(())
@@ -108,7 +138,7 @@ fn validate(
         let lg = pacer_train::validate::logits(&model, &data.validation, cfg.batch_size, &device)?;
         let report = pacer_train::validate::score(&data.validation, &lg, cfg.data.val_points);
         let json = serde_json::json!({"model": dir.display().to_string(), "report": report});
-        println!("{json}");
+        say!("{json}");
     }
     Ok(())
 }
