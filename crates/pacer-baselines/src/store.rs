@@ -178,7 +178,10 @@ mod tests {
         }
         let cases = [
             (good[..5].to_vec(), "header too small (file is 5 bytes"),
-            (b"garbage garbage garbage".to_vec(), "not a safetensors file"),
+            (
+                b"garbage garbage garbage".to_vec(),
+                "not a safetensors file",
+            ),
             (good[..good.len() - 10].to_vec(), "truncated: tensor"),
             (nan, "non-finite values (first at index 0: NaN)"),
         ];
@@ -192,7 +195,10 @@ mod tests {
         }
         std::fs::remove_file(&weights).unwrap();
         let msg = load_err(dir.path());
-        assert!(msg.contains("model.safetensors: no such weight file"), "{msg}");
+        assert!(
+            msg.contains("model.safetensors: no such weight file"),
+            "{msg}"
+        );
     }
 
     #[test]

@@ -295,38 +295,46 @@ pub fn parse_weight_bytes(bytes: &[u8]) -> std::result::Result<Vec<TensorInfo>, 
                 e - s
             ));
         }
-        if e > data_len {
+        tensors.push((name, entry.shape, s, e));
+    }
+    // The tensors must tile the data exactly, as the safetensors format requires; the first
+    // that runs past the end of the file is the one truncation cut.
+    let mut order: Vec<&(String, Vec<u64>, u64, u64)> = tensors.iter().collect();
+    order.sort_by_key(|t| (t.2, t.3));
+    let mut at = 0u64;
+    for (name, _, s, e) in order {
+        if *s != at {
+            return Err(format!(
+                "damaged header: tensor {name} starts at byte {}, expected {} (tensors must \
+                 follow each other without gaps or overlaps)",
+                (data_start as u64).saturating_add(*s),
+                data_start as u64 + at
+            ));
+        }
+        if *e > data_len {
             return Err(format!(
                 "truncated: tensor {name} needs {} bytes, the file has {len}",
-                data_start as u64 + e
+                (data_start as u64).saturating_add(*e)
             ));
         }
-        tensors.push(TensorInfo {
-            name,
-            shape: entry.shape.iter().map(|&d| d as usize).collect(),
-            bytes: data_start + s as usize..data_start + e as usize,
-        });
+        at = *e;
     }
-    // The tensors must tile the data exactly, as the safetensors format requires.
-    let mut order: Vec<&TensorInfo> = tensors.iter().collect();
-    order.sort_by_key(|t| (t.bytes.start, t.bytes.end));
-    let mut at = data_start;
-    for t in &order {
-        if t.bytes.start != at {
-            return Err(format!(
-                "damaged header: tensor {} starts at byte {}, expected {at} (tensors must \
-                 follow each other without gaps or overlaps)",
-                t.name, t.bytes.start
-            ));
-        }
-        at = t.bytes.end;
-    }
-    if at != len {
+    if at != data_len {
         return Err(format!(
-            "damaged file: {} bytes after the last tensor (it ends at byte {at} of {len})",
-            len - at
+            "damaged file: {} bytes after the last tensor (it ends at byte {} of {len})",
+            data_len - at,
+            data_start as u64 + at
         ));
     }
+    // Every offset is now inside the file, so the ranges fit in memory's index type.
+    let tensors: Vec<TensorInfo> = tensors
+        .into_iter()
+        .map(|(name, shape, s, e)| TensorInfo {
+            name,
+            shape: shape.iter().map(|&d| d as usize).collect(),
+            bytes: data_start + s as usize..data_start + e as usize,
+        })
+        .collect();
     for t in &tensors {
         let mut bad = f32_values(&bytes[t.bytes.clone()])
             .enumerate()
@@ -760,6 +768,27 @@ mod tests {
             );
             let _ = name;
         });
+        let near_max = rebuild(good, |h, _| {
+            // Offsets whose sum with the header's size overflows 64 bits.
+            let end = h
+                .values()
+                .filter_map(|v| v.get("data_offsets"))
+                .map(|o| o[1].as_u64().unwrap())
+                .max()
+                .unwrap();
+            let k = (u64::MAX - end) / 4;
+            h.insert(
+                "huge".into(),
+                serde_json::json!({"dtype": "F32", "shape": [k],
+                    "data_offsets": [end, end + 4 * k]}),
+            );
+        });
+        let far = rebuild(good, |h, _| {
+            let (name, _, _) = reshapable(h);
+            let size = h[&name]["data_offsets"][1].as_u64().unwrap()
+                - h[&name]["data_offsets"][0].as_u64().unwrap();
+            h[&name]["data_offsets"] = serde_json::json!([u64::MAX - size, u64::MAX]);
+        });
         let overflow = rebuild(good, |h, _| {
             let (name, _, _) = reshapable(h);
             h[&name]["shape"] = serde_json::json!([u64::MAX, 3]);
@@ -774,7 +803,11 @@ mod tests {
         bad_json[8 + n / 2] = b'\\';
         vec![
             ("empty file", vec![], "header too small (file is 0 bytes"),
-            ("five bytes", good[..5].to_vec(), "header too small (file is 5 bytes"),
+            (
+                "five bytes",
+                good[..5].to_vec(),
+                "header too small (file is 5 bytes",
+            ),
             (
                 "text",
                 b"this is not a model at all".to_vec(),
@@ -796,9 +829,23 @@ mod tests {
             ("dtype F16", f16, "dtype F16, expected F32"),
             ("huge tensor", huge, "truncated: tensor huge needs 40000"),
             ("shape overflow", overflow, "too large for any file"),
+            (
+                "offsets near 2^64",
+                near_max,
+                "truncated: tensor huge needs",
+            ),
+            ("offsets past the file", far, "damaged header: tensor"),
             ("offsets with a gap", gap, "damaged header: tensor"),
-            ("NaN tensor", nan_tensor, "non-finite values (first at index 0: NaN)"),
-            ("one inf", one_inf, "has 1 non-finite values (first at index 3: inf)"),
+            (
+                "NaN tensor",
+                nan_tensor,
+                "non-finite values (first at index 0: NaN)",
+            ),
+            (
+                "one inf",
+                one_inf,
+                "has 1 non-finite values (first at index 3: inf)",
+            ),
             ("all NaN", all_nan, "non-finite values"),
         ]
     }
@@ -892,9 +939,15 @@ mod tests {
         let burn = load_model(dir.path(), &Device::flex())
             .unwrap_err()
             .to_string();
-        assert!(burn.contains("missing tensors") && burn.contains(&swapped), "{burn}");
+        assert!(
+            burn.contains("missing tensors") && burn.contains(&swapped),
+            "{burn}"
+        );
         let fast = check_weight_bytes(&renamed, &cfg).unwrap_err().to_string();
-        assert!(fast.contains("missing tensor") && fast.contains(&swapped), "{fast}");
+        assert!(
+            fast.contains("missing tensor") && fast.contains(&swapped),
+            "{fast}"
+        );
     }
 
     #[test]
@@ -1010,8 +1063,7 @@ mod tests {
         for w in &found {
             let bytes = std::fs::read(w).unwrap();
             let ok = matches!(verify_checksum(w, &bytes), Ok(true))
-                && std::fs::read_to_string(checksum_path(w)).ok()
-                    == Some(checksum_line(w, &bytes));
+                && std::fs::read_to_string(checksum_path(w)).ok() == Some(checksum_line(w, &bytes));
             if !ok {
                 failed.push(w.display().to_string());
             }

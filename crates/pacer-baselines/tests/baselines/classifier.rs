@@ -126,7 +126,11 @@ fn save_load_round_trip_and_determinism() {
     names.sort();
     assert_eq!(
         names,
-        ["config.json", "model.safetensors", "model.safetensors.sha256"]
+        [
+            "config.json",
+            "model.safetensors",
+            "model.safetensors.sha256"
+        ]
     );
     // A config that does not fit the weights is refused.
     let mut cfg = a.config().clone();
