@@ -123,14 +123,21 @@ mod tests {
         assert_eq!(fs::read(&a).unwrap(), b"old");
         // Staging fails too when the directory cannot be created (a file is in its way).
         let blocked = dir.path().join("a.txt/sub/c.txt");
-        let set = vec![(dir.path().join("d.txt"), b"x".to_vec()), (blocked, b"x".to_vec())];
+        let set = vec![
+            (dir.path().join("d.txt"), b"x".to_vec()),
+            (blocked, b"x".to_vec()),
+        ];
         assert!(atomic_write_set(&set).is_err());
         let mut names: Vec<String> = fs::read_dir(dir.path())
             .unwrap()
             .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
             .collect();
         names.sort();
-        assert_eq!(names, ["a.txt", "b.txt"], "no temp file or partial output left");
+        assert_eq!(
+            names,
+            ["a.txt", "b.txt"],
+            "no temp file or partial output left"
+        );
         fs::remove_dir(&b).unwrap();
         atomic_write_set(&[(a.clone(), b"1".to_vec()), (b.clone(), b"2".to_vec())]).unwrap();
         assert_eq!(fs::read(&b).unwrap(), b"2");

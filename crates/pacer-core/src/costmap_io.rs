@@ -95,7 +95,10 @@ impl Costmap {
     }
 
     /// Parses the bytes of a float32 `(H, W)` `.npy`; the error is the problem, without a path.
-    pub fn from_npy_bytes(bytes: &[u8], limits: &InputLimits) -> std::result::Result<Costmap, String> {
+    pub fn from_npy_bytes(
+        bytes: &[u8],
+        limits: &InputLimits,
+    ) -> std::result::Result<Costmap, String> {
         let arr = ArrayView2::<f32>::view_npy(bytes).map_err(|e| {
             format!(
                 "not a 2-D float32 .npy array of the size its header says ({e}; the file has {} bytes)",
@@ -233,13 +236,9 @@ impl Costmap {
 
 /// Parses and checks a map YAML: mode `raw`, a positive finite resolution, a finite origin.
 pub fn parse_nav2_yaml(text: &str) -> std::result::Result<Nav2MapYaml, String> {
-    let yaml: Nav2MapYaml =
-        serde_yaml::from_str(text).map_err(|e| format!("bad map YAML: {e}"))?;
+    let yaml: Nav2MapYaml = serde_yaml::from_str(text).map_err(|e| format!("bad map YAML: {e}"))?;
     if yaml.mode != "raw" {
-        return Err(format!(
-            "mode `{}` is not supported, only `raw`",
-            yaml.mode
-        ));
+        return Err(format!("mode `{}` is not supported, only `raw`", yaml.mode));
     }
     if !(yaml.resolution.is_finite() && yaml.resolution > 0.0) {
         return Err(format!(

@@ -303,7 +303,10 @@ pub fn write(result: &DemoResult, out: &Path) -> Result<Vec<PathBuf>> {
         files.push((out.join(format!("{stem}.yaml")), yaml));
         let json =
             serde_json::to_string(&side.plan).map_err(|e| EvalError::Scenario(e.to_string()))?;
-        files.push((out.join(format!("path_{}.json", side.name)), json.into_bytes()));
+        files.push((
+            out.join(format!("path_{}.json", side.name)),
+            json.into_bytes(),
+        ));
     }
     pacer_core::atomic::atomic_write_set(&files)?;
     Ok(files.into_iter().map(|(p, _)| p).collect())

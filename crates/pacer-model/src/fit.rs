@@ -158,10 +158,8 @@ impl FittedBev {
             .map(|(&a, &b)| a && b)
             .collect();
         let (w, h) = self.original;
-        Ok(
-            Costmap::new(h as usize, w as usize, cost, valid)?
-                .with_geometry(resolution_for(w), map.origin),
-        )
+        Ok(Costmap::new(h as usize, w as usize, cost, valid)?
+            .with_geometry(resolution_for(w), map.origin))
     }
 }
 
@@ -175,9 +173,19 @@ mod tests {
         assert_eq!(size_rule(512, 256), Ok(true));
         assert_eq!(size_rule(64, 32), Ok(true));
         assert_eq!(size_rule(641, 320), Ok(true)); // 0.2 % off 2:1
-        for (w, h) in [(8, 8), (4000, 4000), (256, 256), (300, 128), (32, 16), (0, 0)] {
+        for (w, h) in [
+            (8, 8),
+            (4000, 4000),
+            (256, 256),
+            (300, 128),
+            (32, 16),
+            (0, 0),
+        ] {
             let e = size_rule(w, h).unwrap_err();
-            assert!(e.contains(&format!("{w} x {h}")) && e.contains("256 x 128"), "{e}");
+            assert!(
+                e.contains(&format!("{w} x {h}")) && e.contains("256 x 128"),
+                "{e}"
+            );
         }
     }
 
@@ -212,7 +220,11 @@ mod tests {
         let map = Costmap::new(128, 256, cost, fitted.valid.clone()).unwrap();
         let back = fitted.restore(map.clone()).unwrap();
         assert_eq!((back.width(), back.height()), (512, 256));
-        assert!((back.resolution - 0.025).abs() < 1e-7, "{}", back.resolution);
+        assert!(
+            (back.resolution - 0.025).abs() < 1e-7,
+            "{}",
+            back.resolution
+        );
         for (r, c) in [(0, 3), (10, 100), (255, 511), (128, 257)] {
             assert_eq!(back.get((r, c)), map.get((r / 2, c / 2)), "cell ({r}, {c})");
         }

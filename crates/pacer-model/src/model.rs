@@ -52,13 +52,17 @@ impl ModelConfig {
             }
             ModelConfig::Match(_) => (8, side_h),
         };
-        if cth % mult != 0 || side_w % mult != 0 {
+        if !cth.is_multiple_of(mult) || !side_w.is_multiple_of(mult) {
             return Err(ModelError::Input(format!(
                 "patches of {side_w} x {side_h} (width x height): the {} network needs patch \
                  sides that are multiples of {}{} (32 is the paper's size)",
                 self.kind(),
                 mult,
-                if cth == side_h { "" } else { " (twice the height, for unet)" }
+                if cth == side_h {
+                    ""
+                } else {
+                    " (twice the height, for unet)"
+                }
             )));
         }
         Ok(())

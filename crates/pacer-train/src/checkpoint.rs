@@ -188,10 +188,34 @@ pub fn resume_point(run: &Path) -> Result<Option<CheckpointMeta>> {
 }
 
 /// Reads a checkpoint's metadata.
+///
+/// What it records is checked, not only parsed: a phase outside 1..=3, an invalid model
+/// config (found by fuzzing: `embed_dim` not divisible by `heads` parsed, and resuming then
+/// failed deep inside the network) or a negative or non-finite wall time is refused here,
+/// naming the file.
 pub fn read_meta(dir: &Path) -> Result<CheckpointMeta> {
     let p = dir.join("meta.json");
     let text = std::fs::read_to_string(&p).map_err(|e| ck_err(&p, e))?;
-    serde_json::from_str(&text).map_err(|e| ck_err(&p, e))
+    let meta: CheckpointMeta = serde_json::from_str(&text).map_err(|e| ck_err(&p, e))?;
+    if !(1..=3).contains(&meta.phase) {
+        return Err(ck_err(
+            &p,
+            format!("phase {} is not one of the phases 1..=3", meta.phase),
+        ));
+    }
+    meta.model
+        .validate()
+        .map_err(|e| ck_err(&p, format!("model config: {e}")))?;
+    if !(meta.wall_s.is_finite() && meta.wall_s >= 0.0) {
+        return Err(ck_err(
+            &p,
+            format!(
+                "wall_s {} is not a non-negative number of seconds",
+                meta.wall_s
+            ),
+        ));
+    }
+    Ok(meta)
 }
 
 /// Loads weights (with their parameter ids) and optimiser state into freshly built ones.

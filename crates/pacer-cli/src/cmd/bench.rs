@@ -234,7 +234,9 @@ pub fn run(args: Args) -> Result<()> {
     };
     say!(
         "load after {:.2} {:.2} {:.2}",
-        report.load_after[0], report.load_after[1], report.load_after[2]
+        report.load_after[0],
+        report.load_after[1],
+        report.load_after[2]
     );
     if let Some(path) = &args.json {
         std::fs::write(path, serde_json::to_string_pretty(&report)?)

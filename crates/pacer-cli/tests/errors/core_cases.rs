@@ -25,7 +25,11 @@ fn crc32fast_reference(bytes: &[u8]) -> u32 {
     for &b in bytes {
         c ^= u32::from(b);
         for _ in 0..8 {
-            c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
+            c = if c & 1 != 0 {
+                0xEDB8_8320 ^ (c >> 1)
+            } else {
+                c >> 1
+            };
         }
     }
     !c
@@ -34,7 +38,7 @@ fn crc32fast_reference(bytes: &[u8]) -> u32 {
 /// An `.npy` v1 file with the given header dict and payload.
 fn npy_with_header(dict: &str, payload: &[u8]) -> Vec<u8> {
     let mut header = dict.to_owned();
-    while (10 + header.len() + 1) % 64 != 0 {
+    while !(10 + header.len() + 1).is_multiple_of(64) {
         header.push(' ');
     }
     header.push('\n');
@@ -65,7 +69,9 @@ impl Fixture {
         image::GrayImage::new(256, 128)
             .save(root.join("gray.png"))
             .unwrap();
-        RgbImage::new(300, 300).save(root.join("square.png")).unwrap();
+        RgbImage::new(300, 300)
+            .save(root.join("square.png"))
+            .unwrap();
         RgbImage::new(16, 8).save(root.join("tiny.png")).unwrap();
         std::fs::write(root.join("bomb.png"), png_claiming(10_000, 10_000)).unwrap();
         std::fs::write(root.join("garbage.png"), b"not an image at all").unwrap();
@@ -87,11 +93,15 @@ impl Fixture {
             .save(root.join("patches/gray.png"))
             .unwrap();
         let pair = "  - preferred: {file: ../patches/a.png}\n    other: {file: ../patches/b.png}\n";
-        let write = |name: &str, text: &str| std::fs::write(root.join("ctx").join(name), text).unwrap();
+        let write =
+            |name: &str, text: &str| std::fs::write(root.join("ctx").join(name), text).unwrap();
         write("ok.yaml", &format!("pairs:\n{pair}"));
         write("empty.yaml", "pairs: []\n");
         write("nine.yaml", &format!("pairs:\n{}", pair.repeat(9)));
-        write("huge_patch.yaml", &format!("patch_size: 100000\npairs:\n{pair}"));
+        write(
+            "huge_patch.yaml",
+            &format!("patch_size: 100000\npairs:\n{pair}"),
+        );
         write("patch7.yaml", &format!("patch_size: 7\npairs:\n{pair}"));
         write(
             "cycle_spelling.yaml",
@@ -160,28 +170,73 @@ fn costmap_bad_inputs_fail_with_one_line_naming_the_input() {
     let mut out_is_file = f.costmap("bev.png", "ok.yaml", &[]);
     out_is_file[8] = f.p("a_file");
     let cases = vec![
-        case("bev_missing", f.costmap("nope.png", "ok.yaml", &[]), 1, &["nope.png"]),
-        case("bev_not_an_image", f.costmap("garbage.png", "ok.yaml", &[]), 1, &["garbage.png"]),
+        case(
+            "bev_missing",
+            f.costmap("nope.png", "ok.yaml", &[]),
+            1,
+            &["nope.png"],
+        ),
+        case(
+            "bev_not_an_image",
+            f.costmap("garbage.png", "ok.yaml", &[]),
+            1,
+            &["garbage.png"],
+        ),
         case(
             "bev_forged_huge_header",
             f.costmap("bomb.png", "ok.yaml", &[]),
             1,
             &["bomb.png", "10000 x 10000", "8192"],
         ),
-        case("bev_grayscale", f.costmap("gray.png", "ok.yaml", &[]), 1, &["gray.png", "grayscale"]),
+        case(
+            "bev_grayscale",
+            f.costmap("gray.png", "ok.yaml", &[]),
+            1,
+            &["gray.png", "grayscale"],
+        ),
         case(
             "bev_not_two_to_one",
             f.costmap("square.png", "ok.yaml", &[]),
             1,
             &["square.png", "300 x 300", "256 x 128"],
         ),
-        case("bev_too_small", f.costmap("tiny.png", "ok.yaml", &[]), 1, &["tiny.png", "too small"]),
-        case("mask_wrong_size", with_mask("mask_small.png"), 1, &["mask_small.png", "100 x 50", "must match"]),
-        case("mask_all_zero", with_mask("mask_zero.png"), 1, &["mask_zero.png", "no pixel valid"]),
+        case(
+            "bev_too_small",
+            f.costmap("tiny.png", "ok.yaml", &[]),
+            1,
+            &["tiny.png", "too small"],
+        ),
+        case(
+            "mask_wrong_size",
+            with_mask("mask_small.png"),
+            1,
+            &["mask_small.png", "100 x 50", "must match"],
+        ),
+        case(
+            "mask_all_zero",
+            with_mask("mask_zero.png"),
+            1,
+            &["mask_zero.png", "no pixel valid"],
+        ),
         case("mask_missing", with_mask("nomask.png"), 1, &["nomask.png"]),
-        case("context_missing", f.costmap("bev.png", "nope.yaml", &[]), 1, &["nope.yaml"]),
-        case("context_empty", f.costmap("bev.png", "empty.yaml", &[]), 1, &["empty.yaml", "n = 0"]),
-        case("context_nine_pairs", f.costmap("bev.png", "nine.yaml", &[]), 1, &["nine.yaml", "9 pairs", "1..=8"]),
+        case(
+            "context_missing",
+            f.costmap("bev.png", "nope.yaml", &[]),
+            1,
+            &["nope.yaml"],
+        ),
+        case(
+            "context_empty",
+            f.costmap("bev.png", "empty.yaml", &[]),
+            1,
+            &["empty.yaml", "n = 0"],
+        ),
+        case(
+            "context_nine_pairs",
+            f.costmap("bev.png", "nine.yaml", &[]),
+            1,
+            &["nine.yaml", "9 pairs", "1..=8"],
+        ),
         case(
             "context_patch_size_huge",
             f.costmap("bev.png", "huge_patch.yaml", &[]),
@@ -200,11 +255,36 @@ fn costmap_bad_inputs_fail_with_one_line_naming_the_input() {
             1,
             &["cycle_spelling.yaml", "cycle", "pair 0", "pair 1"],
         ),
-        case("context_unknown_key", f.costmap("bev.png", "unknown_key.yaml", &[]), 1, &["unknown_key.yaml", "colour"]),
-        case("context_grayscale_patch", f.costmap("bev.png", "gray_patch.yaml", &[]), 1, &["gray.png", "grayscale"]),
-        case("context_crop_outside", f.costmap("bev.png", "crop_outside.yaml", &[]), 1, &["crop_outside.yaml", "outside"]),
-        case("context_file_huge", f.costmap("bev.png", "big.yaml", &[]), 1, &["big.yaml", "bytes"]),
-        case("model_missing", no_model, 1, &["no_model", "cannot load the model"]),
+        case(
+            "context_unknown_key",
+            f.costmap("bev.png", "unknown_key.yaml", &[]),
+            1,
+            &["unknown_key.yaml", "colour"],
+        ),
+        case(
+            "context_grayscale_patch",
+            f.costmap("bev.png", "gray_patch.yaml", &[]),
+            1,
+            &["gray.png", "grayscale"],
+        ),
+        case(
+            "context_crop_outside",
+            f.costmap("bev.png", "crop_outside.yaml", &[]),
+            1,
+            &["crop_outside.yaml", "outside"],
+        ),
+        case(
+            "context_file_huge",
+            f.costmap("bev.png", "big.yaml", &[]),
+            1,
+            &["big.yaml", "bytes"],
+        ),
+        case(
+            "model_missing",
+            no_model,
+            1,
+            &["no_model", "cannot load the model"],
+        ),
         case("out_is_a_file", out_is_file, 1, &["a_file"]),
         case(
             "max_image_side_below_the_bev",
@@ -226,7 +306,12 @@ fn costmap_bad_inputs_fail_with_one_line_naming_the_input() {
             2,
             &["max-image-side"],
         ),
-        case("missing_required_flag", vec!["costmap".into(), "--bev".into(), f.p("bev.png")], 2, &["--context"]),
+        case(
+            "missing_required_flag",
+            vec!["costmap".into(), "--bev".into(), f.p("bev.png")],
+            2,
+            &["--context"],
+        ),
     ];
     run_table(&cases);
 }
@@ -237,7 +322,10 @@ fn costmap_of_a_2x_bev_is_resized_with_a_warning_and_the_true_resolution() {
     let out = run_pacer(&f.costmap("bev_2x.png", "ok.yaml", &[]));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
-    assert!(err.contains("512 x 256") && err.contains("resized"), "{err}");
+    assert!(
+        err.contains("512 x 256") && err.contains("resized"),
+        "{err}"
+    );
     let map = pacer_core::Costmap::read_npy(&f.root.join("out/costmap.npy")).unwrap();
     assert_eq!((map.width(), map.height()), (512, 256));
     let yaml = std::fs::read_to_string(f.root.join("out/costmap.yaml")).unwrap();
@@ -248,7 +336,10 @@ fn costmap_of_a_2x_bev_is_resized_with_a_warning_and_the_true_resolution() {
     assert!(native.status.success());
     let small = pacer_core::Costmap::read_npy(&f.root.join("out/costmap.npy")).unwrap();
     let yaml = std::fs::read_to_string(f.root.join("out/costmap.yaml")).unwrap();
-    assert!(yaml.contains("resolution: 0.05\n"), "an f32 printed as f64: {yaml}");
+    assert!(
+        yaml.contains("resolution: 0.05\n"),
+        "an f32 printed as f64: {yaml}"
+    );
     let mut worst = 0.0f32;
     for r in 0..128 {
         for c in 0..256 {
@@ -257,7 +348,10 @@ fn costmap_of_a_2x_bev_is_resized_with_a_warning_and_the_true_resolution() {
             worst = worst.max((a - b).abs());
         }
     }
-    assert!(worst < 0.05, "2x BEV costs differ from the native run by up to {worst}");
+    assert!(
+        worst < 0.05,
+        "2x BEV costs differ from the native run by up to {worst}"
+    );
 }
 
 #[test]
@@ -277,8 +371,15 @@ fn failed_costmap_leaves_earlier_outputs_intact() {
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("costmap.yaml"), "{err}");
-    for (n, old) in ["costmap.png", "costmap.npy", "costmap.pgm"].iter().zip(&before) {
-        assert_eq!(&std::fs::read(out.join(n)).unwrap(), old, "{n} was replaced");
+    for (n, old) in ["costmap.png", "costmap.npy", "costmap.pgm"]
+        .iter()
+        .zip(&before)
+    {
+        assert_eq!(
+            &std::fs::read(out.join(n)).unwrap(),
+            old,
+            "{n} was replaced"
+        );
     }
     let stray: Vec<_> = std::fs::read_dir(&out)
         .unwrap()
@@ -317,7 +418,9 @@ fn plan_bad_inputs_fail_with_one_line_naming_the_input() {
             &[0u8; 16],
         ),
     );
-    let three: Vec<u8> = std::iter::repeat_n(3.0f32.to_le_bytes(), 4).flatten().collect();
+    let three: Vec<u8> = std::iter::repeat_n(3.0f32.to_le_bytes(), 4)
+        .flatten()
+        .collect();
     let out_of_range = write(
         "three.npy",
         &npy_with_header(
@@ -335,24 +438,113 @@ fn plan_bad_inputs_fail_with_one_line_naming_the_input() {
     let se = ["--start", "250,10", "--goal", "5,500"];
     let jpg = arg(&root.join("x.jpg"));
     let cases = vec![
-        case("npy_missing", plan(&arg(&root.join("missing.npy")), &se), 1, &["missing.npy"]),
-        case("npy_garbage", plan(&garbage, &se), 1, &["garbage.npy", "not a 2-D float32"]),
-        case("npy_header_claims_40_gb", plan(&liar, &se), 1, &["liar.npy", "its header says", "10128 bytes"]),
-        case("npy_three_dimensional", plan(&three_d, &se), 1, &["cube.npy", "2-D"]),
-        case("npy_integers", plan(&ints, &se), 1, &["ints.npy", "float32"]),
-        case("npy_cost_out_of_range", plan(&out_of_range, &se), 1, &["three.npy", "outside [0, 1]"]),
-        case("npy_above_max_side", {
-            let mut a = plan(&ex, &se);
-            a.extend(["--max-image-side".to_string(), "100".to_string()]);
-            a
-        }, 1, &["costmap.npy", "100 x 100", "--max-image-side"]),
-        case("start_outside_the_map", plan(&ex, &["--start", "9999,0", "--goal", "1,1"]), 1, &["9999"]),
-        case("lambda_negative_with_a_space", plan(&ex, &["--start", "250,10", "--goal", "5,500", "--lambda", "-1"]), 2, &["must be a number in [0"]),
-        case("lambda_nan", plan(&ex, &["--start", "250,10", "--goal", "5,500", "--lambda", "nan"]), 2, &["--lambda"]),
-        case("unknown_cost_negative", plan(&ex, &["--start", "250,10", "--goal", "5,500", "--unknown-cost", "-0.5"]), 2, &["must be a number in [0"]),
-        case("start_negative", plan(&ex, &["--start", "-1,2", "--goal", "5,500"]), 2, &["non-negative integers"]),
-        case("start_bad_syntax", plan(&ex, &["--start", "3x0", "--goal", "5,500"]), 2, &["ROW,COL"]),
-        case("overlay_not_png", plan(&ex, &["--start", "250,10", "--goal", "5,500", "--overlay", &jpg]), 1, &["x.jpg", ".png"]),
+        case(
+            "npy_missing",
+            plan(&arg(&root.join("missing.npy")), &se),
+            1,
+            &["missing.npy"],
+        ),
+        case(
+            "npy_garbage",
+            plan(&garbage, &se),
+            1,
+            &["garbage.npy", "not a 2-D float32"],
+        ),
+        case(
+            "npy_header_claims_40_gb",
+            plan(&liar, &se),
+            1,
+            &["liar.npy", "its header says", "10128 bytes"],
+        ),
+        case(
+            "npy_three_dimensional",
+            plan(&three_d, &se),
+            1,
+            &["cube.npy", "2-D"],
+        ),
+        case(
+            "npy_integers",
+            plan(&ints, &se),
+            1,
+            &["ints.npy", "float32"],
+        ),
+        case(
+            "npy_cost_out_of_range",
+            plan(&out_of_range, &se),
+            1,
+            &["three.npy", "outside [0, 1]"],
+        ),
+        case(
+            "npy_above_max_side",
+            {
+                let mut a = plan(&ex, &se);
+                a.extend(["--max-image-side".to_string(), "100".to_string()]);
+                a
+            },
+            1,
+            &["costmap.npy", "100 x 100", "--max-image-side"],
+        ),
+        case(
+            "start_outside_the_map",
+            plan(&ex, &["--start", "9999,0", "--goal", "1,1"]),
+            1,
+            &["9999"],
+        ),
+        case(
+            "lambda_negative_with_a_space",
+            plan(
+                &ex,
+                &["--start", "250,10", "--goal", "5,500", "--lambda", "-1"],
+            ),
+            2,
+            &["must be a number in [0"],
+        ),
+        case(
+            "lambda_nan",
+            plan(
+                &ex,
+                &["--start", "250,10", "--goal", "5,500", "--lambda", "nan"],
+            ),
+            2,
+            &["--lambda"],
+        ),
+        case(
+            "unknown_cost_negative",
+            plan(
+                &ex,
+                &[
+                    "--start",
+                    "250,10",
+                    "--goal",
+                    "5,500",
+                    "--unknown-cost",
+                    "-0.5",
+                ],
+            ),
+            2,
+            &["must be a number in [0"],
+        ),
+        case(
+            "start_negative",
+            plan(&ex, &["--start", "-1,2", "--goal", "5,500"]),
+            2,
+            &["non-negative integers"],
+        ),
+        case(
+            "start_bad_syntax",
+            plan(&ex, &["--start", "3x0", "--goal", "5,500"]),
+            2,
+            &["ROW,COL"],
+        ),
+        case(
+            "overlay_not_png",
+            plan(
+                &ex,
+                &["--start", "250,10", "--goal", "5,500", "--overlay", &jpg],
+            ),
+            1,
+            &["x.jpg", ".png"],
+        ),
     ];
     run_table(&cases);
     assert!(!root.join("x.jpg").exists(), "no overlay under a .jpg name");
@@ -362,12 +554,23 @@ fn plan_bad_inputs_fail_with_one_line_naming_the_input() {
 #[test]
 fn a_full_stdout_is_an_error_not_a_panic() {
     let full = Path::new("/dev/full");
-    assert!(full.exists(), "/dev/full is missing: this test needs a Linux /dev");
+    assert!(
+        full.exists(),
+        "/dev/full is missing: this test needs a Linux /dev"
+    );
     let f = Fixture::new();
-    let plan: Vec<String> = ["plan", "--costmap", &arg(&example_costmap()), "--start", "250,10", "--goal", "5,500"]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
+    let plan: Vec<String> = [
+        "plan",
+        "--costmap",
+        &arg(&example_costmap()),
+        "--start",
+        "250,10",
+        "--goal",
+        "5,500",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
     for args in [plan, f.costmap("bev.png", "ok.yaml", &[])] {
         let out = std::process::Command::new(assert_cmd::cargo::cargo_bin("pacer"))
             .args(&args)
@@ -376,7 +579,10 @@ fn a_full_stdout_is_an_error_not_a_panic() {
             .unwrap();
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(1), "{args:?}: {err}");
-        assert!(err.contains("cannot write to stdout") && !err.contains("panicked"), "{err}");
+        assert!(
+            err.contains("cannot write to stdout") && !err.contains("panicked"),
+            "{err}"
+        );
     }
 }
 
@@ -388,12 +594,42 @@ fn demo_bench_and_train_baseline_refuse_bad_arguments_before_working() {
     let out = arg(&dir.path().join("out"));
     let s = |v: &[&str]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>();
     let cases = vec![
-        case("demo_out_is_a_file", s(&["demo", "--out", &arg(&file)]), 1, &["a_file", "--out cannot be written"]),
-        case("demo_lambda_negative", s(&["demo", "--out", &out, "--lambda", "-1"]), 2, &["must be a number in [0"]),
-        case("bench_unknown_group", s(&["bench", "--only", "infer,nope"]), 1, &["unknown group `nope`", "astar"]),
-        case("train_baseline_out_is_a_file", s(&["train-baseline", "classifier", "--out", &arg(&file)]), 1, &["a_file", "--out cannot be written"]),
-        case("train_baseline_zero_steps", s(&["train-baseline", "sterling", "--out", &out, "--steps", "0"]), 1, &["--steps 0"]),
-        case("train_baseline_unknown_kind", s(&["train-baseline", "resnet", "--out", &out]), 2, &["resnet"]),
+        case(
+            "demo_out_is_a_file",
+            s(&["demo", "--out", &arg(&file)]),
+            1,
+            &["a_file", "--out cannot be written"],
+        ),
+        case(
+            "demo_lambda_negative",
+            s(&["demo", "--out", &out, "--lambda", "-1"]),
+            2,
+            &["must be a number in [0"],
+        ),
+        case(
+            "bench_unknown_group",
+            s(&["bench", "--only", "infer,nope"]),
+            1,
+            &["unknown group `nope`", "astar"],
+        ),
+        case(
+            "train_baseline_out_is_a_file",
+            s(&["train-baseline", "classifier", "--out", &arg(&file)]),
+            1,
+            &["a_file", "--out cannot be written"],
+        ),
+        case(
+            "train_baseline_zero_steps",
+            s(&["train-baseline", "sterling", "--out", &out, "--steps", "0"]),
+            1,
+            &["--steps 0"],
+        ),
+        case(
+            "train_baseline_unknown_kind",
+            s(&["train-baseline", "resnet", "--out", &out]),
+            2,
+            &["resnet"],
+        ),
         case("unknown_subcommand", s(&["fly"]), 2, &["fly"]),
     ];
     run_table(&cases);

@@ -71,11 +71,14 @@ where
         }
     }
     let mut run = runner(target);
-    if let Err(e) = run.run(&strategy, |v| check(v)) {
+    if let Err(e) = run.run(&strategy, &check) {
         panic!("{target}: {e}");
     }
     let n = files.len() + cases() as usize;
-    eprintln!("fuzz {target}: {n} cases ({} from the corpus), 0 failures", files.len());
+    eprintln!(
+        "fuzz {target}: {n} cases ({} from the corpus), 0 failures",
+        files.len()
+    );
     n
 }
 
@@ -106,7 +109,10 @@ fn mutated(seed: Vec<u8>) -> impl Strategy<Value = Vec<u8>> {
 fn npy_seed(h: usize, w: usize) -> Vec<u8> {
     let cost: Vec<f32> = (0..h * w).map(|i| (i % 7) as f32 / 6.0).collect();
     let valid: Vec<bool> = (0..h * w).map(|i| i % 5 != 0).collect();
-    Costmap::new(h, w, cost, valid).unwrap().npy_bytes().unwrap()
+    Costmap::new(h, w, cost, valid)
+        .unwrap()
+        .npy_bytes()
+        .unwrap()
 }
 
 /// An npy whose header's shape is replaced by `(a, b)` (forged sizes; the payload stays).
@@ -198,15 +204,25 @@ fn context_fixtures(dir: &Path) {
     RgbImage::from_pixel(40, 20, Rgb([10, 200, 10]))
         .save(dir.join("p/b.png"))
         .unwrap();
-    image::GrayImage::new(8, 8).save(dir.join("p/g.png")).unwrap();
+    image::GrayImage::new(8, 8)
+        .save(dir.join("p/g.png"))
+        .unwrap();
     std::fs::write(dir.join("p/junk.png"), b"\x89PNG\r\n\x1a\n junk").unwrap();
 }
 
 /// One patch entry of a generated context.
 fn patch_entry() -> impl Strategy<Value = String> {
     let file = prop::sample::select(vec![
-        "p/a.png", "p/b.png", "./p/a.png", "p/../p/a.png", "p/g.png", "p/junk.png", "nope.png",
-        "p", "/dev/null", "",
+        "p/a.png",
+        "p/b.png",
+        "./p/a.png",
+        "p/../p/a.png",
+        "p/g.png",
+        "p/junk.png",
+        "nope.png",
+        "p",
+        "/dev/null",
+        "",
     ]);
     let crop = prop::option::of(prop::array::uniform4(prop_oneof![0u32..64, any::<u32>()]));
     let terrain = prop::option::of(prop::sample::select(vec!["grass", "mulch", "x"]));
