@@ -69,7 +69,7 @@ impl WindowGrid {
         let (w, h) = rgb.dimensions();
         if (w, h) != self.dims || valid.len() != (w * h) as usize {
             return Err(BaselineError::Input(format!(
-                "a {w}x{h} image with {} mask entries on a grid for {:?}",
+                "a {w} x {h} (width x height) image with {} mask entries on a grid for {:?}",
                 valid.len(),
                 self.dims
             )));

@@ -132,7 +132,7 @@ impl FrameSource {
         for (v, _, name) in &frames {
             if v.rgb.dimensions() != size {
                 return Err(DataError::Invalid(format!(
-                    "frame {name} is {}x{} but frame {first_name} is {}x{}",
+                    "frame {name} is {} x {} but frame {first_name} is {} x {} (width x height)",
                     v.rgb.width(),
                     v.rgb.height(),
                     size.0,
@@ -142,7 +142,7 @@ impl FrameSource {
             let n = (v.rgb.width() * v.rgb.height()) as usize;
             if v.valid.len() != n || v.labels.len() != n {
                 return Err(DataError::Invalid(format!(
-                    "frame {name}: {}x{} image but {} mask and {} label entries",
+                    "frame {name}: {} x {} (width x height) image but {} mask and {} label entries",
                     v.rgb.width(),
                     v.rgb.height(),
                     v.valid.len(),

@@ -143,7 +143,7 @@ impl World {
         let n = rgb.width() as usize * rgb.height() as usize;
         if n == 0 || labels.len() != n {
             return Err(DataError::Invalid(format!(
-                "world image is {}x{} but there are {} labels",
+                "world image is {} x {} (width x height) but there are {} labels",
                 rgb.width(),
                 rgb.height(),
                 labels.len()

@@ -311,7 +311,7 @@ impl FastGenerator {
         let p = pair_mask.len();
         if p == 0 || pairs.len() != p * 6 * ph * pw {
             return Err(ModelError::Input(format!(
-                "context: {} values for {p} pairs of {ph}x{pw} patches",
+                "context: {} values for {p} pairs of {pw} x {ph} (width x height) patches",
                 pairs.len()
             )));
         }
@@ -322,7 +322,7 @@ impl FastGenerator {
             FastNet::Match(m) => {
                 if !ph.is_multiple_of(8) || !pw.is_multiple_of(8) {
                     return Err(ModelError::Input(format!(
-                        "patches {ph}x{pw}: match needs sides that are multiples of 8"
+                        "patches {pw} x {ph} (width x height): match needs sides that are multiples of 8"
                     )));
                 }
                 Ok(ContextInner::Match(m.encode_context(
@@ -356,7 +356,7 @@ impl FastGenerator {
         let [h, w] = size;
         if bev.len() != 3 * h * w || mask.len() != h * w {
             return Err(ModelError::Input(format!(
-                "BEV {} / mask {} values for {h}x{w}",
+                "BEV {} / mask {} values for {w} x {h} (width x height)",
                 bev.len(),
                 mask.len()
             )));
@@ -373,7 +373,7 @@ impl FastGenerator {
             FastNet::Match(m) => {
                 if !h.is_multiple_of(8) || !w.is_multiple_of(8) {
                     return Err(ModelError::Input(format!(
-                        "BEV {h}x{w}: match needs sides that are multiples of 8"
+                        "BEV {w} x {h} (width x height): match needs sides that are multiples of 8"
                     )));
                 }
                 let ctxs = contexts

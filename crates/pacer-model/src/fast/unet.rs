@@ -183,7 +183,7 @@ impl FastUnet {
         let (h, w) = (2 * ph, pw);
         if !h.is_multiple_of(mult) || !w.is_multiple_of(mult) {
             return Err(ModelError::Input(format!(
-                "patches {ph}x{pw}: unet needs a context of sides multiple of {mult} ({h}x{w} here)"
+                "patches {pw} x {ph} (width x height): unet needs a context of sides multiple of {mult} ({w} x {h} here)"
             )));
         }
         let c = 3 * n;
@@ -241,7 +241,7 @@ impl FastUnet {
         let mult = 1 << depth;
         if !h.is_multiple_of(mult) || !w.is_multiple_of(mult) {
             return Err(ModelError::Input(format!(
-                "BEV {h}x{w}: unet needs sides that are multiples of {mult}"
+                "BEV {w} x {h} (width x height): unet needs sides that are multiples of {mult}"
             )));
         }
         let plane = h * w;
