@@ -342,7 +342,7 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(
-            err.contains("b.png is 4x3") && err.contains("a.png is 4x2"),
+            err.contains("b.png is 4 x 3") && err.contains("a.png is 4 x 2"),
             "{err}"
         );
     }

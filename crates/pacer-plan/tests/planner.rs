@@ -343,7 +343,8 @@ fn endpoints_outside_the_map_are_errors() {
         }
     ));
     assert!(
-        err.to_string().starts_with("start (4, 0) is outside"),
+        err.to_string()
+            .starts_with("start (row 4, col 0) is outside the costmap of 5 x 4"),
         "{err}"
     );
     let err = plan(&map, (0, 0), (0, 5), &c).unwrap_err();

@@ -35,10 +35,10 @@ pub struct Args {
 
 /// Runs `pacer demo`.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    super::check_writable_dir(&args.out, "--out")?;
     let model_dir = args.model.clone().unwrap_or_else(bundled_model_dir);
     let gen = load_costmap_model(&model_dir, args.inference.into())
         .with_context(|| format!("{}: cannot load the model", model_dir.display()))?;
+    super::check_writable_dir(&args.out, "--out")?;
     let terrain = args
         .terrain
         .clone()

@@ -69,14 +69,26 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         say_inline!("{}", cfg.to_toml()?);
         return Ok(());
     }
+    // Models to score are loaded before the (seconds-long) data build, so a broken one is
+    // reported at once.
+    let device = burn::prelude::Device::flex();
+    let to_validate = args
+        .validate
+        .iter()
+        .map(|dir| {
+            pacer_model::load_model(dir, &device)
+                .map(|(m, _)| (dir.clone(), m))
+                .with_context(|| format!("{}: cannot load the model", dir.display()))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
     let terrain = args
         .terrain
         .clone()
         .unwrap_or_else(pacer_core::terrain::bundled_terrain_dir);
     let data = pacer_train::data_setup::TrainingData::build(&cfg, &terrain)
         .with_context(|| format!("building training data from {}", terrain.display()))?;
-    if !args.validate.is_empty() {
-        return validate(&args.validate, &cfg, &data);
+    if !to_validate.is_empty() {
+        return validate(&to_validate, &cfg, &data, &device);
     }
     if args.resume {
         let total = cfg.total_steps();
@@ -127,15 +139,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
 /// Scores model directories on the validation set and prints one JSON object per model.
 fn validate(
-    models: &[PathBuf],
+    models: &[(PathBuf, pacer_model::PacerModel)],
     cfg: &TrainConfig,
     data: &pacer_train::data_setup::TrainingData,
+    device: &burn::prelude::Device,
 ) -> anyhow::Result<()> {
-    let device = burn::prelude::Device::flex();
-    for dir in models {
-        let (model, _) = pacer_model::load_model(dir, &device)
-            .with_context(|| format!("{}: cannot load the model", dir.display()))?;
-        let lg = pacer_train::validate::logits(&model, &data.validation, cfg.batch_size, &device)?;
+    for (dir, model) in models {
+        let lg = pacer_train::validate::logits(model, &data.validation, cfg.batch_size, device)?;
         let report = pacer_train::validate::score(&data.validation, &lg, cfg.data.val_points);
         let json = serde_json::json!({"model": dir.display().to_string(), "report": report});
         say!("{json}");

@@ -82,7 +82,8 @@ fn fuzz_import_legend_yaml() {
         strategy,
         |text| {
             // Either a legend or a one-line reason; never a panic.
-            if let Err(e) = pacer_data::import::ImportLegend::parse(&String::from_utf8_lossy(&text)) {
+            if let Err(e) = pacer_data::import::ImportLegend::parse(&String::from_utf8_lossy(&text))
+            {
                 prop_assert!(!e.is_empty());
             }
             Ok(())
@@ -142,9 +143,8 @@ fn fuzz_model_config_json() {
                 // Whatever parses and validates must build without a panic (small widths
                 // only: a fuzzed width of 2^40 is refused by validation or skipped here).
                 let small = |v: &serde_json::Value| {
-                    v.as_object().is_some_and(|o| {
-                        o.values().all(|x| x.as_u64().is_none_or(|n| n <= 16))
-                    })
+                    v.as_object()
+                        .is_some_and(|o| o.values().all(|x| x.as_u64().is_none_or(|n| n <= 16)))
                 };
                 if cfg.validate().is_ok() && small(&serde_json::to_value(&cfg).unwrap()) {
                     prop_assert!(cfg.init(&burn::prelude::Device::flex()).is_ok());
