@@ -4,36 +4,7 @@ use std::path::{Path, PathBuf};
 
 use image::{Rgb, RgbImage};
 
-use super::{arg, example_costmap, run_pacer, run_table, Case};
-
-/// A PNG whose header claims `w x h` but that holds one pixel (a forged header or a
-/// decompression bomb, as far as the reader can tell before decoding).
-fn png_claiming(w: u32, h: u32) -> Vec<u8> {
-    let mut buf = Vec::new();
-    RgbImage::new(1, 1)
-        .write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png)
-        .unwrap();
-    buf[16..20].copy_from_slice(&w.to_be_bytes());
-    buf[20..24].copy_from_slice(&h.to_be_bytes());
-    let crc = crc32fast_reference(&buf[12..29]);
-    buf[29..33].copy_from_slice(&crc.to_be_bytes());
-    buf
-}
-
-fn crc32fast_reference(bytes: &[u8]) -> u32 {
-    let mut c = 0xFFFF_FFFFu32;
-    for &b in bytes {
-        c ^= u32::from(b);
-        for _ in 0..8 {
-            c = if c & 1 != 0 {
-                0xEDB8_8320 ^ (c >> 1)
-            } else {
-                c >> 1
-            };
-        }
-    }
-    !c
-}
+use super::{arg, example_costmap, png_claiming, run_pacer, run_table, Case};
 
 /// An `.npy` v1 file with the given header dict and payload.
 fn npy_with_header(dict: &str, payload: &[u8]) -> Vec<u8> {

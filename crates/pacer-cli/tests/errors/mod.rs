@@ -92,6 +92,31 @@ pub fn arg(p: &Path) -> String {
     p.display().to_string()
 }
 
+/// A PNG whose header claims `w x h` but that holds one pixel: a forged header or a
+/// decompression bomb, as far as a reader can tell before decoding. The IHDR chunk's CRC is
+/// recomputed (bitwise CRC-32, PNG's polynomial) so the decoder gets past the checksum.
+pub fn png_claiming(w: u32, h: u32) -> Vec<u8> {
+    let mut buf = Vec::new();
+    image::RgbImage::new(1, 1)
+        .write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png)
+        .unwrap();
+    buf[16..20].copy_from_slice(&w.to_be_bytes());
+    buf[20..24].copy_from_slice(&h.to_be_bytes());
+    let mut c = 0xFFFF_FFFFu32;
+    for &b in &buf[12..29] {
+        c ^= u32::from(b);
+        for _ in 0..8 {
+            c = if c & 1 != 0 {
+                0xEDB8_8320 ^ (c >> 1)
+            } else {
+                c >> 1
+            };
+        }
+    }
+    buf[29..33].copy_from_slice(&(!c).to_be_bytes());
+    buf
+}
+
 /// The shipped example costmap.
 pub fn example_costmap() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/costmap.npy")

@@ -5,30 +5,7 @@ use std::path::{Path, PathBuf};
 
 use image::{GrayImage, Luma, Rgb, RgbImage};
 
-use super::{arg, run_pacer, run_table, Case};
-
-/// A PNG whose header claims `w x h` but that holds one pixel.
-fn png_claiming(w: u32, h: u32) -> Vec<u8> {
-    let mut buf = Vec::new();
-    RgbImage::new(1, 1)
-        .write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png)
-        .unwrap();
-    buf[16..20].copy_from_slice(&w.to_be_bytes());
-    buf[20..24].copy_from_slice(&h.to_be_bytes());
-    let mut c = 0xFFFF_FFFFu32;
-    for &b in &buf[12..29] {
-        c ^= u32::from(b);
-        for _ in 0..8 {
-            c = if c & 1 != 0 {
-                0xEDB8_8320 ^ (c >> 1)
-            } else {
-                c >> 1
-            };
-        }
-    }
-    buf[29..33].copy_from_slice(&(!c).to_be_bytes());
-    buf
-}
+use super::{arg, png_claiming, run_pacer, run_table, Case};
 
 /// A terrain folder with one texture of each named campus class and novel kind, copied from
 /// the shipped data/terrain.
