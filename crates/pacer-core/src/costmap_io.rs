@@ -310,16 +310,24 @@ pub fn png_bytes(img: &image::RgbImage) -> Result<Vec<u8>> {
 /// Writes an RGB PNG atomically. The name must end in `.png`: PNG bytes under a `.jpg` name
 /// are a file that viewers and scripts misread.
 pub fn write_rgb_png(img: &image::RgbImage, path: &Path) -> Result<()> {
-    if !path
+    check_png_name(path)?;
+    atomic_write(path, &png_bytes(img)?)
+}
+
+/// Fails unless `path` ends in `.png` (any case): the rule of [`write_rgb_png`], for callers
+/// that check an output name before their work.
+pub fn check_png_name(path: &Path) -> Result<()> {
+    if path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("png"))
     {
-        return Err(CoreError::format(
+        Ok(())
+    } else {
+        Err(CoreError::format(
             path,
             "pacer writes images as PNG: give a file name ending in .png",
-        ));
+        ))
     }
-    atomic_write(path, &png_bytes(img)?)
 }
 
 /// Parses a binary (P5) 8-bit PGM: returns (width, height, pixels).

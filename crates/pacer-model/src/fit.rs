@@ -70,6 +70,13 @@ pub fn size_rule(width: u32, height: u32) -> std::result::Result<bool, String> {
     Ok(true)
 }
 
+/// Why a validity mask cannot be used, if it cannot: it marks no pixel valid.
+pub fn mask_problem(valid: &[bool]) -> Option<String> {
+    (!valid.iter().any(|&v| v)).then(|| {
+        "the mask marks no pixel valid (all zero); non-zero mask pixels are the valid ones".into()
+    })
+}
+
 /// Applies the size rule (module doc) to a BEV and its mask; `valid` is row-major, one entry
 /// per BEV pixel.
 pub fn fit_bev(bev: RgbImage, valid: Vec<bool>) -> Result<FittedBev> {
@@ -80,11 +87,8 @@ pub fn fit_bev(bev: RgbImage, valid: Vec<bool>) -> Result<FittedBev> {
             valid.len()
         )));
     }
-    if !valid.iter().any(|&v| v) {
-        return Err(ModelError::Input(
-            "the mask marks no pixel valid (all zero); non-zero mask pixels are the valid ones"
-                .into(),
-        ));
+    if let Some(problem) = mask_problem(&valid) {
+        return Err(ModelError::Input(problem));
     }
     let resize = size_rule(w, h).map_err(ModelError::Input)?;
     if !resize {

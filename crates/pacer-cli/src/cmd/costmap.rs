@@ -54,12 +54,7 @@ pub fn run(args: Args, limits: &InputLimits) -> anyhow::Result<()> {
         None => vec![true; (w as usize) * (h as usize)],
         Some(p) => read_mask(p, (w, h), limits)?,
     };
-    let fitted = fit_bev(bev, valid).map_err(|e| match &args.mask {
-        Some(m) if e.to_string().contains("mask") => {
-            anyhow::anyhow!("{}: {e}", m.display())
-        }
-        _ => anyhow::anyhow!("{}: {e}", args.bev.display()),
-    })?;
+    let fitted = fit_bev(bev, valid).map_err(|e| anyhow::anyhow!("{}: {e}", args.bev.display()))?;
     let t = std::time::Instant::now();
     let map = gen
         .costmap(&fitted.image, &fitted.valid, &ctx)
@@ -97,5 +92,10 @@ fn read_mask(path: &Path, bev: (u32, u32), limits: &InputLimits) -> anyhow::Resu
             bev.1
         );
     }
-    Ok(m.pixels().map(|p| p[0] > 0).collect())
+    let valid: Vec<bool> = m.pixels().map(|p| p[0] > 0).collect();
+    // Checked here as well as in `fit_bev`, so the error names the mask file, not the BEV.
+    if let Some(problem) = pacer_model::fit::mask_problem(&valid) {
+        anyhow::bail!("{}: {problem}", path.display());
+    }
+    Ok(valid)
 }

@@ -127,14 +127,6 @@ fn baselines(
     Ok(out)
 }
 
-/// Writes and removes a probe file in `dir`, so an unwritable output is found before the
-/// suite runs rather than after it.
-fn probe_dir(dir: &Path) -> std::io::Result<()> {
-    let probe = dir.join(format!(".pacer-eval-probe-{}", std::process::id()));
-    std::fs::write(&probe, b"probe")?;
-    std::fs::remove_file(&probe)
-}
-
 /// Checks, before the minutes of the suite, that every output path can be written: the
 /// parent folders of `--json` and `--report` are created and take a file, the path is not a
 /// folder, and the `--figures` folder is created and takes a file.
@@ -148,13 +140,11 @@ fn preflight_outputs(args: &Args) -> anyhow::Result<()> {
             Some(d) if !d.as_os_str().is_empty() => d,
             _ => Path::new("."),
         };
-        std::fs::create_dir_all(parent)
-            .and_then(|()| probe_dir(parent))
+        super::writable_dir(parent)
             .with_context(|| format!("{flag} {}: cannot write there", p.display()))?;
     }
     if let Some(dir) = &args.figures {
-        std::fs::create_dir_all(dir)
-            .and_then(|()| probe_dir(dir))
+        super::writable_dir(dir)
             .with_context(|| format!("--figures {}: cannot write there", dir.display()))?;
     }
     Ok(())

@@ -5,32 +5,30 @@
 //! head`) should end the command quietly rather than as an error.
 
 /// `println!` that returns an error naming stdout when it cannot be written, and ends the
-/// process quietly (exit 0) when stdout is a closed pipe.
+/// process quietly (exit 0) when stdout is a closed pipe; see [`write_stdout`].
 macro_rules! say {
-    ($($t:tt)*) => {{
-        use std::io::Write as _;
-        let mut out = std::io::stdout().lock();
-        if let Err(e) = writeln!(out, $($t)*).and_then(|()| out.flush()) {
-            if e.kind() == std::io::ErrorKind::BrokenPipe {
-                std::process::exit(0);
-            }
-            return Err(anyhow::anyhow!("cannot write to stdout: {e}"));
-        }
-    }};
+    ($($t:tt)*) => {
+        $crate::cmd::write_stdout(format_args!("{}\n", format_args!($($t)*)))?
+    };
 }
 
 /// [`say!`] without the newline (`print!`).
 macro_rules! say_inline {
-    ($($t:tt)*) => {{
-        use std::io::Write as _;
-        let mut out = std::io::stdout().lock();
-        if let Err(e) = write!(out, $($t)*).and_then(|()| out.flush()) {
-            if e.kind() == std::io::ErrorKind::BrokenPipe {
-                std::process::exit(0);
-            }
-            return Err(anyhow::anyhow!("cannot write to stdout: {e}"));
-        }
-    }};
+    ($($t:tt)*) => {
+        $crate::cmd::write_stdout(format_args!($($t)*))?
+    };
+}
+
+/// Writes to stdout and flushes: an error names stdout, a closed pipe ends the process with
+/// exit 0 (`pacer data splits | head` is not a failure).
+pub fn write_stdout(text: std::fmt::Arguments<'_>) -> anyhow::Result<()> {
+    use std::io::Write as _;
+    let mut out = std::io::stdout().lock();
+    match out.write_fmt(text).and_then(|()| out.flush()) {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => std::process::exit(0),
+        Err(e) => Err(anyhow::anyhow!("cannot write to stdout: {e}")),
+    }
 }
 
 pub mod bench;
@@ -44,16 +42,20 @@ pub mod plan;
 pub mod train;
 pub mod train_baseline;
 
-/// Checks, before any long work, that files can be written in `dir` (creating it): a run
-/// that would only fail at its end, after minutes of training, fails now and names the folder.
-pub fn check_writable_dir(dir: &std::path::Path, flag: &str) -> anyhow::Result<()> {
-    let fail = |e: &dyn std::fmt::Display| {
-        anyhow::anyhow!("{}: {flag} cannot be written: {e}", dir.display())
-    };
-    std::fs::create_dir_all(dir).map_err(|e| fail(&e))?;
+/// Creates `dir` and checks that a file can be written in it (a probe file is written and
+/// removed): commands call it before long work, so a run that would only fail at its end fails
+/// at once.
+pub fn writable_dir(dir: &std::path::Path) -> std::io::Result<()> {
+    std::fs::create_dir_all(dir)?;
     let probe = dir.join(format!(".pacer-probe-{}", std::process::id()));
-    std::fs::write(&probe, b"").map_err(|e| fail(&e))?;
-    std::fs::remove_file(&probe).map_err(|e| fail(&e))
+    std::fs::write(&probe, b"")?;
+    std::fs::remove_file(&probe)
+}
+
+/// [`writable_dir`] for an output folder given by `flag`, as an error naming the folder.
+pub fn check_writable_dir(dir: &std::path::Path, flag: &str) -> anyhow::Result<()> {
+    writable_dir(dir)
+        .map_err(|e| anyhow::anyhow!("{}: {flag} cannot be written: {e}", dir.display()))
 }
 
 /// `--inference`: which implementation of the network makes the costmaps.

@@ -63,24 +63,12 @@ pub(crate) fn parse_weight(s: &str) -> Result<f32, String> {
     }
 }
 
-/// Refuses an overlay name that does not end in `.png` before any planning is done.
-fn check_png_name(out: &std::path::Path) -> anyhow::Result<()> {
-    if !out
-        .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("png"))
-    {
-        anyhow::bail!(
-            "{}: --overlay writes a PNG image: give a file name ending in .png",
-            out.display()
-        );
-    }
-    Ok(())
-}
-
 /// Runs `pacer plan`.
 pub fn run(args: Args, limits: &InputLimits) -> anyhow::Result<()> {
+    // Before planning, so a bad overlay name costs nothing.
     if let Some(out) = &args.overlay {
-        check_png_name(out)?;
+        pacer_core::costmap_io::check_png_name(out)
+            .map_err(|e| anyhow::anyhow!("--overlay: {e}"))?;
     }
     // Formatted rather than chained: the core error already names the file, and its I/O
     // source would otherwise be printed a second time on the one error line.
