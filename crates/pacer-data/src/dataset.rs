@@ -9,6 +9,15 @@
 //!   `H` min-max stretched over the valid area whenever the view's terrains fill consecutive
 //!   tiers; [`TargetRule::FullStretched`] (the full ordering's `H`, then stretched) is there
 //!   for comparison.
+//! - **consistent target** ([`TargetRule::Context`]): each valid pixel gets its terrain's `H`
+//!   under the example's *whole* ordering, neither restricted to the view nor stretched. The
+//!   per-view rule makes grass cheap in a view of grass and bush and costly in a view of grass
+//!   and concrete, so the costmaps of successive views of one deployment disagree and cannot be
+//!   fused; under this rule a terrain has one cost per (ordering, context). A terrain that the
+//!   context does not name still has its place in the ordering: the network must infer it from
+//!   what the context does say and from the prior it learnt (the realistic ordering dominates
+//!   the data). Its answer for such a terrain is a learnt prior, not a reading of the context;
+//!   `docs/MODEL.md` says how far to trust it.
 //! - **context**: n ordered pairs drawn without replacement from the ordering's pairs, first
 //!   among pairs of two terrains in the view, then pairs with one terrain in the view, then any
 //!   other pair of ordered terrains that have a bank (the *fill* rule): the paper's context
@@ -55,6 +64,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::augment::Augment;
 use crate::bank::{BankConfig, PatchBank};
 use crate::bev::Pose;
 use crate::error::{DataError, Result};
@@ -62,6 +72,7 @@ use crate::ordering::{contrast_stretch, Ordering};
 use crate::source::{derive_rng, LabelNames, ViewSource};
 
 const DOMAIN_EXAMPLE: u64 = 0xe8a3_0001;
+const DOMAIN_AUGMENT: u64 = 0xe8a3_0002;
 
 /// Label value of [`Example::labels`] where the pixel is invalid.
 pub const NO_LABEL: u16 = u16::MAX;
@@ -158,11 +169,17 @@ impl Phase {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum TargetRule {
-    /// `H` under the ordering restricted to the view's terrains (default).
+    /// `H` under the ordering restricted to the view's terrains (default; the paper's rule,
+    /// `target = "view"` in a training config).
     #[default]
+    #[serde(rename = "view", alias = "in_view")]
     InView,
     /// `H` under the full ordering, then min-max stretched over the valid pixels.
     FullStretched,
+    /// `H` under the example's whole ordering, not restricted to the view and not stretched
+    /// (`target = "context"` in a training config): a terrain costs the same in every view of
+    /// one deployment, so costmaps of successive views can be fused. See the module docs.
+    Context,
 }
 
 /// Parameters of example generation.
@@ -198,6 +215,10 @@ pub struct ExampleConfig {
     pub random_ties: bool,
     /// Views tried per example before giving up (views with too few terrains).
     pub max_tries: usize,
+    /// Appearance augmentation of the BEV and the patches ([`crate::augment`]); `None` (the
+    /// default) leaves examples as rendered.
+    #[serde(default)]
+    pub augment: Option<Augment>,
 }
 
 impl Default for ExampleConfig {
@@ -213,6 +234,7 @@ impl Default for ExampleConfig {
             uniform_context_share: 0.0,
             random_ties: false,
             max_tries: 64,
+            augment: None,
         }
     }
 }
@@ -415,7 +437,11 @@ impl ExampleEngine {
             ));
         }
         for _ in 0..self.config.max_tries.max(1) {
-            if let Some(ex) = self.try_example(kind, index, &mut rng)? {
+            if let Some(mut ex) = self.try_example(kind, index, &mut rng)? {
+                if let Some(aug) = &self.config.augment {
+                    let mut rng = derive_rng(seed, DOMAIN_AUGMENT, index);
+                    aug.apply(&mut ex.bev, &mut ex.context, &mut rng)?;
+                }
                 return Ok(ex);
             }
         }
@@ -527,25 +553,7 @@ impl ExampleEngine {
                 terrains.iter().position(|t| *t == n).map(|i| (l, i as u16))
             })
             .collect();
-        let mut terrain_costs: Vec<f32> = match self.config.target_rule {
-            TargetRule::InView => {
-                let restricted = ordering.restrict(|n| in_view.contains(n)).ok_or_else(|| {
-                    DataError::Ordering("no terrain of the view is ordered".into())
-                })?;
-                terrains
-                    .iter()
-                    .map(|t| restricted.cost(t).unwrap_or(0.0))
-                    .collect()
-            }
-            TargetRule::FullStretched => terrains
-                .iter()
-                .map(|t| ordering.cost(t).unwrap_or(0.0))
-                .collect(),
-        };
-        // Every listed terrain has a valid pixel, so stretching the per-terrain costs is the
-        // stretch over the valid area.
-        let all = vec![true; terrain_costs.len()];
-        contrast_stretch(&mut terrain_costs, &all);
+        let terrain_costs = terrain_targets(self.config.target_rule, &ordering, &terrains)?;
         let mut labels = Vec::with_capacity(view.labels.len());
         let mut target = Vec::with_capacity(view.labels.len());
         for (&l, &ok) in view.labels.iter().zip(&view.valid) {
@@ -624,6 +632,39 @@ impl ExampleEngine {
             pose: key.pose,
         }))
     }
+}
+
+/// Target cost of each of a view's `terrains` (distinct names) under `rule` and the example's
+/// `ordering`, see the module docs. Under [`TargetRule::Context`] a terrain's cost depends on
+/// the ordering only, never on the other terrains of the view. A terrain the ordering does
+/// not hold costs 0 (the engine checks beforehand that the ordering holds every terrain).
+pub fn terrain_targets(
+    rule: TargetRule,
+    ordering: &Ordering,
+    terrains: &[String],
+) -> Result<Vec<f32>> {
+    let mut costs: Vec<f32> = match rule {
+        TargetRule::InView => {
+            let restricted = ordering
+                .restrict(|n| terrains.iter().any(|t| t == n))
+                .ok_or_else(|| DataError::Ordering("no terrain of the view is ordered".into()))?;
+            terrains
+                .iter()
+                .map(|t| restricted.cost(t).unwrap_or(0.0))
+                .collect()
+        }
+        TargetRule::FullStretched | TargetRule::Context => terrains
+            .iter()
+            .map(|t| ordering.cost(t).unwrap_or(0.0))
+            .collect(),
+    };
+    if rule != TargetRule::Context {
+        // Every listed terrain has a valid pixel, so stretching the per-terrain costs is the
+        // stretch over the valid area.
+        let all = vec![true; costs.len()];
+        contrast_stretch(&mut costs, &all);
+    }
+    Ok(costs)
 }
 
 /// The checks of [`ExampleEngine::from_parts`] that need no bank.
@@ -1231,6 +1272,117 @@ mod tests {
         .unwrap();
         let ex = e.example(1, 0, &[DatasetKind::Real]).unwrap();
         assert!((ex.target[50 * w + 30] - 1.0 / 3.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn context_target_hand_computed_ties_and_terrains_out_of_view() {
+        let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        // a > {b, c} > d > e: H = 0, 1/3, 1/3, 2/3, 1 over the whole ordering.
+        let ord = Ordering::new(vec![
+            vec!["a".into()],
+            vec!["b".into(), "c".into()],
+            vec!["d".into()],
+            vec!["e".into()],
+        ])
+        .unwrap();
+        let t = |v: &[&str]| terrain_targets(TargetRule::Context, &ord, &names(v)).unwrap();
+        let third = 1.0 / 3.0;
+        assert_eq!(t(&["b", "c"]), vec![third, third], "a tie keeps one cost");
+        assert_eq!(t(&["d", "b"]), vec![2.0 * third, third]);
+        // d costs the same whatever shares its view; per view it would be 1 then 0.
+        assert_eq!(t(&["a", "d"])[1], t(&["d", "e"])[0]);
+        let view = |v: &[&str]| terrain_targets(TargetRule::InView, &ord, &names(v)).unwrap();
+        assert_eq!(view(&["a", "d"]), vec![0.0, 1.0]);
+        assert_eq!(view(&["d", "e"]), vec![0.0, 1.0]);
+        assert_eq!(view(&["b", "c"]), vec![0.0, 0.0]);
+        // Unknown to the ordering: 0, as documented (the engine refuses such views earlier).
+        assert_eq!(t(&["zz"]), vec![0.0]);
+    }
+
+    #[test]
+    fn context_target_agrees_across_views_and_contexts() {
+        // grass is in two of the three scenes; its cost must not depend on the view nor on
+        // whether the context names it (once, twice or not at all).
+        let e = engine_with(
+            vec![
+                three_way(["concrete", "grass", "bush"]),
+                three_way(["grass", "mulch", "marble_rock"]),
+                three_way(["asphalt", "red_brick", "pebble_pavement"]),
+            ],
+            ExampleConfig {
+                target_rule: TargetRule::Context,
+                // Half the contexts uniform over the ordering, so some leave grass out.
+                uniform_context_share: 0.5,
+                ..ExampleConfig::default()
+            },
+        )
+        .unwrap();
+        let (mut named, mut unnamed, mut twice) = (0, 0, 0);
+        for i in 0..60 {
+            let ex = e.example(4, i, &[DatasetKind::Real]).unwrap();
+            for (t, &c) in ex.terrains.iter().zip(&ex.terrain_costs) {
+                let expect = Ordering::realistic().cost(t).unwrap();
+                assert_eq!(c, expect, "{t} in example {i}");
+            }
+            if ex.terrains.iter().any(|t| t == "grass") {
+                let n = ex
+                    .pairs
+                    .iter()
+                    .filter(|(a, b)| a == "grass" || b == "grass")
+                    .count();
+                match n {
+                    0 => unnamed += 1,
+                    1 => named += 1,
+                    _ => twice += 1,
+                }
+            }
+        }
+        assert!(
+            named > 0 && unnamed > 0 && twice > 0,
+            "{named} {unnamed} {twice}"
+        );
+        // Inverted orderings flip the costs, still view-independent.
+        let ex = (0..40)
+            .map(|i| e.example(5, i, &[DatasetKind::Shuffled]).unwrap())
+            .find(|ex| ex.inverted && ex.terrains.iter().any(|t| t == "bush"))
+            .expect("an inverted example with bush");
+        let bush = ex.terrains.iter().position(|t| t == "bush").unwrap();
+        assert_eq!(ex.terrain_costs[bush], 0.0);
+    }
+
+    #[test]
+    fn augmentation_changes_only_appearance_and_is_seeded() {
+        let plain = engine();
+        let cfg = ExampleConfig {
+            augment: Some(crate::augment::Augment::default()),
+            ..ExampleConfig::default()
+        };
+        let aug = engine_with(
+            vec![
+                three_way(["concrete", "grass", "bush"]),
+                three_way(["asphalt", "red_brick", "marble_rock"]),
+                three_way(["pebble_pavement", "mulch", "yellow_brick"]),
+            ],
+            cfg,
+        )
+        .unwrap();
+        for i in 0..6 {
+            let mix = [
+                DatasetKind::Real,
+                DatasetKind::Shuffled,
+                DatasetKind::Synthetic,
+            ];
+            let a = plain.example(9, i, &mix).unwrap();
+            let b = aug.example(9, i, &mix).unwrap();
+            assert_eq!(b, aug.example(9, i, &mix).unwrap(), "seeded");
+            assert_eq!(
+                (&a.target, &a.labels, &a.valid, &a.pairs),
+                (&b.target, &b.labels, &b.valid, &b.pairs)
+            );
+            assert_eq!((a.scene, a.pose, a.dataset), (b.scene, b.pose, b.dataset));
+            assert_ne!(a.bev, b.bev, "example {i} not augmented");
+            assert_eq!(a.context.len(), b.context.len());
+        }
     }
 
     #[test]

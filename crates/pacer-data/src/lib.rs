@@ -7,6 +7,7 @@
 //!
 //! This crate knows nothing about neural networks or planning.
 
+pub mod augment;
 pub mod bank;
 pub mod bev;
 pub mod dataset;

@@ -8,7 +8,10 @@ use std::fmt::Write as _;
 use pacer_data::DatasetKind;
 
 use crate::scenario::{ContextKind, Env, PreferenceKind};
-use crate::suite::{RowDetail, ScenarioRow, SuiteOutput, GROUND_TRUTH, ORACLE, ORACLE_IN_VIEW};
+use crate::sim::Fusion;
+use crate::suite::{
+    fusion_row_name, RowDetail, ScenarioRow, SuiteOutput, GROUND_TRUTH, ORACLE, ORACLE_IN_VIEW,
+};
 
 /// Looks a row up.
 pub fn find<'a>(
@@ -56,6 +59,15 @@ fn nav_table(out: &SuiteOutput, env: Env, pref: PreferenceKind) -> String {
             &format!("PACER (`{primary}`, uninformative context)"),
             find(out, env, pref, ContextKind::Uninformative, primary),
         );
+        for (fusion, label) in [
+            (Fusion::Mean, "views fused by their mean"),
+            (Fusion::None, "no fusion: current view only"),
+        ] {
+            let name = fusion_row_name(primary, fusion);
+            if let Some(r) = find(out, env, pref, ContextKind::Informative, &name) {
+                s += &row_line(&format!("PACER (`{primary}`, {label})"), Some(r));
+            }
+        }
     }
     for m in &out.other_methods {
         s += &row_line(m, find(out, env, pref, ContextKind::Informative, m));

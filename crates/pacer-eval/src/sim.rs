@@ -8,7 +8,8 @@
 //! 2. the method makes the local costmap of that BEV;
 //! 3. the local costmap is written into a world-sized global costmap ([`GlobalMap::observe`]):
 //!    every world pixel whose centre falls in a valid BEV cell takes that cell's cost, newest
-//!    observation wins;
+//!    observation wins ([`Fusion::Latest`]; [`Fusion::Mean`] keeps the mean of every
+//!    observation, [`Fusion::None`] forgets all but the current view);
 //! 4. A* ([`pacer_plan::Planner`]) from the robot's cell to the goal on the global costmap,
 //!    where unobserved cells are passable at the prior cost [`SimConfig::prior_cost`] (0.5 by
 //!    default: the middle of the cost range, so the planner neither rushes through unseen
@@ -51,6 +52,33 @@ use crate::error::Result;
 use crate::method::CostmapMethod;
 use crate::tiers::{tier_shares, TierMap};
 
+/// How successive local costmaps are combined into the global one ([`GlobalMap::observe`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Fusion {
+    /// Each world cell keeps its newest observation (the default).
+    #[default]
+    Latest,
+    /// Each world cell keeps the mean of all its observations. Meaningful only when a terrain
+    /// gets one cost in every view (the consistent target); under per-view targets it mixes
+    /// costs of different scales.
+    Mean,
+    /// No memory: the robot plans on the current view alone, everything else at the prior.
+    /// The baseline that shows what fusion brings.
+    None,
+}
+
+impl Fusion {
+    /// `latest`, `mean`, `none`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Fusion::Latest => "latest",
+            Fusion::Mean => "mean",
+            Fusion::None => "none",
+        }
+    }
+}
+
 /// Simulator settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SimConfig {
@@ -71,6 +99,9 @@ pub struct SimConfig {
     /// world. A* cost grows with the area it may explore, so this keeps replanning cheap; the
     /// same window binds every method and the Ground Truth, so regrets stay comparable.
     pub window_margin_m: Option<f64>,
+    /// How views are fused into the global costmap.
+    #[serde(default)]
+    pub fusion: Fusion,
 }
 
 impl Default for SimConfig {
@@ -83,6 +114,7 @@ impl Default for SimConfig {
             lambda: pacer_plan::DEFAULT_LAMBDA,
             tile_m: 4.0,
             window_margin_m: Some(10.0),
+            fusion: Fusion::Latest,
         }
     }
 }
@@ -185,6 +217,10 @@ impl Window {
 pub struct GlobalMap {
     /// The map (cells of the world's pixels; unobserved cells invalid).
     pub map: Costmap,
+    /// Observations per cell since the last [`GlobalMap::clear`] (for [`Fusion::Mean`]).
+    counts: Vec<u32>,
+    /// How observations combine.
+    fusion: Fusion,
 }
 
 /// A rectangle in the robot frame: `(fwd_min, fwd_max, left_min, left_max)`, metres.
@@ -196,7 +232,40 @@ impl GlobalMap {
         let (h, w) = (world.height(), world.width());
         let map = Costmap::new(h, w, vec![0.0; h * w], vec![false; h * w])?
             .with_geometry(world.legend.resolution_m_per_px, [0.0, 0.0]);
-        Ok(GlobalMap { map })
+        Ok(GlobalMap {
+            map,
+            counts: vec![0; h * w],
+            fusion: Fusion::Latest,
+        })
+    }
+
+    /// The same map fusing with `fusion`.
+    pub fn with_fusion(mut self, fusion: Fusion) -> Self {
+        self.fusion = fusion;
+        self
+    }
+
+    /// Forgets every observation.
+    pub fn clear(&mut self) {
+        for (i, n) in self.counts.iter_mut().enumerate() {
+            if *n > 0 {
+                let w = self.map.width();
+                self.map.invalidate((i / w, i % w));
+                *n = 0;
+            }
+        }
+    }
+
+    /// Writes one observation `v` of `cell` under the fusion rule.
+    fn write(&mut self, cell: Cell, v: f32) {
+        let i = cell.0 * self.map.width() + cell.1;
+        let n = self.counts[i];
+        let fused = match (self.fusion, self.map.get(cell)) {
+            (Fusion::Mean, Some(old)) if n > 0 => (old * n as f32 + v) / (n + 1) as f32,
+            _ => v,
+        };
+        self.map.set(cell, fused);
+        self.counts[i] = n.saturating_add(1);
     }
 
     /// Writes `local` (the costmap of the BEV seen from `pose`) into the map: each world pixel
@@ -258,7 +327,7 @@ impl GlobalMap {
                 }
                 let cell = (bh - 1 - up as usize, bc as usize);
                 if let Some(v) = local.get(cell) {
-                    self.map.set((row, col), v);
+                    self.write((row, col), v);
                     written += 1;
                 }
             }
@@ -387,7 +456,7 @@ pub fn receding_horizon_with(
 ) -> Result<RunResult> {
     let res = world.resolution();
     let window = cfg.window(world, start, goal);
-    let mut global = GlobalMap::new(world)?;
+    let mut global = GlobalMap::new(world)?.with_fusion(cfg.fusion);
     let mut cell = start;
     let mut yaw = heading(start, goal);
     let mut path = vec![start];
@@ -398,6 +467,9 @@ pub fn receding_horizon_with(
         if renderer.fits(world, &pose) {
             let view = renderer.render(world, &pose)?;
             let map = local(&view)?;
+            if cfg.fusion == Fusion::None {
+                global.clear();
+            }
             global.observe(world, renderer, &pose, &map, None);
         } else {
             blind += 1;

@@ -31,7 +31,7 @@ use crate::scenario::{
 };
 use crate::sim::{
     oracle_costmap, oracle_costmap_in_view, receding_horizon, receding_horizon_with, score_run,
-    tiled_map, RunResult, RunScore, SimConfig, Truth,
+    tiled_map, Fusion, RunResult, RunScore, SimConfig, Truth,
 };
 use crate::tiers::ground_truth_costmap;
 
@@ -52,6 +52,11 @@ type OracleFn = fn(
 /// Row name of the local oracle whose costs are re-ranked per view like training targets, see
 /// [`crate::sim::oracle_costmap_in_view`].
 pub const ORACLE_IN_VIEW: &str = "local_oracle_in_view";
+
+/// Row name of the headline PACER model run with another fusion rule than the suite's.
+pub fn fusion_row_name(model: &str, fusion: Fusion) -> String {
+    format!("{model}+fusion_{}", fusion.name())
+}
 
 /// Suite sizes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -334,6 +339,8 @@ pub fn run_suite(
     let banks = [scen.env_bank(Env::Seen), scen.env_bank(Env::Unseen)];
     let setup_s = t0.elapsed().as_secs_f64();
 
+    // Fusion rows need a PACER model as the first method and the receding horizon.
+    let fusion_rows = !pacer.is_empty() && cfg.mode == SimMode::Receding;
     let mut methods: Vec<&mut dyn CostmapMethod> = Vec::new();
     for p in pacer.iter_mut() {
         methods.push(p);
@@ -348,6 +355,14 @@ pub fn run_suite(
         }
     }
 
+    let fusion_names: Vec<String> = if fusion_rows {
+        [Fusion::Mean, Fusion::None]
+            .iter()
+            .map(|&f| fusion_row_name(&names[0], f))
+            .collect()
+    } else {
+        Vec::new()
+    };
     // Progress total: every (method, context, pair) and the ground truth's pairs.
     let k = cfg.scenario.runs_per_world;
     let mut total = 0;
@@ -359,6 +374,9 @@ pub fn run_suite(
             }
         }
         total += 2 * k;
+        if fusion_rows && methods[0].supports(w.env) {
+            total += 2 * fusion_names.len() * k;
+        }
         if cfg.mode == SimMode::Receding {
             // Two oracles.
             total += 4 * k;
@@ -535,6 +553,30 @@ pub fn run_suite(
                         );
                     }
                 }
+                // The headline model again with the other fusion rules (informative context,
+                // receding mode): what fusing views brings, see [`Fusion`].
+                if fusion_rows && ctx == ContextKind::Informative && methods[0].supports(w.env) {
+                    let m = &mut methods[0];
+                    m.prepare(&spec)?;
+                    for fusion in [Fusion::Mean, Fusion::None] {
+                        let name = fusion_row_name(&names[0], fusion);
+                        let i = slot((w.env, pref, ctx, name.clone()));
+                        let sim = SimConfig { fusion, ..cfg.sim };
+                        for (j, &(s, g)) in w.pairs.iter().enumerate() {
+                            let run =
+                                receding_horizon(world, renderer, &**m, s, g, &sim, &mut robot)?;
+                            let score =
+                                score_run(&run, g, &truth, gt_costs[j], &mut truth_planner)?;
+                            slots.push((i, run, score));
+                            done += 1;
+                            progress(
+                                done,
+                                total,
+                                &format!("{} world {} {name}", w.env.name(), w.index),
+                            );
+                        }
+                    }
+                }
             }
         }
     }
@@ -545,6 +587,7 @@ pub fn run_suite(
 
     // Rows: environment, preference, context, then methods in the given order, GT last.
     let mut order: Vec<String> = names.clone();
+    order.splice(1..1, fusion_names.iter().cloned());
     order.push(ORACLE.into());
     order.push(ORACLE_IN_VIEW.into());
     order.push(GROUND_TRUTH.into());

@@ -350,3 +350,43 @@ fn tiny_suite_rows_are_complete_consistent_and_deterministic() {
     let fig = pacer_eval::figures::env_figure(&a, Env::Seen).unwrap();
     assert!(fig.width() > 512);
 }
+
+#[test]
+fn global_map_fusion_rules_on_a_hand_made_sequence() {
+    use pacer_eval::sim::{pose_of, Fusion, GlobalMap};
+    let world = u_world();
+    let renderer = BevRenderer::new(&BevCamera::default()).unwrap();
+    let cam = renderer.camera();
+    let view = |v: f32| Costmap::filled(cam.height, cam.width, v);
+    // Two views facing +x from 1 m apart: their footprints overlap for most of their depth.
+    let a = pose_of(&world, (320, 100), 0.0);
+    let b = pose_of(&world, (320, 120), 0.0);
+    let seen_by_a_only: Cell = (320, 100 + (cam.near_m / 0.05) as usize + 2);
+    let seen_by_both: Cell = (320, 120 + (cam.near_m / 0.05) as usize + 10);
+    let run = |fusion: Fusion| {
+        let mut g = GlobalMap::new(&world).unwrap().with_fusion(fusion);
+        for (pose, v) in [(&a, 0.2), (&b, 0.6), (&b, 1.0)] {
+            if fusion == Fusion::None {
+                g.clear();
+            }
+            assert!(g.observe(&world, &renderer, pose, &view(v), None) > 0);
+        }
+        g
+    };
+    let latest = run(Fusion::Latest);
+    assert_eq!(latest.map.get(seen_by_both), Some(1.0));
+    assert_eq!(latest.map.get(seen_by_a_only), Some(0.2));
+    let mean = run(Fusion::Mean);
+    // (0.2 + 0.6 + 1.0) / 3, computed as a running mean.
+    let m = mean.map.get(seen_by_both).unwrap();
+    assert!((m - 0.6).abs() < 1e-6, "{m}");
+    assert_eq!(mean.map.get(seen_by_a_only), Some(0.2));
+    let none = run(Fusion::None);
+    assert_eq!(none.map.get(seen_by_both), Some(1.0));
+    assert_eq!(none.map.get(seen_by_a_only), None, "forgotten");
+    assert_eq!(none.map.valid_count(), {
+        let mut g = GlobalMap::new(&world).unwrap();
+        g.observe(&world, &renderer, &b, &view(1.0), None);
+        g.map.valid_count()
+    });
+}

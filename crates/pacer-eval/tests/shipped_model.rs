@@ -37,3 +37,94 @@ fn realistic_and_inverted_contexts_give_anticorrelated_costmaps() {
         "mean Spearman {mean:.3} is not strongly negative"
     );
 }
+
+/// Mean spread (standard deviation across views) of each terrain's mean predicted cost, for
+/// one fixed context on many held-out views of one world: one number per model.
+fn cost_spread_across_views(model_dir: &std::path::Path) -> (f64, usize) {
+    use pacer_core::TerrainLibrary;
+    use pacer_data::bank::BankConfig;
+    use pacer_data::dataset::{ExampleConfig, ExampleEngine};
+    use pacer_data::splits::TerrainSplits;
+    use pacer_data::world_source::WorldSource;
+    use pacer_data::{BevCamera, DatasetKind};
+    use std::collections::BTreeMap;
+    use std::sync::Arc;
+
+    let device = burn::prelude::Device::flex();
+    let gen = CostmapGenerator::load(model_dir, &device).expect("model loads");
+    let lib = TerrainLibrary::load(&pacer_core::terrain::bundled_terrain_dir()).unwrap();
+    let splits = TerrainSplits::new(&lib);
+    let seed = demo::DEMO_WORLD_SEED + 7;
+    let source =
+        WorldSource::generate(&lib, &splits, 1, 1024, seed, &BevCamera::default()).unwrap();
+    let bank = BankConfig {
+        per_terrain: 24,
+        max_views: 600,
+        ..BankConfig::default()
+    };
+    // Contexts drawn as a deployed one is: uniformly from the realistic ordering's pairs.
+    let cfg = ExampleConfig {
+        uniform_context_share: 1.0,
+        ..ExampleConfig::default()
+    };
+    let engine = ExampleEngine::build(Arc::new(source), &[], cfg, &bank, seed).unwrap();
+    let context = engine.example(1, 0, &[DatasetKind::Real]).unwrap().context;
+    // terrain -> mean cost of its pixels in each view where it covers >= 400 pixels.
+    let mut per_terrain: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+    for i in 1..=24 {
+        let ex = engine.example(1, i, &[DatasetKind::Real]).unwrap();
+        let map = gen
+            .costmaps(&ex.bev, &ex.valid, &[&context])
+            .unwrap()
+            .remove(0);
+        let mut sums = vec![(0.0f64, 0usize); ex.terrains.len()];
+        for (p, (&l, &v)) in ex.labels.iter().zip(&ex.valid).enumerate() {
+            if v {
+                let s = &mut sums[l as usize];
+                s.0 += f64::from(map.costs()[p]);
+                s.1 += 1;
+            }
+        }
+        for (t, (sum, n)) in ex.terrains.iter().zip(sums) {
+            if n >= 400 {
+                per_terrain
+                    .entry(t.clone())
+                    .or_default()
+                    .push(sum / n as f64);
+            }
+        }
+    }
+    let spreads: Vec<f64> = per_terrain
+        .iter()
+        .filter(|(_, v)| v.len() >= 3)
+        .map(|(t, v)| {
+            let m = v.iter().sum::<f64>() / v.len() as f64;
+            let sd = (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt();
+            eprintln!(
+                "  {t}: mean cost {m:.3}, spread {sd:.3} over {} views",
+                v.len()
+            );
+            sd
+        })
+        .collect();
+    let n = spreads.len();
+    (spreads.iter().sum::<f64>() / n.max(1) as f64, n)
+}
+
+#[test]
+fn one_terrain_costs_the_same_in_every_view_of_a_deployment() {
+    let root = bundled_model_dir();
+    let v1 = root.with_file_name("default-v1");
+    eprintln!("models/default-v1 (per-view target):");
+    let (old, _) = cost_spread_across_views(&v1);
+    eprintln!("models/default:");
+    let (spread, terrains) = cost_spread_across_views(&root);
+    eprintln!("mean spread across views: default {spread:.3}, default-v1 {old:.3}");
+    assert!(terrains >= 4, "only {terrains} terrains seen in 3+ views");
+    // The target's smallest step between two tiers of the realistic ordering is 1/6.
+    let tier_gap = 1.0 / 6.0;
+    assert!(
+        spread < 0.5 * tier_gap,
+        "one terrain's cost varies by {spread:.3} across views, the tier gap is {tier_gap:.3}"
+    );
+}

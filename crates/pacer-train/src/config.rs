@@ -3,6 +3,8 @@
 
 use std::path::Path;
 
+use pacer_data::augment::Augment;
+use pacer_data::dataset::TargetRule;
 use pacer_data::Phase;
 use pacer_model::ModelConfig;
 use serde::{Deserialize, Serialize};
@@ -83,6 +85,13 @@ pub struct DataConfig {
     /// Share of examples whose context is drawn uniformly from the ordering rather than
     /// view-first ([`pacer_data::dataset::ExampleConfig::uniform_context_share`]).
     pub uniform_context_share: f64,
+    /// Target rule: `"view"` (the paper's per-view ranks, the default so configs written
+    /// before the option train as they did) or `"context"` (one cost per terrain for the
+    /// whole ordering, [`pacer_data::dataset::TargetRule::Context`]).
+    pub target: TargetRule,
+    /// Appearance augmentation ([`pacer_data::augment`]); absent = none.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub augment: Option<Augment>,
 }
 
 impl Default for DataConfig {
@@ -94,6 +103,8 @@ impl Default for DataConfig {
             val_examples: 32,
             val_points: 500,
             uniform_context_share: 0.0,
+            target: TargetRule::InView,
+            augment: None,
         }
     }
 }
@@ -188,6 +199,26 @@ impl TrainConfig {
         c
     }
 
+    /// The shipped model since alignment v2 (`models/default`): `models/default-v1` (the
+    /// per-view-target model) fine-tuned on the consistent target ([`TargetRule::Context`]),
+    /// with appearance augmentation, contexts of 1..=5 pairs, half of them drawn uniformly
+    /// from the ordering as a deployed context is (`docs/MODEL.md` has the reasons).
+    pub fn consistent_preset() -> Self {
+        let mut c = Self::default_preset();
+        c.seed = 2;
+        c.init = Some("models/default-v1".into());
+        c.pairs = 5;
+        c.phases = vec![PhaseConfig {
+            phase: 3,
+            steps: 1000,
+            lr: Some(1e-3),
+        }];
+        c.data.target = TargetRule::Context;
+        c.data.augment = Some(Augment::default());
+        c.data.uniform_context_share = 0.5;
+        c
+    }
+
     /// The paper-topology network (`unet`, the narrow CPU widths of
     /// [`pacer_model::UnetConfig::default`]) on the default preset's data and schedule, so the
     /// benchmark compares the two networks trained alike.
@@ -245,7 +276,7 @@ impl TrainConfig {
                 bank_per_terrain: 32,
                 val_examples: 4,
                 val_points: 200,
-                uniform_context_share: 0.0,
+                ..DataConfig::default()
             },
             init: None,
         }
@@ -256,12 +287,13 @@ impl TrainConfig {
         match name {
             "default" => Ok(Self::default_preset()),
             "finetune" => Ok(Self::finetune_preset()),
+            "consistent" => Ok(Self::consistent_preset()),
             "smoke" => Ok(Self::smoke_preset()),
             "unet" => Ok(Self::unet_preset()),
             other => Err(TrainError::Config {
                 path: "<preset>".into(),
                 problem: format!(
-                    "unknown preset `{other}` (expected default, finetune, unet or smoke)"
+                    "unknown preset `{other}` (expected default, consistent, finetune, unet or smoke)"
                 ),
             }),
         }

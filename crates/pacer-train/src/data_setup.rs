@@ -36,6 +36,7 @@ fn engine(
     cfg: &TrainConfig,
     worlds: usize,
     world_seed: u64,
+    augment: bool,
 ) -> Result<Arc<ExampleEngine>> {
     let cam = BevCamera::default();
     let size = cfg.data.world_size as usize;
@@ -45,6 +46,9 @@ fn engine(
     let config = ExampleConfig {
         pairs: cfg.pairs,
         uniform_context_share: cfg.data.uniform_context_share,
+        target_rule: cfg.data.target,
+        // Validation measures the network on examples as rendered.
+        augment: if augment { cfg.data.augment } else { None },
         ..ExampleConfig::default()
     };
     let bank = BankConfig {
@@ -65,7 +69,7 @@ impl TrainingData {
     pub fn build(cfg: &TrainConfig, terrain: &Path) -> Result<Self> {
         let lib = TerrainLibrary::load(terrain)?;
         let splits = TerrainSplits::new(&lib);
-        let train = engine(&lib, &splits, cfg, cfg.data.worlds, cfg.seed)?;
+        let train = engine(&lib, &splits, cfg, cfg.data.worlds, cfg.seed, true)?;
         let val_worlds = (cfg.data.worlds / 3).max(1);
         let val_engine = engine(
             &lib,
@@ -73,6 +77,7 @@ impl TrainingData {
             cfg,
             val_worlds,
             VALIDATION_WORLD_SEED + cfg.seed,
+            false,
         )?;
         let validation = validation_set(&val_engine, cfg.data.val_examples, cfg.seed)?;
         Ok(TrainingData {

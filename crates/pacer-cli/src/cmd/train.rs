@@ -12,14 +12,16 @@ pub struct Args {
     #[arg(long, default_value = "runs/default")]
     pub run: PathBuf,
     /// Start from a preset (`smoke`: tiny, under a minute; `default`: the schedule of the
-    /// shipped model's base; `unet`: the paper-topology network on the default schedule;
-    /// `finetune`: continue `models/match-phase3` into the shipped `models/default`).
+    /// per-view-target base; `unet`: the paper-topology network on the default schedule;
+    /// `finetune`: continue `models/match-phase3` into `models/default-v1`; `consistent`:
+    /// continue `models/default-v1` on the consistent target into the shipped
+    /// `models/default`).
     /// Default: `default`.
     #[arg(
         long,
         value_name = "NAME",
         conflicts_with = "config",
-        value_parser = ["smoke", "default", "unet", "finetune"]
+        value_parser = ["smoke", "default", "unet", "finetune", "consistent"]
     )]
     pub preset: Option<String>,
     /// Start from a TOML config file instead of a preset.
