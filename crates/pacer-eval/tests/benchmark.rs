@@ -6,8 +6,12 @@ use pacer_core::{Cell, Costmap, TerrainGroup, TerrainLibrary};
 use pacer_data::{BevCamera, BevRenderer, Legend, LegendEntry, Ordering, World};
 use pacer_eval::method::{CostmapMethod, PacerMethod, PreferenceSpec};
 use pacer_eval::scenario::{ContextKind, Env, Orderings, PreferenceKind};
-use pacer_eval::sim::{receding_horizon, score_run, tiled_map, RunResult, SimConfig, Truth};
-use pacer_eval::suite::{run_suite, SuiteConfig, SuiteKind, GROUND_TRUTH, ORACLE, ORACLE_IN_VIEW};
+use pacer_eval::sim::{
+    receding_horizon, score_run, tiled_map, Fusion, RunResult, SimConfig, Truth,
+};
+use pacer_eval::suite::{
+    fusion_row_name, run_suite, SuiteConfig, SuiteKind, GROUND_TRUTH, ORACLE, ORACLE_IN_VIEW,
+};
 use pacer_eval::tiers::{ground_truth_costmap, tier_shares, Tier, TierMap};
 use pacer_plan::Planner;
 
@@ -283,8 +287,22 @@ fn tiny_suite_rows_are_complete_consistent_and_deterministic() {
     let jb = serde_json::to_string(&b.json).unwrap();
     assert_eq!(ja, jb, "two runs with one seed differ");
 
-    // 2 envs x 2 preferences x (2 contexts x (PACER + GT) + the two local oracles).
-    assert_eq!(a.json.scenarios.len(), 24);
+    // 2 envs x 2 preferences x (2 contexts x (PACER + GT) + the two local oracles + PACER
+    // under the two other fusion rules).
+    assert_eq!(a.json.scenarios.len(), 32);
+    for fusion in [Fusion::Mean, Fusion::None] {
+        let name = fusion_row_name("pacer:random", fusion);
+        let rows: Vec<_> = a
+            .json
+            .scenarios
+            .iter()
+            .filter(|r| r.method == name)
+            .collect();
+        assert_eq!(rows.len(), 4, "{name}: one row per env and preference");
+        assert!(rows
+            .iter()
+            .all(|r| r.context == ContextKind::Informative && r.runs > 0));
+    }
     for env in Env::ALL {
         for pref in PreferenceKind::ALL {
             for ctx in ContextKind::ALL {
@@ -353,7 +371,7 @@ fn tiny_suite_rows_are_complete_consistent_and_deterministic() {
 
 #[test]
 fn global_map_fusion_rules_on_a_hand_made_sequence() {
-    use pacer_eval::sim::{pose_of, Fusion, GlobalMap};
+    use pacer_eval::sim::{pose_of, GlobalMap};
     let world = u_world();
     let renderer = BevRenderer::new(&BevCamera::default()).unwrap();
     let cam = renderer.camera();

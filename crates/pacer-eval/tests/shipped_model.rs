@@ -39,8 +39,9 @@ fn realistic_and_inverted_contexts_give_anticorrelated_costmaps() {
 }
 
 /// Mean spread (standard deviation across views) of each terrain's mean predicted cost, for
-/// one fixed context on many held-out views of one world: one number per model.
-fn cost_spread_across_views(model_dir: &std::path::Path) -> (f64, usize) {
+/// one fixed context on many held-out views of one world, with the number of terrains and the
+/// range of the terrains' mean costs (the model's own contrast between terrains).
+fn cost_spread_across_views(model_dir: &std::path::Path) -> (f64, usize, f64) {
     use pacer_core::TerrainLibrary;
     use pacer_data::bank::BankConfig;
     use pacer_data::dataset::{ExampleConfig, ExampleEngine};
@@ -94,11 +95,13 @@ fn cost_spread_across_views(model_dir: &std::path::Path) -> (f64, usize) {
             }
         }
     }
+    let mut means = Vec::new();
     let spreads: Vec<f64> = per_terrain
         .iter()
         .filter(|(_, v)| v.len() >= 3)
         .map(|(t, v)| {
             let m = v.iter().sum::<f64>() / v.len() as f64;
+            means.push(m);
             let sd = (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt();
             eprintln!(
                 "  {t}: mean cost {m:.3}, spread {sd:.3} over {} views",
@@ -108,7 +111,9 @@ fn cost_spread_across_views(model_dir: &std::path::Path) -> (f64, usize) {
         })
         .collect();
     let n = spreads.len();
-    (spreads.iter().sum::<f64>() / n.max(1) as f64, n)
+    let range = means.iter().copied().fold(f64::MIN, f64::max)
+        - means.iter().copied().fold(f64::MAX, f64::min);
+    (spreads.iter().sum::<f64>() / n.max(1) as f64, n, range)
 }
 
 #[test]
@@ -116,15 +121,24 @@ fn one_terrain_costs_the_same_in_every_view_of_a_deployment() {
     let root = bundled_model_dir();
     let v1 = root.with_file_name("default-v1");
     eprintln!("models/default-v1 (per-view target):");
-    let (old, _) = cost_spread_across_views(&v1);
+    let (old, _, old_range) = cost_spread_across_views(&v1);
     eprintln!("models/default:");
-    let (spread, terrains) = cost_spread_across_views(&root);
-    eprintln!("mean spread across views: default {spread:.3}, default-v1 {old:.3}");
+    let (spread, terrains, range) = cost_spread_across_views(&root);
+    eprintln!(
+        "mean spread across views: default {spread:.3} (terrain means span {range:.3}), \
+         default-v1 {old:.3} (span {old_range:.3})"
+    );
     assert!(terrains >= 4, "only {terrains} terrains seen in 3+ views");
     // The target's smallest step between two tiers of the realistic ordering is 1/6.
     let tier_gap = 1.0 / 6.0;
     assert!(
         spread < 0.5 * tier_gap,
         "one terrain's cost varies by {spread:.3} across views, the tier gap is {tier_gap:.3}"
+    );
+    // A flat costmap would pass the check above: the spread must also be well below the
+    // model's own contrast between the terrains of the deployment.
+    assert!(
+        spread < 0.5 * range,
+        "spread {spread:.3} is not well below the span {range:.3} of the terrains' costs"
     );
 }

@@ -34,11 +34,15 @@ fn random_model(cfg: &ModelConfig, dir: &Path, seed: u64) {
     let model = {
         let _guard = INIT.lock().unwrap_or_else(|e| e.into_inner());
         train_dev.seed(seed);
-        cfg.init(&train_dev).unwrap()
+        let model = cfg.init(&train_dev).unwrap();
+        // One training-mode forward moves the batch-norm running statistics off (0, 1). It
+        // runs under the lock too: burn initialises parameters lazily, on first use, so a
+        // forward outside the lock drew them from whatever another thread had seeded (the
+        // cause of a rare "logits too small to compare").
+        let warm = raw(cfg, 2, 2, [64, 128], [16, 16], seed, None);
+        let _ = model.forward(&ModelInput::from_raw(warm, &train_dev).unwrap());
+        model
     };
-    // One training-mode forward moves the batch-norm running statistics off (0, 1).
-    let warm = raw(cfg, 2, 2, [64, 128], [16, 16], seed, None);
-    let _ = model.forward(&ModelInput::from_raw(warm, &train_dev).unwrap());
     let model = model.valid();
     save_model(dir, &model, cfg).unwrap();
     let path = dir.join("model.safetensors");

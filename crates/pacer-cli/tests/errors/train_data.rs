@@ -200,7 +200,7 @@ fn train_bad_inputs_fail_with_one_line_naming_the_input() {
 fn preset_help_lists_every_preset() {
     let out = run_pacer(&argv(&["train", "--help"]));
     let help = String::from_utf8_lossy(&out.stdout);
-    for p in ["smoke", "default", "unet", "finetune"] {
+    for p in ["smoke", "default", "unet", "finetune", "consistent"] {
         assert!(
             help.contains(p),
             "train --help does not list `{p}`:\n{help}"
