@@ -138,25 +138,9 @@ mod tests {
         // IHDR data starts at byte 16: width, height big-endian; then fix the chunk's CRC.
         buf[16..20].copy_from_slice(&w.to_be_bytes());
         buf[20..24].copy_from_slice(&h.to_be_bytes());
-        let crc = crc32(&buf[12..29]);
+        let crc = crc32fast::hash(&buf[12..29]);
         buf[29..33].copy_from_slice(&crc.to_be_bytes());
         buf
-    }
-
-    /// Bitwise CRC-32 (PNG's polynomial), the reference for re-signing the forged header.
-    fn crc32(bytes: &[u8]) -> u32 {
-        let mut c = 0xFFFF_FFFFu32;
-        for &b in bytes {
-            c ^= u32::from(b);
-            for _ in 0..8 {
-                c = if c & 1 != 0 {
-                    0xEDB8_8320 ^ (c >> 1)
-                } else {
-                    c >> 1
-                };
-            }
-        }
-        !c
     }
 
     #[test]

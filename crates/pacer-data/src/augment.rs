@@ -78,10 +78,9 @@ impl Jitter {
         let n = (img.width() * img.height()).max(1) as f32;
         let mean: f32 = img.pixels().map(|p| grey(p.0)).sum::<f32>() / n;
         for p in img.pixels_mut() {
-            let g = grey(p.0);
+            let g_c = mean + (grey(p.0) - mean) * self.contrast;
             for (c, v) in p.0.iter_mut().enumerate() {
                 let contrasted = mean + (f32::from(*v) - mean) * self.contrast;
-                let g_c = mean + (g - mean) * self.contrast;
                 let saturated = g_c + (contrasted - g_c) * self.saturation;
                 *v = (saturated * self.gain[c]).round().clamp(0.0, 255.0) as u8;
             }

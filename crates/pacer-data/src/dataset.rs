@@ -1187,16 +1187,17 @@ mod tests {
         ExampleEngine::build(src, &[&mud(), &snow()], config, &bank_cfg, 11)
     }
 
+    /// Three frames that between them show all nine campus classes.
+    fn campus_frames() -> Vec<(crate::bev::BevView, LabelNames, String)> {
+        vec![
+            three_way(["concrete", "grass", "bush"]),
+            three_way(["asphalt", "red_brick", "marble_rock"]),
+            three_way(["pebble_pavement", "mulch", "yellow_brick"]),
+        ]
+    }
+
     fn engine() -> ExampleEngine {
-        engine_with(
-            vec![
-                three_way(["concrete", "grass", "bush"]),
-                three_way(["asphalt", "red_brick", "marble_rock"]),
-                three_way(["pebble_pavement", "mulch", "yellow_brick"]),
-            ],
-            ExampleConfig::default(),
-        )
-        .unwrap()
+        engine_with(campus_frames(), ExampleConfig::default()).unwrap()
     }
 
     fn strs(v: &[(&str, &str)]) -> Vec<(String, String)> {
@@ -1357,15 +1358,7 @@ mod tests {
             augment: Some(crate::augment::Augment::default()),
             ..ExampleConfig::default()
         };
-        let aug = engine_with(
-            vec![
-                three_way(["concrete", "grass", "bush"]),
-                three_way(["asphalt", "red_brick", "marble_rock"]),
-                three_way(["pebble_pavement", "mulch", "yellow_brick"]),
-            ],
-            cfg,
-        )
-        .unwrap();
+        let aug = engine_with(campus_frames(), cfg).unwrap();
         for i in 0..6 {
             let mix = [
                 DatasetKind::Real,

@@ -10,7 +10,8 @@ use pacer_data::DatasetKind;
 use crate::scenario::{ContextKind, Env, PreferenceKind};
 use crate::sim::Fusion;
 use crate::suite::{
-    fusion_row_name, RowDetail, ScenarioRow, SuiteOutput, GROUND_TRUTH, ORACLE, ORACLE_IN_VIEW,
+    fusion_row_name, RowDetail, ScenarioRow, SuiteOutput, EXTRA_FUSIONS, GROUND_TRUTH, ORACLE,
+    ORACLE_IN_VIEW,
 };
 
 /// Looks a row up.
@@ -59,10 +60,12 @@ fn nav_table(out: &SuiteOutput, env: Env, pref: PreferenceKind) -> String {
             &format!("PACER (`{primary}`, uninformative context)"),
             find(out, env, pref, ContextKind::Uninformative, primary),
         );
-        for (fusion, label) in [
-            (Fusion::Mean, "views fused by their mean"),
-            (Fusion::None, "no fusion: current view only"),
-        ] {
+        for fusion in EXTRA_FUSIONS {
+            let label = match fusion {
+                Fusion::Mean => "views fused by their mean",
+                Fusion::None => "no fusion: current view only",
+                Fusion::Latest => "newest view wins",
+            };
             let name = fusion_row_name(primary, fusion);
             if let Some(r) = find(out, env, pref, ContextKind::Informative, &name) {
                 s += &row_line(&format!("PACER (`{primary}`, {label})"), Some(r));

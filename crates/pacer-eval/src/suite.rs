@@ -53,6 +53,10 @@ type OracleFn = fn(
 /// [`crate::sim::oracle_costmap_in_view`].
 pub const ORACLE_IN_VIEW: &str = "local_oracle_in_view";
 
+/// The fusion rules the headline PACER model is run with besides the suite's own (receding
+/// mode, informative context), in row order.
+pub const EXTRA_FUSIONS: [Fusion; 2] = [Fusion::Mean, Fusion::None];
+
 /// Row name of the headline PACER model run with another fusion rule than the suite's.
 pub fn fusion_row_name(model: &str, fusion: Fusion) -> String {
     format!("{model}+fusion_{}", fusion.name())
@@ -355,10 +359,10 @@ pub fn run_suite(
         }
     }
 
-    let fusion_names: Vec<String> = if fusion_rows {
-        [Fusion::Mean, Fusion::None]
+    let fusion_names: Vec<(Fusion, String)> = if fusion_rows {
+        EXTRA_FUSIONS
             .iter()
-            .map(|&f| fusion_row_name(&names[0], f))
+            .map(|&f| (f, fusion_row_name(&names[0], f)))
             .collect()
     } else {
         Vec::new()
@@ -558,10 +562,12 @@ pub fn run_suite(
                 if fusion_rows && ctx == ContextKind::Informative && methods[0].supports(w.env) {
                     let m = &mut methods[0];
                     m.prepare(&spec)?;
-                    for fusion in [Fusion::Mean, Fusion::None] {
-                        let name = fusion_row_name(&names[0], fusion);
+                    for (fusion, name) in &fusion_names {
                         let i = slot((w.env, pref, ctx, name.clone()));
-                        let sim = SimConfig { fusion, ..cfg.sim };
+                        let sim = SimConfig {
+                            fusion: *fusion,
+                            ..cfg.sim
+                        };
                         for (j, &(s, g)) in w.pairs.iter().enumerate() {
                             let run =
                                 receding_horizon(world, renderer, &**m, s, g, &sim, &mut robot)?;
@@ -587,7 +593,7 @@ pub fn run_suite(
 
     // Rows: environment, preference, context, then methods in the given order, GT last.
     let mut order: Vec<String> = names.clone();
-    order.splice(1..1, fusion_names.iter().cloned());
+    order.splice(1..1, fusion_names.iter().map(|(_, n)| n.clone()));
     order.push(ORACLE.into());
     order.push(ORACLE_IN_VIEW.into());
     order.push(GROUND_TRUTH.into());

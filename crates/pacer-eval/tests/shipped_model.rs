@@ -38,21 +38,17 @@ fn realistic_and_inverted_contexts_give_anticorrelated_costmaps() {
     );
 }
 
-/// Mean spread (standard deviation across views) of each terrain's mean predicted cost, for
-/// one fixed context on many held-out views of one world, with the number of terrains and the
-/// range of the terrains' mean costs (the model's own contrast between terrains).
-fn cost_spread_across_views(model_dir: &std::path::Path) -> (f64, usize, f64) {
+/// One deployment: a fixed context, drawn as a deployed one is (uniformly from the realistic
+/// ordering's pairs), and 24 held-out D_real views of one demo-seeded world.
+fn deployment() -> (pacer_core::PreferenceContext, Vec<pacer_data::Example>) {
     use pacer_core::TerrainLibrary;
     use pacer_data::bank::BankConfig;
     use pacer_data::dataset::{ExampleConfig, ExampleEngine};
     use pacer_data::splits::TerrainSplits;
     use pacer_data::world_source::WorldSource;
     use pacer_data::{BevCamera, DatasetKind};
-    use std::collections::BTreeMap;
     use std::sync::Arc;
 
-    let device = burn::prelude::Device::flex();
-    let gen = CostmapGenerator::load(model_dir, &device).expect("model loads");
     let lib = TerrainLibrary::load(&pacer_core::terrain::bundled_terrain_dir()).unwrap();
     let splits = TerrainSplits::new(&lib);
     let seed = demo::DEMO_WORLD_SEED + 7;
@@ -63,19 +59,33 @@ fn cost_spread_across_views(model_dir: &std::path::Path) -> (f64, usize, f64) {
         max_views: 600,
         ..BankConfig::default()
     };
-    // Contexts drawn as a deployed one is: uniformly from the realistic ordering's pairs.
     let cfg = ExampleConfig {
         uniform_context_share: 1.0,
         ..ExampleConfig::default()
     };
     let engine = ExampleEngine::build(Arc::new(source), &[], cfg, &bank, seed).unwrap();
-    let context = engine.example(1, 0, &[DatasetKind::Real]).unwrap().context;
+    let example = |i| engine.example(1, i, &[DatasetKind::Real]).unwrap();
+    let context = example(0).context;
+    (context, (1..=24).map(example).collect())
+}
+
+/// Mean spread (standard deviation across views) of each terrain's mean predicted cost over
+/// the deployment's views, with the number of terrains and the range of the terrains' mean
+/// costs (the model's own contrast between terrains).
+fn cost_spread_across_views(
+    model_dir: &std::path::Path,
+    context: &pacer_core::PreferenceContext,
+    views: &[pacer_data::Example],
+) -> (f64, usize, f64) {
+    use std::collections::BTreeMap;
+
+    let device = burn::prelude::Device::flex();
+    let gen = CostmapGenerator::load(model_dir, &device).expect("model loads");
     // terrain -> mean cost of its pixels in each view where it covers >= 400 pixels.
     let mut per_terrain: BTreeMap<String, Vec<f64>> = BTreeMap::new();
-    for i in 1..=24 {
-        let ex = engine.example(1, i, &[DatasetKind::Real]).unwrap();
+    for ex in views {
         let map = gen
-            .costmaps(&ex.bev, &ex.valid, &[&context])
+            .costmaps(&ex.bev, &ex.valid, &[context])
             .unwrap()
             .remove(0);
         let mut sums = vec![(0.0f64, 0usize); ex.terrains.len()];
@@ -95,25 +105,28 @@ fn cost_spread_across_views(model_dir: &std::path::Path) -> (f64, usize, f64) {
             }
         }
     }
-    let mut means = Vec::new();
-    let spreads: Vec<f64> = per_terrain
+    // (mean, spread) per terrain seen in three views or more.
+    let stats: Vec<(f64, f64)> = per_terrain
         .iter()
         .filter(|(_, v)| v.len() >= 3)
         .map(|(t, v)| {
             let m = v.iter().sum::<f64>() / v.len() as f64;
-            means.push(m);
             let sd = (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt();
             eprintln!(
                 "  {t}: mean cost {m:.3}, spread {sd:.3} over {} views",
                 v.len()
             );
-            sd
+            (m, sd)
         })
         .collect();
-    let n = spreads.len();
-    let range = means.iter().copied().fold(f64::MIN, f64::max)
-        - means.iter().copied().fold(f64::MAX, f64::min);
-    (spreads.iter().sum::<f64>() / n.max(1) as f64, n, range)
+    let n = stats.len();
+    let (lo, hi) = stats
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(lo, hi), &(m, _)| {
+            (lo.min(m), hi.max(m))
+        });
+    let spread = stats.iter().map(|&(_, sd)| sd).sum::<f64>() / n.max(1) as f64;
+    (spread, n, hi - lo)
 }
 
 #[test]
@@ -121,9 +134,10 @@ fn one_terrain_costs_the_same_in_every_view_of_a_deployment() {
     let root = bundled_model_dir();
     let v1 = root.with_file_name("default-v1");
     eprintln!("models/default-v1 (per-view target):");
-    let (old, _, old_range) = cost_spread_across_views(&v1);
+    let (context, views) = deployment();
+    let (old, _, old_range) = cost_spread_across_views(&v1, &context, &views);
     eprintln!("models/default:");
-    let (spread, terrains, range) = cost_spread_across_views(&root);
+    let (spread, terrains, range) = cost_spread_across_views(&root, &context, &views);
     eprintln!(
         "mean spread across views: default {spread:.3} (terrain means span {range:.3}), \
          default-v1 {old:.3} (span {old_range:.3})"

@@ -94,7 +94,7 @@ pub fn arg(p: &Path) -> String {
 
 /// A PNG whose header claims `w x h` but that holds one pixel: a forged header or a
 /// decompression bomb, as far as a reader can tell before decoding. The IHDR chunk's CRC is
-/// recomputed (bitwise CRC-32, PNG's polynomial) so the decoder gets past the checksum.
+/// recomputed so the decoder gets past the checksum.
 pub fn png_claiming(w: u32, h: u32) -> Vec<u8> {
     let mut buf = Vec::new();
     image::RgbImage::new(1, 1)
@@ -102,18 +102,8 @@ pub fn png_claiming(w: u32, h: u32) -> Vec<u8> {
         .unwrap();
     buf[16..20].copy_from_slice(&w.to_be_bytes());
     buf[20..24].copy_from_slice(&h.to_be_bytes());
-    let mut c = 0xFFFF_FFFFu32;
-    for &b in &buf[12..29] {
-        c ^= u32::from(b);
-        for _ in 0..8 {
-            c = if c & 1 != 0 {
-                0xEDB8_8320 ^ (c >> 1)
-            } else {
-                c >> 1
-            };
-        }
-    }
-    buf[29..33].copy_from_slice(&(!c).to_be_bytes());
+    let crc = crc32fast::hash(&buf[12..29]);
+    buf[29..33].copy_from_slice(&crc.to_be_bytes());
     buf
 }
 
