@@ -15,6 +15,7 @@ deep-learning library: a mistake would have to be made twice, the same way, to g
 Networks (see the Rust module docs of `unet.rs` and `matchnet.rs` for the architecture):
   unet_concat  small `unet` (base 4, depth 2, ctx 4 x 2, fc 8, n = 2, fusion concat)
   unet_add     the same with fusion add
+  unet_film    the same with fusion concat, each patch pooled apart and FiLM on the decoder
   match        small `match` (enc 8, embed 16, 2 heads, 1 token layer, dec 8)
 
 Inputs: batch 2, BEV 16 x 32, patches 8 x 8, 2 pair slots for unet (sample 1 has its second pair
@@ -218,12 +219,15 @@ def unet_weights(wt, cfg):
         block(f"ctx.{k}", ci, cfg["ctx_width"] << k)
         ci = cfg["ctx_width"] << k
     bott = width(depth)
-    wt.linear("fc1", bott + ci, cfg["fc_dim"])
+    halves = cfg.get("ctx_pool", "global") == "halves"
+    wt.linear("fc1", bott + (2 * ci if halves else ci), cfg["fc_dim"])
     wt.linear("fc2", cfg["fc_dim"], bott)
     up_in = 2 * bott if cfg["fusion"] == "concat" else bott
     for j, i in enumerate(reversed(range(depth))):
         wt.up(f"up.{j}", up_in, width(i))
         block(f"dec.{j}", 2 * width(i), width(i))
+        if cfg.get("film", False):
+            wt.linear(f"film.{j}", bott, 2 * width(i))
         up_in = width(i)
     wt.conv("head", width(0), 1, 1, bias=True, gain=8.0)
 
@@ -263,7 +267,12 @@ def unet_forward(wt, cfg, bev, mask, context, pair_mask):
         if k > 0:
             y = maxpool2(y)
         y = block(f"ctx.{k}", y)
-    ctx_vec = y.mean(axis=(2, 3))
+    if cfg.get("ctx_pool", "global") == "halves":
+        # The preferred patch's rows are the top half of the packed map, the other's the bottom.
+        r = y.shape[2] // 2
+        ctx_vec = np.concatenate([y[:, :, :r].mean(axis=(2, 3)), y[:, :, r:].mean(axis=(2, 3))], axis=1)
+    else:
+        ctx_vec = y.mean(axis=(2, 3))
     z = relu(linear(np.concatenate([bev_vec, ctx_vec], axis=1), wt["fc1.weight"], wt["fc1.bias"]))
     z = relu(linear(z, wt["fc2.weight"], wt["fc2.bias"]))
     zmap = np.broadcast_to(z[:, :, None, None], x.shape)
@@ -271,6 +280,11 @@ def unet_forward(wt, cfg, bev, mask, context, pair_mask):
     for j in range(depth):
         x = conv_transpose2x2(x, wt[f"up.{j}.weight"], wt[f"up.{j}.bias"])
         x = block(f"dec.{j}", np.concatenate([x, skips[depth - 1 - j]], axis=1))
+        if cfg.get("film", False):
+            # FiLM: x * (1 + gamma) + beta per channel, gamma and beta from the fused vector.
+            gb = linear(z, wt[f"film.{j}.weight"], wt[f"film.{j}.bias"])
+            c = x.shape[1]
+            x = x * (1.0 + gb[:, :c, None, None]) + gb[:, c:, None, None]
     return conv2d(x, wt["head.weight"], wt["head.bias"]) * mask
 
 
@@ -427,6 +441,15 @@ def main():
     logits = match_forward(wt, cfg, f64(bev), f64(mask), f64(context), f64(pm))
     write("match", cfg, wt, {"bev": bev, "mask": mask, "context": context, "pair_mask": pm,
                              "logits": logits})
+    # Written last so the fixtures above keep their random draws.
+    cfg = {"kind": "unet", "base_width": 4, "depth": 2, "ctx_width": 4, "ctx_depth": 2,
+           "fc_dim": 8, "n_pairs": 2, "fusion": "concat", "ctx_pool": "halves", "film": True}
+    wt = Weights(rng, "Unet")
+    unet_weights(wt, cfg)
+    bev, mask, context, pm = inputs(rng, b, 2, h, w, ph, pw, [[1, 1], [1, 0]])
+    logits = unet_forward(wt, cfg, f64(bev), f64(mask), f64(context), f64(pm))
+    write("unet_film", cfg, wt, {"bev": bev, "mask": mask, "context": context, "pair_mask": pm,
+                                 "logits": logits})
     return 0
 
 

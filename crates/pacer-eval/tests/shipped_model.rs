@@ -1,15 +1,17 @@
-//! The shipped weights (`models/default`) follow the preference context: on held-out campus
-//! views (demo worlds, never used for training or validation), the realistic context and the
-//! same pairs inverted give costmaps whose per-pixel Spearman correlation is strongly negative.
+//! The shipped weights (`models/default`, and the paper-topology `models/unet`) follow the
+//! preference context: on held-out campus views (demo worlds, never used for training or
+//! validation), the realistic context and the same pairs inverted give costmaps whose
+//! per-pixel Spearman correlation is strongly negative.
 
 use pacer_eval::demo::{self, DemoConfig};
 use pacer_model::{bundled_model_dir, CostmapGenerator};
 
-#[test]
-fn realistic_and_inverted_contexts_give_anticorrelated_costmaps() {
+/// Spearman correlations of the realistic and the inverted context's costmaps of the model
+/// in `dir` on the three held-out demo views.
+fn demo_spearmans(dir: &std::path::Path) -> Vec<f64> {
     let device = burn::prelude::Device::flex();
-    let gen = CostmapGenerator::load(&bundled_model_dir(), &device)
-        .expect("the shipped model in models/default loads");
+    let gen = CostmapGenerator::load(dir, &device)
+        .unwrap_or_else(|e| panic!("the shipped model in {} loads: {e}", dir.display()));
     let terrain = pacer_core::terrain::bundled_terrain_dir();
     let mut rhos = Vec::new();
     for seed in 0..3 {
@@ -21,13 +23,19 @@ fn realistic_and_inverted_contexts_give_anticorrelated_costmaps() {
         let r = demo::run(&gen, &terrain, &cfg).expect("demo scenario runs");
         let rho = r.spearman.expect("costmaps are not constant");
         eprintln!(
-            "seed {seed}: terrains {:?}, Spearman realistic vs inverted {rho:.3}",
+            "{} seed {seed}: terrains {:?}, Spearman realistic vs inverted {rho:.3}",
+            dir.display(),
             r.example.terrains
         );
         rhos.push(rho);
     }
     let mean = rhos.iter().sum::<f64>() / rhos.len() as f64;
     eprintln!("mean Spearman {mean:.3} over {} held-out views", rhos.len());
+    rhos
+}
+
+fn assert_anticorrelated(rhos: &[f64]) {
+    let mean = rhos.iter().sum::<f64>() / rhos.len() as f64;
     assert!(
         rhos.iter().all(|&r| r < 0.0),
         "every view must be anti-correlated: {rhos:?}"
@@ -36,6 +44,18 @@ fn realistic_and_inverted_contexts_give_anticorrelated_costmaps() {
         mean <= -0.5,
         "mean Spearman {mean:.3} is not strongly negative"
     );
+}
+
+#[test]
+fn realistic_and_inverted_contexts_give_anticorrelated_costmaps() {
+    assert_anticorrelated(&demo_spearmans(&bundled_model_dir()));
+}
+
+/// The paper-topology network reads the context too (issue #10, item 4): `models/unet-v1`,
+/// the plain topology, did not.
+#[test]
+fn the_paper_topology_network_follows_the_context_too() {
+    assert_anticorrelated(&demo_spearmans(&bundled_model_dir().join("../unet")));
 }
 
 /// One deployment: a fixed context, drawn as a deployed one is (uniformly from the realistic

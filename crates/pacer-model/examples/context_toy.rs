@@ -4,7 +4,7 @@
 //! ignores the context cannot beat `ln 2 = 0.693` (the order is a coin flip).
 //!
 //! ```text
-//! cargo run -p pacer-model --example context_toy [-- STEPS [unet|match]]
+//! cargo run -p pacer-model --example context_toy [-- STEPS [unet|unet-halves|unet-film|match|CONFIG_JSON]]
 //! ```
 //!
 //! Prints the training loss every 25 steps and a held-out loss and pixel accuracy at the end.
@@ -85,6 +85,13 @@ fn main() -> Result<(), ModelError> {
     let kind = args.get(1).map_or("match", String::as_str);
     let cfg = match kind {
         "unet" => ModelConfig::from_json(r#"{"kind": "unet", "n_pairs": 1}"#)?,
+        "unet-film" => ModelConfig::from_json(
+            r#"{"kind": "unet", "n_pairs": 1, "ctx_pool": "halves", "film": true}"#,
+        )?,
+        "unet-halves" => {
+            ModelConfig::from_json(r#"{"kind": "unet", "n_pairs": 1, "ctx_pool": "halves"}"#)?
+        }
+        json if json.starts_with('{') => ModelConfig::from_json(json)?,
         _ => ModelConfig::from_json(r#"{"kind": "match"}"#)?,
     };
     let dev = Device::flex().autodiff();

@@ -64,4 +64,4 @@ pub use loss::soft_bce_with_logits;
 pub use matchnet::{MatchConfig, MatchOutput, PrefMatchNet};
 pub use model::{ModelConfig, PacerModel};
 pub use store::{load_config, load_model, load_weights, model_paths, save_model};
-pub use unet::{Fusion, PacerUnet, UnetConfig};
+pub use unet::{CtxPool, Fusion, PacerUnet, UnetConfig};

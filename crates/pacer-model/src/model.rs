@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{ModelError, Result};
 use crate::input::ModelInput;
 use crate::matchnet::{MatchConfig, PrefMatchNet};
-use crate::unet::{PacerUnet, UnetConfig};
+use crate::unet::{CtxPool, PacerUnet, UnetConfig};
 
 /// Which network to build, and its hyper-parameters.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -48,7 +48,13 @@ impl ModelConfig {
                         u.n_pairs
                     )));
                 }
-                (1usize << u.ctx_depth.saturating_sub(1), 2 * side_h)
+                let mult = 1usize << u.ctx_depth.saturating_sub(1);
+                match u.ctx_pool {
+                    CtxPool::Global => (mult, 2 * side_h),
+                    // Each patch must pool to whole rows of its own, so the halves split
+                    // between the preferred and the other patch.
+                    CtxPool::Halves => (mult, side_h),
+                }
             }
             ModelConfig::Match(_) => (8, side_h),
         };
@@ -262,5 +268,20 @@ mod tests {
                 "{text}"
             );
         }
+    }
+
+    #[test]
+    fn per_patch_pooling_needs_each_patch_to_pool_to_whole_rows() {
+        // ctx_depth 4: three 2x2 pools, so sides must be multiples of 8. An 8 x 4 patch packs
+        // into an 8 x 8 map (fine for the global pool) but its own 4 rows do not pool apart.
+        let global = ModelConfig::Unet(UnetConfig::default());
+        let halves = ModelConfig::Unet(UnetConfig::reads_context());
+        assert!(global.check_context(1, 8, 4).is_ok());
+        let e = halves.check_context(1, 8, 4).unwrap_err().to_string();
+        assert!(e.contains("8 x 4") && e.contains("multiples of 8"), "{e}");
+        assert!(halves.check_context(3, 32, 32).is_ok());
+        // Old configs without the new keys read as the plain topology.
+        let old = ModelConfig::from_json(r#"{"kind": "unet", "n_pairs": 3}"#).unwrap();
+        assert_eq!(old, global);
     }
 }

@@ -51,6 +51,22 @@ pub enum Fusion {
     Add,
 }
 
+/// How the context encoder's last feature map becomes the context vector.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum CtxPool {
+    /// One average over the whole packed map: the release's global pooling. With a shallow
+    /// encoder it loses which patch of a pair is on top: a convolution computes the same
+    /// features for both halves, and the mean of the two is the same when they swap, so only
+    /// the zero padding at the map's edges tells the preferred patch from the other. Kept for
+    /// `models/unet-v1` (trained with it, and blind to the context as a result).
+    #[default]
+    Global,
+    /// One average over the top (preferred) half and one over the bottom half, concatenated:
+    /// the vector says which terrain is preferred, whatever the encoder's depth.
+    Halves,
+}
+
 /// Hyper-parameters of [`PacerUnet`].
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -69,6 +85,14 @@ pub struct UnetConfig {
     pub n_pairs: usize,
     /// How the context vector rejoins the bottleneck.
     pub fusion: Fusion,
+    /// How the context feature map is pooled into the context vector.
+    pub ctx_pool: CtxPool,
+    /// Whether the fused vector also scales and shifts every decoder level's features
+    /// (FiLM, Perez et al. 2018) instead of reaching them only through the bottleneck.
+    /// Choosing the cheaper terrain is a product of a pixel's appearance and the context;
+    /// concatenation at a 2 x 4 bottleneck leaves the full-resolution levels (4-8 channels at
+    /// the CPU widths) to learn that product from sums, which they did not (`models/unet-v1`).
+    pub film: bool,
 }
 
 impl Default for UnetConfig {
@@ -87,6 +111,8 @@ impl Default for UnetConfig {
             fc_dim: 128,
             n_pairs: 3,
             fusion: Fusion::Concat,
+            ctx_pool: CtxPool::Global,
+            film: false,
         }
     }
 }
@@ -103,6 +129,19 @@ impl UnetConfig {
             fc_dim: 1024,
             n_pairs: 3,
             fusion: Fusion::Concat,
+            ctx_pool: CtxPool::Global,
+            film: false,
+        }
+    }
+
+    /// The CPU widths with what the paper topology needs to read a context here: each patch
+    /// pooled apart ([`CtxPool::Halves`]) and FiLM on the decoder (`film`). The network of
+    /// `pacer train --preset unet-film`.
+    pub fn reads_context() -> Self {
+        UnetConfig {
+            ctx_pool: CtxPool::Halves,
+            film: true,
+            ..UnetConfig::default()
         }
     }
 
@@ -135,9 +174,14 @@ impl UnetConfig {
         self.base_width << i
     }
 
-    /// Length of the context vector: channels of the last context block.
+    /// Length of the context vector: channels of the last context block, twice that when
+    /// the halves are pooled apart.
     pub fn ctx_out(&self) -> usize {
-        self.ctx_width << (self.ctx_depth - 1)
+        let c = self.ctx_width << (self.ctx_depth - 1);
+        match self.ctx_pool {
+            CtxPool::Global => c,
+            CtxPool::Halves => 2 * c,
+        }
     }
 
     /// Number of trainable parameters, computed from the formulas without building the network
@@ -165,6 +209,9 @@ impl UnetConfig {
         for i in (0..d).rev() {
             p += up2x2_params(up_in, self.width(i));
             p += ConvBlock::params(2 * self.width(i), self.width(i));
+            if self.film {
+                p += bottleneck * 2 * self.width(i) + 2 * self.width(i);
+            }
             up_in = self.width(i);
         }
         p + self.width(0) + 1
@@ -204,6 +251,7 @@ impl UnetConfig {
         let fc2 = LinearConfig::new(self.fc_dim, bottleneck).init(dev);
         let mut up = Vec::with_capacity(d);
         let mut dec = Vec::with_capacity(d);
+        let mut film = Vec::new();
         let mut up_in = match self.fusion {
             Fusion::Concat => 2 * bottleneck,
             Fusion::Add => bottleneck,
@@ -211,6 +259,9 @@ impl UnetConfig {
         for i in (0..d).rev() {
             up.push(up2x2(up_in, self.width(i), dev));
             dec.push(ConvBlock::new(2 * self.width(i), self.width(i), dev));
+            if self.film {
+                film.push(LinearConfig::new(bottleneck, 2 * self.width(i)).init(dev));
+            }
             up_in = self.width(i);
         }
         Ok(PacerUnet {
@@ -220,10 +271,12 @@ impl UnetConfig {
             fc2,
             up,
             dec,
+            film,
             head: conv1x1(self.width(0), 1, dev),
             pool: MaxPool2dConfig::new([2, 2]).init(),
             n_pairs: self.n_pairs,
             fusion: self.fusion,
+            ctx_pool: self.ctx_pool,
         })
     }
 }
@@ -241,11 +294,16 @@ pub struct PacerUnet {
     up: Vec<ConvTranspose2d>,
     /// Decoder blocks, deepest first.
     dec: Vec<ConvBlock>,
+    /// Per decoder block, deepest first, the fused vector's scale and shift of its output
+    /// (`[wD] -> [2 w_i]`); empty without FiLM.
+    film: Vec<Linear>,
     head: Conv2d,
     pool: MaxPool2d,
     n_pairs: usize,
     #[module(skip)]
     fusion: Fusion,
+    #[module(skip)]
+    ctx_pool: CtxPool,
 }
 
 impl PacerUnet {
@@ -292,20 +350,39 @@ impl PacerUnet {
             }
             y = block.forward(y); // [B, c_k, 2h/2^k, w/2^k]
         }
-        let [_, cc, _, _] = y.dims();
-        let ctx_vec = y.mean_dim(3).mean_dim(2).reshape([b, cc]); // [B, c_{K-1}]
+        let [_, cc, hc, _] = y.dims();
+        let ctx_vec = match self.ctx_pool {
+            CtxPool::Global => y.mean_dim(3).mean_dim(2).reshape([b, cc]), // [B, c_{K-1}]
+            CtxPool::Halves => {
+                let half = |start| y.clone().narrow(2, start, hc / 2).mean_dim(3).mean_dim(2);
+                Tensor::cat(vec![half(0), half(hc / 2)], 1).reshape([b, 2 * cc]) // [B, 2c_{K-1}]
+            }
+        };
 
         let z = relu(self.fc1.forward(Tensor::cat(vec![bev_vec, ctx_vec], 1))); // [B, fc_dim]
-        let z = relu(self.fc2.forward(z)); // [B, wD]
-        let z = z.reshape([b, c, 1, 1]).expand([b, c, h, w]); // [B, wD, H/2^D, W/2^D]
+        let zv = relu(self.fc2.forward(z)); // [B, wD]
+        let z = zv.clone().reshape([b, c, 1, 1]).expand([b, c, h, w]); // [B, wD, H/2^D, W/2^D]
         x = match self.fusion {
             Fusion::Concat => Tensor::cat(vec![x, z], 1), // [B, 2wD, ..]
             Fusion::Add => x + z,
         };
 
-        for ((up, block), skip) in self.up.iter().zip(&self.dec).zip(skips.into_iter().rev()) {
+        for (j, ((up, block), skip)) in self
+            .up
+            .iter()
+            .zip(&self.dec)
+            .zip(skips.into_iter().rev())
+            .enumerate()
+        {
             x = up.forward(x); // [B, w_i, H/2^i, W/2^i]
             x = block.forward(Tensor::cat(vec![x, skip], 1)); // [B, w_i, ..]
+            if let Some(film) = self.film.get(j) {
+                let [_, ci, _, _] = x.dims();
+                let gb = film.forward(zv.clone()); // [B, 2 w_i]
+                let gamma = gb.clone().narrow(1, 0, ci).reshape([b, ci, 1, 1]);
+                let beta = gb.narrow(1, ci, ci).reshape([b, ci, 1, 1]);
+                x = x * (gamma + 1.0) + beta;
+            }
         }
         self.head.forward(x) * mask // [B, 1, H, W]
     }
@@ -324,6 +401,8 @@ mod tests {
             fc_dim: 8,
             n_pairs: 2,
             fusion: Fusion::Concat,
+            ctx_pool: CtxPool::Global,
+            film: false,
         }
     }
 
@@ -342,6 +421,13 @@ mod tests {
                 ctx_depth: 3,
                 n_pairs: 5,
                 ..UnetConfig::default()
+            },
+            UnetConfig::reads_context(),
+            UnetConfig {
+                fusion: Fusion::Add,
+                ctx_pool: CtxPool::Halves,
+                film: true,
+                ..small()
             },
         ] {
             let net = cfg.init(&dev).unwrap();

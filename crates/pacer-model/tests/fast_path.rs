@@ -206,6 +206,8 @@ fn unet_configs() -> Vec<UnetConfig> {
             fc_dim: 8,
             n_pairs: 2,
             fusion: pacer_model::Fusion::Add,
+            ctx_pool: pacer_model::CtxPool::Global,
+            film: false,
         },
         UnetConfig {
             base_width: 6,
@@ -215,6 +217,20 @@ fn unet_configs() -> Vec<UnetConfig> {
             fc_dim: 24,
             n_pairs: 5,
             fusion: pacer_model::Fusion::Concat,
+            ctx_pool: pacer_model::CtxPool::Global,
+            film: false,
+        },
+        UnetConfig::reads_context(),
+        UnetConfig {
+            base_width: 6,
+            depth: 3,
+            ctx_width: 5,
+            ctx_depth: 3,
+            fc_dim: 24,
+            n_pairs: 5,
+            fusion: pacer_model::Fusion::Add,
+            ctx_pool: pacer_model::CtxPool::Halves,
+            film: true,
         },
     ]
 }

@@ -2,7 +2,7 @@
 //!
 //! `tools/reference/unet_numpy.py` draws the weights (under burn's parameter names), the inputs,
 //! and computes the expected logits from the layer formulas in float64; it writes them to
-//! `tests/fixtures/{unet_concat,unet_add,match}/`. Here each network is rebuilt from the
+//! `tests/fixtures/{unet_concat,unet_add,unet_film,match}/`. Here each network is rebuilt from the
 //! fixture's `config.json` through [`load_model`] (so the weight-file path is exercised too),
 //! run in evaluation mode, and compared. See the script's header to regenerate the fixtures.
 
@@ -90,6 +90,12 @@ fn unet_concat_matches_numpy() {
 #[test]
 fn unet_add_matches_numpy() {
     let d = max_diff("unet_add");
+    assert!(d <= TOLERANCE, "{d}");
+}
+
+#[test]
+fn unet_with_per_patch_pooling_and_film_matches_numpy() {
+    let d = max_diff("unet_film");
     assert!(d <= TOLERANCE, "{d}");
 }
 

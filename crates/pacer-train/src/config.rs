@@ -219,14 +219,21 @@ impl TrainConfig {
         c
     }
 
-    /// The paper-topology network (`unet`, the narrow CPU widths of
-    /// [`pacer_model::UnetConfig::default`]) on the default preset's data and schedule, so the
-    /// benchmark compares the two networks trained alike.
+    /// The paper-topology network at the CPU widths, with what it needs to read a context
+    /// ([`pacer_model::UnetConfig::reads_context`]: each patch pooled apart, FiLM on the
+    /// decoder), on the default preset's data (the paper's per-view target) and a shorter
+    /// schedule of 600 / 400 / 600 steps, so its run fits about 40 minutes here.
+    /// `models/unet-v1` (the plain topology, blind to the context) was trained by
+    /// `pacer train --config models/unet-v1/train.toml`.
     pub fn unet_preset() -> Self {
-        TrainConfig {
-            model: ModelConfig::Unet(pacer_model::UnetConfig::default()),
+        let mut c = TrainConfig {
+            model: ModelConfig::Unet(pacer_model::UnetConfig::reads_context()),
             ..Self::default_preset()
+        };
+        for (phase, steps) in c.phases.iter_mut().zip([600, 400, 600]) {
+            phase.steps = steps;
         }
+        c
     }
 
     /// A tiny run for tests and a first try: trains in well under a minute.
@@ -239,6 +246,8 @@ impl TrainConfig {
             fc_dim: 32,
             n_pairs: 3,
             fusion: pacer_model::Fusion::Concat,
+            ctx_pool: pacer_model::CtxPool::Global,
+            film: false,
         });
         TrainConfig {
             model,

@@ -12,8 +12,8 @@ pub struct Args {
     #[arg(long, default_value = "runs/default")]
     pub run: PathBuf,
     /// Start from a preset (`smoke`: tiny, under a minute; `default`: the schedule of the
-    /// per-view-target base; `unet`: the paper-topology network on the default schedule;
-    /// `finetune`: continue `models/match-phase3` into `models/default-v1`; `consistent`:
+    /// per-view-target base; `unet`: the paper-topology network, with per-patch context
+    /// pooling and FiLM so it reads the context, on a shorter schedule; `finetune`: continue `models/match-phase3` into `models/default-v1`; `consistent`:
     /// continue `models/default-v1` on the consistent target into the shipped
     /// `models/default`).
     /// Default: `default`.

@@ -6,7 +6,7 @@ use super::conv::{linear, maxpool2, spatial_mean, Conv, Pool, Post, UpConv};
 use super::Source;
 use crate::blocks::NORM_EPS;
 use crate::error::{ModelError, Result};
-use crate::unet::{Fusion, UnetConfig};
+use crate::unet::{CtxPool, Fusion, UnetConfig};
 
 /// `(Conv3x3 -> BatchNorm -> ReLU) x 2` with each batch norm folded into its convolution.
 struct Block {
@@ -93,6 +93,8 @@ pub(crate) struct FastUnet {
     fc2_b: Vec<f32>,
     up: Vec<UpConv>,
     dec: Vec<Block>,
+    /// Per decoder block, the FiLM layer's weights `[wD, 2 w_i]` and bias; empty without.
+    film: Vec<(Vec<f32>, Vec<f32>)>,
     head_w: Vec<f32>,
     head_b: f32,
 }
@@ -127,6 +129,7 @@ impl FastUnet {
         let (fc1_bev, fc1_ctx) = fc1_w.split_at(bott * cfg.fc_dim);
         let mut up = Vec::new();
         let mut dec = Vec::new();
+        let mut film = Vec::new();
         let mut up_in = match cfg.fusion {
             Fusion::Concat => 2 * bott,
             Fusion::Add => bott,
@@ -142,6 +145,12 @@ impl FastUnet {
                 2 * width(i),
                 width(i),
             )?);
+            if cfg.film {
+                film.push((
+                    src.get(&format!("film.{j}.weight"), &[bott, 2 * width(i)])?,
+                    src.get(&format!("film.{j}.bias"), &[2 * width(i)])?,
+                ));
+            }
             up_in = width(i);
         }
         let head_w = src.get("head.weight", &[1, width(0), 1, 1])?;
@@ -157,6 +166,7 @@ impl FastUnet {
             fc2_b,
             up,
             dec,
+            film,
             head_w,
             head_b,
         })
@@ -184,6 +194,12 @@ impl FastUnet {
         if !h.is_multiple_of(mult) || !w.is_multiple_of(mult) {
             return Err(ModelError::Input(format!(
                 "patches {pw} x {ph} (width x height): unet needs a context of sides multiple of {mult} ({w} x {h} here)"
+            )));
+        }
+        if self.cfg.ctx_pool == CtxPool::Halves && !ph.is_multiple_of(mult) {
+            return Err(ModelError::Input(format!(
+                "patches {pw} x {ph} (width x height): this unet pools each patch apart and \
+                 needs patch sides that are multiples of {mult}"
             )));
         }
         let c = 3 * n;
@@ -218,7 +234,16 @@ impl FastUnet {
             pool.give([std::mem::replace(&mut x, y)]);
             cc = block.c2.co;
         }
-        let v = spatial_mean(&x[..hh * ww * cc], cc);
+        let v = match self.cfg.ctx_pool {
+            CtxPool::Global => spatial_mean(&x[..hh * ww * cc], cc),
+            CtxPool::Halves => {
+                // Rows are outermost (HWC), so the top half is the first hh/2 rows.
+                let half = hh / 2 * ww * cc;
+                let mut v = spatial_mean(&x[..half], cc);
+                v.extend(spatial_mean(&x[half..2 * half], cc));
+                v
+            }
+        };
         Ok(UnetContext {
             fc1_partial: linear(&v, &self.fc1_ctx, &self.fc1_b),
         })
@@ -301,7 +326,13 @@ impl FastUnet {
                 }
             };
             let (mut hh, mut ww) = (hd, wd);
-            for ((up, block), skip) in self.up.iter().zip(&self.dec).zip(skips.iter().rev()) {
+            for (j, ((up, block), skip)) in self
+                .up
+                .iter()
+                .zip(&self.dec)
+                .zip(skips.iter().rev())
+                .enumerate()
+            {
                 let co = up.co;
                 let (h2, w2) = (2 * hh, 2 * ww);
                 let mut cat = pool.take(h2 * w2 * 2 * co);
@@ -312,6 +343,15 @@ impl FastUnet {
                 }
                 let mut y = pool.take(h2 * w2 * co);
                 block.forward(&cat, h2, w2, &mut y, pool, threads);
+                if let Some((fw, fb)) = self.film.get(j) {
+                    let gb = linear(&z, fw, fb);
+                    let (gamma, beta) = gb.split_at(co);
+                    for px in y.chunks_exact_mut(co) {
+                        for ((v, g), b) in px.iter_mut().zip(gamma).zip(beta) {
+                            *v = *v * (g + 1.0) + b;
+                        }
+                    }
+                }
                 pool.give([cat, tmp, std::mem::replace(&mut u, y)]);
                 hh = h2;
                 ww = w2;
