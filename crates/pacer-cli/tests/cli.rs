@@ -6,6 +6,7 @@ use assert_cmd::Command;
 
 mod errors;
 mod fuzz;
+mod terrain;
 
 fn pacer() -> Command {
     Command::cargo_bin("pacer").unwrap()

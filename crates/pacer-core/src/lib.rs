@@ -25,6 +25,7 @@ pub mod font;
 pub mod limits;
 pub mod metrics;
 pub mod terrain;
+pub mod terrain_meta;
 
 pub use atomic::{atomic_write, atomic_write_with};
 pub use context::{ContextFile, Patch, PreferenceContext, PreferencePair, DEFAULT_PATCH_SIZE};
@@ -32,3 +33,6 @@ pub use costmap::{Cell, Costmap};
 pub use error::{CoreError, Result};
 pub use limits::{InputLimits, MAX_PATCH_SIZE};
 pub use terrain::{TerrainClass, TerrainGroup, TerrainLibrary, Texture};
+pub use terrain_meta::{
+    CampusRole, NovelRole, NovelTheme, TerrainEntry, TerrainMeta, TerrainRole, TERRAIN_META_FILE,
+};

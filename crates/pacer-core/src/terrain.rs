@@ -2,13 +2,16 @@
 //!
 //! `data/terrain` (a copy of the project's real photographic ground textures, see its README)
 //! has this layout, and so can any user folder. Classes and files are sorted by name so that
-//! everything built on top (splits, worlds, datasets) is deterministic.
+//! everything built on top (splits, worlds, datasets) is deterministic. What the classes mean
+//! (layout roles, walkways, realistic tiers) is read from the folder's `terrains.yaml`
+//! ([`crate::terrain_meta`]).
 
 use std::path::{Path, PathBuf};
 
 use image::RgbImage;
 
 use crate::error::{CoreError, Result};
+use crate::terrain_meta::{TerrainMeta, TERRAIN_META_FILE};
 
 /// Which top-level folder a class came from.
 #[derive(
@@ -71,17 +74,69 @@ pub struct TerrainLibrary {
     pub root: PathBuf,
     /// Classes sorted by (group, name).
     pub classes: Vec<TerrainClass>,
+    /// What the classes mean (`terrains.yaml`), checked against `classes` by [`Self::load`].
+    pub meta: TerrainMeta,
 }
 
 impl TerrainLibrary {
-    /// Loads every `GROUP/CLASS/*.png` under `root`. A missing group folder is allowed (it
-    /// gives no classes) but a library with no texture at all is an error, as is an image that
-    /// does not decode.
+    /// Loads every `GROUP/CLASS/*.png` under `root` and its `terrains.yaml`. A missing group
+    /// folder is allowed (it gives no classes) but a library with no texture at all is an
+    /// error, as are an image that does not decode, a missing or bad metadata file, and one
+    /// that does not list exactly the class folders found.
     pub fn load(root: &Path) -> Result<Self> {
+        let found = Self::scan(root)?;
+        // The metadata is read before any image: it is the likelier mistake and the cheaper
+        // check.
+        let meta = TerrainMeta::load_dir(root)?;
+        let names: Vec<(TerrainGroup, &str)> =
+            found.iter().map(|(g, n, _)| (*g, n.as_str())).collect();
+        meta.check_classes(&root.join(TERRAIN_META_FILE), &names)?;
+        let mut classes = Vec::new();
+        for (group, name, files) in found {
+            let mut textures = Vec::new();
+            for f in files {
+                let image = image::open(&f)
+                    .map_err(|source| CoreError::Image {
+                        path: f.clone(),
+                        source,
+                    })?
+                    .to_rgb8();
+                let file = f
+                    .strip_prefix(root)
+                    .unwrap_or(&f)
+                    .to_string_lossy()
+                    .replace('\\', "/");
+                textures.push(Texture { file, image });
+            }
+            classes.push(TerrainClass {
+                name,
+                group,
+                textures,
+            });
+        }
+        Ok(TerrainLibrary {
+            root: root.to_path_buf(),
+            classes,
+            meta,
+        })
+    }
+
+    /// The class folders of `root` (group, name) without decoding any image: what
+    /// `terrains.yaml` must list. Errors as [`Self::load`] for a missing folder or one with no
+    /// PNG at all.
+    pub fn class_names(root: &Path) -> Result<Vec<(TerrainGroup, String)>> {
+        Ok(Self::scan(root)?
+            .into_iter()
+            .map(|(g, n, _)| (g, n))
+            .collect())
+    }
+
+    /// Class folders with their PNG files, sorted by (group, name) and file name.
+    fn scan(root: &Path) -> Result<Vec<(TerrainGroup, String, Vec<PathBuf>)>> {
         if !root.is_dir() {
             return Err(CoreError::format(root, "terrain folder does not exist"));
         }
-        let mut classes = Vec::new();
+        let mut found = Vec::new();
         for group in [TerrainGroup::Campus, TerrainGroup::Novel] {
             let gdir = root.join(group.dir_name());
             if !gdir.is_dir() {
@@ -95,46 +150,24 @@ impl TerrainLibrary {
                     .file_name()
                     .map(|n| n.to_string_lossy().into_owned())
                     .unwrap_or_default();
-                let mut textures = Vec::new();
-                for f in sorted_entries(&cdir)? {
-                    let is_png = f.extension().is_some_and(|e| e.eq_ignore_ascii_case("png"));
-                    if !is_png {
-                        continue;
-                    }
-                    let image = image::open(&f)
-                        .map_err(|source| CoreError::Image {
-                            path: f.clone(),
-                            source,
-                        })?
-                        .to_rgb8();
-                    let file = f
-                        .strip_prefix(root)
-                        .unwrap_or(&f)
-                        .to_string_lossy()
-                        .replace('\\', "/");
-                    textures.push(Texture { file, image });
-                }
-                if textures.is_empty() {
+                let files: Vec<PathBuf> = sorted_entries(&cdir)?
+                    .into_iter()
+                    .filter(|f| f.extension().is_some_and(|e| e.eq_ignore_ascii_case("png")))
+                    .collect();
+                if files.is_empty() {
                     tracing::warn!("{}: class folder holds no PNG, skipped", cdir.display());
                     continue;
                 }
-                classes.push(TerrainClass {
-                    name,
-                    group,
-                    textures,
-                });
+                found.push((group, name, files));
             }
         }
-        if classes.is_empty() {
+        if found.is_empty() {
             return Err(CoreError::format(
                 root,
                 "no textures found (expected campus/CLASS/*.png or novel/KIND/*.png)",
             ));
         }
-        Ok(TerrainLibrary {
-            root: root.to_path_buf(),
-            classes,
-        })
+        Ok(found)
     }
 
     /// Classes of one group.
@@ -181,6 +214,48 @@ mod tests {
         assert_eq!(grass.textures.len(), 9);
         assert!(grass.textures.windows(2).all(|w| w[0].file < w[1].file));
         assert_eq!(grass.textures[0].image.dimensions(), (256, 256));
+    }
+
+    #[test]
+    fn bundled_metadata_lists_every_class_and_matches_the_embedded_copy() {
+        let lib = TerrainLibrary::load(&bundled_terrain_dir()).unwrap();
+        assert_eq!(lib.meta.entries.len(), lib.classes.len());
+        assert_eq!(
+            lib.meta
+                .entries
+                .iter()
+                .map(|e| (e.group, e.name.clone(), e.tier))
+                .collect::<Vec<_>>(),
+            TerrainMeta::shipped()
+                .entries
+                .iter()
+                .map(|e| (e.group, e.name.clone(), e.tier))
+                .collect::<Vec<_>>()
+        );
+    }
+
+    #[test]
+    fn folder_without_metadata_is_refused_with_the_fix() {
+        let dir = tempfile::tempdir().unwrap();
+        let class = dir.path().join("novel/mud");
+        std::fs::create_dir_all(&class).unwrap();
+        RgbImage::new(4, 4).save(class.join("a.png")).unwrap();
+        let err = TerrainLibrary::load(dir.path()).unwrap_err().to_string();
+        assert!(
+            err.contains("terrains.yaml") && err.contains("init-terrain"),
+            "{err}"
+        );
+        assert_eq!(
+            TerrainLibrary::class_names(dir.path()).unwrap(),
+            [(TerrainGroup::Novel, "mud".to_owned())]
+        );
+        std::fs::write(
+            dir.path().join(TERRAIN_META_FILE),
+            TerrainMeta::template(&[(TerrainGroup::Novel, "mud")]),
+        )
+        .unwrap();
+        let lib = TerrainLibrary::load(dir.path()).unwrap();
+        assert_eq!(lib.meta.entries.len(), 1);
     }
 
     #[test]

@@ -21,7 +21,10 @@
 
 use std::collections::BTreeMap;
 
-use pacer_core::{TerrainClass, TerrainGroup, TerrainLibrary};
+use pacer_core::NovelTheme as Theme;
+use pacer_core::{
+    CampusRole, NovelRole, TerrainClass, TerrainGroup, TerrainLibrary, TerrainMeta, TerrainRole,
+};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -632,8 +635,8 @@ pub fn generate_layout(req: &LayoutRequest<'_>) -> Result<Layout> {
         crate::noise::mix64(req.seed ^ 0x1a70),
     );
     let (chosen, tall, scene) = match req.style {
-        WorldStyle::Campus => campus(&mut cv, &mut rng, &req.classes),
-        WorldStyle::Novel => novel(&mut cv, &mut rng, &req.classes),
+        WorldStyle::Campus => campus(&mut cv, &mut rng, &req.lib.meta, &req.classes),
+        WorldStyle::Novel => novel(&mut cv, &mut rng, &req.lib.meta, &req.classes),
     };
     // Rasterise; add a patch for every chosen class that is (nearly) absent, then retry.
     let min_px = ((4.0 / (req.resolution * req.resolution)) as u64)
@@ -695,54 +698,65 @@ pub fn generate_layout(req: &LayoutRequest<'_>) -> Result<Layout> {
     })
 }
 
-/// Resolves class names to labels among the available classes.
+/// Resolves campus roles (from the library's `terrains.yaml`) to labels among the available
+/// classes.
 struct Picker<'a> {
     by_name: BTreeMap<&'a str, u16>,
+    meta: &'a TerrainMeta,
 }
 
 impl<'a> Picker<'a> {
-    fn new(classes: &[(u16, &'a TerrainClass)]) -> Self {
+    fn new(meta: &'a TerrainMeta, classes: &[(u16, &'a TerrainClass)]) -> Self {
         Picker {
             by_name: classes.iter().map(|&(l, c)| (c.name.as_str(), l)).collect(),
+            meta,
         }
     }
-    fn get(&self, name: &str) -> Option<u16> {
-        self.by_name.get(name).copied()
+    /// Labels of the available classes in `role`, in file order.
+    fn all(&self, role: CampusRole) -> Vec<u16> {
+        self.meta
+            .group(TerrainGroup::Campus)
+            .filter(|e| e.role == TerrainRole::Campus(role))
+            .filter_map(|e| self.by_name.get(e.name.as_str()).copied())
+            .collect()
+    }
+    /// The available class of a one-class role.
+    fn get(&self, role: CampusRole) -> Option<u16> {
+        self.all(role).first().copied()
+    }
+    /// Whether a class has a role other than `scatter` (classes with no entry, only in
+    /// libraries built in memory, are scattered too).
+    fn has_part(&self, name: &str) -> bool {
+        self.meta
+            .entry(TerrainGroup::Campus, name)
+            .is_some_and(|e| e.role != TerrainRole::Campus(CampusRole::Scatter))
     }
 }
 
 type Generated = (Vec<u16>, Vec<u16>, String);
 
-fn campus(cv: &mut Canvas, rng: &mut ChaCha8Rng, classes: &[(u16, &TerrainClass)]) -> Generated {
+fn campus(
+    cv: &mut Canvas,
+    rng: &mut ChaCha8Rng,
+    meta: &TerrainMeta,
+    classes: &[(u16, &TerrainClass)],
+) -> Generated {
     use std::f64::consts::{FRAC_PI_2, PI};
-    let pk = Picker::new(classes);
+    let pk = Picker::new(meta, classes);
     let all: Vec<u16> = classes.iter().map(|&(l, _)| l).collect();
     let any = |rng: &mut ChaCha8Rng| all[rng.random_range(0..all.len())];
-    let grass = pk.get("grass").unwrap_or(all[0]);
-    let mulch = pk.get("mulch");
-    let bush = pk.get("bush");
-    let rock = pk.get("marble_rock");
-    let asphalt = pk.get("asphalt");
-    let concrete = pk.get("concrete");
-    let pavings: Vec<u16> = ["red_brick", "yellow_brick", "pebble_pavement"]
-        .iter()
-        .filter_map(|n| pk.get(n))
-        .collect();
-    // Classes the generator has no role for are scattered as beds.
-    let known = [
-        "grass",
-        "mulch",
-        "bush",
-        "marble_rock",
-        "asphalt",
-        "concrete",
-        "red_brick",
-        "yellow_brick",
-        "pebble_pavement",
-    ];
+    let grass = pk.get(CampusRole::Lawn).unwrap_or(all[0]);
+    let mulch = pk.get(CampusRole::Bed);
+    let bush = pk.get(CampusRole::Hedge);
+    let rock = pk.get(CampusRole::Rock);
+    let asphalt = pk.get(CampusRole::Road);
+    let concrete = pk.get(CampusRole::Sidewalk);
+    let pavings = pk.all(CampusRole::Paving);
+    // Library order, not file order: scattered beds were placed in label order before the
+    // roles became data, and worlds must not change with them.
     let extra: Vec<u16> = classes
         .iter()
-        .filter(|(_, c)| !known.contains(&c.name.as_str()))
+        .filter(|(_, c)| !pk.has_part(&c.name))
         .map(|&(l, _)| l)
         .collect();
     let walk_main = concrete
@@ -1290,113 +1304,25 @@ fn campus(cv: &mut Canvas, rng: &mut ChaCha8Rng, classes: &[(u16, &TerrainClass)
     (chosen, tall, "campus".to_owned())
 }
 
-/// What a novel kind is good for in a layout, guessed from its name.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Role {
-    Ground,
-    Path,
-    Feature,
+/// What a novel kind is good for in a layout, from the library's `terrains.yaml`; a kind with
+/// no entry (only in libraries built in memory) is ground.
+fn role_of(meta: &TerrainMeta, name: &str) -> NovelRole {
+    match meta.entry(TerrainGroup::Novel, name).map(|e| e.role) {
+        Some(TerrainRole::Novel(r)) => r,
+        _ => NovelRole::Ground,
+    }
 }
 
-fn role_of(name: &str) -> Role {
-    const PATH: [&str; 14] = [
-        "gravel",
-        "cobble",
-        "setts",
-        "paving",
-        "flagstone",
-        "mosaic",
-        "tiles",
-        "plank",
-        "deck",
-        "grating",
-        "dirt",
-        "sand_fine",
-        "clay",
-        "stone_",
-    ];
-    const FEATURE: [&str; 8] = [
-        "water",
-        "ice",
-        "puddle",
-        "rock",
-        "rubble",
-        "volcanic",
-        "lakebed",
-        "snow_crust",
-    ];
-    if FEATURE.iter().any(|k| name.contains(k)) {
-        Role::Feature
-    } else if PATH.iter().any(|k| name.contains(k)) {
-        Role::Path
+/// Weight of a kind when a novel world of `theme` draws its kinds: kinds that name the theme
+/// in `terrains.yaml` are drawn six times as often.
+fn affinity(meta: &TerrainMeta, theme: Theme, name: &str) -> f64 {
+    if meta
+        .entry(TerrainGroup::Novel, name)
+        .is_some_and(|e| e.themes.contains(&theme))
+    {
+        6.0
     } else {
-        Role::Ground
-    }
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Theme {
-    Trail,
-    Beach,
-    Yard,
-    Field,
-    Snow,
-    Mud,
-}
-
-impl Theme {
-    fn name(self) -> &'static str {
-        match self {
-            Theme::Trail => "trail",
-            Theme::Beach => "beach",
-            Theme::Yard => "yard",
-            Theme::Field => "field",
-            Theme::Snow => "snow",
-            Theme::Mud => "mud",
-        }
-    }
-    fn keywords(self) -> &'static [&'static str] {
-        match self {
-            Theme::Trail => &[
-                "forest", "litter", "moss", "soil", "dirt", "gravel", "rocky", "grass",
-            ],
-            Theme::Beach => &[
-                "sand", "water", "wood", "dune", "rock", "shore", "plank", "deck",
-            ],
-            Theme::Yard => &[
-                "grass",
-                "deck",
-                "plank",
-                "tiles",
-                "paving",
-                "setts",
-                "mosaic",
-                "cobble",
-                "soil",
-                "gravel",
-                "flagstone",
-            ],
-            Theme::Field => &[
-                "field",
-                "plough",
-                "dry_grass",
-                "soil",
-                "clay",
-                "dirt",
-                "mud",
-            ],
-            Theme::Snow => &["snow", "ice", "rock", "gravel", "granite", "volcanic"],
-            Theme::Mud => &[
-                "mud", "puddle", "clay", "lakebed", "cracked", "dirt", "soil", "water",
-            ],
-        }
-    }
-    fn affinity(self, name: &str) -> f64 {
-        if self.keywords().iter().any(|k| name.contains(k)) {
-            6.0
-        } else {
-            1.0
-        }
+        1.0
     }
 }
 
@@ -1430,7 +1356,12 @@ fn pick_weighted(
     out
 }
 
-fn novel(cv: &mut Canvas, rng: &mut ChaCha8Rng, classes: &[(u16, &TerrainClass)]) -> Generated {
+fn novel(
+    cv: &mut Canvas,
+    rng: &mut ChaCha8Rng,
+    meta: &TerrainMeta,
+    classes: &[(u16, &TerrainClass)],
+) -> Generated {
     use std::f64::consts::PI;
     let themes = [
         Theme::Trail,
@@ -1442,19 +1373,19 @@ fn novel(cv: &mut Canvas, rng: &mut ChaCha8Rng, classes: &[(u16, &TerrainClass)]
     ];
     let theme = themes[rng.random_range(0..themes.len())];
     let named: Vec<(u16, &str)> = classes.iter().map(|&(l, c)| (l, c.name.as_str())).collect();
-    let by_role = |r: Role| -> Vec<(u16, &str)> {
+    let by_role = |r: NovelRole| -> Vec<(u16, &str)> {
         named
             .iter()
             .copied()
-            .filter(|(_, n)| role_of(n) == r)
+            .filter(|(_, n)| role_of(meta, n) == r)
             .collect()
     };
     let (grounds, paths, feats) = (
-        by_role(Role::Ground),
-        by_role(Role::Path),
-        by_role(Role::Feature),
+        by_role(NovelRole::Ground),
+        by_role(NovelRole::Path),
+        by_role(NovelRole::Feature),
     );
-    let aff = |n: &str| theme.affinity(n);
+    let aff = |n: &str| affinity(meta, theme, n);
     let mut taken: Vec<u16> = Vec::new();
     let pick = |rng: &mut ChaCha8Rng, pool: &[(u16, &str)], k: usize, taken: &mut Vec<u16>| {
         let mut v = pick_weighted(rng, pool, taken, k, aff);
@@ -1600,7 +1531,9 @@ fn novel(cv: &mut Canvas, rng: &mut ChaCha8Rng, classes: &[(u16, &TerrainClass)]
         } else {
             count(rng, 3.0)
         };
-        let big = name_of(f).contains("water") || name_of(f).contains("ice");
+        let big = meta
+            .entry(TerrainGroup::Novel, name_of(f))
+            .is_some_and(|e| e.large);
         for _ in 0..n {
             let c = cv.rand_pt(rng, 4.0);
             let a = rng.random_range(0.0..PI);
@@ -1745,6 +1678,7 @@ mod tests {
         let lib = TerrainLibrary {
             root: "mem".into(),
             classes: classes.to_vec(),
+            meta: TerrainMeta::shipped().clone(),
         };
         generate_layout(&LayoutRequest {
             style,
@@ -1792,6 +1726,7 @@ mod tests {
         let lib = TerrainLibrary {
             root: "mem".into(),
             classes,
+            meta: TerrainMeta::default(),
         };
         let err = generate_layout(&LayoutRequest {
             style: WorldStyle::Novel,
@@ -1822,9 +1757,13 @@ mod tests {
     }
 
     #[test]
-    fn roles_from_names() {
-        assert_eq!(role_of("water"), Role::Feature);
-        assert_eq!(role_of("wood_deck"), Role::Path);
-        assert_eq!(role_of("moss"), Role::Ground);
+    fn roles_from_the_metadata() {
+        let m = TerrainMeta::shipped();
+        assert_eq!(role_of(m, "water"), NovelRole::Feature);
+        assert_eq!(role_of(m, "wood_deck"), NovelRole::Path);
+        assert_eq!(role_of(m, "moss"), NovelRole::Ground);
+        assert_eq!(role_of(m, "not_listed"), NovelRole::Ground);
+        assert_eq!(affinity(m, Theme::Beach, "water"), 6.0);
+        assert_eq!(affinity(m, Theme::Snow, "water"), 1.0);
     }
 }

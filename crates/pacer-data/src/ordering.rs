@@ -16,6 +16,8 @@ use rand::seq::SliceRandom;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
+use pacer_core::{TerrainGroup, TerrainMeta};
+
 use crate::error::{DataError, Result};
 
 /// A total ordering with ties over terrain names, most preferred tier first.
@@ -97,36 +99,28 @@ impl Ordering {
         Ordering::new(names.into_iter().map(|n| vec![n.into()]).collect())
     }
 
-    /// The realistic ordering of the nine campus classes used for D_real:
+    /// The realistic ordering of a group's classes from a `terrains.yaml` (its `tier`s; tied
+    /// terrains in file order); an error if the group has no entry.
+    pub fn realistic_of(meta: &TerrainMeta, group: TerrainGroup) -> Result<Self> {
+        Ordering::new(meta.realistic_tiers(group)).map_err(|_| {
+            DataError::Ordering(format!(
+                "the terrain metadata ranks no {} class, so there is no realistic ordering of them",
+                group.dir_name()
+            ))
+        })
+    }
+
+    /// The realistic ordering of the nine campus classes of the shipped `data/terrain`, used
+    /// for D_real (its `terrains.yaml` says why):
     ///
     /// `concrete > {asphalt, red_brick, yellow_brick} > pebble_pavement > grass > mulch >
     /// marble_rock > bush` (7 tiers, 9 terrains, 33 ordered pairs).
     ///
-    /// It extends the paper's example `concrete > pebble > grass > marble > bush`, whose author
-    /// ranked terrains by robot safety (grass over loose marble for a wheeled robot) and
-    /// social norms (concrete over grass so as not to trample lawns):
-    /// - concrete stays first: campus sidewalks are the surface a robot is expected to use;
-    /// - asphalt, red_brick and yellow_brick tie just below it: they are hard, even and safe
-    ///   too, but asphalt is mostly roads and parking shared with cars, and brick plazas have
-    ///   joints that shake a small robot; none of the three is clearly better than the others;
-    /// - pebble_pavement (exposed aggregate) is paved but rougher, as in the paper;
-    /// - mulch sits between grass and marble_rock: it lies in planted beds (a stronger social
-    ///   "keep off" than a lawn) and is loose and soft under wheels, but unlike loose rock it
-    ///   does not trap or tip a wheeled robot;
-    /// - marble_rock and bush keep the paper's order: bush is the least traversable of all.
+    /// It extends the paper's example `concrete > pebble > grass > marble > bush`. For another
+    /// terrain folder use [`Ordering::realistic_of`] with its library's metadata.
     pub fn realistic() -> Self {
-        let tier = |names: &[&str]| names.iter().map(|s| (*s).to_owned()).collect::<Vec<_>>();
-        Ordering {
-            tiers: vec![
-                tier(&["concrete"]),
-                tier(&["asphalt", "red_brick", "yellow_brick"]),
-                tier(&["pebble_pavement"]),
-                tier(&["grass"]),
-                tier(&["mulch"]),
-                tier(&["marble_rock"]),
-                tier(&["bush"]),
-            ],
-        }
+        Ordering::realistic_of(TerrainMeta::shipped(), TerrainGroup::Campus)
+            .unwrap_or_else(|e| unreachable!("the shipped terrains.yaml ranks campus classes: {e}"))
     }
 
     /// The tiers, most preferred first.

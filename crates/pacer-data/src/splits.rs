@@ -445,6 +445,7 @@ mod tests {
                 fake_class(TerrainGroup::Novel, "d", &["p__d"]),
                 fake_class(TerrainGroup::Novel, "e", &["p__e"]),
             ],
+            meta: pacer_core::TerrainMeta::default(),
         };
         let s = TerrainSplits::new(&lib);
         let ra = s.role(TerrainGroup::Novel, "a").unwrap();

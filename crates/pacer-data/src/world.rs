@@ -83,6 +83,9 @@ pub struct World {
     /// The shading (brightness variation, shadows) baked into `rgb`, when known (generated
     /// worlds; not saved). Texture replacement applies it to the new textures too.
     pub shade: Option<ShadeMap>,
+    /// Labels of walkway terrain (`walkway: true` in the library's `terrains.yaml`), when
+    /// known (generated worlds; not saved, so that `legend.json` keeps its format).
+    pub walkways: Vec<u16>,
 }
 
 /// Parameters of [`World::generate`].
@@ -116,27 +119,6 @@ impl Default for WorldConfig {
     }
 }
 
-/// Campus classes a robot walks or drives on, and novel kinds laid as paths.
-const WALKWAY_NAMES: [&str; 17] = [
-    "concrete",
-    "red_brick",
-    "yellow_brick",
-    "pebble_pavement",
-    "asphalt",
-    "cobblestone_dark",
-    "cobblestone_grey",
-    "granite_setts",
-    "stone_setts",
-    "limestone_paving",
-    "sandstone_flagstones",
-    "stone_mosaic_tan",
-    "terracotta_tiles",
-    "wood_deck",
-    "wood_planks",
-    "gravel_brown",
-    "gravel_dark",
-];
-
 impl World {
     /// A world from its parts; checks that sizes match and every label is in the legend.
     pub fn new(rgb: RgbImage, labels: Vec<u16>, legend: Legend) -> Result<Self> {
@@ -167,6 +149,7 @@ impl World {
             labels,
             legend,
             shade: None,
+            walkways: Vec::new(),
         })
     }
 
@@ -234,6 +217,7 @@ impl World {
         let counts = layout.label_counts();
         let mut textures: BTreeMap<u16, PreparedTexture> = BTreeMap::new();
         let mut entries = Vec::new();
+        let mut walkways = Vec::new();
         for (&label, _) in counts.iter() {
             let class = lib.classes.get(label as usize).ok_or_else(|| {
                 DataError::Invalid(format!("layout label {label} is not a library class"))
@@ -245,6 +229,13 @@ impl World {
             let mut p = PreparedTexture::new(tex);
             p.kind = class.name.clone();
             textures.insert(label, p);
+            if lib
+                .meta
+                .entry(class.group, &class.name)
+                .is_some_and(|e| e.walkway)
+            {
+                walkways.push(label);
+            }
             entries.push(LegendEntry {
                 index: label,
                 name: class.name.clone(),
@@ -271,6 +262,7 @@ impl World {
                 }),
             },
             shade: Some(shade),
+            walkways,
         })
     }
 
@@ -324,15 +316,10 @@ impl World {
             .map(|e| e.index)
     }
 
-    /// Labels of walkable paved/path terrain present in the world (concrete, bricks, pebble
-    /// pavement, asphalt; novel setts, paving, decks, gravel...), for walkway-biased poses.
+    /// Labels of walkway terrain present in the world (see [`World::walkways`]), sorted, for
+    /// walkway-biased poses; empty for a world loaded from files.
     pub fn walkway_labels(&self) -> Vec<u16> {
-        self.legend
-            .entries
-            .iter()
-            .filter(|e| WALKWAY_NAMES.contains(&e.name.as_str()))
-            .map(|e| e.index)
-            .collect()
+        self.walkways.clone()
     }
 
     /// Pixel count of each legend label.

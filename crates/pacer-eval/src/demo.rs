@@ -129,6 +129,7 @@ fn demo_engine(lib: &TerrainLibrary, cfg: &DemoConfig) -> Result<Arc<ExampleEngi
     };
     let ex = ExampleConfig {
         pairs: cfg.pairs,
+        realistic: pacer_data::Ordering::realistic_of(&lib.meta, pacer_core::TerrainGroup::Campus)?,
         ..ExampleConfig::default()
     };
     Ok(Arc::new(ExampleEngine::build(

@@ -63,6 +63,7 @@ pub fn held_out_examples(lib: &TerrainLibrary, cfg: &MreConfig, seed: u64) -> Re
     };
     let config = ExampleConfig {
         pairs: cfg.pairs,
+        realistic: pacer_data::Ordering::realistic_of(&lib.meta, pacer_core::TerrainGroup::Campus)?,
         ..ExampleConfig::default()
     };
     let engine = std::sync::Arc::new(world_engine(

@@ -6,8 +6,9 @@
 //!   demo (2 000 000..): the textures are the training ones, the layouts are new.
 //! - *Unseen* environment: novel-style worlds of the unseen-test novel kinds only
 //!   ([`Split::Test`]), or every novel kind of the terrain folder with [`Split::All`].
-//! - Hidden orderings: *realistic* = [`Ordering::realistic`] for campus worlds and
-//!   [`unseen_realistic`] for novel kinds (both replaceable from a file); *inverted* = the
+//! - Hidden orderings: *realistic* = the tiers of the terrain folder's `terrains.yaml`
+//!   ([`Orderings::of_library`]; for the shipped folder [`Ordering::realistic`] for campus worlds
+//!   and [`unseen_realistic`] for novel kinds), each replaceable from a file; *inverted* = the
 //!   realistic one reversed, so every pairwise preference flips. Tiers follow
 //!   [`crate::tiers`].
 //! - Contexts: *informative* = `n` pairs of the hidden ordering between terrains present in
@@ -131,74 +132,15 @@ impl ContextKind {
 }
 
 /// The realistic ordering of the bundled novel kinds (the unseen environment's hidden
-/// realistic preference), most preferred first, for a small wheeled robot that should keep to
-/// firm, even, dry ground:
-///
-/// 1. smooth flat paving: `limestone_paving, sandstone_flagstones, stone_mosaic_tan,
-///    terracotta_tiles`;
-/// 2. rigid decks, even but with gaps and slippery when wet: `wood_deck, wood_planks,
-///    metal_grating`;
-/// 3. setts and cobbles, paved but bumpy: `granite_setts, stone_setts, cobblestone_dark,
-///    cobblestone_grey`;
-/// 4. firm unpaved ground: `gravel_brown, gravel_dark, dirt, clay, lakebed_dry,
-///    dry_mud_cracked`;
-/// 5. vegetation and soft soil (grip is fine, but it is someone's field or lawn):
-///    `dry_grass, dry_grass_field, moss, forest_floor, dry_forest_litter, soil`;
-/// 6. loose or uneven ground: `sand_fine, ploughed_field, rocky_dirt, rubble_ground`;
-/// 7. deformable ground a robot sinks into: `sand_dunes, snow, snow_crust, mud, mud_puddles,
-///    mud_dark`;
-/// 8. ice: `ice_cracked, ice_dark`;
-/// 9. not traversable: `granite_rock, volcanic_rock, water`.
+/// realistic preference), from the shipped `data/terrain/terrains.yaml`, which says why: 9 tiers
+/// from smooth flat paving to what is not traversable, for a small wheeled robot that should
+/// keep to firm, even, dry ground.
 pub fn unseen_realistic() -> Ordering {
-    let tiers: [&[&str]; 9] = [
-        &[
-            "limestone_paving",
-            "sandstone_flagstones",
-            "stone_mosaic_tan",
-            "terracotta_tiles",
-        ],
-        &["wood_deck", "wood_planks", "metal_grating"],
-        &[
-            "granite_setts",
-            "stone_setts",
-            "cobblestone_dark",
-            "cobblestone_grey",
-        ],
-        &[
-            "gravel_brown",
-            "gravel_dark",
-            "dirt",
-            "clay",
-            "lakebed_dry",
-            "dry_mud_cracked",
-        ],
-        &[
-            "dry_grass",
-            "dry_grass_field",
-            "moss",
-            "forest_floor",
-            "dry_forest_litter",
-            "soil",
-        ],
-        &["sand_fine", "ploughed_field", "rocky_dirt", "rubble_ground"],
-        &[
-            "sand_dunes",
-            "snow",
-            "snow_crust",
-            "mud",
-            "mud_puddles",
-            "mud_dark",
-        ],
-        &["ice_cracked", "ice_dark"],
-        &["granite_rock", "volcanic_rock", "water"],
-    ];
-    Ordering::new(
-        tiers
-            .iter()
-            .map(|t| t.iter().map(|s| (*s).to_owned()).collect())
-            .collect(),
+    Ordering::realistic_of(
+        pacer_core::TerrainMeta::shipped(),
+        pacer_core::TerrainGroup::Novel,
     )
-    .unwrap_or_else(|_| unreachable!("the built-in novel ordering is well formed"))
+    .unwrap_or_else(|e| unreachable!("the shipped terrains.yaml ranks novel kinds: {e}"))
 }
 
 /// How the worlds of a suite are made.
@@ -247,6 +189,15 @@ impl Default for Orderings {
 }
 
 impl Orderings {
+    /// The realistic orderings of a terrain folder, from its `terrains.yaml` tiers (campus
+    /// classes for seen worlds, novel kinds for unseen ones).
+    pub fn of_library(lib: &TerrainLibrary) -> Result<Self> {
+        Ok(Orderings {
+            seen: Ordering::realistic_of(&lib.meta, pacer_core::TerrainGroup::Campus)?,
+            unseen: Ordering::realistic_of(&lib.meta, pacer_core::TerrainGroup::Novel)?,
+        })
+    }
+
     /// The realistic ordering of `env`.
     pub fn of(&self, env: Env) -> &Ordering {
         match env {
@@ -576,6 +527,19 @@ mod tests {
             o.num_terrains(),
             lib.group(pacer_core::TerrainGroup::Novel).count()
         );
+        // The tiers written in Rust before they moved to terrains.yaml, member order included.
+        assert_eq!(
+            o.to_string(),
+            "{limestone_paving, sandstone_flagstones, stone_mosaic_tan, terracotta_tiles} > \
+             {wood_deck, wood_planks, metal_grating} > \
+             {granite_setts, stone_setts, cobblestone_dark, cobblestone_grey} > \
+             {gravel_brown, gravel_dark, dirt, clay, lakebed_dry, dry_mud_cracked} > \
+             {dry_grass, dry_grass_field, moss, forest_floor, dry_forest_litter, soil} > \
+             {sand_fine, ploughed_field, rocky_dirt, rubble_ground} > \
+             {sand_dunes, snow, snow_crust, mud, mud_puddles, mud_dark} > \
+             {ice_cracked, ice_dark} > {granite_rock, volcanic_rock, water}"
+        );
+        assert_eq!(Orderings::of_library(&lib).unwrap(), Orderings::default());
     }
 
     #[test]

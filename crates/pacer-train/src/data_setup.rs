@@ -5,12 +5,12 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use pacer_core::TerrainLibrary;
+use pacer_core::{TerrainGroup, TerrainLibrary};
 use pacer_data::bank::BankConfig;
 use pacer_data::dataset::{ExampleConfig, ExampleEngine, ExampleStream};
 use pacer_data::splits::{TerrainSplits, SPLIT_VERSION};
 use pacer_data::world_source::WorldSource;
-use pacer_data::{BevCamera, DatasetKind, Example};
+use pacer_data::{BevCamera, DatasetKind, Example, Ordering};
 
 use crate::config::TrainConfig;
 use crate::error::Result;
@@ -49,6 +49,7 @@ fn engine(
         target_rule: cfg.data.target,
         // Validation measures the network on examples as rendered.
         augment: if augment { cfg.data.augment } else { None },
+        realistic: Ordering::realistic_of(&lib.meta, TerrainGroup::Campus)?,
         ..ExampleConfig::default()
     };
     let bank = BankConfig {

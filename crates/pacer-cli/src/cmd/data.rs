@@ -13,6 +13,8 @@ pub enum DataCommand {
     Preview(data_examples::PreviewArgs),
     /// Import your own labelled BEV frames as patch banks and an example stream.
     Import(data_examples::ImportArgs),
+    /// Write a commented terrains.yaml template for a terrain folder, listing its classes.
+    InitTerrain(data_world::InitTerrainArgs),
 }
 
 /// Runs a `pacer data` subcommand.
@@ -22,5 +24,6 @@ pub fn run(cmd: DataCommand) -> anyhow::Result<()> {
         DataCommand::World(a) => data_world::run_world(a),
         DataCommand::Preview(a) => data_examples::run_preview(a),
         DataCommand::Import(a) => data_examples::run_import(a),
+        DataCommand::InitTerrain(a) => data_world::run_init_terrain(a),
     }
 }

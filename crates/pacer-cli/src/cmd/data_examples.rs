@@ -155,6 +155,7 @@ pub fn run_preview(a: PreviewArgs) -> anyhow::Result<()> {
     tracing::info!("worlds ready in {:.1} s", t0.elapsed().as_secs_f64());
     let config = ExampleConfig {
         pairs: a.pairs,
+        realistic: Ordering::realistic_of(&lib.meta, pacer_core::TerrainGroup::Campus)?,
         ..ExampleConfig::default()
     };
     let t1 = Instant::now();

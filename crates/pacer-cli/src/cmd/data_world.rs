@@ -1,11 +1,11 @@
-//! `pacer data splits` and `pacer data world`.
+//! `pacer data splits`, `pacer data world` and `pacer data init-terrain`.
 
 use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::Context as _;
 use pacer_core::terrain::bundled_terrain_dir;
-use pacer_core::TerrainLibrary;
+use pacer_core::{TerrainLibrary, TerrainMeta, TERRAIN_META_FILE};
 use pacer_data::layout::MAX_WORLD_SIDE;
 use pacer_data::{BevCamera, BevRenderer, Split, TerrainSplits, World, WorldConfig, WorldStyle};
 use rand::SeedableRng;
@@ -52,6 +52,39 @@ pub struct WorldArgs {
     /// Also write this many sample BEV views (default camera) under OUT/bev/.
     #[arg(long, default_value_t = 0, value_name = "N")]
     pub bev_samples: usize,
+}
+
+/// Arguments of `pacer data init-terrain`.
+#[derive(Debug, clap::Args)]
+pub struct InitTerrainArgs {
+    /// Terrain folder (campus/CLASS/*.png + novel/KIND/*.png) to write DIR/terrains.yaml into.
+    #[arg(value_name = "DIR")]
+    pub dir: PathBuf,
+    /// Replace an existing terrains.yaml.
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// Runs `pacer data init-terrain`.
+pub fn run_init_terrain(a: InitTerrainArgs) -> anyhow::Result<()> {
+    let path = a.dir.join(TERRAIN_META_FILE);
+    if path.exists() && !a.force {
+        anyhow::bail!(
+            "{}: already exists; edit it, or pass --force to replace it with a fresh template",
+            path.display()
+        );
+    }
+    let found = TerrainLibrary::class_names(&a.dir)?;
+    let classes: Vec<_> = found.iter().map(|(g, n)| (*g, n.as_str())).collect();
+    pacer_core::atomic_write(&path, TerrainMeta::template(&classes).as_bytes())?;
+    say!(
+        "wrote {} ({} classes); set each class's role, walkway and tier, then check it with \
+         `pacer data world --terrain {}`",
+        path.display(),
+        classes.len(),
+        a.dir.display()
+    );
+    Ok(())
 }
 
 fn parse_size(s: &str) -> Result<(usize, usize), String> {

@@ -70,10 +70,12 @@ pub struct Args {
     /// Simulation mode.
     #[arg(long, value_enum, default_value = "receding")]
     pub mode: Mode,
-    /// Realistic ordering of the campus (seen) terrains, YAML; default: D_real's.
+    /// Realistic ordering of the campus (seen) terrains, YAML; default: the tiers of the
+    /// terrain folder's terrains.yaml.
     #[arg(long)]
     pub seen_ordering: Option<PathBuf>,
-    /// Realistic ordering of the novel (unseen) terrains, YAML; default: the built-in one.
+    /// Realistic ordering of the novel (unseen) terrains, YAML; default: the tiers of the
+    /// terrain folder's terrains.yaml.
     #[arg(long)]
     pub unseen_ordering: Option<PathBuf>,
     /// Network implementation: `fast` (the CPU inference path) or `burn` (the reference).
@@ -212,11 +214,13 @@ fn check_terrain(
                 anyhow::bail!(
                     "terrain folder {}: its {} {what}{which} ({}) are all tied in the {env} \
                      ordering, so no start/goal pair crosses two cost tiers; add a terrain of \
-                     another cost under {} or pass --{env}-ordering",
+                     another cost under {}, give them different tiers in {}, or pass \
+                     --{env}-ordering",
                     terrain.display(),
                     group.dir_name(),
                     names.join(", "),
-                    dir.display()
+                    dir.display(),
+                    terrain.join(pacer_core::TERRAIN_META_FILE).display()
                 );
             }
         }
@@ -240,18 +244,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Mode::Full => SimMode::Full,
     };
     cfg.sim.lambda = args.lambda;
+    let terrain = args
+        .terrain
+        .clone()
+        .unwrap_or_else(pacer_core::terrain::bundled_terrain_dir);
+    let lib = TerrainLibrary::load(&terrain)?;
+    // A group with no class has no tiers; check_terrain below names what is missing.
     let mut orderings = Orderings::default();
+    if let Ok(o) = Ordering::realistic_of(&lib.meta, TerrainGroup::Campus) {
+        orderings.seen = o;
+    }
+    if let Ok(o) = Ordering::realistic_of(&lib.meta, TerrainGroup::Novel) {
+        orderings.unseen = o;
+    }
     if let Some(p) = &args.seen_ordering {
         orderings.seen = Ordering::load(p)?;
     }
     if let Some(p) = &args.unseen_ordering {
         orderings.unseen = Ordering::load(p)?;
     }
-    let terrain = args
-        .terrain
-        .clone()
-        .unwrap_or_else(pacer_core::terrain::bundled_terrain_dir);
-    let lib = TerrainLibrary::load(&terrain)?;
     check_terrain(&terrain, &lib, args.split, &orderings)?;
     let device = burn::prelude::Device::flex();
     let paths = if args.model.is_empty() {

@@ -26,6 +26,37 @@ fn terrain(root: &Path, name: &str, campus: &[&str], novel: &[&str]) -> PathBuf 
             std::fs::copy(&files[0], dst.join(files[0].file_name().unwrap())).unwrap();
         }
     }
+    std::fs::create_dir_all(&out).unwrap();
+    std::fs::write(out.join("terrains.yaml"), shipped_meta_lines(campus, novel)).unwrap();
+    out
+}
+
+/// The shipped terrains.yaml cut down to the entries of the named classes (section headers
+/// kept), so a copied folder keeps the shipped roles and tiers.
+pub(crate) fn shipped_meta_lines(campus: &[&str], novel: &[&str]) -> String {
+    let text =
+        std::fs::read_to_string(pacer_core::terrain::bundled_terrain_dir().join("terrains.yaml"))
+            .unwrap();
+    let mut out = String::new();
+    let mut keep: &[&str] = &[];
+    for line in text.lines() {
+        let t = line.trim_start();
+        if t.is_empty() || t.starts_with('#') {
+            continue;
+        }
+        if t.len() == line.len() {
+            keep = match t {
+                "campus:" => campus,
+                "novel:" => novel,
+                _ => &[],
+            };
+            out.push_str(line);
+            out.push('\n');
+        } else if keep.contains(&t.split(':').next().unwrap_or_default()) {
+            out.push_str(line);
+            out.push('\n');
+        }
+    }
     out
 }
 
