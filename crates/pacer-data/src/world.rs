@@ -317,9 +317,22 @@ impl World {
     }
 
     /// Labels of walkway terrain present in the world (see [`World::walkways`]), sorted, for
-    /// walkway-biased poses; empty for a world loaded from files.
+    /// walkway-biased poses; empty for a world loaded from files until
+    /// [`World::mark_walkways`].
     pub fn walkway_labels(&self) -> Vec<u16> {
         self.walkways.clone()
+    }
+
+    /// Sets [`World::walkways`] from a library's metadata by the legend's names: a world
+    /// loaded from files does not record them.
+    pub fn mark_walkways(&mut self, meta: &pacer_core::TerrainMeta) {
+        self.walkways = self
+            .legend
+            .entries
+            .iter()
+            .filter(|e| meta.entry(e.group, &e.name).is_some_and(|m| m.walkway))
+            .map(|e| e.index)
+            .collect();
     }
 
     /// Pixel count of each legend label.
@@ -496,6 +509,10 @@ mod tests {
             assert_eq!(back.labels, w.labels);
             assert_eq!(back.rgb, w.rgb);
             assert_eq!(back.legend, w.legend);
+            let mut back = back;
+            assert!(back.walkway_labels().is_empty());
+            back.mark_walkways(&lib.meta);
+            assert_eq!(back.walkway_labels(), w.walkway_labels());
         }
     }
 

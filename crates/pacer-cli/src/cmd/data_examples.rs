@@ -148,7 +148,12 @@ pub fn run_preview(a: PreviewArgs) -> anyhow::Result<()> {
         let worlds = a
             .world
             .iter()
-            .map(|d| World::load(d).with_context(|| format!("loading world {}", d.display())))
+            .map(|d| {
+                let mut w =
+                    World::load(d).with_context(|| format!("loading world {}", d.display()))?;
+                w.mark_walkways(&lib.meta);
+                Ok(w)
+            })
             .collect::<anyhow::Result<Vec<_>>>()?;
         WorldSource::new(worlds, &cam)?
     };
