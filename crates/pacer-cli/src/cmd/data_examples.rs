@@ -148,13 +148,19 @@ pub fn run_preview(a: PreviewArgs) -> anyhow::Result<()> {
         let worlds = a
             .world
             .iter()
-            .map(|d| World::load(d).with_context(|| format!("loading world {}", d.display())))
+            .map(|d| {
+                let mut w =
+                    World::load(d).with_context(|| format!("loading world {}", d.display()))?;
+                w.mark_walkways(&lib.meta);
+                Ok(w)
+            })
             .collect::<anyhow::Result<Vec<_>>>()?;
         WorldSource::new(worlds, &cam)?
     };
     tracing::info!("worlds ready in {:.1} s", t0.elapsed().as_secs_f64());
     let config = ExampleConfig {
         pairs: a.pairs,
+        realistic: Ordering::realistic_of(&lib.meta, pacer_core::TerrainGroup::Campus)?,
         ..ExampleConfig::default()
     };
     let t1 = Instant::now();
