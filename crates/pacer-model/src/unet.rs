@@ -355,7 +355,8 @@ impl PacerUnet {
             CtxPool::Global => y.mean_dim(3).mean_dim(2).reshape([b, cc]), // [B, c_{K-1}]
             CtxPool::Halves => {
                 let half = |start| y.clone().narrow(2, start, hc / 2).mean_dim(3).mean_dim(2);
-                Tensor::cat(vec![half(0), half(hc / 2)], 1).reshape([b, 2 * cc]) // [B, 2c_{K-1}]
+                Tensor::cat(vec![half(0), half(hc / 2)], 1).reshape([b, 2 * cc])
+                // [B, 2c_{K-1}]
             }
         };
 
