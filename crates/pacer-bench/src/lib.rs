@@ -367,8 +367,21 @@ pub fn terrain(size: usize, seed: u64) -> Result<Costmap> {
     Ok(Costmap::new(size, size, cost, vec![true; size * size])?)
 }
 
-/// A* corner to corner on a `size` x `size` terrain costmap (default planner config).
+/// A* corner to corner on a `size` x `size` terrain costmap (default planner config), from
+/// scratch: a new planner per call, so buffers are allocated and the whole map loaded each time.
 pub fn astar(size: usize, samples: usize) -> Result<Figure> {
+    let map = terrain(size, 42)?;
+    let (start, goal) = ((8, 8), (size - 9, size - 9));
+    let times = time_ms(1, samples, || {
+        pacer_plan::plan(&map, start, goal, &pacer_plan::PlannerConfig::default())?;
+        Ok(())
+    })?;
+    Ok(Figure::new(format!("astar/{size}"), &times))
+}
+
+/// [`astar`] replanned by one kept planner on the unchanged map: what a receding-horizon caller
+/// pays when little changed (the grid is compared, not reloaded).
+pub fn astar_replan(size: usize, samples: usize) -> Result<Figure> {
     let map = terrain(size, 42)?;
     let mut planner = pacer_plan::Planner::new(pacer_plan::PlannerConfig::default())?;
     let (start, goal) = ((8, 8), (size - 9, size - 9));
@@ -376,7 +389,7 @@ pub fn astar(size: usize, samples: usize) -> Result<Figure> {
         planner.plan(&map, start, goal)?;
         Ok(())
     })?;
-    Ok(Figure::new(format!("astar/{size}"), &times))
+    Ok(Figure::new(format!("astar/{size}-replan"), &times))
 }
 
 /// What the 1024 x 1024 campus world (seed 3) of the render and eval-step items is made from.
@@ -421,14 +434,25 @@ pub fn world_render(samples: usize) -> Result<Figure> {
 /// model's costmap through the fast path with the context cached, write it into the global
 /// map, A* to the goal over the start/goal window): a whole simulated run on a 1024 x 1024
 /// campus world, timed and divided by its steps.
-pub fn eval_step(model_dir: &Path, frame: &Frame, samples: usize) -> Result<Figure> {
+///
+/// `replanning` picks the robot's planner; the D* Lite figure is named
+/// `eval/receding-step-incremental`.
+pub fn eval_step(
+    model_dir: &Path,
+    frame: &Frame,
+    samples: usize,
+    replanning: pacer_eval::sim::Replanning,
+) -> Result<Figure> {
     use pacer_data::{BevCamera, BevRenderer};
-    use pacer_eval::sim::{receding_horizon_with, SimConfig};
+    use pacer_eval::sim::{receding_horizon_with, Replanning, SimConfig};
     let world = bench_world()?;
     let renderer = BevRenderer::new(&BevCamera::default())?;
     let generator = FastGenerator::load(model_dir)?;
     let ctx = generator.encode_context(&frame.context)?;
-    let sim = SimConfig::default();
+    let sim = SimConfig {
+        replanning,
+        ..SimConfig::default()
+    };
     let mut planner = pacer_plan::Planner::new(sim.robot_planner())?;
     // About 35 m corner to corner, the full suite's longest start/goal distance.
     let (start, goal) = ((200, 200), (700, 700));
@@ -450,9 +474,64 @@ pub fn eval_step(model_dir: &Path, frame: &Frame, samples: usize) -> Result<Figu
         Ok(())
     })?;
     let per_step: Vec<f64> = times.iter().map(|t| t / steps as f64).collect();
-    Ok(Figure::new("eval/receding-step", &per_step)
+    let name = match replanning {
+        Replanning::Astar => "eval/receding-step",
+        Replanning::Incremental => "eval/receding-step-incremental",
+    };
+    Ok(Figure::new(name, &per_step)
         .per_call(1.0, "steps/s")
         .with_note(format!("{steps} steps per run")))
+}
+
+/// Where an [`eval_step`] goes: the same runs, each phase of each step timed on its own
+/// (`eval/step-render`, `-costmap`, `-observe`, `-plan`: medians over the steps of `runs` runs).
+pub fn eval_breakdown(model_dir: &Path, frame: &Frame, runs: usize) -> Result<Vec<Figure>> {
+    use pacer_data::{BevCamera, BevRenderer};
+    use pacer_eval::sim::{advance_index, heading, pose_of, GlobalMap, SimConfig};
+    let world = bench_world()?;
+    let renderer = BevRenderer::new(&BevCamera::default())?;
+    let generator = FastGenerator::load(model_dir)?;
+    let ctx = generator.encode_context(&frame.context)?;
+    let sim = SimConfig::default();
+    let mut planner = pacer_plan::Planner::new(sim.robot_planner())?;
+    let (start, goal) = ((200, 200), (700, 700));
+    let window = sim.window(&world, start, goal);
+    let res = world.resolution();
+    let mut t: [Vec<f64>; 4] = Default::default();
+    let ms = |t0: Instant| t0.elapsed().as_secs_f64() * 1e3;
+    for _ in 0..runs {
+        let mut global = GlobalMap::new(&world)?.with_fusion(sim.fusion);
+        let (mut cell, mut yaw, mut steps) = (start, heading(start, goal), 0);
+        while cell != goal && steps < sim.max_steps {
+            steps += 1;
+            let pose = pose_of(&world, cell, yaw);
+            if renderer.fits(&world, &pose) {
+                let t0 = Instant::now();
+                let view = renderer.render(&world, &pose)?;
+                t[0].push(ms(t0));
+                let t0 = Instant::now();
+                let local = generator.costmap(&view.rgb, &view.valid, &ctx)?;
+                t[1].push(ms(t0));
+                let t0 = Instant::now();
+                global.observe(&world, &renderer, &pose, &local, None);
+                t[2].push(ms(t0));
+            }
+            let t0 = Instant::now();
+            let plan = window.plan(&mut planner, &global.map, cell, goal)?;
+            t[3].push(ms(t0));
+            let stop = advance_index(&plan.path, 0, sim.advance_m / res);
+            cell = plan.path[stop];
+            let look = advance_index(&plan.path, stop, sim.lookahead_m / res);
+            if look > stop {
+                yaw = heading(cell, plan.path[look]);
+            }
+        }
+    }
+    Ok(["render", "costmap", "observe", "plan"]
+        .iter()
+        .zip(&t)
+        .map(|(name, times)| Figure::new(format!("eval/step-{name}"), times))
+        .collect())
 }
 
 /// Rendering one BEV view (camera homography, footprint blur) from a 1024 x 1024 world.

@@ -10,7 +10,8 @@
 //!    every world pixel whose centre falls in a valid BEV cell takes that cell's cost, newest
 //!    observation wins ([`Fusion::Latest`]; [`Fusion::Mean`] keeps the mean of every
 //!    observation, [`Fusion::None`] forgets all but the current view);
-//! 4. A* ([`pacer_plan::Planner`]) from the robot's cell to the goal on the global costmap,
+//! 4. A* ([`pacer_plan::Planner`], or D* Lite under [`Replanning::Incremental`]) from the
+//!    robot's cell to the goal on the global costmap,
 //!    where unobserved cells are passable at the prior cost [`SimConfig::prior_cost`] (0.5 by
 //!    default: the middle of the cost range, so the planner neither rushes through unseen
 //!    ground, as a prior of 0 would make it, nor refuses to leave what it has seen, as a prior
@@ -45,7 +46,7 @@ use std::f64::consts::{FRAC_PI_2, PI};
 
 use pacer_core::{Cell, Costmap};
 use pacer_data::{BevRenderer, BevView, Pose, World};
-use pacer_plan::{path_cost, Plan, Planner, PlannerConfig, Unknown};
+use pacer_plan::{path_cost, IncrementalPlanner, Plan, Planner, PlannerConfig, Region, Unknown};
 use serde::{Deserialize, Serialize};
 
 use crate::error::Result;
@@ -79,6 +80,32 @@ impl Fusion {
     }
 }
 
+/// Which planner the simulated robot replans with at every step ([`receding_horizon`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Replanning {
+    /// A new A* search from the robot every step ([`pacer_plan::Planner`]; its grid is updated
+    /// in place, the plan is a fresh search's). The reference, and what the published figures
+    /// were made with.
+    #[default]
+    Astar,
+    /// D* Lite ([`pacer_plan::IncrementalPlanner`]): one search rooted at the goal per run,
+    /// repaired where the map changed. Plans of the same optimal cost, about four times
+    /// cheaper per step, but among paths of equal cost it may take another one than A*, so
+    /// runs (and figures) can differ slightly (docs/PERFORMANCE.md).
+    Incremental,
+}
+
+impl Replanning {
+    /// `astar`, `incremental`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Replanning::Astar => "astar",
+            Replanning::Incremental => "incremental",
+        }
+    }
+}
+
 /// Simulator settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SimConfig {
@@ -102,6 +129,9 @@ pub struct SimConfig {
     /// How views are fused into the global costmap.
     #[serde(default)]
     pub fusion: Fusion,
+    /// How the robot replans each step.
+    #[serde(default)]
+    pub replanning: Replanning,
 }
 
 impl Default for SimConfig {
@@ -115,6 +145,7 @@ impl Default for SimConfig {
             tile_m: 4.0,
             window_margin_m: Some(10.0),
             fusion: Fusion::Latest,
+            replanning: Replanning::Astar,
         }
     }
 }
@@ -193,6 +224,16 @@ impl Window {
         Ok(Costmap::new(self.height, self.width, cost, valid)?)
     }
 
+    /// The window as a planner region.
+    pub fn region(&self) -> Region {
+        Region {
+            row0: self.row0,
+            col0: self.col0,
+            height: self.height,
+            width: self.width,
+        }
+    }
+
     /// A* from `start` to `goal` (world cells, both inside the window) on the window of `map`;
     /// the plan's path in world cells.
     pub fn plan(
@@ -202,13 +243,9 @@ impl Window {
         start: Cell,
         goal: Cell,
     ) -> Result<Plan> {
-        let local = |c: Cell| (c.0 - self.row0, c.1 - self.col0);
-        let sub = self.crop(map)?;
-        let mut plan = planner.plan(&sub, local(start), local(goal))?;
-        for c in &mut plan.path {
-            *c = (c.0 + self.row0, c.1 + self.col0);
-        }
-        Ok(plan)
+        // The same plan as on `self.crop(map)`, without copying the window out; replanning
+        // towards one goal over one window only reloads the cells that changed.
+        Ok(planner.plan_region(map, self.region(), start, goal)?)
     }
 }
 
@@ -308,9 +345,38 @@ impl GlobalMap {
         let row0 = (wh as f64 - y1 / res).floor().max(0.0) as usize;
         let row1 = ((wh as f64 - y0 / res).ceil().max(0.0) as usize).min(wh);
         let mut written = 0;
+        // Per row, the BEV rectangle covers one interval of columns: fwd and left are affine in
+        // x there. Only that interval, grown by a pixel and a BEV cell of slack, is visited; the
+        // per-pixel test below is the exact one, so the slack only costs a few pixels. (The
+        // whole bounding box of a view at 45 degrees is twice the rectangle's area.)
+        let (lo_f, hi_f) = (cam.near_m - cam.cell_m, far + cam.cell_m);
+        let (lo_l, hi_l) = (-half - cam.cell_m, half + cam.cell_m);
+        let span = |k: f64, a: f64, b: f64| -> (f64, f64) {
+            // {dx : a <= k dx <= b}; unbounded when k is (nearly) zero.
+            if k.abs() < 1e-9 {
+                (f64::NEG_INFINITY, f64::INFINITY)
+            } else if k > 0.0 {
+                (a / k, b / k)
+            } else {
+                (b / k, a / k)
+            }
+        };
         for row in row0..row1 {
             let y = (wh - row) as f64 * res - 0.5 * res;
-            for col in col0..col1 {
+            let dy = y - pose.y;
+            // fwd = dx c + dy s, left = dy c - dx s.
+            let (f0, f1) = span(c, lo_f - dy * s, hi_f - dy * s);
+            let (l0, l1) = span(-s, lo_l - dy * c, hi_l - dy * c);
+            let (dx0, dx1) = (f0.max(l0), f1.min(l1));
+            if dx0 > dx1 {
+                continue;
+            }
+            let first = ((dx0 + pose.x) / res - 1.5).floor().max(col0 as f64);
+            let last = ((dx1 + pose.x) / res + 0.5).ceil().min(col1 as f64);
+            if first >= last {
+                continue;
+            }
+            for col in first as usize..last as usize {
                 let x = (col as f64 + 0.5) * res;
                 let (dx, dy) = (x - pose.x, y - pose.y);
                 let fwd = dx * c + dy * s;
@@ -320,9 +386,12 @@ impl GlobalMap {
                         continue;
                     }
                 }
-                let bc = (bw as f64 * 0.5 - left / cam.cell_m).floor();
-                let up = ((fwd - cam.near_m) / cam.cell_m).floor();
-                if bc < 0.0 || up < 0.0 || bc >= bw as f64 || up >= bh as f64 {
+                // floor(t) < 0 iff t < 0, floor(t) >= n iff t >= n for whole n, and for t >= 0
+                // truncation is floor: the same cells as flooring first, without a libm call
+                // per pixel (no SSE4.1 rounding in the baseline target).
+                let bc = bw as f64 * 0.5 - left / cam.cell_m;
+                let up = (fwd - cam.near_m) / cam.cell_m;
+                if !(bc >= 0.0 && up >= 0.0 && bc < bw as f64 && up < bh as f64) {
                     continue;
                 }
                 let cell = (bh - 1 - up as usize, bc as usize);
@@ -367,7 +436,7 @@ pub struct RunResult {
 }
 
 /// Index of the path cell `dist` cells of length after `from` (or the last cell).
-fn advance_index(path: &[Cell], from: usize, dist: f64) -> usize {
+pub fn advance_index(path: &[Cell], from: usize, dist: f64) -> usize {
     let mut acc = 0.0;
     let mut i = from;
     while i + 1 < path.len() && acc < dist {
@@ -457,6 +526,11 @@ pub fn receding_horizon_with(
     let res = world.resolution();
     let window = cfg.window(world, start, goal);
     let mut global = GlobalMap::new(world)?.with_fusion(cfg.fusion);
+    // One D* Lite search per run: the goal and window stay, the map only gains observations.
+    let mut incremental = match cfg.replanning {
+        Replanning::Astar => None,
+        Replanning::Incremental => Some(IncrementalPlanner::new(*planner.config())?),
+    };
     let mut cell = start;
     let mut yaw = heading(start, goal);
     let mut path = vec![start];
@@ -474,7 +548,10 @@ pub fn receding_horizon_with(
         } else {
             blind += 1;
         }
-        let plan = window.plan(planner, &global.map, cell, goal)?;
+        let plan = match &mut incremental {
+            Some(p) => p.plan_region(&global.map, window.region(), cell, goal)?,
+            None => window.plan(planner, &global.map, cell, goal)?,
+        };
         let stop = advance_index(&plan.path, 0, cfg.advance_m / res);
         path.extend_from_slice(&plan.path[1..=stop]);
         cell = plan.path[stop];
@@ -590,6 +667,120 @@ pub fn score_run(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The observation loop as first written: every pixel of the view's bounding box, cells
+    /// found by flooring. The reference for [`GlobalMap::observe`]'s row intervals.
+    fn observe_reference(
+        g: &mut GlobalMap,
+        world: &World,
+        renderer: &BevRenderer,
+        pose: &Pose,
+        local: &Costmap,
+        clip: Option<RobotRect>,
+    ) -> usize {
+        let cam = renderer.camera();
+        let (bh, bw) = (cam.height, cam.width);
+        let res = world.resolution();
+        let (wh, ww) = (world.height(), world.width());
+        let (s, c) = pose.yaw.sin_cos();
+        let far = cam.near_m + bh as f64 * cam.cell_m;
+        let half = bw as f64 * 0.5 * cam.cell_m;
+        let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+        for (f, l) in [
+            (cam.near_m, -half),
+            (cam.near_m, half),
+            (far, -half),
+            (far, half),
+        ] {
+            let (x, y) = (pose.x + f * c - l * s, pose.y + f * s + l * c);
+            x0 = x0.min(x);
+            x1 = x1.max(x);
+            y0 = y0.min(y);
+            y1 = y1.max(y);
+        }
+        let col0 = (x0 / res).floor().max(0.0) as usize;
+        let col1 = ((x1 / res).ceil().max(0.0) as usize).min(ww);
+        let row0 = (wh as f64 - y1 / res).floor().max(0.0) as usize;
+        let row1 = ((wh as f64 - y0 / res).ceil().max(0.0) as usize).min(wh);
+        let mut written = 0;
+        for row in row0..row1 {
+            let y = (wh - row) as f64 * res - 0.5 * res;
+            for col in col0..col1 {
+                let x = (col as f64 + 0.5) * res;
+                let (dx, dy) = (x - pose.x, y - pose.y);
+                let fwd = dx * c + dy * s;
+                let left = -dx * s + dy * c;
+                if let Some((f0, f1, l0, l1)) = clip {
+                    if fwd < f0 || fwd >= f1 || left < l0 || left >= l1 {
+                        continue;
+                    }
+                }
+                let bc = (bw as f64 * 0.5 - left / cam.cell_m).floor();
+                let up = ((fwd - cam.near_m) / cam.cell_m).floor();
+                if bc < 0.0 || up < 0.0 || bc >= bw as f64 || up >= bh as f64 {
+                    continue;
+                }
+                if let Some(v) = local.get((bh - 1 - up as usize, bc as usize)) {
+                    g.write((row, col), v);
+                    written += 1;
+                }
+            }
+        }
+        written
+    }
+
+    #[test]
+    fn observe_writes_what_the_whole_bounding_box_loop_writes() {
+        use pacer_data::{BevCamera, Legend, LegendEntry};
+        let renderer = BevRenderer::new(&BevCamera::default()).unwrap();
+        let cam = renderer.camera();
+        let (bh, bw) = (cam.height, cam.width);
+        // A local costmap where every cell has its own cost and a patterned mask, so a cell
+        // read from the wrong place shows.
+        let n = bh * bw;
+        let local = Costmap::new(
+            bh,
+            bw,
+            (0..n).map(|i| i as f32 / n as f32).collect(),
+            (0..n).map(|i| i % 7 != 3).collect(),
+        )
+        .unwrap();
+        // World resolutions at, below and above the BEV's 5 cm, views from inside the world and
+        // hanging over its edges, headings on and between the axes.
+        for res in [0.05f32, 0.03, 0.08] {
+            let side = 400usize;
+            let legend = Legend {
+                resolution_m_per_px: res,
+                entries: vec![LegendEntry {
+                    index: 0,
+                    name: "grass".into(),
+                    group: pacer_core::TerrainGroup::Campus,
+                    texture: "campus/grass/x.png".into(),
+                }],
+                world: None,
+            };
+            let rgb = image::RgbImage::new(side as u32, side as u32);
+            let world = World::new(rgb, vec![0; side * side], legend).unwrap();
+            let yaws = [
+                0.0, FRAC_PI_2, PI, -FRAC_PI_2, 0.3, 1.0, 2.5, -2.2, 0.7854, 3.0,
+            ];
+            for (k, &yaw) in yaws.iter().enumerate() {
+                for cell in [(200, 200), (10, 390), (390, 5), (120 + 7 * k, 260 - 9 * k)] {
+                    for clip in [None, Some((2.6, 6.6, -2.0, 2.0))] {
+                        let pose = pose_of(&world, cell, yaw);
+                        let mut a = GlobalMap::new(&world).unwrap();
+                        let mut b = GlobalMap::new(&world).unwrap();
+                        let na = a.observe(&world, &renderer, &pose, &local, clip);
+                        let nb = observe_reference(&mut b, &world, &renderer, &pose, &local, clip);
+                        assert_eq!(na, nb, "res {res} yaw {yaw} at {cell:?}");
+                        assert_eq!(a.map.costs(), b.map.costs());
+                        assert_eq!(a.map.mask(), b.map.mask());
+                        assert_eq!(a.counts, b.counts);
+                    }
+                }
+            }
+        }
+    }
 
     #[test]
     fn advance_index_walks_path_length() {

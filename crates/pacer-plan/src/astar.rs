@@ -32,9 +32,13 @@
 //! - no hashing at all: a generic planner like `pathfinding`'s pays for a hash map lookup per
 //!   edge, which dominates on grids.
 //!
-//! The buffers are reset by the same sequential pass that copies the map's costs in. The costs
-//! must be re-read on every call anyway (a receding-horizon caller changes the map between
-//! calls), so generation stamps would save nothing.
+//! A first call (or one with another region size or goal) loads the grid in one sequential pass.
+//! A receding-horizon caller replans towards one goal over one window whose costs change only
+//! where the robot just looked, so a later call with the same region size and goal compares the
+//! new half factors with a compact copy of the old ones and rewrites only the changed cells, and
+//! resets only the nodes the last search reached (a list kept while searching). The grid it
+//! leaves is exactly the one a full load makes, so the plan is too ([`Planner::plan_region`]
+//! also plans on a window of a larger map without copying it out).
 
 use pacer_core::{Cell, Costmap};
 use serde::{Deserialize, Serialize};
@@ -107,6 +111,56 @@ pub struct Planner {
     nodes: Vec<Node>,
     parents: Vec<u8>,
     queue: BucketQueue,
+    /// Half factors of the loaded grid (region layout, no padding): a compact copy to find the
+    /// cells that changed since the last call without reading the 16-byte nodes.
+    halves: Vec<f32>,
+    /// Padded indices of the nodes whose `g` the last search set: the only ones to reset.
+    touched: Vec<u32>,
+    /// What the node grid was loaded for; `None` when it must be rebuilt.
+    loaded: Option<Loaded>,
+}
+
+/// The shape of a loaded node grid: a call with the same shape only rewrites changed cells.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Loaded {
+    height: usize,
+    width: usize,
+    goal: Cell,
+    /// Bits of the heuristic's straight and diagonal coefficients.
+    h_coeffs: (u32, u32),
+}
+
+/// A rectangle of a map's cells that a plan may use ([`Planner::plan_region`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Region {
+    /// First row.
+    pub row0: usize,
+    /// First column.
+    pub col0: usize,
+    /// Rows.
+    pub height: usize,
+    /// Columns.
+    pub width: usize,
+}
+
+impl Region {
+    /// The whole of `map`.
+    pub fn whole(map: &Costmap) -> Self {
+        Region {
+            row0: 0,
+            col0: 0,
+            height: map.height(),
+            width: map.width(),
+        }
+    }
+
+    /// Whether `cell` (map coordinates) lies in the region.
+    pub fn contains(&self, cell: Cell) -> bool {
+        cell.0 >= self.row0
+            && cell.1 >= self.col0
+            && cell.0 - self.row0 < self.height
+            && cell.1 - self.col0 < self.width
+    }
 }
 
 impl Planner {
@@ -119,6 +173,9 @@ impl Planner {
             nodes: Vec::new(),
             parents: Vec::new(),
             queue: BucketQueue::default(),
+            halves: Vec::new(),
+            touched: Vec::new(),
+            loaded: None,
         })
     }
 
@@ -133,33 +190,31 @@ impl Planner {
     /// Errors if an endpoint is outside the map or impassable, or if the goal is unreachable.
     /// `start == goal` gives a one-cell path of cost 0.
     pub fn plan(&mut self, map: &Costmap, start: Cell, goal: Cell) -> Result<Plan, PlanError> {
-        let (h, w) = (map.height(), map.width());
-        // Padded indices travel through the open list as u32.
-        let padded = (h.checked_add(2), w.checked_add(2));
-        let fits = match padded {
-            (Some(ph), Some(pw)) => ph.checked_mul(pw).is_some_and(|n| n <= u32::MAX as usize),
-            _ => false,
-        };
-        if !fits {
-            return Err(PlanError::TooLarge {
-                height: h,
-                width: w,
-            });
-        }
-        for (which, cell) in [(Endpoint::Start, start), (Endpoint::Goal, goal)] {
-            if cell.0 >= h || cell.1 >= w {
-                return Err(PlanError::OutOfMap {
-                    which,
-                    cell,
-                    height: h,
-                    width: w,
-                });
-            }
-        }
+        self.plan_region(map, Region::whole(map), start, goal)
+    }
+
+    /// [`Planner::plan`] confined to `region` of `map`: the same plan as on a copy of that
+    /// rectangle, without making the copy. `start`, `goal` and the returned path are in `map`'s
+    /// cells.
+    ///
+    /// Replanning towards the same goal on a region of the same size (a receding-horizon loop)
+    /// only rewrites the cells whose cost changed since the last call; the plan is the same as
+    /// a fresh planner's, bit for bit.
+    pub fn plan_region(
+        &mut self,
+        map: &Costmap,
+        region: Region,
+        start: Cell,
+        goal: Cell,
+    ) -> Result<Plan, PlanError> {
+        check_request(map, region, start, goal)?;
+        let w = region.width;
+        let local = |c: Cell| (c.0 - region.row0, c.1 - region.col0);
+        let (lstart, lgoal) = (local(start), local(goal));
         let pw = w + 2;
         let pidx = |(r, c): Cell| (r + 1) * pw + (c + 1);
-        let (s, g) = (pidx(start), pidx(goal));
-        let span = self.load(map, goal);
+        let (s, g) = (pidx(lstart), pidx(lgoal));
+        let span = self.load(map, region, lgoal);
         for (which, cell, i) in [(Endpoint::Start, start, s), (Endpoint::Goal, goal, g)] {
             if self.nodes[i].half == f32::INFINITY {
                 return Err(PlanError::Impassable { which, cell });
@@ -168,20 +223,50 @@ impl Planner {
         if !self.search(pw, s, g, span) {
             return Err(PlanError::Unreachable { start, goal });
         }
-        Ok(self.reconstruct(pw, start, goal))
+        let mut plan = self.reconstruct(pw, lstart, lgoal);
+        for c in &mut plan.path {
+            *c = (c.0 + region.row0, c.1 + region.col0);
+        }
+        Ok(plan)
     }
 
-    /// Copies the map into the padded node grid, resets the search state and fills in the
-    /// heuristic towards `goal`. Returns the largest amount by which a step can raise `f`
-    /// (the open list's span).
-    fn load(&mut self, map: &Costmap, goal: Cell) -> f64 {
-        let (h, w) = (map.height(), map.width());
+    /// Brings the padded node grid up to `region` of `map` with every `g` unreached and the
+    /// heuristic towards `goal` (region cells). Returns the largest amount by which a step can
+    /// raise `f` (the open list's span).
+    ///
+    /// When the grid already holds a region of this size loaded for this goal, only the cells
+    /// whose half factor changed are rewritten, and only the nodes the last search reached are
+    /// reset; the heuristic is rewritten only if its scale changed. The result is the same grid
+    /// a full load makes: a receding-horizon caller changes a few thousand cells of a window of
+    /// most of a million between calls, and the full load was a third of its planning time.
+    fn load(&mut self, map: &Costmap, region: Region, goal: Cell) -> f64 {
+        let (h, w) = (region.height, region.width);
         let pw = w + 2;
         let cfg = self.cfg;
+        let mw = map.width();
+        let rows = |r: usize| {
+            let i = (region.row0 + r) * mw + region.col0;
+            (&map.costs()[i..i + w], &map.mask()[i..i + w])
+        };
         // The heuristic scale and the open list's span need the extreme half factors before
         // any node is written. half_factor is monotone in the cost (lambda >= 0), so they follow
-        // from the extreme valid costs, found with a vectorisable reduction.
-        let (min_cost, max_cost, any_invalid) = valid_cost_range(map.costs(), map.mask());
+        // from the extreme valid costs, found with a vectorisable reduction (min and max are
+        // exact, so row by row gives the same extremes as the whole array at once).
+        let (mut min_cost, mut max_cost, mut any_invalid) =
+            (f32::INFINITY, f32::NEG_INFINITY, false);
+        if w == mw {
+            let i = region.row0 * mw;
+            (min_cost, max_cost, any_invalid) =
+                valid_cost_range(&map.costs()[i..i + h * w], &map.mask()[i..i + h * w]);
+        } else {
+            for r in 0..h {
+                let (costs, mask) = rows(r);
+                let (lo, hi, inv) = valid_cost_range(costs, mask);
+                min_cost = min_cost.min(lo);
+                max_cost = max_cost.max(hi);
+                any_invalid |= inv;
+            }
+        }
         let valid = (min_cost <= max_cost).then(|| {
             (
                 half_factor(&cfg, true, min_cost),
@@ -201,38 +286,77 @@ impl Planner {
         // that is admissible and consistent.
         let h_scale = 1.0 + 2.0 * f64::from(if min_half.is_finite() { min_half } else { 0.0 });
         let (straight, diagonal) = (h_scale as f32, (h_scale * (DIAGONAL - 1.0)) as f32);
+        let shape = Loaded {
+            height: h,
+            width: w,
+            goal,
+            h_coeffs: (straight.to_bits(), diagonal.to_bits()),
+        };
 
-        // One sequential pass writes every node exactly once (no fill-then-overwrite).
-        self.nodes.clear();
-        self.nodes.reserve((h + 2) * pw);
-        self.nodes.extend(std::iter::repeat_n(UNREACHED, pw));
-        for (r, (costs, mask)) in map
-            .costs()
-            .chunks_exact(w)
-            .zip(map.mask().chunks_exact(w))
-            .enumerate()
-        {
-            let dr = r.abs_diff(goal.0) as f32;
-            self.nodes.push(UNREACHED);
-            self.nodes.extend(
-                costs
-                    .iter()
-                    .zip(mask)
-                    .enumerate()
-                    .map(|(c, (&cost, &valid))| {
-                        let dc = c.abs_diff(goal.1) as f32;
-                        Node {
+        match self.loaded {
+            Some(old)
+                if old.height == h
+                    && old.width == w
+                    && old.goal == goal
+                    && self.nodes.len() == (h + 2) * pw =>
+            {
+                for &i in &self.touched {
+                    self.nodes[i as usize].g = f64::INFINITY;
+                }
+                let rewrite_h = old.h_coeffs != shape.h_coeffs;
+                for r in 0..h {
+                    let (costs, mask) = rows(r);
+                    let dr = r.abs_diff(goal.0) as f32;
+                    let base = (r + 1) * pw + 1;
+                    let nodes = &mut self.nodes[base..base + w];
+                    let halves = &mut self.halves[r * w..(r + 1) * w];
+                    if rewrite_h {
+                        for (c, node) in nodes.iter_mut().enumerate() {
+                            node.h = octile(straight, diagonal, dr, c.abs_diff(goal.1) as f32);
+                        }
+                    }
+                    for (c, ((&cost, &valid), old)) in
+                        costs.iter().zip(mask).zip(halves.iter_mut()).enumerate()
+                    {
+                        let half = half_factor(&cfg, valid, cost);
+                        if half.to_bits() != old.to_bits() {
+                            *old = half;
+                            nodes[c].half = half;
+                        }
+                    }
+                }
+            }
+            _ => {
+                // One sequential pass writes every node exactly once (no fill-then-overwrite).
+                self.nodes.clear();
+                self.nodes.reserve((h + 2) * pw);
+                self.nodes.extend(std::iter::repeat_n(UNREACHED, pw));
+                for r in 0..h {
+                    let (costs, mask) = rows(r);
+                    let dr = r.abs_diff(goal.0) as f32;
+                    self.nodes.push(UNREACHED);
+                    self.nodes.extend(costs.iter().zip(mask).enumerate().map(
+                        |(c, (&cost, &valid))| Node {
                             g: f64::INFINITY,
                             half: half_factor(&cfg, valid, cost),
-                            // Octile distance: hi straight steps, lo of them turned diagonal.
-                            h: straight * dr.max(dc) + diagonal * dr.min(dc),
-                        }
-                    }),
-            );
-            self.nodes.push(UNREACHED);
+                            h: octile(straight, diagonal, dr, c.abs_diff(goal.1) as f32),
+                        },
+                    ));
+                    self.nodes.push(UNREACHED);
+                }
+                self.nodes.extend(std::iter::repeat_n(UNREACHED, pw));
+                self.halves.clear();
+                self.halves.reserve(h * w);
+                for r in 0..h {
+                    let base = (r + 1) * pw + 1;
+                    self.halves
+                        .extend(self.nodes[base..base + w].iter().map(|n| n.half));
+                }
+                self.parents.resize((h + 2) * pw, NO_PARENT);
+            }
         }
-        self.nodes.extend(std::iter::repeat_n(UNREACHED, pw));
-        self.parents.resize((h + 2) * pw, NO_PARENT);
+        self.touched.clear();
+        self.loaded = Some(shape);
         // f rises along a step by at most the step cost plus the heuristic's drop, each at most
         // sqrt 2 x their factor; the small relative slack covers f32 rounding of h.
         DIAGONAL * (1.0 + 2.0 * f64::from(max_half) + h_scale) * (1.0 + 1e-5) + 1e-3
@@ -243,12 +367,14 @@ impl Planner {
         let nodes = &mut self.nodes[..];
         let parents = &mut self.parents[..];
         let queue = &mut self.queue;
+        let touched = &mut self.touched;
         // Neighbour offsets as wrapping usize additions, in MOVES order.
         let offsets: [usize; 8] =
             MOVES.map(|(dr, dc)| (dr as isize * pw as isize + dc as isize) as usize);
         const LEN: [f64; 8] = [1.0, 1.0, 1.0, 1.0, DIAGONAL, DIAGONAL, DIAGONAL, DIAGONAL];
 
         nodes[start].g = 0.0;
+        touched.push(start as u32);
         parents[start] = NO_PARENT;
         let f0 = f64::from(nodes[start].h);
         queue.reset(f0, span);
@@ -296,6 +422,9 @@ impl Planner {
                 better &= better - 1;
                 let q = p.wrapping_add(offsets[d]);
                 let node = &mut nodes[q];
+                if node.g == f64::INFINITY {
+                    touched.push(q as u32);
+                }
                 node.g = ng[d];
                 parents[q] = d as u8;
                 queue.push(ng[d] + f64::from(node.h), q as u32);
@@ -335,6 +464,70 @@ impl Planner {
             path,
         }
     }
+}
+
+/// The checks every planning request passes before any search: the region inside the map and
+/// small enough for 32-bit padded indices, both endpoints inside it.
+pub(crate) fn check_request(
+    map: &Costmap,
+    region: Region,
+    start: Cell,
+    goal: Cell,
+) -> Result<(), PlanError> {
+    let inside = region
+        .row0
+        .checked_add(region.height)
+        .is_some_and(|r| r <= map.height())
+        && region
+            .col0
+            .checked_add(region.width)
+            .is_some_and(|c| c <= map.width());
+    if region.height == 0 || region.width == 0 || !inside {
+        return Err(PlanError::InvalidRegion {
+            region,
+            height: map.height(),
+            width: map.width(),
+        });
+    }
+    let (h, w) = (region.height, region.width);
+    // Padded indices travel through the open list as u32.
+    let padded = (h.checked_add(2), w.checked_add(2));
+    let fits = match padded {
+        (Some(ph), Some(pw)) => ph.checked_mul(pw).is_some_and(|n| n <= u32::MAX as usize),
+        _ => false,
+    };
+    if !fits {
+        return Err(PlanError::TooLarge {
+            height: h,
+            width: w,
+        });
+    }
+    for (which, cell) in [(Endpoint::Start, start), (Endpoint::Goal, goal)] {
+        if cell.0 >= map.height() || cell.1 >= map.width() {
+            return Err(PlanError::OutOfMap {
+                which,
+                cell,
+                height: map.height(),
+                width: map.width(),
+            });
+        }
+        if !region.contains(cell) {
+            return Err(PlanError::OutOfRegion {
+                which,
+                cell,
+                region,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Octile distance over `dr` x `dc` cells with coefficients `straight` (per cell of the larger
+/// side) and `diagonal` (extra per cell of the smaller side, turned diagonal). One expression
+/// for both load paths, so an updated heuristic is bit-for-bit a freshly loaded one.
+#[inline(always)]
+fn octile(straight: f32, diagonal: f32, dr: f32, dc: f32) -> f32 {
+    straight * dr.max(dc) + diagonal * dr.min(dc)
 }
 
 /// `(min, max, any invalid)` of the valid costs; `min > max` when no cell is valid.

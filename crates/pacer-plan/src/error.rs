@@ -60,6 +60,26 @@ pub enum PlanError {
     /// The planner configuration is unusable (negative or non-finite lambda or prior cost).
     #[error("invalid planner configuration: {0}")]
     InvalidConfig(String),
+    /// The start or goal is inside the map but outside the region the plan is confined to.
+    #[error("{which} (row {}, col {}) is outside the planning region of {} x {} (width x height) at row {}, col {}", cell.0, cell.1, region.width, region.height, region.row0, region.col0)]
+    OutOfRegion {
+        /// Start or goal.
+        which: Endpoint,
+        /// The offending cell (map coordinates).
+        cell: Cell,
+        /// The region.
+        region: crate::Region,
+    },
+    /// The planning region is empty or reaches past the map.
+    #[error("planning region of {} x {} (width x height) at row {}, col {} is empty or leaves the costmap of {width} x {height}", region.width, region.height, region.row0, region.col0)]
+    InvalidRegion {
+        /// The region.
+        region: crate::Region,
+        /// Map rows.
+        height: usize,
+        /// Map columns.
+        width: usize,
+    },
     /// The map is too large for the planner's 32-bit cell coordinates.
     #[error("costmap of {width} x {height} (width x height) is too large to plan on")]
     TooLarge {

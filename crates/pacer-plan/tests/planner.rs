@@ -7,7 +7,8 @@ use std::f64::consts::SQRT_2;
 
 use pacer_core::{Cell, Costmap};
 use pacer_plan::{
-    path_cost, path_length, plan, Endpoint, PlanError, Planner, PlannerConfig, Unknown,
+    path_cost, path_length, plan, Endpoint, IncrementalPlanner, PlanError, Planner, PlannerConfig,
+    Region, Unknown,
 };
 use proptest::prelude::*;
 
@@ -483,4 +484,269 @@ fn path_cost_rejects_paths_that_are_not_walkable() {
     let mut m = Costmap::filled(2, 2, 0.5);
     m.set((1, 1), 1.0);
     assert!((path_cost(&m, &[(0, 0), (1, 1)], &c) - SQRT_2 * (1.0 + 2.0 * 0.75)).abs() < 1e-12);
+}
+
+/// The rectangle `region` of `map` as a costmap of its own.
+fn crop(map: &Costmap, r: Region) -> Costmap {
+    let (mut cost, mut valid) = (Vec::new(), Vec::new());
+    for row in r.row0..r.row0 + r.height {
+        let i = row * map.width() + r.col0;
+        cost.extend_from_slice(&map.costs()[i..i + r.width]);
+        valid.extend_from_slice(&map.mask()[i..i + r.width]);
+    }
+    Costmap::new(r.height, r.width, cost, valid).unwrap()
+}
+
+/// A receding-horizon-like sequence on one map: per step, a rectangle of cells is rewritten
+/// (new costs, some cells turned valid or invalid), the start moves, and now and then the
+/// region or goal changes; `quantise` makes equal-cost ties common.
+#[allow(clippy::type_complexity)]
+fn replanning() -> impl Strategy<
+    Value = (
+        Costmap,
+        PlannerConfig,
+        Vec<(Region, Cell, Cell, (usize, usize, usize, usize), f32, bool)>,
+    ),
+> {
+    (
+        4usize..=24,
+        4usize..=24,
+        any::<bool>(),
+        0.0f32..30.0,
+        any::<bool>(),
+    )
+        .prop_flat_map(|(h, w, quantise, lambda, prior)| {
+            let n = h * w;
+            let step = (
+                (0..h, 0..w, 1..=h, 1..=w),
+                (0..h, 0..w),
+                (0..h, 0..w),
+                (0..h, 0..w, 1usize..6, 1usize..6),
+                0.0f32..=1.0,
+                prop::bool::weighted(0.25),
+            );
+            (
+                Just((h, w, quantise)),
+                prop::collection::vec(0.0f32..=1.0, n),
+                prop::collection::vec(prop::bool::weighted(0.8), n),
+                Just(PlannerConfig {
+                    lambda,
+                    unknown: if prior {
+                        Unknown::Cost(0.5)
+                    } else {
+                        Unknown::Impassable
+                    },
+                }),
+                prop::collection::vec(step, 1..12),
+            )
+        })
+        .prop_map(|((h, w, quantise), costs, valid, cfg, steps)| {
+            let q = |c: f32| if quantise { (c * 4.0).round() / 4.0 } else { c };
+            let map = Costmap::new(h, w, costs.into_iter().map(q).collect(), valid).unwrap();
+            // Regions clipped to the map, endpoints clamped into them; the region and goal of
+            // step 0 stay until a step asks for new ones.
+            let mut out = Vec::new();
+            let mut keep: Option<(Region, Cell)> = None;
+            for (i, ((r0, c0, rh, rw), s, g, edit, v, change)) in steps.into_iter().enumerate() {
+                let (region, goal) = match keep {
+                    Some(k) if !change => k,
+                    _ => {
+                        let region = Region {
+                            row0: r0,
+                            col0: c0,
+                            height: rh.min(h - r0),
+                            width: rw.min(w - c0),
+                        };
+                        (region, g)
+                    }
+                };
+                let clamp = |c: Cell| {
+                    (
+                        c.0.clamp(region.row0, region.row0 + region.height - 1),
+                        c.1.clamp(region.col0, region.col0 + region.width - 1),
+                    )
+                };
+                let goal = clamp(goal);
+                keep = Some((region, goal));
+                out.push((region, clamp(s), goal, edit, q(v), i % 3 == 2));
+            }
+            (map, cfg, out)
+        })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(300))]
+
+    /// A planner replanning on a changing map (its grid updated in place) returns exactly what
+    /// a fresh planner returns on a copy of the region: same cost bits, same path.
+    #[test]
+    fn incremental_reload_matches_a_fresh_planner((mut map, cfg, steps) in replanning()) {
+        let mut reused = Planner::new(cfg).unwrap();
+        for (region, start, goal, (er, ec, eh, ew), v, invalidate) in steps {
+            for r in er..(er + eh).min(map.height()) {
+                for c in ec..(ec + ew).min(map.width()) {
+                    if invalidate && (r + c) % 2 == 0 {
+                        map.invalidate((r, c));
+                    } else {
+                        map.set((r, c), v);
+                    }
+                }
+            }
+            let local = |c: Cell| (c.0 - region.row0, c.1 - region.col0);
+            let fresh = plan(&crop(&map, region), local(start), local(goal), &cfg);
+            let got = reused.plan_region(&map, region, start, goal);
+            match (fresh, got) {
+                (Ok(f), Ok(g)) => {
+                    prop_assert_eq!(f.cost.to_bits(), g.cost.to_bits());
+                    prop_assert_eq!(f.length_cells.to_bits(), g.length_cells.to_bits());
+                    let shifted: Vec<Cell> = f
+                        .path
+                        .iter()
+                        .map(|c| (c.0 + region.row0, c.1 + region.col0))
+                        .collect();
+                    prop_assert_eq!(shifted, g.path);
+                }
+                (Err(PlanError::Impassable { which: a, .. }), Err(PlanError::Impassable { which: b, .. })) => {
+                    prop_assert_eq!(a, b);
+                }
+                (Err(PlanError::Unreachable { .. }), Err(PlanError::Unreachable { .. })) => {}
+                (f, g) => prop_assert!(false, "fresh {f:?} but reused {g:?}"),
+            }
+        }
+    }
+}
+
+#[test]
+fn regions_outside_the_map_and_endpoints_outside_the_region_are_errors() {
+    let map = Costmap::filled(6, 8, 0.2);
+    let mut p = Planner::new(PlannerConfig::default()).unwrap();
+    let region = Region {
+        row0: 1,
+        col0: 2,
+        height: 4,
+        width: 5,
+    };
+    let got = p.plan_region(&map, region, (1, 2), (4, 6)).unwrap();
+    assert_eq!(got.path.first(), Some(&(1, 2)));
+    assert_eq!(got.path.last(), Some(&(4, 6)));
+    assert!(matches!(
+        p.plan_region(&map, region, (0, 2), (4, 6)),
+        Err(PlanError::OutOfRegion {
+            which: Endpoint::Start,
+            ..
+        })
+    ));
+    assert!(matches!(
+        p.plan_region(&map, region, (1, 2), (9, 6)),
+        Err(PlanError::OutOfMap {
+            which: Endpoint::Goal,
+            ..
+        })
+    ));
+    for bad in [
+        Region { width: 7, ..region },
+        Region {
+            height: 0,
+            ..region
+        },
+        Region {
+            row0: usize::MAX,
+            ..region
+        },
+    ] {
+        assert!(matches!(
+            p.plan_region(&map, bad, (1, 2), (4, 6)),
+            Err(PlanError::InvalidRegion { .. })
+        ));
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(400))]
+
+    /// D* Lite repairing its search after every update returns a path of the optimal cost: the
+    /// cost of a fresh A* on the same map (to rounding of the two summation orders), the path
+    /// walkable and its reported cost exactly `path_cost` of it; failures agree too.
+    #[test]
+    fn incremental_planner_matches_a_fresh_astar((mut map, cfg, steps) in replanning()) {
+        let mut dstar = IncrementalPlanner::new(cfg).unwrap();
+        for (region, start, goal, (er, ec, eh, ew), v, invalidate) in steps {
+            for r in er..(er + eh).min(map.height()) {
+                for c in ec..(ec + ew).min(map.width()) {
+                    if invalidate && (r + c) % 2 == 0 {
+                        map.invalidate((r, c));
+                    } else {
+                        map.set((r, c), v);
+                    }
+                }
+            }
+            let fresh = Planner::new(cfg).unwrap().plan_region(&map, region, start, goal);
+            let got = dstar.plan_region(&map, region, start, goal);
+            match (fresh, got) {
+                (Ok(f), Ok(g)) => {
+                    let rel = (f.cost - g.cost).abs() / f.cost.max(1.0);
+                    prop_assert!(rel < 1e-9, "A* {} vs D* Lite {}", f.cost, g.cost);
+                    prop_assert_eq!(g.path.first(), Some(&start));
+                    prop_assert_eq!(g.path.last(), Some(&goal));
+                    prop_assert!(g.path.iter().all(|&c| region.contains(c)));
+                    let pc = path_cost(&map, &g.path, &cfg);
+                    prop_assert_eq!(pc.to_bits(), g.cost.to_bits());
+                    prop_assert!((path_length(&g.path) - g.length_cells).abs() < 1e-9);
+                }
+                (Err(PlanError::Impassable { which: a, .. }), Err(PlanError::Impassable { which: b, .. })) => {
+                    prop_assert_eq!(a, b);
+                }
+                (Err(PlanError::Unreachable { .. }), Err(PlanError::Unreachable { .. })) => {}
+                (f, g) => prop_assert!(false, "A* {f:?} but D* Lite {g:?}"),
+            }
+        }
+    }
+}
+
+#[test]
+fn incremental_planner_on_a_large_map_matches_astar_over_a_drive() {
+    use rand::{Rng, SeedableRng};
+    // A robot-like sequence: a 120 x 120 window, prior cost everywhere at first, a patch of
+    // observed terrain ahead of the robot written before each plan, the robot advancing along
+    // its plan.
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let n = 120;
+    let cfg = PlannerConfig {
+        lambda: 10.0,
+        unknown: Unknown::Cost(0.5),
+    };
+    let mut map = Costmap::new(n, n, vec![0.0; n * n], vec![false; n * n]).unwrap();
+    // Costs in quarters: many paths of exactly equal cost, where float keys tie.
+    let terrain: Vec<f32> = (0..n * n)
+        .map(|i| {
+            let c: f32 = rng.random();
+            if i % 2 == 0 {
+                (c * 4.0).round() / 4.0
+            } else {
+                0.5
+            }
+        })
+        .collect();
+    let (mut cell, goal): (Cell, Cell) = ((5, 5), (110, 100));
+    let mut dstar = IncrementalPlanner::new(cfg).unwrap();
+    let mut astar = Planner::new(cfg).unwrap();
+    for _ in 0..60 {
+        for r in cell.0.saturating_sub(4)..(cell.0 + 20).min(n) {
+            for c in cell.1.saturating_sub(4)..(cell.1 + 20).min(n) {
+                map.set((r, c), terrain[r * n + c]);
+            }
+        }
+        let a = astar.plan(&map, cell, goal).unwrap();
+        let d = dstar.plan(&map, cell, goal).unwrap();
+        assert!(
+            (a.cost - d.cost).abs() / a.cost.max(1.0) < 1e-9,
+            "{} vs {}",
+            a.cost,
+            d.cost
+        );
+        if cell == goal {
+            break;
+        }
+        cell = d.path[d.path.len().min(6) - 1];
+    }
 }

@@ -204,6 +204,7 @@ pub fn run(args: Args) -> Result<()> {
     }
     if want("astar") {
         emit(pacer_bench::astar(1024, s.min(20))?, &mut figures)?;
+        emit(pacer_bench::astar_replan(1024, s.min(20))?, &mut figures)?;
         emit(pacer_bench::astar(4096, (s / 6).max(3))?, &mut figures)?;
     }
     if want("render") {
@@ -211,7 +212,13 @@ pub fn run(args: Args) -> Result<()> {
         emit(pacer_bench::bev_render(s)?, &mut figures)?;
     }
     if want("eval") {
-        emit(pacer_bench::eval_step(&model, &frame, 3)?, &mut figures)?;
+        use pacer_eval::sim::Replanning;
+        for r in [Replanning::Astar, Replanning::Incremental] {
+            emit(pacer_bench::eval_step(&model, &frame, 3, r)?, &mut figures)?;
+        }
+        for f in pacer_bench::eval_breakdown(&model, &frame, 3)? {
+            emit(f, &mut figures)?;
+        }
     }
     if want("rss") {
         emit(in_child("rss-fast-2", &model)?, &mut figures)?;

@@ -38,6 +38,16 @@ pub enum Mode {
     Full,
 }
 
+/// How the simulated robot replans each step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ReplanArg {
+    /// A fresh A* search per step (the reference the published figures use).
+    Astar,
+    /// D* Lite, its search repaired each step: same optimal costs, faster; equal-cost paths
+    /// may differ from A*'s.
+    Incremental,
+}
+
 /// Arguments of `pacer eval`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -82,6 +92,9 @@ pub struct Args {
     /// Planner weight of terrain cost against path length.
     #[arg(long, default_value_t = pacer_plan::DEFAULT_LAMBDA)]
     pub lambda: f32,
+    /// How the robot replans each step (receding mode).
+    #[arg(long, value_enum, default_value = "astar")]
+    pub replanning: ReplanArg,
     /// Semantic-classifier baseline weights; default: the shipped ones, when present.
     #[arg(long)]
     pub classifier: Option<PathBuf>,
@@ -240,6 +253,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Mode::Full => SimMode::Full,
     };
     cfg.sim.lambda = args.lambda;
+    cfg.sim.replanning = match args.replanning {
+        ReplanArg::Astar => pacer_eval::sim::Replanning::Astar,
+        ReplanArg::Incremental => pacer_eval::sim::Replanning::Incremental,
+    };
     let mut orderings = Orderings::default();
     if let Some(p) = &args.seen_ordering {
         orderings.seen = Ordering::load(p)?;
