@@ -90,9 +90,9 @@ pub enum Replanning {
     #[default]
     Astar,
     /// D* Lite ([`pacer_plan::IncrementalPlanner`]): one search rooted at the goal per run,
-    /// repaired where the map changed. Plans of the same optimal cost, about four times
-    /// cheaper per step, but among paths of equal cost it may take another one than A*, so
-    /// runs (and figures) can differ slightly (docs/PERFORMANCE.md).
+    /// repaired where the map changed. Plans of the same optimal cost, but among paths of
+    /// equal cost it may take another one than A*, so runs (and figures) can differ slightly;
+    /// on the benchmark's views it is not faster yet (docs/PERFORMANCE.md).
     Incremental,
 }
 
@@ -762,7 +762,7 @@ mod tests {
             let rgb = image::RgbImage::new(side as u32, side as u32);
             let world = World::new(rgb, vec![0; side * side], legend).unwrap();
             let yaws = [
-                0.0, FRAC_PI_2, PI, -FRAC_PI_2, 0.3, 1.0, 2.5, -2.2, 0.7854, 3.0,
+                0.0, FRAC_PI_2, PI, -FRAC_PI_2, 0.3, 1.0, 2.5, -2.2, 0.79, 3.0,
             ];
             for (k, &yaw) in yaws.iter().enumerate() {
                 for cell in [(200, 200), (10, 390), (390, 5), (120 + 7 * k, 260 - 9 * k)] {
