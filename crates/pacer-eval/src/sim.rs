@@ -45,7 +45,7 @@
 use std::f64::consts::{FRAC_PI_2, PI};
 
 use pacer_core::{Cell, Costmap};
-use pacer_data::{BevRenderer, BevView, Pose, World};
+use pacer_data::{BevCamera, BevRenderer, BevView, Pose, World};
 use pacer_plan::{path_cost, IncrementalPlanner, Plan, Planner, PlannerConfig, Region, Unknown};
 use serde::{Deserialize, Serialize};
 
@@ -322,28 +322,11 @@ impl GlobalMap {
             return 0;
         }
         let res = world.resolution();
-        let (wh, ww) = (world.height(), world.width());
+        let wh = world.height();
         let (s, c) = pose.yaw.sin_cos();
+        let [row0, row1, col0, col1] = view_pixel_box(world, cam, pose);
         let far = cam.near_m + bh as f64 * cam.cell_m;
         let half = bw as f64 * 0.5 * cam.cell_m;
-        // Pixel bounding box of the BEV rectangle.
-        let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-        for (f, l) in [
-            (cam.near_m, -half),
-            (cam.near_m, half),
-            (far, -half),
-            (far, half),
-        ] {
-            let (x, y) = (pose.x + f * c - l * s, pose.y + f * s + l * c);
-            x0 = x0.min(x);
-            x1 = x1.max(x);
-            y0 = y0.min(y);
-            y1 = y1.max(y);
-        }
-        let col0 = (x0 / res).floor().max(0.0) as usize;
-        let col1 = ((x1 / res).ceil().max(0.0) as usize).min(ww);
-        let row0 = (wh as f64 - y1 / res).floor().max(0.0) as usize;
-        let row1 = ((wh as f64 - y0 / res).ceil().max(0.0) as usize).min(wh);
         let mut written = 0;
         // Per row, the BEV rectangle covers one interval of columns: fwd and left are affine in
         // x there. Only that interval, grown by a pixel and a BEV cell of slack, is visited; the
@@ -664,6 +647,35 @@ pub fn score_run(
     })
 }
 
+/// World pixel rows and columns `[row0, row1, col0, col1]` (half-open, clipped to the world)
+/// of the bounding box of the BEV rectangle seen from `pose`.
+fn view_pixel_box(world: &World, cam: &BevCamera, pose: &Pose) -> [usize; 4] {
+    let res = world.resolution();
+    let (wh, ww) = (world.height(), world.width());
+    let (s, c) = pose.yaw.sin_cos();
+    let far = cam.near_m + cam.height as f64 * cam.cell_m;
+    let half = cam.width as f64 * 0.5 * cam.cell_m;
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for (f, l) in [
+        (cam.near_m, -half),
+        (cam.near_m, half),
+        (far, -half),
+        (far, half),
+    ] {
+        let (x, y) = (pose.x + f * c - l * s, pose.y + f * s + l * c);
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    [
+        (wh as f64 - y1 / res).floor().max(0.0) as usize,
+        ((wh as f64 - y0 / res).ceil().max(0.0) as usize).min(wh),
+        (x0 / res).floor().max(0.0) as usize,
+        ((x1 / res).ceil().max(0.0) as usize).min(ww),
+    ]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -681,27 +693,9 @@ mod tests {
         let cam = renderer.camera();
         let (bh, bw) = (cam.height, cam.width);
         let res = world.resolution();
-        let (wh, ww) = (world.height(), world.width());
+        let wh = world.height();
         let (s, c) = pose.yaw.sin_cos();
-        let far = cam.near_m + bh as f64 * cam.cell_m;
-        let half = bw as f64 * 0.5 * cam.cell_m;
-        let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-        for (f, l) in [
-            (cam.near_m, -half),
-            (cam.near_m, half),
-            (far, -half),
-            (far, half),
-        ] {
-            let (x, y) = (pose.x + f * c - l * s, pose.y + f * s + l * c);
-            x0 = x0.min(x);
-            x1 = x1.max(x);
-            y0 = y0.min(y);
-            y1 = y1.max(y);
-        }
-        let col0 = (x0 / res).floor().max(0.0) as usize;
-        let col1 = ((x1 / res).ceil().max(0.0) as usize).min(ww);
-        let row0 = (wh as f64 - y1 / res).floor().max(0.0) as usize;
-        let row1 = ((wh as f64 - y0 / res).ceil().max(0.0) as usize).min(wh);
+        let [row0, row1, col0, col1] = view_pixel_box(world, cam, pose);
         let mut written = 0;
         for row in row0..row1 {
             let y = (wh - row) as f64 * res - 0.5 * res;
@@ -731,7 +725,7 @@ mod tests {
 
     #[test]
     fn observe_writes_what_the_whole_bounding_box_loop_writes() {
-        use pacer_data::{BevCamera, Legend, LegendEntry};
+        use pacer_data::{Legend, LegendEntry};
         let renderer = BevRenderer::new(&BevCamera::default()).unwrap();
         let cam = renderer.camera();
         let (bh, bw) = (cam.height, cam.width);
