@@ -574,6 +574,25 @@ fn replanning() -> impl Strategy<
         })
 }
 
+/// One step's map update of [`replanning`]: the rectangle `(row, col, height, width)` (clipped
+/// to the map) set to cost `v`, or with `invalidate` every other cell of it made unknown.
+fn apply_edit(
+    map: &mut Costmap,
+    (er, ec, eh, ew): (usize, usize, usize, usize),
+    v: f32,
+    invalidate: bool,
+) {
+    for r in er..(er + eh).min(map.height()) {
+        for c in ec..(ec + ew).min(map.width()) {
+            if invalidate && (r + c) % 2 == 0 {
+                map.invalidate((r, c));
+            } else {
+                map.set((r, c), v);
+            }
+        }
+    }
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(300))]
 
@@ -582,16 +601,8 @@ proptest! {
     #[test]
     fn incremental_reload_matches_a_fresh_planner((mut map, cfg, steps) in replanning()) {
         let mut reused = Planner::new(cfg).unwrap();
-        for (region, start, goal, (er, ec, eh, ew), v, invalidate) in steps {
-            for r in er..(er + eh).min(map.height()) {
-                for c in ec..(ec + ew).min(map.width()) {
-                    if invalidate && (r + c) % 2 == 0 {
-                        map.invalidate((r, c));
-                    } else {
-                        map.set((r, c), v);
-                    }
-                }
-            }
+        for (region, start, goal, edit, v, invalidate) in steps {
+            apply_edit(&mut map, edit, v, invalidate);
             let local = |c: Cell| (c.0 - region.row0, c.1 - region.col0);
             let fresh = plan(&crop(&map, region), local(start), local(goal), &cfg);
             let got = reused.plan_region(&map, region, start, goal);
@@ -670,16 +681,8 @@ proptest! {
     #[test]
     fn incremental_planner_matches_a_fresh_astar((mut map, cfg, steps) in replanning()) {
         let mut dstar = IncrementalPlanner::new(cfg).unwrap();
-        for (region, start, goal, (er, ec, eh, ew), v, invalidate) in steps {
-            for r in er..(er + eh).min(map.height()) {
-                for c in ec..(ec + ew).min(map.width()) {
-                    if invalidate && (r + c) % 2 == 0 {
-                        map.invalidate((r, c));
-                    } else {
-                        map.set((r, c), v);
-                    }
-                }
-            }
+        for (region, start, goal, edit, v, invalidate) in steps {
+            apply_edit(&mut map, edit, v, invalidate);
             let fresh = Planner::new(cfg).unwrap().plan_region(&map, region, start, goal);
             let got = dstar.plan_region(&map, region, start, goal);
             match (fresh, got) {

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::Output;
 
 mod core_cases;
-mod train_data;
+pub(crate) mod train_data;
 mod weights;
 
 /// One row of a table.

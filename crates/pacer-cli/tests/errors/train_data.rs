@@ -10,8 +10,18 @@ use super::{arg, png_claiming, run_pacer, run_table, Case};
 /// A terrain folder with one texture of each named campus class and novel kind, copied from
 /// the shipped data/terrain.
 fn terrain(root: &Path, name: &str, campus: &[&str], novel: &[&str]) -> PathBuf {
+    copy_terrain(&root.join(name), campus, novel, 1)
+}
+
+/// A terrain folder in `out` with the first `per_class` textures of each named campus class
+/// and novel kind of the shipped data/terrain, and the shipped metadata lines of those classes.
+pub(crate) fn copy_terrain(
+    out: &Path,
+    campus: &[&str],
+    novel: &[&str],
+    per_class: usize,
+) -> PathBuf {
     let shipped = pacer_core::terrain::bundled_terrain_dir();
-    let out = root.join(name);
     for (group, classes) in [("campus", campus), ("novel", novel)] {
         for class in classes {
             let src = shipped.join(group).join(class);
@@ -23,20 +33,25 @@ fn terrain(root: &Path, name: &str, campus: &[&str], novel: &[&str]) -> PathBuf 
             files.sort();
             let dst = out.join(group).join(class);
             std::fs::create_dir_all(&dst).unwrap();
-            std::fs::copy(&files[0], dst.join(files[0].file_name().unwrap())).unwrap();
+            for f in files.iter().take(per_class) {
+                std::fs::copy(f, dst.join(f.file_name().unwrap())).unwrap();
+            }
         }
     }
-    std::fs::create_dir_all(&out).unwrap();
-    std::fs::write(out.join("terrains.yaml"), shipped_meta_lines(campus, novel)).unwrap();
-    out
+    std::fs::create_dir_all(out).unwrap();
+    std::fs::write(
+        out.join(pacer_core::TERRAIN_META_FILE),
+        shipped_meta_lines(campus, novel),
+    )
+    .unwrap();
+    out.to_path_buf()
 }
 
 /// The shipped terrains.yaml cut down to the entries of the named classes (section headers
 /// kept), so a copied folder keeps the shipped roles and tiers.
 pub(crate) fn shipped_meta_lines(campus: &[&str], novel: &[&str]) -> String {
-    let text =
-        std::fs::read_to_string(pacer_core::terrain::bundled_terrain_dir().join("terrains.yaml"))
-            .unwrap();
+    let shipped = pacer_core::terrain::bundled_terrain_dir();
+    let text = std::fs::read_to_string(shipped.join(pacer_core::TERRAIN_META_FILE)).unwrap();
     let mut out = String::new();
     let mut keep: &[&str] = &[];
     for line in text.lines() {

@@ -2,8 +2,9 @@
 //! must work through `data world`, `train` and `eval --terrain` with no code change, and a
 //! folder without the file must say how to make one.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
+use crate::errors::train_data::copy_terrain;
 use crate::errors::{arg, run_pacer};
 
 fn argv(parts: &[&str]) -> Vec<String> {
@@ -12,50 +13,6 @@ fn argv(parts: &[&str]) -> Vec<String> {
 
 fn stderr(o: &std::process::Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-/// Copies the first `n` textures of some shipped classes (and the shipped metadata file, whole)
-/// into `root`; the metadata file is then trimmed to the copied classes.
-fn copy_shipped(root: &Path, campus: &[&str], novel: &[&str]) -> PathBuf {
-    let shipped = pacer_core::terrain::bundled_terrain_dir();
-    for (group, classes) in [("campus", campus), ("novel", novel)] {
-        for class in classes {
-            let src = shipped.join(group).join(class);
-            let mut files: Vec<PathBuf> = std::fs::read_dir(&src)
-                .unwrap()
-                .map(|e| e.unwrap().path())
-                .filter(|p| p.extension().is_some_and(|e| e == "png"))
-                .collect();
-            files.sort();
-            let dst = root.join(group).join(class);
-            std::fs::create_dir_all(&dst).unwrap();
-            for f in files.iter().take(2) {
-                std::fs::copy(f, dst.join(f.file_name().unwrap())).unwrap();
-            }
-        }
-    }
-    let text = std::fs::read_to_string(shipped.join(pacer_core::TERRAIN_META_FILE)).unwrap();
-    let mut out = String::new();
-    let mut keep: &[&str] = &[];
-    for line in text.lines() {
-        let t = line.trim_start();
-        if t.len() == line.len() && !t.starts_with('#') {
-            keep = match t {
-                "campus:" => campus,
-                "novel:" => novel,
-                _ => &[],
-            };
-        } else if !t.starts_with('#')
-            && !t.is_empty()
-            && !keep.contains(&t.split(':').next().unwrap())
-        {
-            continue;
-        }
-        out.push_str(line);
-        out.push('\n');
-    }
-    std::fs::write(root.join(pacer_core::TERRAIN_META_FILE), out).unwrap();
-    root.to_path_buf()
 }
 
 /// A new class folder: `n` photos made from a shipped texture with its colours turned, so the
@@ -128,10 +85,11 @@ fn world_shows(t: &Path, out: &Path, style: &str, name: &str) -> bool {
 #[test]
 fn a_new_terrain_class_needs_only_photos_and_its_metadata_lines() {
     let dir = tempfile::tempdir().unwrap();
-    let t = copy_shipped(
+    let t = copy_terrain(
         &dir.path().join("terrain"),
         &["concrete", "grass", "bush", "asphalt"],
         &["moss", "soil", "water", "dirt"],
+        2,
     );
     add_class(&t, "campus", "slate_walk", "novel/gravel_dark", 2);
     add_class(&t, "novel", "lava", "novel/volcanic_rock", 1);
@@ -192,10 +150,11 @@ fn a_new_terrain_class_needs_only_photos_and_its_metadata_lines() {
 #[test]
 fn a_folder_without_metadata_is_refused_until_init_terrain_writes_it() {
     let dir = tempfile::tempdir().unwrap();
-    let t = copy_shipped(
+    let t = copy_terrain(
         &dir.path().join("terrain"),
         &["grass", "concrete"],
         &["moss"],
+        2,
     );
     let meta = t.join(pacer_core::TERRAIN_META_FILE);
     std::fs::remove_file(&meta).unwrap();
