@@ -52,6 +52,8 @@ enum Command {
     Eval(cmd::eval::Args),
     /// Train a baseline of the paper's evaluation (semantic classifier or STERLING).
     TrainBaseline(cmd::train_baseline::Args),
+    /// Serve the preference studio: pick patch pairs in a browser, see the costmap and path.
+    Studio(cmd::studio::Args),
 }
 
 fn init_logging(verbose: u8) {
@@ -80,6 +82,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench(args) => cmd::bench::run(args),
         Command::Eval(args) => cmd::eval::run(args),
         Command::TrainBaseline(args) => cmd::train_baseline::run(args),
+        Command::Studio(args) => cmd::studio::run(args, &limits),
     }
 }
 

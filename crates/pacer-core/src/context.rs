@@ -334,8 +334,22 @@ fn load_patch(
     let full = limits
         .read_rgb(&img_path, "patch image")
         .map_err(|err| err.to_string())?;
+    let source = img_path.display().to_string();
+    crop_patch(&full, crop, size, &source)
+}
+
+/// The patch of `full` inside `crop` (`[x, y, w, h]`; `None`: all of it) at `size` x `size`
+/// pixels: a crop of another size is resized (bilinear) with a warning, as a box drawn by hand
+/// rarely has the exact size. `source` names the image in the patch and in errors. Shared by
+/// context files and the studio, so both make the same patch of the same box.
+pub fn crop_patch(
+    full: &RgbImage,
+    crop: Option<[u32; 4]>,
+    size: u32,
+    source: &str,
+) -> std::result::Result<Patch, String> {
     let (mut img, source) = match crop {
-        None => (full, img_path.display().to_string()),
+        None => (full.clone(), source.to_string()),
         Some([x, y, w, h]) => {
             if w == 0
                 || h == 0
@@ -343,14 +357,13 @@ fn load_patch(
                 || y.saturating_add(h) > full.height()
             {
                 return Err(format!(
-                    "crop [{x}, {y}, {w}, {h}] is outside {} ({} x {}, width x height)",
-                    img_path.display(),
+                    "crop [{x}, {y}, {w}, {h}] is outside {source} ({} x {}, width x height)",
                     full.width(),
                     full.height()
                 ));
             }
-            let sub = image::imageops::crop_imm(&full, x, y, w, h).to_image();
-            (sub, format!("{}[{x},{y},{w},{h}]", img_path.display()))
+            let sub = image::imageops::crop_imm(full, x, y, w, h).to_image();
+            (sub, format!("{source}[{x},{y},{w},{h}]"))
         }
     };
     if img.dimensions() != (size, size) {
@@ -366,8 +379,23 @@ fn load_patch(
 
 /// Fails if the pairs' "preferred to" relation has a cycle (including a > a), naming the pairs.
 fn check_acyclic(pairs: &[PairEntry], base: &std::path::Path) -> std::result::Result<(), String> {
-    let mut names: Vec<String> = Vec::new();
-    let mut id = |s: String| -> usize {
+    let named: Vec<(String, String)> = pairs
+        .iter()
+        .map(|p| (p.preferred.identity(base), p.other.identity(base)))
+        .collect();
+    match find_cycle(&named) {
+        Some(problem) => Err(problem),
+        None => Ok(()),
+    }
+}
+
+/// The first cycle (including a > a) of the "preferred to" relation of `pairs`, each pair given
+/// as `(preferred terrain, other terrain)` names, described with its pairs' indices, as
+/// "contradictory pairs form a cycle: pair 0 (a > b), pair 1 (b > a)"; `None` if it has none.
+/// Context files and the studio both report contradictions through it.
+pub fn find_cycle<'p>(pairs: &'p [(String, String)]) -> Option<String> {
+    let mut names: Vec<&str> = Vec::new();
+    let mut id = |s: &'p str| -> usize {
         if let Some(i) = names.iter().position(|n| *n == s) {
             i
         } else {
@@ -375,10 +403,7 @@ fn check_acyclic(pairs: &[PairEntry], base: &std::path::Path) -> std::result::Re
             names.len() - 1
         }
     };
-    let edges: Vec<(usize, usize)> = pairs
-        .iter()
-        .map(|p| (id(p.preferred.identity(base)), id(p.other.identity(base))))
-        .collect();
+    let edges: Vec<(usize, usize)> = pairs.iter().map(|(a, b)| (id(a), id(b))).collect();
     // Depth-first search for a back edge; the graph has at most 2n nodes, so simplicity wins.
     let n = names.len();
     let mut state = vec![0u8; n]; // 0 new, 1 on stack, 2 done
@@ -418,16 +443,16 @@ fn check_acyclic(pairs: &[PairEntry], base: &std::path::Path) -> std::result::Re
             if let Some(cycle) = dfs(v, &edges, &mut state, &mut stack_edges) {
                 let desc: Vec<String> = cycle
                     .iter()
-                    .map(|&k| format!("pair {k} ({} > {})", names[edges[k].0], names[edges[k].1]))
+                    .map(|&k| format!("pair {k} ({} > {})", pairs[k].0, pairs[k].1))
                     .collect();
-                return Err(format!(
+                return Some(format!(
                     "contradictory pairs form a cycle: {}",
                     desc.join(", ")
                 ));
             }
         }
     }
-    Ok(())
+    None
 }
 
 #[cfg(test)]

@@ -28,7 +28,10 @@ pub mod terrain;
 pub mod terrain_meta;
 
 pub use atomic::{atomic_write, atomic_write_with};
-pub use context::{ContextFile, Patch, PreferenceContext, PreferencePair, DEFAULT_PATCH_SIZE};
+pub use context::{
+    crop_patch, find_cycle, ContextFile, Patch, PreferenceContext, PreferencePair,
+    DEFAULT_PATCH_SIZE,
+};
 pub use costmap::{Cell, Costmap};
 pub use error::{CoreError, Result};
 pub use limits::{InputLimits, MAX_PATCH_SIZE};

@@ -92,16 +92,49 @@ impl InputLimits {
             .map_err(|e| CoreError::io(path, e))?
             .with_guessed_format()
             .map_err(|e| CoreError::io(path, e))?;
-        let mut decoder = reader.into_decoder().map_err(image_err)?;
+        self.decode(reader, what).map_err(|e| match e {
+            Decode::Image(source) => image_err(source),
+            Decode::Dims(problem) => CoreError::format(path, problem),
+        })
+    }
+
+    /// [`Self::read_image`] for an image held in memory (an upload): the header's dimensions
+    /// are checked before decoding, under the same allocation limit. The error is the problem,
+    /// for the caller to name the upload.
+    pub fn decode_bytes(
+        &self,
+        bytes: &[u8],
+        what: &str,
+    ) -> std::result::Result<DynamicImage, String> {
+        let reader = ImageReader::new(std::io::Cursor::new(bytes))
+            .with_guessed_format()
+            .map_err(|e| format!("cannot read the {what}: {e}"))?;
+        if reader.format().is_none() {
+            return Err(format!("the {what} is not an image (PNG or JPEG expected)"));
+        }
+        self.decode(reader, what).map_err(|e| match e {
+            Decode::Image(source) => format!("the {what} cannot be decoded: {source}"),
+            Decode::Dims(problem) => problem,
+        })
+    }
+
+    fn decode<R: std::io::BufRead + std::io::Seek>(
+        &self,
+        reader: ImageReader<R>,
+        what: &str,
+    ) -> std::result::Result<DynamicImage, Decode> {
+        let mut decoder = reader.into_decoder().map_err(Decode::Image)?;
         let (w, h) = decoder.dimensions();
-        self.check_dims(path, what, u64::from(w), u64::from(h))?;
+        if let Some(problem) = self.dims_problem(what, u64::from(w), u64::from(h)) {
+            return Err(Decode::Dims(problem));
+        }
         let mut limits = image::Limits::default();
         limits.max_image_width = Some(self.max_side);
         limits.max_image_height = Some(self.max_side);
         // The largest layout `image` decodes to is 16-bit RGBA (8 bytes per pixel).
         limits.max_alloc = Some(8 * self.max_cells() + (1 << 20));
-        decoder.set_limits(limits).map_err(image_err)?;
-        DynamicImage::from_decoder(decoder).map_err(image_err)
+        decoder.set_limits(limits).map_err(Decode::Image)?;
+        DynamicImage::from_decoder(decoder).map_err(Decode::Image)
     }
 
     /// [`Self::read_image`] for an image the networks read as colour: grayscale images are
@@ -121,6 +154,12 @@ impl InputLimits {
         }
         Ok(img.to_rgb8())
     }
+}
+
+/// Why [`InputLimits::decode`] refused an image.
+enum Decode {
+    Image(image::ImageError),
+    Dims(String),
 }
 
 #[cfg(test)]
@@ -155,6 +194,31 @@ mod tests {
         assert!(
             e.contains("bomb.png") && e.contains("100000 x 100000") && e.contains("8192"),
             "{e}"
+        );
+    }
+
+    #[test]
+    fn uploads_are_bounded_like_files() {
+        let limits = InputLimits::default();
+        let e = limits
+            .decode_bytes(&png_claiming(100_000, 100_000), "upload")
+            .unwrap_err();
+        assert!(e.contains("100000 x 100000") && e.contains("8192"), "{e}");
+        let e = limits
+            .decode_bytes(b"not an image at all", "upload")
+            .unwrap_err();
+        assert!(e.contains("not an image"), "{e}");
+        let mut truncated = png_claiming(64, 64);
+        truncated.truncate(40);
+        assert!(limits.decode_bytes(&truncated, "upload").is_err());
+        let mut ok = Vec::new();
+        image::RgbImage::from_pixel(3, 2, image::Rgb([9, 8, 7]))
+            .write_to(&mut std::io::Cursor::new(&mut ok), image::ImageFormat::Png)
+            .unwrap();
+        let img = limits.decode_bytes(&ok, "upload").unwrap().to_rgb8();
+        assert_eq!(
+            (img.dimensions(), img.get_pixel(2, 1).0),
+            ((3, 2), [9, 8, 7])
         );
     }
 

@@ -159,16 +159,7 @@ fn third_largest_share(e: &Example) -> usize {
 pub fn run(generator: &dyn CostmapModel, terrain: &Path, cfg: &DemoConfig) -> Result<DemoResult> {
     let t0 = Instant::now();
     let lib = TerrainLibrary::load(terrain)?;
-    let engine = demo_engine(&lib, cfg)?;
-    // The D_real view (of the first 300) whose third-largest terrain covers the most pixels:
-    // both contexts then have three visible terrains to reorder.
-    let example = (0..300u64)
-        .filter_map(|i| engine.example(cfg.seed, i, &[DatasetKind::Real]).ok())
-        .filter(|e| e.terrains.len() >= 3)
-        .max_by_key(third_largest_share)
-        .ok_or_else(|| {
-            EvalError::Scenario("no view with three terrains in the demo world".into())
-        })?;
+    let example = demo_example(&lib, cfg)?;
     let setup_s = t0.elapsed().as_secs_f64();
     let (w, h) = example.dimensions();
     let (w, h) = (w as usize, h as usize);
@@ -213,6 +204,18 @@ pub fn run(generator: &dyn CostmapModel, terrain: &Path, cfg: &DemoConfig) -> Re
         inference_s,
         setup_s,
     })
+}
+
+/// The demo's view of the held-out world of `cfg.seed` and its realistic context: the D_real
+/// view (of the first 300) whose third-largest terrain covers the most pixels, so that both
+/// contexts have three visible terrains to reorder. The studio's "view from a world" is this.
+pub fn demo_example(lib: &TerrainLibrary, cfg: &DemoConfig) -> Result<Example> {
+    let engine = demo_engine(lib, cfg)?;
+    (0..300u64)
+        .filter_map(|i| engine.example(cfg.seed, i, &[DatasetKind::Real]).ok())
+        .filter(|e| e.terrains.len() >= 3)
+        .max_by_key(third_largest_share)
+        .ok_or_else(|| EvalError::Scenario("no view with three terrains in the demo world".into()))
 }
 
 /// The context as an image: pairs side by side, preferred patch on top, scaled up.

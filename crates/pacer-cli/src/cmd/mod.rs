@@ -39,6 +39,7 @@ pub mod data_world;
 pub mod demo;
 pub mod eval;
 pub mod plan;
+pub mod studio;
 pub mod train;
 pub mod train_baseline;
 

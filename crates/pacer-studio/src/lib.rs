@@ -1,0 +1,167 @@
+//! The preference studio: `pacer studio` serves a web page where an operator cuts terrain
+//! patches from a BEV frame (or the terrain gallery), forms (preferred, other) pairs, and sees
+//! the costmap and the A* path change after every edit.
+//!
+//! This crate owns the server ([`Studio`], [`router`], [`serve`]): the JSON/PNG API under
+//! `/api/...` (docs/STUDIO.md), the per-tab [`session::Sessions`] with their cached encoded
+//! context and costmap, the context bundle import/export ([`spec`]), and the page itself
+//! (`assets/`, embedded in the binary, so nothing is built or installed to run it).
+//! Inference is the fast path with the context encoded once per change; planning is
+//! `pacer_plan`'s A*. It knows nothing of training.
+
+pub mod api;
+pub mod error;
+pub mod session;
+pub mod spec;
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use pacer_core::{InputLimits, TerrainLibrary};
+use pacer_model::fast::FastGenerator;
+
+pub use api::router;
+pub use error::{ApiError, ApiResult};
+
+/// Largest request body: an uploaded 8-bit RGBA BEV of 4096 x 2048 compresses far below this.
+pub const DEFAULT_MAX_BODY: usize = 16 << 20;
+
+/// Largest side of an uploaded image: a BEV is 256 x 128, and 4096 px bounds one decoded
+/// upload at 64 MiB.
+pub const DEFAULT_MAX_SIDE: u32 = 4096;
+
+/// How the studio is set up.
+#[derive(Debug, Clone)]
+pub struct StudioConfig {
+    /// Model directory (config.json + model.safetensors).
+    pub model: PathBuf,
+    /// Terrain library for the gallery and the views from generated worlds; `None`: neither.
+    pub terrain: Option<PathBuf>,
+    /// Limits on uploaded images.
+    pub limits: InputLimits,
+    /// Largest request body in bytes.
+    pub max_body: usize,
+    /// Threads of the inference pool.
+    pub threads: usize,
+}
+
+impl StudioConfig {
+    /// The shipped model and terrain, default limits, every core.
+    pub fn shipped() -> Self {
+        StudioConfig {
+            model: pacer_model::bundled_model_dir(),
+            terrain: Some(pacer_core::terrain::bundled_terrain_dir()),
+            limits: InputLimits::with_max_side(DEFAULT_MAX_SIDE).expect("non-zero"),
+            max_body: DEFAULT_MAX_BODY,
+            threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        }
+    }
+}
+
+/// Why the studio could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum StudioError {
+    /// The model would not load.
+    #[error("{path}: cannot load the model: {source}")]
+    Model {
+        /// Model directory.
+        path: PathBuf,
+        /// Why.
+        source: pacer_model::ModelError,
+    },
+    /// The terrain library would not load.
+    #[error("{path}: cannot load the terrain library: {source}")]
+    Terrain {
+        /// Library folder.
+        path: PathBuf,
+        /// Why.
+        source: pacer_core::CoreError,
+    },
+    /// The address could not be bound or served.
+    #[error("{addr}: {source}")]
+    Io {
+        /// The address.
+        addr: String,
+        /// Why.
+        source: std::io::Error,
+    },
+}
+
+/// Everything the handlers share: the model, the terrain library, the limits, the sessions.
+pub struct Studio {
+    model: FastGenerator,
+    model_name: String,
+    patch_size: u32,
+    terrain: Option<TerrainLibrary>,
+    limits: InputLimits,
+    max_body: usize,
+    sessions: session::Sessions,
+}
+
+impl Studio {
+    /// Loads the model and the terrain library of `cfg`.
+    pub fn load(cfg: &StudioConfig) -> Result<Arc<Self>, StudioError> {
+        let model =
+            FastGenerator::load_with_threads(&cfg.model, cfg.threads).map_err(|source| {
+                StudioError::Model {
+                    path: cfg.model.clone(),
+                    source,
+                }
+            })?;
+        let terrain = match &cfg.terrain {
+            None => None,
+            Some(p) => Some(
+                TerrainLibrary::load(p).map_err(|source| StudioError::Terrain {
+                    path: p.clone(),
+                    source,
+                })?,
+            ),
+        };
+        let model_name = cfg.model.file_name().map_or_else(
+            || cfg.model.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        );
+        Ok(Arc::new(Studio {
+            model,
+            model_name,
+            patch_size: pacer_core::DEFAULT_PATCH_SIZE,
+            terrain,
+            limits: cfg.limits,
+            max_body: cfg.max_body,
+            sessions: session::Sessions::default(),
+        }))
+    }
+
+    /// The live sessions.
+    pub fn sessions(&self) -> &session::Sessions {
+        &self.sessions
+    }
+}
+
+/// Whether `addr` can only be reached from this machine.
+pub fn is_loopback(addr: &SocketAddr) -> bool {
+    addr.ip().is_loopback()
+}
+
+/// Serves `studio` on `addr` until the process ends; `on_ready` gets the bound address (port
+/// 0 picks a free one) once it accepts connections.
+pub async fn serve(
+    studio: Arc<Studio>,
+    addr: SocketAddr,
+    on_ready: impl FnOnce(SocketAddr),
+) -> Result<(), StudioError> {
+    let io = |source| StudioError::Io {
+        addr: addr.to_string(),
+        source,
+    };
+    let listener = tokio::net::TcpListener::bind(addr).await.map_err(io)?;
+    let bound = listener.local_addr().map_err(io)?;
+    if !is_loopback(&bound) {
+        tracing::warn!(
+            "the studio listens on {bound}: anyone who can reach this machine can use it (and its CPU)"
+        );
+    }
+    on_ready(bound);
+    axum::serve(listener, router(studio)).await.map_err(io)
+}

@@ -1,0 +1,365 @@
+//! The API on the router: costmaps equal `pacer costmap`'s for the same view and context,
+//! cycles and bad uploads are 4xx with a reason, limits hold, and sessions are apart.
+
+use std::io::Read;
+
+use axum::http::StatusCode;
+use pacer_core::{Costmap, InputLimits, PreferenceContext};
+use pacer_model::{load_costmap_model, Inference};
+use serde_json::json;
+
+use crate::common::*;
+
+fn rt() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap()
+}
+
+fn png(img: &image::DynamicImage) -> Vec<u8> {
+    let mut b = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut b), image::ImageFormat::Png)
+        .unwrap();
+    b
+}
+
+fn costs_of(v: &serde_json::Value) -> (Vec<f32>, Vec<bool>) {
+    let arr = v["costs"].as_array().expect("costs");
+    let valid: Vec<bool> = arr.iter().map(|c| !c.is_null()).collect();
+    let costs = arr
+        .iter()
+        .map(|c| c.as_f64().unwrap_or(0.0) as f32)
+        .collect();
+    (costs, valid)
+}
+
+/// The studio's costmap of a world view under a two-pair context is the one `pacer costmap`
+/// makes from the exported BEV, mask and context bundle (the same library calls as
+/// `cmd/costmap.rs`), value for value; and the exported .npy is that costmap.
+#[test]
+fn costmap_equals_pacer_costmap_on_the_exported_context() {
+    rt().block_on(async {
+        let st = studio();
+        let s = session(&st).await;
+        let (ex, blocks) = demo_view();
+        let img = post_json(&st, &format!("{s}/images/world"), &json!({"seed": 0})).await;
+        assert_eq!(
+            img.status,
+            StatusCode::OK,
+            "{}",
+            String::from_utf8_lossy(&img.body)
+        );
+        let bev = img.json()["id"].as_u64().unwrap() as u32;
+        let req = json!({"bev": bev, "context": two_pairs(bev, blocks)});
+        let r = post_json(&st, &format!("{s}/costmap"), &req).await;
+        assert_eq!(
+            r.status,
+            StatusCode::OK,
+            "{}",
+            String::from_utf8_lossy(&r.body)
+        );
+        let v = r.json();
+        assert_eq!(
+            (v["width"].as_u64(), v["height"].as_u64()),
+            (Some(256), Some(128))
+        );
+        let (costs, valid) = costs_of(&v);
+        assert_eq!(
+            valid, ex.valid,
+            "masked cells are the view's invalid pixels"
+        );
+
+        // The exported bundle, read back the way `pacer costmap --context` reads it.
+        let zip = post_json(&st, &format!("{s}/export/context.zip"), &req).await;
+        assert_eq!(
+            zip.status,
+            StatusCode::OK,
+            "{}",
+            String::from_utf8_lossy(&zip.body)
+        );
+        let dir = tempfile::tempdir().unwrap();
+        let mut archive = zip::ZipArchive::new(std::io::Cursor::new(zip.body)).unwrap();
+        archive.extract(dir.path()).unwrap();
+        let ctx = PreferenceContext::load_yaml(&dir.path().join("context.yaml")).unwrap();
+        assert_eq!(ctx.len(), 2);
+        let served = send(&st, "GET", &format!("{s}/images/{bev}"), Vec::new()).await;
+        assert_eq!(served.content_type, "image/png");
+        std::fs::write(dir.path().join("bev.png"), &served.body).unwrap();
+        let bev_img = InputLimits::default()
+            .read_rgb(&dir.path().join("bev.png"), "BEV")
+            .unwrap();
+        assert_eq!(bev_img, ex.bev);
+        let gen = load_costmap_model(&pacer_model::bundled_model_dir(), Inference::Fast).unwrap();
+        let fitted = pacer_model::fit_bev(bev_img, ex.valid.clone()).unwrap();
+        let cli = gen.costmap(&fitted.image, &fitted.valid, &ctx).unwrap();
+        let cli = fitted.restore(cli).unwrap();
+        for (i, ((&a, &b), &ok)) in costs.iter().zip(cli.costs()).zip(cli.mask()).enumerate() {
+            if ok {
+                assert!(
+                    (a - b).abs() <= 1e-6,
+                    "cell {i}: studio {a}, pacer costmap {b}"
+                );
+            }
+        }
+        // The preferred terrain is the cheaper one in this view.
+        let (a, b) = (
+            block_mean(&costs, 256, blocks[0][2]),
+            block_mean(&costs, 256, blocks[1][2]),
+        );
+        assert!(a < b, "preferred terrain {a} vs other {b}");
+
+        // .npy and Nav2 exports of the same request.
+        let npy = post_json(&st, &format!("{s}/export/costmap.npy"), &req).await;
+        let back = Costmap::from_npy_bytes(&npy.body, &InputLimits::default()).unwrap();
+        assert_eq!(back.costs().len(), costs.len());
+        let nav2 = post_json(&st, &format!("{s}/export/costmap_nav2.zip"), &req).await;
+        let mut z = zip::ZipArchive::new(std::io::Cursor::new(nav2.body)).unwrap();
+        let mut yaml = String::new();
+        z.by_name("costmap.yaml")
+            .unwrap()
+            .read_to_string(&mut yaml)
+            .unwrap();
+        assert!(yaml.contains("image: costmap.pgm"), "{yaml}");
+        assert!(z.by_name("costmap.pgm").is_ok());
+        let heat = post_json(&st, &format!("{s}/export/costmap.png"), &req).await;
+        assert_eq!(&heat.body[1..4], b"PNG");
+    });
+}
+
+/// Start and goal give a path between them; changing only lambda re-plans on the cached
+/// context and costmap; swapping the pairs makes the preferred terrain the costly one.
+#[test]
+fn paths_caches_and_a_swap_flips_the_costs() {
+    rt().block_on(async {
+        let st = studio();
+        let s = session(&st).await;
+        let (ex, blocks) = demo_view();
+        let bev = post_json(&st, &format!("{s}/images/world"), &json!({"seed": 0}))
+            .await
+            .json()["id"]
+            .as_u64()
+            .unwrap();
+        let (start, goal) = pacer_eval::demo::bev_endpoints(&ex.valid, 128, 256).unwrap();
+        let mut req = json!({"bev": bev, "context": two_pairs(bev as u32, blocks),
+                             "start": [start.0, start.1], "goal": [goal.0, goal.1]});
+        let v = post_json(&st, &format!("{s}/costmap"), &req).await.json();
+        assert_eq!(v["cached"], json!({"context": false, "costmap": false}));
+        let path = v["path"].as_array().expect("a path");
+        assert_eq!(path.first().unwrap(), &json!([start.0, start.1]));
+        assert_eq!(path.last().unwrap(), &json!([goal.0, goal.1]));
+        req["lambda"] = json!(2.5);
+        let v2 = post_json(&st, &format!("{s}/costmap"), &req).await.json();
+        assert_eq!(v2["cached"], json!({"context": true, "costmap": true}));
+        assert_eq!(v2["costs"], v["costs"]);
+        assert!(v2["path_cost"].as_f64().unwrap() <= v["path_cost"].as_f64().unwrap());
+
+        req["context"]["pairs"] = json!([["b0", "a0"], ["b1", "a1"]]);
+        let v3 = post_json(&st, &format!("{s}/costmap"), &req).await.json();
+        assert_eq!(v3["cached"]["context"], json!(false));
+        let (before, _) = costs_of(&v);
+        let (after, _) = costs_of(&v3);
+        let m = |c: &[f32], k: usize| block_mean(c, 256, blocks[k][2]);
+        assert!(
+            m(&before, 0) < m(&before, 1) && m(&after, 0) > m(&after, 1),
+            "A vs B: {} / {} before, {} / {} after the swap",
+            m(&before, 0),
+            m(&before, 1),
+            m(&after, 0),
+            m(&after, 1)
+        );
+
+        // A start outside the map is the user's mistake, named.
+        req["start"] = json!([500, 3]);
+        let r = post_json(&st, &format!("{s}/costmap"), &req).await;
+        assert_eq!(r.status, StatusCode::UNPROCESSABLE_ENTITY);
+        assert!(r.error().contains("start [500, 3]"), "{}", r.error());
+    });
+}
+
+#[test]
+fn contradictions_are_reported_with_their_pairs() {
+    rt().block_on(async {
+        let st = studio();
+        let s = session(&st).await;
+        let bev = post_json(&st, &format!("{s}/images/terrain"), &json!({"index": 0}))
+            .await
+            .json()["id"]
+            .clone();
+        let p = |id: &str, x: u32| json!({"id": id, "image": bev, "crop": [x, 0, 32, 32]});
+        let ctx = json!({"patches": [p("a", 0), p("b", 32), p("c", 64)],
+                         "pairs": [["a", "b"], ["b", "c"], ["c", "a"]]});
+        let r = post_json(
+            &st,
+            &format!("{s}/costmap"),
+            &json!({"bev": bev, "context": ctx}),
+        )
+        .await;
+        assert_eq!(r.status, StatusCode::UNPROCESSABLE_ENTITY);
+        let e = r.error();
+        assert!(
+            e.starts_with("contradictory pairs form a cycle: pair 0"),
+            "{e}"
+        );
+        assert!(e.contains("pair 1") && e.contains("pair 2"), "{e}");
+        for (ctx, want) in [
+            (json!({"patches": [], "pairs": []}), "no pairs yet"),
+            (
+                json!({"patches": [p("a", 0)], "pairs": [["a", "zz"]]}),
+                "`zz`",
+            ),
+            (
+                json!({"patches": [p("a", 0), p("a", 9)], "pairs": [["a", "a"]]}),
+                "used twice",
+            ),
+            (
+                json!({"patches": [p("a", 240), p("b", 0)], "pairs": [["a", "b"]]}),
+                "outside",
+            ),
+        ] {
+            let r = post_json(
+                &st,
+                &format!("{s}/costmap"),
+                &json!({"bev": bev, "context": ctx}),
+            )
+            .await;
+            assert!(r.status.is_client_error(), "{}", r.status);
+            assert!(r.error().contains(want), "{want}: {}", r.error());
+        }
+        let r = send(&st, "POST", &format!("{s}/costmap"), b"{not json".to_vec()).await;
+        assert_eq!(r.status, StatusCode::BAD_REQUEST);
+        assert!(r.error().contains("bad JSON"), "{}", r.error());
+    });
+}
+
+/// Not an image, empty, corrupt, grayscale, a header claiming 100000 x 100000 pixels, a body
+/// over the limit: each a 4xx with the reason, and the server goes on serving.
+#[test]
+fn bad_uploads_get_a_reason_and_limits_hold() {
+    rt().block_on(async {
+        let st = studio();
+        let s = session(&st).await;
+        let up = format!("{s}/images");
+        let rgb = image::DynamicImage::ImageRgb8(image::RgbImage::from_pixel(
+            256,
+            128,
+            image::Rgb([10, 200, 30]),
+        ));
+        let mut bomb = png(&image::DynamicImage::ImageRgb8(image::RgbImage::new(1, 1)));
+        bomb[16..20].copy_from_slice(&100_000u32.to_be_bytes());
+        bomb[20..24].copy_from_slice(&100_000u32.to_be_bytes());
+        let crc = crc32fast::hash(&bomb[12..29]);
+        bomb[29..33].copy_from_slice(&crc.to_be_bytes());
+        let mut corrupt = png(&rgb);
+        corrupt.truncate(corrupt.len() / 2);
+        let gray = png(&image::DynamicImage::ImageLuma8(image::GrayImage::new(
+            256, 128,
+        )));
+        for (body, status, want) in [
+            (Vec::new(), StatusCode::BAD_REQUEST, "empty"),
+            (
+                b"hello, not an image".to_vec(),
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "not an image",
+            ),
+            (
+                corrupt,
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "cannot be decoded",
+            ),
+            (gray, StatusCode::UNPROCESSABLE_ENTITY, "grayscale"),
+            (bomb, StatusCode::UNPROCESSABLE_ENTITY, "100000 x 100000"),
+            (
+                vec![0u8; pacer_studio::DEFAULT_MAX_BODY + 1],
+                StatusCode::PAYLOAD_TOO_LARGE,
+                "limit",
+            ),
+        ] {
+            let r = send(&st, "POST", &up, body).await;
+            assert_eq!(
+                r.status,
+                status,
+                "{want}: {}",
+                String::from_utf8_lossy(&r.body)
+            );
+            assert!(r.error().contains(want), "{want}: {}", r.error());
+        }
+        let ok = send(&st, "POST", &up, png(&rgb)).await;
+        assert_eq!(ok.status, StatusCode::OK);
+        assert_eq!(ok.json()["width"], json!(256));
+        let r = send(
+            &st,
+            "POST",
+            &format!("{s}/import"),
+            b"PK\x03\x04 broken".to_vec(),
+        )
+        .await;
+        assert_eq!(r.status, StatusCode::UNPROCESSABLE_ENTITY);
+        let r = post_json(
+            &st,
+            &format!("{s}/images/terrain"),
+            &json!({"index": 100_000}),
+        )
+        .await;
+        assert_eq!(r.status, StatusCode::NOT_FOUND);
+    });
+}
+
+/// One tab cannot use another's images, an unknown session is refused, and an imported
+/// bundle comes back as images and pairs of the importing session only.
+#[test]
+fn sessions_are_apart_and_a_bundle_imports() {
+    rt().block_on(async {
+        let st = studio();
+        let (a, b) = (session(&st).await, session(&st).await);
+        let img = post_json(&st, &format!("{a}/images/terrain"), &json!({"index": 3})).await.json();
+        let id = img["id"].as_u64().unwrap();
+        assert_eq!(send(&st, "GET", &format!("{a}/images/{id}"), Vec::new()).await.status, StatusCode::OK);
+        let r = send(&st, "GET", &format!("{b}/images/{id}"), Vec::new()).await;
+        assert_eq!(r.status, StatusCode::NOT_FOUND, "session b sees a's image");
+        let r = send(&st, "GET", "/api/sessions/0123/images/1", Vec::new()).await;
+        assert_eq!(r.status, StatusCode::NOT_FOUND);
+        assert!(r.error().contains("session"), "{}", r.error());
+
+        let p = |id: &str, x: u32| json!({"id": id, "image": id_of(&img), "crop": [x, 8, 32, 32], "terrain": id});
+        let ctx = json!({"patches": [p("grass", 0), p("mud", 64)], "pairs": [["grass", "mud"]]});
+        let zip = post_json(&st, &format!("{a}/export/context.zip"), &json!({"bev": id, "context": ctx})).await;
+        assert_eq!(zip.status, StatusCode::OK, "{}", String::from_utf8_lossy(&zip.body));
+        let r = send(&st, "POST", &format!("{b}/import"), zip.body).await;
+        assert_eq!(r.status, StatusCode::OK, "{}", String::from_utf8_lossy(&r.body));
+        let v = r.json();
+        assert_eq!(v["context"]["pairs"].as_array().unwrap().len(), 1);
+        assert_eq!(v["context"]["patches"][0]["terrain"], json!("grass"));
+        let new_id = v["images"][0]["id"].as_u64().unwrap();
+        assert_eq!(send(&st, "GET", &format!("{b}/images/{new_id}"), Vec::new()).await.status, StatusCode::OK);
+    });
+}
+
+fn id_of(v: &serde_json::Value) -> u64 {
+    v["id"].as_u64().unwrap()
+}
+
+#[test]
+fn the_page_and_its_info_are_served() {
+    rt().block_on(async {
+        let st = studio();
+        let page = send(&st, "GET", "/", Vec::new()).await;
+        assert!(page.content_type.starts_with("text/html"));
+        assert!(String::from_utf8_lossy(&page.body).contains("app.js"));
+        assert_eq!(
+            send(&st, "GET", "/app.js", Vec::new()).await.status,
+            StatusCode::OK
+        );
+        let info = send(&st, "GET", "/api/info", Vec::new()).await.json();
+        assert_eq!(info["colormap"].as_array().unwrap().len(), 256);
+        assert_eq!(info["patch_size"], json!(32));
+        let t = send(&st, "GET", "/api/terrains", Vec::new()).await.json();
+        assert!(t["terrains"].as_array().unwrap().len() > 10);
+        assert_eq!(
+            send(&st, "GET", "/../../etc/passwd", Vec::new())
+                .await
+                .status,
+            StatusCode::NOT_FOUND
+        );
+    });
+}
