@@ -383,6 +383,104 @@ $("import").addEventListener("change", async (ev) => {
   ev.target.value = "";
 });
 
+// ---- map mode: a world, the robot driven through it with the current context ---------------
+const M = { map: null, meta: null, start: null, goal: null, next: "start", result: null, running: false };
+window.studioMap = () => ({ running: M.running, result: M.result, map: M.map });
+
+function drawWorld() {
+  const c = $("world"), g = c.getContext("2d");
+  g.clearRect(0, 0, c.width, c.height);
+  if (!M.meta) return;
+  const k = Math.min(c.width / M.meta.width, c.height / M.meta.height);
+  g.imageSmoothingEnabled = true;
+  g.drawImage(M.meta.img, 0, 0, M.meta.width * k, M.meta.height * k);
+  const line = (path, colour, dash) => {
+    g.strokeStyle = colour; g.lineWidth = 3; g.setLineDash(dash);
+    g.beginPath();
+    path.forEach(([r, col], i) => (i ? g.lineTo : g.moveTo).call(g, (col + 0.5) * k, (r + 0.5) * k));
+    g.stroke(); g.setLineDash([]);
+  };
+  if (M.result) {
+    line(M.result.ground_truth.path, "#ffffff", [6, 4]);
+    line(M.result.executed.path, "#00e5ff", []);
+  }
+  for (const [cell, colour] of [[M.start, "#2f2"], [M.goal, "#f22"]]) {
+    if (!cell) continue;
+    g.fillStyle = colour;
+    g.beginPath(); g.arc((cell[1] + 0.5) * k, (cell[0] + 0.5) * k, 7, 0, 2 * Math.PI); g.fill();
+  }
+}
+
+async function setWorld(res) {
+  M.map = res.map; M.start = null; M.goal = null; M.next = "start"; M.result = null;
+  M.meta = res.image;
+  M.meta.img = await loadImageElement(`/api/sessions/${S.session}/${res.image.url}`);
+  $("world-info").textContent = `${res.name}: ${res.width} x ${res.height} px at ${res.resolution} m/px; terrains: ${res.terrains.join(", ")}`;
+  $("world-click").textContent = "click to set the start";
+  $("world-run").disabled = true;
+  drawWorld();
+}
+
+$("world").addEventListener("click", (ev) => {
+  if (!M.meta) return;
+  const c = $("world"), r = c.getBoundingClientRect();
+  const k = Math.min(c.width / M.meta.width, c.height / M.meta.height) * r.width / c.width;
+  const cell = [Math.min(M.meta.height - 1, Math.floor((ev.clientY - r.top) / k)), Math.min(M.meta.width - 1, Math.floor((ev.clientX - r.left) / k))];
+  if (M.next === "start") { M.start = cell; M.next = "goal"; } else { M.goal = cell; M.next = "start"; }
+  $("world-click").textContent = `click to set the ${M.next}`;
+  $("world-run").disabled = !(M.start && M.goal);
+  M.result = null;
+  drawWorld();
+});
+$("world-generate").addEventListener("click", async () => {
+  $("world-info").textContent = "generating the world…";
+  try {
+    await setWorld(await postJson("maps/world", { seed: Number($("world-seed").value), style: $("world-style").value, size: Number($("world-size").value) }));
+    showError(null);
+  } catch (e) { showError(e.message); }
+});
+$("world-folder-load").addEventListener("click", async () => {
+  try { await setWorld(await postJson("maps/folder", { name: $("world-folder").value })); showError(null); } catch (e) { showError(e.message); }
+});
+$("world-upload").addEventListener("change", async (ev) => {
+  const f = ev.target.files[0];
+  if (!f) return;
+  try { await setWorld(await api("maps/upload", { method: "POST", body: f })); showError(null); } catch (e) { showError(`${f.name}: ${e.message}`); }
+  ev.target.value = "";
+});
+const pct = (x) => `${(100 * x).toFixed(1)} %`;
+$("world-run").addEventListener("click", async () => {
+  const ctx = request().context;
+  M.running = true; M.result = null; drawWorld();
+  $("world-run").disabled = true;
+  try {
+    const { job } = await postJson(`maps/${M.map}/run`, {
+      context: ctx, start: M.start, goal: M.goal, lambda: Number($("lambda").value), preference: $("world-pref").value,
+    });
+    for (;;) {
+      const st = await api(`jobs/${job}`);
+      $("world-progress").max = st.max_steps; $("world-progress").value = st.steps;
+      $("world-info").textContent = `driving: step ${st.steps} of at most ${st.max_steps}`;
+      if (st.state === "failed") throw new Error(st.error);
+      if (st.state === "done") { M.result = st.result; break; }
+      await new Promise((r) => setTimeout(r, 200));
+    }
+    const r = M.result, e = r.executed, gt = r.ground_truth;
+    $("world-info").textContent =
+      `${e.reached ? "reached the goal" : "stopped short"} in ${e.steps} steps. ` +
+      `Executed (cyan): low ${pct(e.shares[0])}, medium ${pct(e.shares[1])}, high ${pct(e.shares[2])}, regret ${e.regret.toFixed(3)}. ` +
+      `Ground Truth (white, ${r.preference}): low ${pct(gt.shares[0])}, medium ${pct(gt.shares[1])}, high ${pct(gt.shares[2])}. ` +
+      `Tiers: low = ${r.tiers.low.join(", ")}; medium = ${r.tiers.medium.join(", ")}; high = ${r.tiers.high.join(", ")}.`;
+    showError(null);
+  } catch (e) {
+    showError(`map mode: ${e.message}`);
+  } finally {
+    M.running = false;
+    $("world-run").disabled = !(M.start && M.goal);
+    drawWorld();
+  }
+});
+
 (async function main() {
   try {
     S.info = await api("/api/info");
@@ -392,6 +490,12 @@ $("import").addEventListener("change", async (ev) => {
     $("load-world").disabled = !S.info.worlds;
     $("show-gallery").disabled = !S.info.worlds;
     $("status").textContent = "load a BEV";
+    const folders = (await api("/api/worlds")).worlds;
+    if (folders.length) {
+      $("world-folder-box").hidden = false;
+      for (const n of folders) { const o = document.createElement("option"); o.textContent = n; $("world-folder").append(o); }
+    }
+    $("world-generate").disabled = !S.info.worlds;
     document.body.dataset.ready = "1";
   } catch (e) { showError(`cannot reach the studio server: ${e.message}`); }
 })();

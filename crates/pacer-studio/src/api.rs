@@ -24,6 +24,7 @@ use serde::Deserialize;
 use serde_json::{json, Value};
 
 use crate::error::{ApiError, ApiResult};
+use crate::map::{Job, MapEntry, RunInput};
 use crate::session::StoredImage;
 use crate::spec::{export_bundle, import_bundle, zip_files, ContextSpec};
 use crate::Studio;
@@ -59,6 +60,12 @@ pub fn router(studio: Arc<Studio>) -> Router {
         .route("/api/sessions/{s}/costmap", post(costmap))
         .route("/api/sessions/{s}/export/{kind}", post(export))
         .route("/api/sessions/{s}/import", post(import))
+        .route("/api/worlds", get(worlds))
+        .route("/api/sessions/{s}/maps/world", post(map_world))
+        .route("/api/sessions/{s}/maps/folder", post(map_folder))
+        .route("/api/sessions/{s}/maps/upload", post(map_upload))
+        .route("/api/sessions/{s}/maps/{m}/run", post(map_run))
+        .route("/api/sessions/{s}/jobs/{j}", get(job_status))
         .fallback(|| async { ApiError::NotFound("no such page or API route".into()) })
         .layer(DefaultBodyLimit::max(max_body))
         .with_state(studio)
@@ -338,8 +345,7 @@ struct Computed {
 /// The costmap of `req` in session `s`, through the session's caches.
 async fn compute(st: &Arc<Studio>, s: &str, req: CostmapRequest) -> ApiResult<Computed> {
     req.context.check()?;
-    let ps = st.patch_size;
-    let ctx_key = req.context.key(ps)?;
+    let ctx_key = req.context.key(st.patch_size)?;
     let map_key = format!("bev {}#{ctx_key}", req.bev);
     let (bev, cached_ctx, cached_map, images) = st.sessions.with(s, |sess| {
         let bev = sess.image(req.bev)?;
@@ -353,11 +359,7 @@ async fn compute(st: &Arc<Studio>, s: &str, req: CostmapRequest) -> ApiResult<Co
             .as_ref()
             .filter(|(k, _)| *k == map_key)
             .map(|(_, m)| m.clone());
-        let mut images: HashMap<u32, Arc<RgbImage>> = HashMap::new();
-        for p in &req.context.patches {
-            images.insert(p.image, sess.image(p.image)?.rgb);
-        }
-        Ok((bev, ctx, map, images))
+        Ok((bev, ctx, map, patch_images(sess, &req.context)?))
     })?;
     let st2 = st.clone();
     let spec = req.context.clone();
@@ -367,20 +369,7 @@ async fn compute(st: &Arc<Studio>, s: &str, req: CostmapRequest) -> ApiResult<Co
         let context_cached = cached_ctx.is_some();
         let enc = match cached_ctx {
             Some(c) => c,
-            None => {
-                let image = |id: u32| {
-                    images
-                        .get(&id)
-                        .cloned()
-                        .ok_or_else(|| ApiError::NotFound(format!("no image {id} in this session")))
-                };
-                let ctx = spec.context(ps, &image)?;
-                let enc = st2
-                    .model
-                    .encode_context(&ctx)
-                    .map_err(|e| ApiError::Unprocessable(format!("the context does not fit the model: {e}")))?;
-                Arc::new(enc)
-            }
+            None => encode(&st2, &spec, &images)?,
         };
         let t1 = Instant::now();
         let mut warnings = Vec::new();
@@ -439,6 +428,38 @@ async fn compute(st: &Arc<Studio>, s: &str, req: CostmapRequest) -> ApiResult<Co
     })?;
     out.warnings.dedup();
     Ok(out)
+}
+
+/// The session images a spec's patches are cut from.
+fn patch_images(
+    sess: &crate::session::Session,
+    spec: &ContextSpec,
+) -> ApiResult<HashMap<u32, Arc<RgbImage>>> {
+    let mut images = HashMap::new();
+    for p in &spec.patches {
+        images.insert(p.image, sess.image(p.image)?.rgb);
+    }
+    Ok(images)
+}
+
+/// The spec's context, cut from `images` and encoded for the fast path.
+fn encode(
+    st: &Studio,
+    spec: &ContextSpec,
+    images: &HashMap<u32, Arc<RgbImage>>,
+) -> ApiResult<Arc<pacer_model::fast::EncodedContext>> {
+    let image = |id: u32| {
+        images
+            .get(&id)
+            .cloned()
+            .ok_or_else(|| ApiError::NotFound(format!("no image {id} in this session")))
+    };
+    let ctx = spec.context(st.patch_size, &image)?;
+    let enc = st
+        .model
+        .encode_context(&ctx)
+        .map_err(|e| ApiError::Unprocessable(format!("the context does not fit the model: {e}")))?;
+    Ok(Arc::new(enc))
 }
 
 /// A* from `start` to `goal` (`[row, col]`); an unreachable goal is a result, not an error.
@@ -528,13 +549,9 @@ async fn export(
     let req: CostmapRequest = parse(&body(b, st.max_body)?)?;
     if kind == "context.zip" {
         req.context.check()?;
-        let images = st.sessions.with(&s, |sess| {
-            let mut m: HashMap<u32, Arc<RgbImage>> = HashMap::new();
-            for p in &req.context.patches {
-                m.insert(p.image, sess.image(p.image)?.rgb);
-            }
-            Ok(m)
-        })?;
+        let images = st
+            .sessions
+            .with(&s, |sess| patch_images(sess, &req.context))?;
         let ps = st.patch_size;
         let spec = req.context.clone();
         let zip = blocking(move || {
@@ -613,4 +630,221 @@ async fn import(
         Ok(())
     })?;
     Ok(Json(json!({"context": spec, "images": images})))
+}
+
+fn library(
+    st: &Studio,
+) -> ApiResult<(
+    &pacer_core::TerrainLibrary,
+    &pacer_eval::scenario::Orderings,
+)> {
+    match (&st.terrain, &st.orderings) {
+        (Some(l), Some(o)) => Ok((l, o)),
+        _ => Err(ApiError::NotFound(
+            "the studio was started without a terrain library".into(),
+        )),
+    }
+}
+
+/// Stores a world and its image in session `s`.
+fn store_map(
+    st: &Studio,
+    s: &str,
+    world: pacer_data::World,
+    name: String,
+) -> ApiResult<Json<Value>> {
+    let (_, orderings) = library(st)?;
+    let entry = MapEntry::new(world, name.clone(), orderings)?;
+    let img = StoredImage {
+        valid: Arc::new(vec![true; entry.world.labels.len()]),
+        rgb: Arc::new(crate::map::image(&entry.world)),
+        name,
+    };
+    st.sessions.with(s, |sess| {
+        let image = sess.add(img.clone())?;
+        let mut v = entry.describe(0);
+        let id = sess.add_map(entry)?;
+        v["map"] = json!(id);
+        v["image"] = image_json(image, &img);
+        Ok(Json(v))
+    })
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MapWorldReq {
+    seed: u64,
+    #[serde(default = "campus")]
+    style: String,
+    #[serde(default = "default_side")]
+    size: usize,
+}
+
+fn campus() -> String {
+    "campus".into()
+}
+
+fn default_side() -> usize {
+    1024
+}
+
+/// `POST /api/sessions/{s}/maps/world` `{"seed", "style": "campus"|"novel", "size"}`: a
+/// generated world, as `pacer data world` makes it.
+async fn map_world(
+    State(st): State<Arc<Studio>>,
+    Path(s): Path<String>,
+    b: Result<Bytes, BytesRejection>,
+) -> ApiResult<Json<Value>> {
+    let req: MapWorldReq = parse(&body(b, st.max_body)?)?;
+    let st2 = st.clone();
+    let (style, seed, size) = (req.style.clone(), req.seed, req.size);
+    let world =
+        blocking(move || crate::map::generate(library(&st2)?.0, &style, seed, size)).await?;
+    store_map(
+        &st,
+        &s,
+        world,
+        format!("{} world seed {}", req.style, req.seed),
+    )
+}
+
+async fn worlds(State(st): State<Arc<Studio>>) -> Json<Value> {
+    let names = st
+        .worlds
+        .as_deref()
+        .map(crate::map::folder_worlds)
+        .unwrap_or_default();
+    Json(json!({ "worlds": names }))
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FolderReq {
+    name: String,
+}
+
+/// `POST /api/sessions/{s}/maps/folder` `{"name"}`: a world of the `--worlds` folder, named as
+/// `GET /api/worlds` lists it (any other name, and so any path, is refused).
+async fn map_folder(
+    State(st): State<Arc<Studio>>,
+    Path(s): Path<String>,
+    b: Result<Bytes, BytesRejection>,
+) -> ApiResult<Json<Value>> {
+    let req: FolderReq = parse(&body(b, st.max_body)?)?;
+    let dir = st
+        .worlds
+        .clone()
+        .ok_or_else(|| ApiError::NotFound("the studio was started without --worlds".into()))?;
+    if !crate::map::folder_worlds(&dir).contains(&req.name) {
+        return Err(ApiError::NotFound(format!(
+            "no world `{}` in the worlds folder",
+            req.name
+        )));
+    }
+    let path = dir.join(&req.name);
+    let world = blocking(move || {
+        pacer_data::World::load(&path).map_err(|e| ApiError::Unprocessable(e.to_string()))
+    })
+    .await?;
+    store_map(&st, &s, world, req.name)
+}
+
+/// `POST /api/sessions/{s}/maps/upload`: a zip of `world.png`, `labels.png`, `legend.json`.
+async fn map_upload(
+    State(st): State<Arc<Studio>>,
+    Path(s): Path<String>,
+    b: Result<Bytes, BytesRejection>,
+) -> ApiResult<Json<Value>> {
+    let bytes = body(b, st.max_body)?;
+    let limits = st.limits;
+    let world = blocking(move || crate::map::from_zip(&bytes, &limits)).await?;
+    store_map(&st, &s, world, "uploaded world".into())
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RunReq {
+    context: ContextSpec,
+    start: [usize; 2],
+    goal: [usize; 2],
+    #[serde(default)]
+    lambda: Option<f32>,
+    #[serde(default = "realistic")]
+    preference: String,
+}
+
+fn realistic() -> String {
+    "realistic".into()
+}
+
+/// `POST /api/sessions/{s}/maps/{m}/run`: starts the simulation of the context from start to
+/// goal; answers `{"job"}` at once, and `GET .../jobs/{job}` reports progress and the result.
+async fn map_run(
+    State(st): State<Arc<Studio>>,
+    Path((s, m)): Path<(String, u32)>,
+    b: Result<Bytes, BytesRejection>,
+) -> ApiResult<Json<Value>> {
+    let req: RunReq = parse(&body(b, st.max_body)?)?;
+    let preference = match req.preference.as_str() {
+        "realistic" => pacer_eval::scenario::PreferenceKind::Realistic,
+        "inverted" => pacer_eval::scenario::PreferenceKind::Inverted,
+        other => {
+            return Err(ApiError::BadRequest(format!(
+                "preference `{other}`: realistic or inverted"
+            )))
+        }
+    };
+    let lambda = req.lambda.unwrap_or(DEFAULT_LAMBDA);
+    PlannerConfig {
+        lambda,
+        ..PlannerConfig::default()
+    }
+    .validate()
+    .map_err(|e| ApiError::BadRequest(e.to_string()))?;
+    library(&st)?;
+    req.context.check()?;
+    let (entry, images) = st.sessions.with(&s, |sess| {
+        Ok((sess.map(m)?, patch_images(sess, &req.context)?))
+    })?;
+    let st2 = st.clone();
+    let spec = req.context.clone();
+    let context = blocking(move || encode(&st2, &spec, &images)).await?;
+    let input = RunInput {
+        world: entry.world.clone(),
+        env: entry.env,
+        preference,
+        context,
+        start: (req.start[0], req.start[1]),
+        goal: (req.goal[0], req.goal[1]),
+        lambda,
+    };
+    crate::map::check_run(&input)?;
+    let job = Arc::new(Job {
+        max_steps: pacer_eval::sim::SimConfig::default().max_steps,
+        ..Job::default()
+    });
+    let id = st.sessions.with(&s, |sess| sess.add_job(job.clone()))?;
+    let st3 = st.clone();
+    tokio::task::spawn_blocking(move || {
+        let (_, orderings) = library(&st3).expect("checked above");
+        let out = crate::map::run(&st3.model, orderings, &input, &job).map_err(|e| e.to_string());
+        if let Err(e) = &out {
+            tracing::warn!("simulation failed: {e}");
+        }
+        *job.done.lock().unwrap_or_else(|p| p.into_inner()) = Some(out);
+    });
+    Ok(Json(json!({ "job": id })))
+}
+
+async fn job_status(
+    State(st): State<Arc<Studio>>,
+    Path((s, j)): Path<(String, u32)>,
+) -> ApiResult<Json<Value>> {
+    let job = st.sessions.with(&s, |sess| {
+        sess.jobs
+            .get(&j)
+            .cloned()
+            .ok_or_else(|| ApiError::NotFound(format!("no simulation {j} in this session")))
+    })?;
+    Ok(Json(job.status()))
 }

@@ -11,6 +11,7 @@
 
 pub mod api;
 pub mod error;
+pub mod map;
 pub mod session;
 pub mod spec;
 
@@ -36,8 +37,12 @@ pub const DEFAULT_MAX_SIDE: u32 = 4096;
 pub struct StudioConfig {
     /// Model directory (config.json + model.safetensors).
     pub model: PathBuf,
-    /// Terrain library for the gallery and the views from generated worlds; `None`: neither.
+    /// Terrain library for the gallery, the views from generated worlds and map mode's
+    /// worlds and Ground Truth; `None`: none of them.
     pub terrain: Option<PathBuf>,
+    /// A folder of `pacer data world` outputs (one sub-folder per world) that map mode lists;
+    /// the page names a world by its sub-folder's name, never by a path.
+    pub worlds: Option<PathBuf>,
     /// Limits on uploaded images.
     pub limits: InputLimits,
     /// Largest request body in bytes.
@@ -52,6 +57,7 @@ impl StudioConfig {
         StudioConfig {
             model: pacer_model::bundled_model_dir(),
             terrain: Some(pacer_core::terrain::bundled_terrain_dir()),
+            worlds: None,
             limits: InputLimits::with_max_side(DEFAULT_MAX_SIDE).expect("non-zero"),
             max_body: DEFAULT_MAX_BODY,
             threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
@@ -94,6 +100,8 @@ pub struct Studio {
     model_name: String,
     patch_size: u32,
     terrain: Option<TerrainLibrary>,
+    orderings: Option<pacer_eval::scenario::Orderings>,
+    worlds: Option<PathBuf>,
     limits: InputLimits,
     max_body: usize,
     sessions: session::Sessions,
@@ -118,6 +126,16 @@ impl Studio {
                 })?,
             ),
         };
+        let orderings =
+            match &terrain {
+                None => None,
+                Some(lib) => Some(pacer_eval::scenario::Orderings::of_library(lib).map_err(
+                    |e| StudioError::Terrain {
+                        path: lib.root.clone(),
+                        source: pacer_core::CoreError::Invalid(e.to_string()),
+                    },
+                )?),
+            };
         let model_name = cfg.model.file_name().map_or_else(
             || cfg.model.display().to_string(),
             |n| n.to_string_lossy().into_owned(),
@@ -127,6 +145,8 @@ impl Studio {
             model_name,
             patch_size: pacer_core::DEFAULT_PATCH_SIZE,
             terrain,
+            orderings,
+            worlds: cfg.worlds.clone(),
             limits: cfg.limits,
             max_body: cfg.max_body,
             sessions: session::Sessions::default(),

@@ -11,11 +11,14 @@ use pacer_core::Costmap;
 use pacer_model::fast::EncodedContext;
 
 use crate::error::{ApiError, ApiResult};
+use crate::map::{Job, Jobs, MapEntry};
 
 /// Most sessions kept; the least recently used one is forgotten to make room.
 pub const MAX_SESSIONS: usize = 64;
 /// Most images one session holds (BEV frames, gallery textures, imported patches).
 pub const MAX_IMAGES: usize = 256;
+/// Most worlds one session holds (a 2048 px world is 16 MiB with its labels).
+pub const MAX_MAPS: usize = 4;
 
 /// An image loaded into a session, with the validity mask of a BEV (all true for uploads).
 #[derive(Debug, Clone)]
@@ -37,6 +40,11 @@ pub struct Session {
     pub context: Option<(String, Arc<EncodedContext>)>,
     /// `(key, costmap)` of the last costmap.
     pub costmap: Option<(String, Arc<Costmap>)>,
+    /// Worlds of map mode, by id.
+    pub maps: HashMap<u32, Arc<MapEntry>>,
+    /// Simulations, by id.
+    pub jobs: Jobs,
+    next_job: u32,
     last_used: Option<Instant>,
 }
 
@@ -51,6 +59,44 @@ impl Session {
         self.next_id += 1;
         self.images.insert(self.next_id, image);
         Ok(self.next_id)
+    }
+
+    /// Adds a world of map mode (its image is added separately) and returns its id.
+    pub fn add_map(&mut self, map: MapEntry) -> ApiResult<u32> {
+        if self.maps.len() >= MAX_MAPS {
+            return Err(ApiError::TooMany(format!(
+                "this session holds {MAX_MAPS} worlds already; reload the page to start a new one"
+            )));
+        }
+        self.next_id += 1;
+        self.maps.insert(self.next_id, Arc::new(map));
+        Ok(self.next_id)
+    }
+
+    /// The world of `id`.
+    pub fn map(&self, id: u32) -> ApiResult<Arc<MapEntry>> {
+        self.maps
+            .get(&id)
+            .cloned()
+            .ok_or_else(|| ApiError::NotFound(format!("no world {id} in this session")))
+    }
+
+    /// Registers a new simulation; one runs at a time per session, and only the last few
+    /// finished ones are kept.
+    pub fn add_job(&mut self, job: Arc<Job>) -> ApiResult<u32> {
+        let running = |j: &Arc<Job>| j.done.lock().map(|d| d.is_none()).unwrap_or(false);
+        if self.jobs.values().any(running) {
+            return Err(ApiError::TooMany(
+                "a simulation is already running in this session; wait for it to finish".into(),
+            ));
+        }
+        while self.jobs.len() >= 4 {
+            let oldest = *self.jobs.keys().min().expect("non-empty");
+            self.jobs.remove(&oldest);
+        }
+        self.next_job += 1;
+        self.jobs.insert(self.next_job, job);
+        Ok(self.next_job)
     }
 
     /// The image of `id`.

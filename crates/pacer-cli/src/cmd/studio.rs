@@ -24,6 +24,9 @@ pub struct Args {
     /// shipped `data/terrain`.
     #[arg(long)]
     pub terrain: Option<PathBuf>,
+    /// A folder of `pacer data world` outputs (one sub-folder each) that map mode offers.
+    #[arg(long, value_name = "DIR")]
+    pub worlds: Option<PathBuf>,
     /// Largest request body (uploads, imported contexts), in MiB.
     #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u32).range(1..=1024))]
     pub max_body_mib: u32,
@@ -42,6 +45,11 @@ pub fn run(args: Args, limits: &InputLimits) -> anyhow::Result<()> {
         max_body: (args.max_body_mib as usize) << 20,
         threads: shipped.threads,
     };
+    if let Some(w) = &cfg.worlds {
+        if !w.is_dir() {
+            anyhow::bail!("{}: --worlds is not a folder", w.display());
+        }
+    }
     let studio = Studio::load(&cfg)?;
     let addr = SocketAddr::new(args.host, args.port);
     let rt = tokio::runtime::Builder::new_multi_thread()

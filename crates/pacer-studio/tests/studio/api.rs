@@ -363,3 +363,70 @@ fn the_page_and_its_info_are_served() {
         );
     });
 }
+
+/// Map mode: a generated world, a simulated run with progress and a scored result; the same
+/// world saved by `World::save` and uploaded as a zip loads back; folder names that are paths
+/// are refused.
+#[test]
+fn map_mode_runs_the_robot_and_scores_it() {
+    rt().block_on(async {
+        let st = studio();
+        let s = session(&st).await;
+        let w = post_json(&st, &format!("{s}/maps/world"), &json!({"seed": 3, "style": "campus", "size": 512})).await;
+        assert_eq!(w.status, StatusCode::OK, "{}", String::from_utf8_lossy(&w.body));
+        let w = w.json();
+        assert_eq!((w["width"].as_u64(), w["env"].as_str()), (Some(512), Some("seen")));
+        let (map, image) = (w["map"].as_u64().unwrap(), w["image"]["id"].as_u64().unwrap());
+        let p = |id: &str, x: u32| json!({"id": id, "image": image, "crop": [x, 200, 32, 32]});
+        let ctx = json!({"patches": [p("a", 100), p("b", 300)], "pairs": [["a", "b"]]});
+        let run = json!({"context": ctx, "start": [470, 40], "goal": [40, 470], "preference": "inverted"});
+        let r = post_json(&st, &format!("{s}/maps/{map}/run"), &run).await;
+        assert_eq!(r.status, StatusCode::OK, "{}", String::from_utf8_lossy(&r.body));
+        let job = r.json()["job"].as_u64().unwrap();
+        let t = std::time::Instant::now();
+        let result = loop {
+            let v = send(&st, "GET", &format!("{s}/jobs/{job}"), Vec::new()).await.json();
+            match v["state"].as_str().unwrap() {
+                "running" => assert!(t.elapsed().as_secs() < 600, "the run takes too long"),
+                "done" => break v["result"].clone(),
+                other => panic!("{other}: {v}"),
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+        };
+        let exec = &result["executed"];
+        assert_eq!(exec["path"][0], json!([470, 40]));
+        assert_eq!(result["ground_truth"]["path"][0], json!([470, 40]));
+        assert_eq!(result["ground_truth"]["path"].as_array().unwrap().last().unwrap(), &json!([40, 470]));
+        let sum: f64 = exec["shares"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).sum();
+        assert!((sum - 1.0).abs() < 1e-9, "{sum}");
+        assert!(exec["regret"].as_f64().unwrap() >= -1e-9, "{exec}");
+        assert_eq!(result["preference"], json!("inverted"));
+
+        // A bad cell, a bad preference, an unknown world.
+        let mut bad = run.clone();
+        bad["goal"] = json!([40, 9000]);
+        let r = post_json(&st, &format!("{s}/maps/{map}/run"), &bad).await;
+        assert!(r.error().contains("outside the 512 x 512 world"), "{}", r.error());
+        bad["goal"] = json!([40, 470]);
+        bad["preference"] = json!("sideways");
+        assert_eq!(post_json(&st, &format!("{s}/maps/{map}/run"), &bad).await.status, StatusCode::BAD_REQUEST);
+        assert_eq!(post_json(&st, &format!("{s}/maps/999/run"), &run).await.status, StatusCode::NOT_FOUND);
+
+        // Upload: the folder `pacer data world` writes, zipped.
+        let lib = pacer_core::TerrainLibrary::load(&pacer_core::terrain::bundled_terrain_dir()).unwrap();
+        let world = pacer_studio::map::generate(&lib, "novel", 5, 256).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        world.save(dir.path()).unwrap();
+        let read = |n: &str| std::fs::read(dir.path().join(n)).unwrap();
+        let (a, b, c) = (read("world.png"), read("labels.png"), read("legend.json"));
+        let zip = pacer_studio::spec::zip_files(&[("world.png", &a), ("labels.png", &b), ("legend.json", &c)]).unwrap();
+        let up = send(&st, "POST", &format!("{s}/maps/upload"), zip).await;
+        assert_eq!(up.status, StatusCode::OK, "{}", String::from_utf8_lossy(&up.body));
+        assert_eq!(up.json()["env"], json!("unseen"));
+        let no_labels = pacer_studio::spec::zip_files(&[("world.png", &a), ("legend.json", &c)]).unwrap();
+        let r = send(&st, "POST", &format!("{s}/maps/upload"), no_labels).await;
+        assert!(r.error().contains("no labels.png"), "{}", r.error());
+        let r = post_json(&st, &format!("{s}/maps/folder"), &json!({"name": "../../etc"})).await;
+        assert_eq!(r.status, StatusCode::NOT_FOUND);
+    });
+}

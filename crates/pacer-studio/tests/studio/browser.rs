@@ -326,6 +326,28 @@ fn the_page_cuts_pairs_flips_costs_and_draws_a_path() {
             std::fs::write(&p, &shot).unwrap();
         }
         eprintln!("screenshot: {}", out.display());
+
+        // Map mode: a 512 px world, start and goal clicked, the robot run with the context.
+        js(&c, "document.getElementById('world-size').value = '512'; return true;").await;
+        c.find(Locator::Id("world-generate")).await.unwrap().click().await.unwrap();
+        wait_js(&c, "window.studioMap().map !== null", "the generated world", 120).await;
+                let (sx, sy) = at(&c, "world", 40.0, 470.0, 1.5).await;
+        let (gx, gy) = at(&c, "world", 470.0, 40.0, 1.5).await;
+        for (x, y) in [(sx, sy), (gx, gy)] {
+            let mouse = MouseActions::new("mouse".into())
+                .then(PointerAction::MoveTo { duration: None, x, y })
+                .then(PointerAction::Down { button: MOUSE_BUTTON_LEFT })
+                .then(PointerAction::Up { button: MOUSE_BUTTON_LEFT });
+            c.perform_actions(mouse).await.unwrap();
+        }
+        c.find(Locator::Id("world-run")).await.unwrap().click().await.unwrap();
+        wait_js(&c, "!window.studioMap().running && window.studioMap().result !== null", "the simulation", 300).await;
+        let info = c.find(Locator::Id("world-info")).await.unwrap().text().await.unwrap();
+        assert!(info.contains("regret") && info.contains("Ground Truth"), "{info}");
+        let start = js(&c, "return window.studioMap().result.executed.path[0];").await;
+        assert_eq!(start, json!([470, 40]), "the clicked start is where the robot starts");
+        let shot = c.screenshot().await.unwrap();
+        std::fs::write(PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("studio_map.png"), &shot).unwrap();
         c.close().await.unwrap();
     });
 }
