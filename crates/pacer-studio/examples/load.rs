@@ -5,6 +5,7 @@
 //!
 //! `cargo run --release -p pacer-studio --example load -- [CLIENTS] [REQUESTS]` (default 8 50).
 
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use axum::body::Bytes;
@@ -35,7 +36,13 @@ async fn post(http: &Http, url: &str, body: &Value) -> Result<Value, String> {
     serde_json::from_slice(&bytes).map_err(|e| e.to_string())
 }
 
-async fn client(http: Http, base: String, k: u64, requests: usize) -> (Vec<f64>, usize) {
+async fn client(
+    http: Http,
+    base: String,
+    k: u64,
+    requests: usize,
+    ready: Arc<tokio::sync::Barrier>,
+) -> (Vec<f64>, usize) {
     let s = post(&http, &format!("{base}/api/sessions"), &json!({}))
         .await
         .expect("session");
@@ -51,6 +58,8 @@ async fn client(http: Http, base: String, k: u64, requests: usize) -> (Vec<f64>,
         p("c", 184, 80),
         p("d", 112, 40)
     ]);
+    // Every client has its world view before any is timed: generating one is seconds of CPU.
+    ready.wait().await;
     let (mut lat, mut errors) = (Vec::with_capacity(requests), 0);
     for i in 0..requests {
         let pairs = if i % 2 == 0 {
@@ -99,10 +108,12 @@ fn main() {
         let addr = tokio::time::timeout(Duration::from_secs(30), rx).await.unwrap().unwrap();
         let base = format!("http://{addr}");
         let http: Http = Client::builder(TokioExecutor::new()).build_http();
-        let t = Instant::now();
+        let ready = Arc::new(tokio::sync::Barrier::new(clients + 1));
         let tasks: Vec<_> = (0..clients as u64)
-            .map(|k| tokio::spawn(client(http.clone(), base.clone(), k, requests)))
+            .map(|k| tokio::spawn(client(http.clone(), base.clone(), k, requests, ready.clone())))
             .collect();
+        ready.wait().await;
+        let t = Instant::now();
         let (mut all, mut errors) = (Vec::new(), 0);
         for task in tasks {
             let (lat, e) = task.await.unwrap();
@@ -114,7 +125,7 @@ fn main() {
         let q = |p: f64| all[((all.len() as f64 - 1.0) * p).round() as usize];
         println!(
             "{clients} clients x {requests} costmap requests (new context each, with A*): {} ok, {errors} errors; \
-             latency p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms; {:.1} requests/s over {wall:.1} s (incl. world views)",
+             latency p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms; {:.1} requests/s over {wall:.1} s",
             all.len(), q(0.5), q(0.99), q(1.0), all.len() as f64 / wall
         );
     });

@@ -364,7 +364,24 @@ async fn compute(st: &Arc<Studio>, s: &str, req: CostmapRequest) -> ApiResult<Co
     let st2 = st.clone();
     let spec = req.context.clone();
     let (start, goal, lambda) = (req.start, req.goal, req.lambda);
-    let (enc, mut out) = blocking(move || {
+    if start.is_some() != goal.is_some() {
+        return Err(ApiError::BadRequest(
+            "give both `start` and `goal`, or neither".into(),
+        ));
+    }
+    // Only the network waits its turn; a request answered from the caches (a moved start or
+    // goal, a new lambda) goes straight to planning.
+    let turn = if cached_ctx.is_none() || cached_map.is_none() {
+        Some(
+            st.infer
+                .acquire()
+                .await
+                .map_err(|e| ApiError::Internal(format!("the inference queue closed: {e}")))?,
+        )
+    } else {
+        None
+    };
+    let (enc, map, stage) = blocking(move || {
         let t0 = Instant::now();
         let context_cached = cached_ctx.is_some();
         let enc = match cached_ctx {
@@ -395,28 +412,31 @@ async fn compute(st: &Arc<Studio>, s: &str, req: CostmapRequest) -> ApiResult<Co
                 Arc::new(m)
             }
         };
-        let t2 = Instant::now();
-        let plan = match (start, goal) {
-            (Some(a), Some(b)) => Some(plan_on(&map, a, b, lambda)?),
-            (None, None) => None,
-            _ => return Err(ApiError::BadRequest("give both `start` and `goal`, or neither".into())),
-        };
         let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
-        Ok((
-            enc,
-            Computed {
-                map,
-                plan,
-                context_cached,
-                costmap_cached,
-                context_ms: ms(t0, t1),
-                costmap_ms: ms(t1, t2),
-                plan_ms: ms(t2, Instant::now()),
-                warnings,
-            },
-        ))
+        let stage = (context_cached, costmap_cached, ms(t0, t1), ms(t1, Instant::now()), warnings);
+        Ok((enc, map, stage))
     })
     .await?;
+    drop(turn);
+    let (context_cached, costmap_cached, context_ms, costmap_ms, warnings) = stage;
+    let t2 = Instant::now();
+    let plan = match (start, goal) {
+        (Some(a), Some(b)) => {
+            let m = map.clone();
+            Some(blocking(move || plan_on(&m, a, b, lambda)).await?)
+        }
+        _ => None,
+    };
+    let mut out = Computed {
+        map,
+        plan,
+        context_cached,
+        costmap_cached,
+        context_ms,
+        costmap_ms,
+        plan_ms: t2.elapsed().as_secs_f64() * 1e3,
+        warnings,
+    };
     for w in &out.warnings {
         tracing::warn!("session {}…: {w}", &s[..s.len().min(6)]);
     }

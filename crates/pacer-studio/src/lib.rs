@@ -105,6 +105,10 @@ pub struct Studio {
     limits: InputLimits,
     max_body: usize,
     sessions: session::Sessions,
+    /// One costmap at a time: the fast path's pool already uses every core, so concurrent
+    /// inferences only contend, and this semaphore is fair (first come, first served), which
+    /// bounds the tail latency of many tabs at once.
+    infer: tokio::sync::Semaphore,
 }
 
 impl Studio {
@@ -150,6 +154,7 @@ impl Studio {
             limits: cfg.limits,
             max_body: cfg.max_body,
             sessions: session::Sessions::default(),
+            infer: tokio::sync::Semaphore::new(1),
         }))
     }
 

@@ -41,6 +41,7 @@ pub fn run(args: Args, limits: &InputLimits) -> anyhow::Result<()> {
             args.terrain
                 .unwrap_or_else(pacer_core::terrain::bundled_terrain_dir),
         ),
+        worlds: args.worlds,
         limits: *limits,
         max_body: (args.max_body_mib as usize) << 20,
         threads: shipped.threads,
