@@ -22,7 +22,7 @@ fn stderr_of(out: &std::process::Output) -> String {
 
 #[test]
 fn every_subcommand_has_help() {
-    for sub in ["plan", "demo", "costmap", "train", "data"] {
+    for sub in ["plan", "demo", "costmap", "train", "data", "studio"] {
         pacer().args([sub, "--help"]).assert().success();
     }
 }
@@ -210,4 +210,59 @@ fn costmap_command_writes_all_formats_and_reports_bad_context() {
     assert_eq!(o.status.code(), Some(1));
     let err = stderr_of(&o);
     assert!(err.contains("bad.yaml") && err.contains("n = 0"), "{err}");
+}
+
+/// `pacer studio` serves the page on the port it prints; a taken port and a missing
+/// `--worlds` folder are one-line errors with exit code 1.
+#[test]
+fn studio_serves_and_refuses_a_taken_port() {
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = taken.local_addr().unwrap().port().to_string();
+    let out = pacer().args(["studio", "--port", &port]).output().unwrap();
+    assert_eq!(out.status.code(), Some(1), "{}", stderr_of(&out));
+    let e = stderr_of(&out);
+    assert_eq!(e.trim().lines().count(), 1, "{e}");
+    assert!(e.contains(&format!("127.0.0.1:{port}")), "{e}");
+    let out = pacer()
+        .args(["studio", "--worlds", "/no/such/dir"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        stderr_of(&out).contains("/no/such/dir: --worlds is not a folder"),
+        "{}",
+        stderr_of(&out)
+    );
+
+    // Served: the printed URL answers with the page.
+    let mut child = std::process::Command::new(assert_cmd::cargo::cargo_bin("pacer"))
+        .args(["studio", "--port", "0"])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    std::io::BufRead::read_line(
+        &mut std::io::BufReader::new(child.stdout.take().unwrap()),
+        &mut line,
+    )
+    .unwrap();
+    let url = line
+        .split_whitespace()
+        .find(|w| w.starts_with("http://"))
+        .map(String::from);
+    let page = url.as_deref().map(|u| {
+        let addr = u.trim_start_matches("http://").trim_end_matches('/');
+        let mut s = std::net::TcpStream::connect(addr).unwrap();
+        std::io::Write::write_all(&mut s, b"GET / HTTP/1.0\r\n\r\n").unwrap();
+        let mut body = String::new();
+        std::io::Read::read_to_string(&mut s, &mut body).unwrap();
+        body
+    });
+    let _ = child.kill();
+    let _ = child.wait();
+    let page = page.unwrap_or_else(|| panic!("no URL printed: {line}"));
+    assert!(
+        page.starts_with("HTTP/1.") && page.contains("pacer studio"),
+        "{page}"
+    );
 }
