@@ -344,6 +344,12 @@ $("load-world").addEventListener("click", async () => {
     showError(null);
   } catch (e) { showError(e.message); }
 });
+$("load-example").addEventListener("click", async () => {
+  try {
+    await addImage(await postJson("images/example", { name: $("example").value }), true);
+    showError(null);
+  } catch (e) { showError(e.message); }
+});
 $("show-gallery").addEventListener("click", async () => {
   const g = $("gallery");
   g.hidden = !g.hidden;
@@ -490,6 +496,9 @@ $("world-run").addEventListener("click", async () => {
     $("load-world").disabled = !S.info.worlds;
     $("show-gallery").disabled = !S.info.worlds;
     $("status").textContent = "load a BEV";
+    for (const n of (await api("/api/examples")).examples) {
+      const o = document.createElement("option"); o.textContent = n; $("example").append(o);
+    }
     const folders = (await api("/api/worlds")).worlds;
     if (folders.length) {
       $("world-folder-box").hidden = false;

@@ -33,6 +33,21 @@ const INDEX_HTML: &str = include_str!("../assets/index.html");
 const APP_JS: &str = include_str!("../assets/app.js");
 const STYLE_CSS: &str = include_str!("../assets/style.css");
 
+/// The shipped example BEV frames and their masks (`examples/bev`, made by the
+/// `bev_examples` example), embedded so that the binary needs no repository beside it.
+const EXAMPLES: [(&str, &[u8], &[u8]); 2] = [
+    (
+        "campus_a",
+        include_bytes!("../../../examples/bev/campus_a.png"),
+        include_bytes!("../../../examples/bev/campus_a_mask.png"),
+    ),
+    (
+        "campus_b",
+        include_bytes!("../../../examples/bev/campus_b.png"),
+        include_bytes!("../../../examples/bev/campus_b_mask.png"),
+    ),
+];
+
 /// The studio's routes on `studio`.
 pub fn router(studio: Arc<Studio>) -> Router {
     let max_body = studio.max_body;
@@ -56,6 +71,8 @@ pub fn router(studio: Arc<Studio>) -> Router {
         .route("/api/sessions/{s}/images", post(upload))
         .route("/api/sessions/{s}/images/world", post(world_view))
         .route("/api/sessions/{s}/images/terrain", post(terrain_image))
+        .route("/api/examples", get(examples))
+        .route("/api/sessions/{s}/images/example", post(example_image))
         .route("/api/sessions/{s}/images/{id}", get(image_png))
         .route("/api/sessions/{s}/costmap", post(costmap))
         .route("/api/sessions/{s}/export/{kind}", post(export))
@@ -272,6 +289,50 @@ async fn world_view(
             rgb: Arc::new(ex.bev),
             valid: Arc::new(ex.valid),
             name: format!("world seed {}", req.seed),
+        },
+    )
+}
+
+async fn examples() -> Json<Value> {
+    Json(json!({ "examples": EXAMPLES.iter().map(|e| e.0).collect::<Vec<_>>() }))
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ExampleReq {
+    name: String,
+}
+
+/// `POST /api/sessions/{s}/images/example` `{"name"}`: a shipped example BEV with its mask.
+async fn example_image(
+    State(st): State<Arc<Studio>>,
+    Path(s): Path<String>,
+    b: Result<Bytes, BytesRejection>,
+) -> ApiResult<Json<Value>> {
+    let req: ExampleReq = parse(&body(b, st.max_body)?)?;
+    let (name, png, mask) = EXAMPLES
+        .iter()
+        .find(|e| e.0 == req.name)
+        .ok_or_else(|| ApiError::NotFound(format!("no example `{}`", req.name)))?;
+    let limits = st.limits;
+    let decode = |bytes: &[u8]| {
+        limits
+            .decode_bytes(bytes, "example")
+            .map_err(|e| ApiError::Internal(format!("the shipped example {name}: {e}")))
+    };
+    let rgb = decode(png)?.to_rgb8();
+    let valid = decode(mask)?
+        .to_luma8()
+        .pixels()
+        .map(|p| p[0] > 0)
+        .collect();
+    store(
+        &st,
+        &s,
+        StoredImage {
+            rgb: Arc::new(rgb),
+            valid: Arc::new(valid),
+            name: format!("example {name}"),
         },
     )
 }
