@@ -277,9 +277,31 @@ impl PreferenceContext {
             )));
         }
         let text = std::fs::read_to_string(path).map_err(|e| CoreError::io(path, e))?;
-        let file: ContextFile =
-            serde_yaml::from_str(&text).map_err(|e| ctx_err(format!("bad YAML: {e}")))?;
         let base = path.parent().unwrap_or(std::path::Path::new("."));
+        Self::from_yaml_text(&text, base, path, limits)
+    }
+
+    /// A context from YAML text (a file's, or a message's) whose patch paths are relative to
+    /// `base`; `name` is what errors call it. The same rules as [`Self::load_yaml_limited`].
+    pub fn from_yaml_text(
+        text: &str,
+        base: &std::path::Path,
+        name: &std::path::Path,
+        limits: &InputLimits,
+    ) -> Result<Self> {
+        let path = name;
+        let ctx_err = |problem: String| CoreError::Context {
+            path: path.to_path_buf(),
+            problem,
+        };
+        if text.len() as u64 > MAX_CONTEXT_FILE_BYTES {
+            return Err(ctx_err(format!(
+                "the text is {} bytes; a context YAML is a few KiB (limit {MAX_CONTEXT_FILE_BYTES})",
+                text.len()
+            )));
+        }
+        let file: ContextFile =
+            serde_yaml::from_str(text).map_err(|e| ctx_err(format!("bad YAML: {e}")))?;
         file.check(base).map_err(ctx_err)?;
         let mut pairs = Vec::with_capacity(file.pairs.len());
         for (i, entry) in file.pairs.iter().enumerate() {

@@ -21,6 +21,10 @@
 //! `c = value / 99`, within 1/198 of the original. The YAML `origin` is the world position of
 //! the lower-left corner of the lower-left cell; the PGM's first row is the map's top row
 //! (row 0 of [`Costmap`]), which is the image orientation `map_server` expects.
+//!
+//! costmap_2d's `StaticLayer` keeps the grades only with `trinary_costmap: false`: with Nav2's
+//! default `true`, every value below `lethal_cost_threshold` becomes FREE_SPACE and the whole
+//! costmap reads as free (docs/ROS2.md has a params file).
 
 use std::path::{Path, PathBuf};
 

@@ -218,6 +218,35 @@ pub fn demo_example(lib: &TerrainLibrary, cfg: &DemoConfig) -> Result<Example> {
         .ok_or_else(|| EvalError::Scenario("no view with three terrains in the demo world".into()))
 }
 
+/// Non-overlapping `side` x `side` blocks of a view that are wholly valid and wholly one
+/// terrain, by terrain label, most blocks first (`[x, y]` top-left corners, scanned in steps of
+/// 4 px): where a test or a demo can cut a patch of one known terrain.
+pub fn pure_blocks(e: &Example, side: u32) -> Vec<(u16, Vec<[u32; 2]>)> {
+    let (w, h) = e.dimensions();
+    let at = |x: u32, y: u32| (y * w + x) as usize;
+    let mut by_label: std::collections::BTreeMap<u16, Vec<[u32; 2]>> = Default::default();
+    for y in (0..=h.saturating_sub(side)).step_by(4) {
+        for x in (0..=w.saturating_sub(side)).step_by(4) {
+            let l = e.labels[at(x, y)];
+            let pure = (y..y + side)
+                .all(|yy| (x..x + side).all(|xx| e.valid[at(xx, yy)] && e.labels[at(xx, yy)] == l));
+            if !pure {
+                continue;
+            }
+            let blocks = by_label.entry(l).or_default();
+            if blocks
+                .iter()
+                .all(|b| b[0].abs_diff(x) >= side || b[1].abs_diff(y) >= side)
+            {
+                blocks.push([x, y]);
+            }
+        }
+    }
+    let mut out: Vec<(u16, Vec<[u32; 2]>)> = by_label.into_iter().collect();
+    out.sort_by_key(|(_, b)| std::cmp::Reverse(b.len()));
+    out
+}
+
 /// The context as an image: pairs side by side, preferred patch on top, scaled up.
 pub fn context_image(ctx: &PreferenceContext, scale: u32) -> RgbImage {
     let (pw, ph) = ctx.patch_size();

@@ -97,30 +97,10 @@ pub fn demo_view() -> &'static (pacer_data::dataset::Example, [Vec<[u32; 2]>; 2]
         let lib = TerrainLibrary::load(&pacer_core::terrain::bundled_terrain_dir()).unwrap();
         let ex =
             pacer_eval::demo::demo_example(&lib, &pacer_eval::demo::DemoConfig::default()).unwrap();
-        let (w, h) = ex.dimensions();
-        let label_at = |x: u32, y: u32| ex.labels[(y * w + x) as usize];
-        let pure = |x: u32, y: u32| -> Option<u16> {
-            let l = label_at(x, y);
-            let all = (y..y + 32).all(|yy| {
-                (x..x + 32).all(|xx| ex.valid[(yy * w + xx) as usize] && label_at(xx, yy) == l)
-            });
-            all.then_some(l)
-        };
-        let mut by_label: std::collections::BTreeMap<u16, Vec<[u32; 2]>> = Default::default();
-        for y in (0..=h - 32).step_by(4) {
-            for x in (0..=w - 32).step_by(4) {
-                if let Some(l) = pure(x, y) {
-                    let blocks = by_label.entry(l).or_default();
-                    let apart = |b: &[u32; 2]| b[0].abs_diff(x) >= 32 || b[1].abs_diff(y) >= 32;
-                    if blocks.iter().all(apart) {
-                        blocks.push([x, y]);
-                    }
-                }
-            }
-        }
-        let mut labels: Vec<(u16, Vec<[u32; 2]>)> =
-            by_label.into_iter().filter(|(_, b)| b.len() >= 3).collect();
-        labels.sort_by_key(|(_, b)| std::cmp::Reverse(b.len()));
+        let labels: Vec<(u16, Vec<[u32; 2]>)> = pacer_eval::demo::pure_blocks(&ex, 32)
+            .into_iter()
+            .filter(|(_, b)| b.len() >= 3)
+            .collect();
         assert!(
             labels.len() >= 2,
             "the demo view has two terrains with three pure blocks each"

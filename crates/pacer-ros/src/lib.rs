@@ -1,0 +1,16 @@
+//! The pacer ROS 2 node: BEV `sensor_msgs/Image` frames in, the costmap out as a
+//! `nav_msgs/OccupancyGrid` that Nav2's costmap_2d reads, and the preference context replaced
+//! at run time by a message carrying its YAML. Pure Rust (`ros2-client` on RustDDS): nothing
+//! of ROS is installed to build, run or test it. See docs/ROS2.md.
+//!
+//! - [`msg`]: the message types, CDR-compatible with ROS's;
+//! - [`convert`]: messages to BEVs and masks, costmaps to grids in the robot's frame;
+//! - [`pipeline`]: the context in force and what is done with each message;
+//! - [`node`]: the DDS participant, QoS, latest-frame-wins loop.
+//!
+//! Its own crate, so that the `pacer` CLI does not carry a DDS stack.
+
+pub mod convert;
+pub mod msg;
+pub mod node;
+pub mod pipeline;

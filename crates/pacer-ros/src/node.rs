@@ -1,0 +1,269 @@
+//! The DDS side: a ROS 2 node (`ros2-client` on RustDDS, no ROS install) that feeds the
+//! [`Pipeline`] from its subscriptions and publishes its grids.
+//!
+//! One loop thread polls the subscriptions: contexts and masks first (so a frame that arrives
+//! with a context change is costed under the new one), then it drains the BEV reader and keeps
+//! only the newest frame, counting the others as dropped. The BEV reader keeps at most
+//! [`BEV_DEPTH`] samples, so nothing queues without bound while a frame is processed.
+
+use std::time::{Duration, Instant};
+
+use ros2_client::ros2::{policy, QosPolicies, QosPolicyBuilder};
+use ros2_client::{Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions};
+
+use crate::msg::{Image, OccupancyGrid, StringMsg};
+use crate::pipeline::Pipeline;
+
+/// Samples the BEV reader holds: frames beyond it are overwritten by DDS, the rest are
+/// drained and all but the newest counted as dropped.
+pub const BEV_DEPTH: i32 = 4;
+
+/// Topic names and the domain.
+#[derive(Debug, Clone)]
+pub struct Topics {
+    /// `sensor_msgs/Image` BEV frames.
+    pub bev: String,
+    /// Optional `sensor_msgs/Image` mono8 mask.
+    pub mask: Option<String>,
+    /// `std_msgs/String` carrying a context YAML.
+    pub context: String,
+    /// `nav_msgs/OccupancyGrid` output.
+    pub costmap: String,
+    /// DDS domain (ROS_DOMAIN_ID).
+    pub domain: u16,
+}
+
+impl Default for Topics {
+    fn default() -> Self {
+        Topics {
+            bev: "/pacer/bev".into(),
+            mask: None,
+            context: "/pacer/context".into(),
+            costmap: "/pacer/costmap".into(),
+            domain: 0,
+        }
+    }
+}
+
+/// A ROS 2 name from a topic path: `/pacer/costmap` is namespace `/pacer`, base `costmap`.
+pub fn topic_name(path: &str) -> Result<Name, String> {
+    let (ns, base) = match path.rsplit_once('/') {
+        Some(("", b)) => ("/", b),
+        Some((ns, b)) => (ns, b),
+        None => ("", path),
+    };
+    Name::new(ns, base).map_err(|e| format!("topic `{path}`: {e:?}"))
+}
+
+fn sensor_qos() -> QosPolicies {
+    // Best effort matches camera publishers of either reliability; ROS's sensor-data profile.
+    QosPolicyBuilder::new()
+        .history(policy::History::KeepLast { depth: BEV_DEPTH })
+        .reliability(policy::Reliability::BestEffort)
+        .durability(policy::Durability::Volatile)
+        .build()
+}
+
+fn context_qos() -> QosPolicies {
+    QosPolicyBuilder::new()
+        .history(policy::History::KeepLast { depth: 4 })
+        .reliability(policy::Reliability::Reliable {
+            max_blocking_time: ros2_client::ros2::Duration::from_millis(100),
+        })
+        .durability(policy::Durability::Volatile)
+        .build()
+}
+
+/// Reliable + transient local, as Nav2's static layer subscribes to a map.
+pub fn costmap_qos() -> QosPolicies {
+    QosPolicyBuilder::new()
+        .history(policy::History::KeepLast { depth: 1 })
+        .reliability(policy::Reliability::Reliable {
+            max_blocking_time: ros2_client::ros2::Duration::from_millis(100),
+        })
+        .durability(policy::Durability::TransientLocal)
+        .build()
+}
+
+/// Counters of a run, logged as it goes.
+#[derive(Debug, Default, Clone)]
+pub struct Stats {
+    /// Frames costed and published.
+    pub published: u64,
+    /// Frames skipped because a newer one had arrived.
+    pub dropped: u64,
+    /// Messages refused (bad encoding, size, context...).
+    pub rejected: u64,
+    /// Per-frame processing times, ms (the last 1000).
+    pub ms: Vec<f64>,
+}
+
+/// Runs the node until `stop` returns true (checked every loop).
+pub fn run(
+    mut pipeline: Pipeline,
+    topics: &Topics,
+    stop: &dyn Fn() -> bool,
+) -> Result<Stats, String> {
+    fn err(what: &'static str) -> impl Fn(ros2_client::ros2::CreateError) -> String {
+        move |e| format!("{what}: {e:?}")
+    }
+    let context = Context::with_options(ContextOptions::new().domain_id(topics.domain))
+        .map_err(err("DDS participant"))?;
+    let mut node: Node = context
+        .new_node(
+            NodeName::new("/", "pacer").map_err(|e| format!("{e:?}"))?,
+            NodeOptions::new(),
+        )
+        .map_err(|e| format!("node: {e:?}"))?;
+    let image_type = || MessageTypeName::new("sensor_msgs", "Image");
+    let bev_topic = node
+        .create_topic(&topic_name(&topics.bev)?, image_type(), &sensor_qos())
+        .map_err(err("BEV topic"))?;
+    let bev_sub = node
+        .create_subscription::<Image>(&bev_topic, None)
+        .map_err(err("BEV subscription"))?;
+    let mask_sub = match &topics.mask {
+        None => None,
+        Some(m) => {
+            let t = node
+                .create_topic(&topic_name(m)?, image_type(), &sensor_qos())
+                .map_err(err("mask topic"))?;
+            Some(
+                node.create_subscription::<Image>(&t, None)
+                    .map_err(err("mask subscription"))?,
+            )
+        }
+    };
+    let ctx_topic = node
+        .create_topic(
+            &topic_name(&topics.context)?,
+            MessageTypeName::new("std_msgs", "String"),
+            &context_qos(),
+        )
+        .map_err(err("context topic"))?;
+    let ctx_sub = node
+        .create_subscription::<StringMsg>(&ctx_topic, None)
+        .map_err(err("context subscription"))?;
+    let out_topic = node
+        .create_topic(
+            &topic_name(&topics.costmap)?,
+            MessageTypeName::new("nav_msgs", "OccupancyGrid"),
+            &costmap_qos(),
+        )
+        .map_err(err("costmap topic"))?;
+    let publisher = node
+        .create_publisher::<OccupancyGrid>(&out_topic, None)
+        .map_err(err("costmap publisher"))?;
+    tracing::info!(
+        "pacer node: {} -> {}, context on {}, {} pairs in force",
+        topics.bev,
+        topics.costmap,
+        topics.context,
+        pipeline.pairs()
+    );
+    let mut stats = Stats::default();
+    let mut last_log = Instant::now();
+    while !stop() {
+        let mut idle = true;
+        // The newest context wins; a bad one is logged and the old one stays.
+        let mut newest_ctx = None;
+        loop {
+            match ctx_sub.take() {
+                Ok(Some((m, _))) => newest_ctx = Some(m),
+                Ok(None) => break,
+                Err(e) => {
+                    stats.rejected += 1;
+                    tracing::error!("{}: unreadable message: {e:?}", topics.context);
+                }
+            }
+        }
+        if let Some(m) = newest_ctx {
+            idle = false;
+            match pipeline.set_context_yaml(&m.data) {
+                Ok(n) => tracing::info!("{}: new context of {n} pairs in force", topics.context),
+                Err(e) => {
+                    stats.rejected += 1;
+                    tracing::error!(
+                        "{}: context refused, the old one stays: {e}",
+                        topics.context
+                    );
+                }
+            }
+        }
+        if let Some(sub) = &mask_sub {
+            while let Some(r) = sub.take().transpose() {
+                idle = false;
+                match r
+                    .map_err(|e| format!("unreadable message: {e:?}"))
+                    .and_then(|(m, _)| pipeline.set_mask(&m))
+                {
+                    Ok(()) => tracing::info!("new mask in force"),
+                    Err(e) => {
+                        stats.rejected += 1;
+                        tracing::error!("mask refused: {e}");
+                    }
+                }
+            }
+        }
+        let mut newest = None;
+        loop {
+            match bev_sub.take() {
+                Ok(Some((m, _))) => {
+                    if newest.replace(m).is_some() {
+                        stats.dropped += 1;
+                    }
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    stats.rejected += 1;
+                    tracing::error!("{}: unreadable message: {e:?}", topics.bev);
+                }
+            }
+        }
+        if let Some(frame) = newest {
+            idle = false;
+            match pipeline.process(&frame) {
+                Ok(p) => {
+                    if p.resized {
+                        tracing::warn!(
+                            "{}: the BEV is {} x {}, resized to the network's size",
+                            topics.bev,
+                            frame.width,
+                            frame.height
+                        );
+                    }
+                    if let Err(e) = publisher.publish(p.grid) {
+                        tracing::error!("{}: cannot publish: {e:?}", topics.costmap);
+                    } else {
+                        stats.published += 1;
+                        if stats.ms.len() == 1000 {
+                            stats.ms.remove(0);
+                        }
+                        stats.ms.push(p.ms);
+                        tracing::debug!("frame costed in {:.1} ms", p.ms);
+                    }
+                }
+                Err(e) => {
+                    stats.rejected += 1;
+                    tracing::error!("{}: frame refused: {e}", topics.bev);
+                }
+            }
+        }
+        if last_log.elapsed() > Duration::from_secs(10) && !stats.ms.is_empty() {
+            let mut ms = stats.ms.clone();
+            ms.sort_by(f64::total_cmp);
+            tracing::info!(
+                "{} published, {} dropped, {} refused; processing median {:.1} ms",
+                stats.published,
+                stats.dropped,
+                stats.rejected,
+                ms[ms.len() / 2]
+            );
+            last_log = Instant::now();
+        }
+        if idle {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+    Ok(stats)
+}

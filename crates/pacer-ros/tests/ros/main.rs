@@ -1,0 +1,5 @@
+//! The node's tests, in one binary: CDR bytes against the `rosbags` serialiser, and the node
+//! end to end against Eclipse Cyclone DDS in a network namespace.
+
+mod cdr;
+mod interop;

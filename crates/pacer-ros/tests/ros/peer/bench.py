@@ -1,0 +1,71 @@
+"""Latency benchmark of the pacer node against a Cyclone DDS peer: BEV frames at RATE Hz for
+SECONDS, each stamped with its sequence number; the latency of a frame is the time from its
+publication to the arrival of the grid with its stamp. Frames the node skipped (it keeps the
+newest) have no grid and count as dropped.
+
+usage: bench.py BEV.rgb WIDTH HEIGHT [RATE] [SECONDS]
+"""
+
+import statistics
+import sys
+import time
+
+from cyclonedds.core import Policy, Qos
+from cyclonedds.domain import DomainParticipant
+from cyclonedds.pub import DataWriter
+from cyclonedds.sub import DataReader
+from cyclonedds.topic import Topic
+from cyclonedds.util import duration
+
+from ros_types import Header, Image, OccupancyGrid, Time
+
+XCDR1 = Policy.DataRepresentation(use_cdrv0_representation=True)
+
+
+def main():
+    bev, width, height = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+    rate = float(sys.argv[4]) if len(sys.argv) > 4 else 30.0
+    seconds = float(sys.argv[5]) if len(sys.argv) > 5 else 60.0
+    data = list(open(bev, "rb").read())
+    dp = DomainParticipant(0)
+    w = DataWriter(dp, Topic(dp, "rt/pacer/bev", Image), qos=Qos(Policy.Reliability.BestEffort, XCDR1))
+    r = DataReader(dp, Topic(dp, "rt/pacer/costmap", OccupancyGrid),
+                   qos=Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.Durability.TransientLocal,
+                           Policy.History.KeepLast(64), XCDR1))
+    sent, lat, writes = {}, [], []
+
+    def frame(seq):
+        return Image(header=Header(stamp=Time(sec=seq, nanosec=0), frame_id="bev"), height=height, width=width,
+                     encoding="rgb8", is_bigendian=0, step=width * 3, data=data)
+
+    # Warm up until the node answers (discovery, first inference).
+    t0 = time.time()
+    while not r.take(N=64):
+        w.write(frame(0))
+        time.sleep(0.1)
+        if time.time() - t0 > 60:
+            raise SystemExit("the node does not answer")
+    period, seq, start = 1.0 / rate, 1, time.time()
+    while time.time() - start < seconds or (time.time() - start < seconds + 1.0):
+        now = time.time()
+        if now - start < seconds and now >= start + (seq - 1) * period:
+            msg = frame(seq)
+            sent[seq] = time.time()
+            w.write(msg)
+            writes.append((time.time() - sent[seq]) * 1e3)
+            seq += 1
+        for g in r.take(N=64):
+            s = g.header.stamp.sec
+            if s in sent:
+                lat.append((time.time() - sent.pop(s)) * 1e3)
+        time.sleep(0.0005)
+    lat.sort()
+    n = seq - 1
+    print(f"{n} frames at {rate:g} Hz for {seconds:g} s: {len(lat)} costmaps back, {n - len(lat)} dropped; "
+          f"latency median {statistics.median(lat):.1f} ms, p99 {lat[int(0.99 * (len(lat) - 1))]:.1f} ms, "
+          f"max {lat[-1]:.1f} ms; of which the Python peer's own write (serialising the frame) "
+          f"median {statistics.median(writes):.1f} ms")
+
+
+if __name__ == "__main__":
+    main()
