@@ -272,9 +272,7 @@ async fn world_view(
     }
     let st2 = st.clone();
     let ex = blocking(move || {
-        let lib = st2.terrain.as_ref().ok_or_else(|| {
-            ApiError::NotFound("the studio was started without a terrain library".into())
-        })?;
+        let lib = library(&st2)?.0;
         let cfg = pacer_eval::demo::DemoConfig {
             seed: req.seed,
             ..Default::default()

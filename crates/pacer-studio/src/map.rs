@@ -5,7 +5,6 @@
 //! world's terrains, or its inverse), as `pacer eval` scores it.
 
 use std::collections::HashMap;
-use std::io::Read;
 use std::sync::atomic::{AtomicUsize, Ordering as AtomicOrdering};
 use std::sync::{Arc, Mutex};
 
@@ -109,15 +108,7 @@ pub fn from_zip(bytes: &[u8], limits: &InputLimits) -> ApiResult<World> {
                 "no {name} at the top of the zip (world.png, labels.png, legend.json)"
             ))
         })?;
-        let mut buf = Vec::new();
-        (&mut f)
-            .take(max + 1)
-            .read_to_end(&mut buf)
-            .map_err(|e| bad(format!("{name}: {e}")))?;
-        if buf.len() as u64 > max {
-            return Err(bad(format!("{name} is over {max} bytes")));
-        }
-        Ok(buf)
+        crate::spec::read_entry(&mut f, name, max).map_err(bad)
     };
     let max_png = 8 * limits.max_cells() + (1 << 20);
     let legend: Legend = serde_json::from_slice(&read("legend.json", 1 << 20)?)

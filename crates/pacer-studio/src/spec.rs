@@ -214,6 +214,19 @@ pub fn zip_files(files: &[(&str, &[u8])]) -> ApiResult<Vec<u8>> {
     Ok(zip.finish().map_err(zerr)?.into_inner())
 }
 
+/// The bytes of one zip entry, at most `max` of them: `take` bounds what a lying size field
+/// could make us inflate.
+pub fn read_entry(f: &mut impl Read, name: &str, max: u64) -> Result<Vec<u8>, String> {
+    let mut buf = Vec::new();
+    f.take(max + 1)
+        .read_to_end(&mut buf)
+        .map_err(|e| format!("{name}: {e}"))?;
+    if buf.len() as u64 > max {
+        return Err(format!("{name} inflates past {max} bytes"));
+    }
+    Ok(buf)
+}
+
 /// An imported context: its pairs' patches as images, in pair order (preferred, other), and
 /// their terrain names.
 #[derive(Debug)]
@@ -245,15 +258,7 @@ pub fn import_bundle(bytes: &[u8], limits: &InputLimits) -> ApiResult<Imported> 
                 f.size()
             )));
         }
-        let mut buf = Vec::new();
-        // `take` bounds what a lying size field could make us inflate.
-        (&mut f)
-            .take(MAX_ENTRY_BYTES + 1)
-            .read_to_end(&mut buf)
-            .map_err(|e| bad(format!("{name}: {e}")))?;
-        if buf.len() as u64 > MAX_ENTRY_BYTES {
-            return Err(bad(format!("{name} inflates past {MAX_ENTRY_BYTES} bytes")));
-        }
+        let buf = read_entry(&mut f, &name, MAX_ENTRY_BYTES).map_err(bad)?;
         entries.insert(name, buf);
     }
     let yaml = entries
