@@ -32,7 +32,7 @@ def main():
     r = DataReader(dp, Topic(dp, "rt/pacer/costmap", OccupancyGrid),
                    qos=Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.Durability.TransientLocal,
                            Policy.History.KeepLast(64), XCDR1))
-    sent, lat, writes = {}, [], []
+    sent, lat, writes, after_write, written = {}, [], [], [], {}
 
     def frame(seq):
         return Image(header=Header(stamp=Time(sec=seq, nanosec=0), frame_id="bev"), height=height, width=width,
@@ -53,18 +53,22 @@ def main():
             sent[seq] = time.time()
             w.write(msg)
             writes.append((time.time() - sent[seq]) * 1e3)
+            written[seq] = time.time()
             seq += 1
         for g in r.take(N=64):
             s = g.header.stamp.sec
             if s in sent:
-                lat.append((time.time() - sent.pop(s)) * 1e3)
+                now = time.time()
+                lat.append((now - sent.pop(s)) * 1e3)
+                after_write.append((now - written.pop(s)) * 1e3)
         time.sleep(0.0005)
     lat.sort()
     n = seq - 1
     print(f"{n} frames at {rate:g} Hz for {seconds:g} s: {len(lat)} costmaps back, {n - len(lat)} dropped; "
           f"latency median {statistics.median(lat):.1f} ms, p99 {lat[int(0.99 * (len(lat) - 1))]:.1f} ms, "
           f"max {lat[-1]:.1f} ms; of which the Python peer's own write (serialising the frame) "
-          f"median {statistics.median(writes):.1f} ms")
+          f"median {statistics.median(writes):.1f} ms; from the write's return: median "
+          f"{statistics.median(after_write):.1f} ms, p99 {sorted(after_write)[int(0.99 * (len(after_write) - 1))]:.1f} ms")
 
 
 if __name__ == "__main__":
