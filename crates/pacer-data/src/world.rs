@@ -386,20 +386,13 @@ impl World {
         let text = std::fs::read_to_string(&lp).map_err(|e| CoreError::io(&lp, e))?;
         let legend: Legend = serde_json::from_str(&text)
             .map_err(|e| CoreError::format(&lp, format!("bad legend: {e}")))?;
+        // Bounded like every other image pacer reads: dimensions from the header first, then
+        // decoding under an allocation limit, so a forged header cannot allocate gigabytes.
+        let limits = pacer_core::InputLimits::default();
         let wp = dir.join("world.png");
-        let rgb = image::open(&wp)
-            .map_err(|source| CoreError::Image {
-                path: wp.clone(),
-                source,
-            })?
-            .to_rgb8();
+        let rgb = limits.read_image(&wp, "world image")?.to_rgb8();
         let gp = dir.join("labels.png");
-        let gray = image::open(&gp)
-            .map_err(|source| CoreError::Image {
-                path: gp.clone(),
-                source,
-            })?
-            .to_luma8();
+        let gray = limits.read_image(&gp, "label map")?.to_luma8();
         if gray.dimensions() != rgb.dimensions() {
             return Err(CoreError::format(
                 &gp,
@@ -513,6 +506,20 @@ mod tests {
             assert!(back.walkway_labels().is_empty());
             back.mark_walkways(&lib.meta);
             assert_eq!(back.walkway_labels(), w.walkway_labels());
+            if seed == 1 {
+                // A labels.png whose header claims 100000 x 100000 px is refused before decoding.
+                let mut png = std::fs::read(dir.path().join("labels.png")).unwrap();
+                png[16..20].copy_from_slice(&100_000u32.to_be_bytes());
+                png[20..24].copy_from_slice(&100_000u32.to_be_bytes());
+                let crc = crc32fast::hash(&png[12..29]);
+                png[29..33].copy_from_slice(&crc.to_be_bytes());
+                std::fs::write(dir.path().join("labels.png"), png).unwrap();
+                let e = World::load(dir.path()).unwrap_err().to_string();
+                assert!(
+                    e.contains("labels.png") && e.contains("100000 x 100000"),
+                    "{e}"
+                );
+            }
         }
     }
 

@@ -54,6 +54,11 @@ pub fn bev_of(msg: &Image, limits: &InputLimits) -> Result<RgbImage, String> {
     let (bpp, rgb) = layout(&msg.encoding)?;
     check_shape(msg, bpp, limits)?;
     let (w, h) = (msg.width, msg.height);
+    if msg.encoding == "rgb8" && msg.step == w * 3 {
+        // The common case is already the layout `RgbImage` holds.
+        return RgbImage::from_raw(w, h, msg.data.clone())
+            .ok_or_else(|| "rgb8 data does not fill the image".to_string());
+    }
     let mut out = RgbImage::new(w, h);
     for y in 0..h as usize {
         let row = &msg.data[y * msg.step as usize..];
