@@ -1,5 +1,6 @@
-//! The node's tests, in one binary: CDR bytes against the `rosbags` serialiser, and the node
-//! end to end against Eclipse Cyclone DDS in a network namespace.
+//! The node's tests, in one binary: CDR bytes against the `rosbags` serialiser, the pipeline
+//! without DDS, and the node end to end against Eclipse Cyclone DDS in a network namespace.
 
 mod cdr;
 mod interop;
+mod pipeline;
