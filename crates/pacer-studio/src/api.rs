@@ -128,6 +128,19 @@ fn body(b: Result<Bytes, BytesRejection>, max: usize) -> ApiResult<Bytes> {
     })
 }
 
+/// A JSON request body as `T`, refused with the studio's own errors: 413 naming the limit,
+/// 400 naming what is wrong with the JSON.
+pub struct JsonBody<T>(pub T);
+
+impl<T: serde::de::DeserializeOwned> axum::extract::FromRequest<Arc<Studio>> for JsonBody<T> {
+    type Rejection = ApiError;
+
+    async fn from_request(req: axum::extract::Request, st: &Arc<Studio>) -> ApiResult<Self> {
+        let b = Bytes::from_request(req, st).await;
+        Ok(JsonBody(parse(&body(b, st.max_body)?)?))
+    }
+}
+
 fn parse<T: serde::de::DeserializeOwned>(b: &[u8]) -> ApiResult<T> {
     serde_json::from_slice(b).map_err(|e| ApiError::BadRequest(format!("bad JSON request: {e}")))
 }
@@ -264,9 +277,8 @@ struct WorldReq {
 async fn world_view(
     State(st): State<Arc<Studio>>,
     Path(s): Path<String>,
-    b: Result<Bytes, BytesRejection>,
+    JsonBody(req): JsonBody<WorldReq>,
 ) -> ApiResult<Json<Value>> {
-    let req: WorldReq = parse(&body(b, st.max_body)?)?;
     if req.seed > 1_000_000 {
         return Err(ApiError::BadRequest("world seeds are 0..=1000000".into()));
     }
@@ -305,9 +317,8 @@ struct ExampleReq {
 async fn example_image(
     State(st): State<Arc<Studio>>,
     Path(s): Path<String>,
-    b: Result<Bytes, BytesRejection>,
+    JsonBody(req): JsonBody<ExampleReq>,
 ) -> ApiResult<Json<Value>> {
-    let req: ExampleReq = parse(&body(b, st.max_body)?)?;
     let (name, png, mask) = EXAMPLES
         .iter()
         .find(|e| e.0 == req.name)
@@ -346,9 +357,8 @@ struct TerrainReq {
 async fn terrain_image(
     State(st): State<Arc<Studio>>,
     Path(s): Path<String>,
-    b: Result<Bytes, BytesRejection>,
+    JsonBody(req): JsonBody<TerrainReq>,
 ) -> ApiResult<Json<Value>> {
-    let req: TerrainReq = parse(&body(b, st.max_body)?)?;
     let (name, img) = texture(&st, req.index)?;
     let n = (img.width() * img.height()) as usize;
     store(
@@ -585,10 +595,9 @@ fn path_json(plan: &Option<Result<pacer_plan::Plan, String>>) -> Value {
 async fn costmap(
     State(st): State<Arc<Studio>>,
     Path(s): Path<String>,
-    b: Result<Bytes, BytesRejection>,
+    JsonBody(req): JsonBody<CostmapRequest>,
 ) -> ApiResult<Json<Value>> {
     let t = Instant::now();
-    let req: CostmapRequest = parse(&body(b, st.max_body)?)?;
     let out = compute(&st, &s, req).await?;
     let costs: Vec<Option<f32>> = out
         .map
@@ -623,9 +632,8 @@ async fn costmap(
 async fn export(
     State(st): State<Arc<Studio>>,
     Path((s, kind)): Path<(String, String)>,
-    b: Result<Bytes, BytesRejection>,
+    JsonBody(req): JsonBody<CostmapRequest>,
 ) -> ApiResult<Response> {
-    let req: CostmapRequest = parse(&body(b, st.max_body)?)?;
     if kind == "context.zip" {
         req.context.check()?;
         let images = st
@@ -772,9 +780,8 @@ fn default_side() -> usize {
 async fn map_world(
     State(st): State<Arc<Studio>>,
     Path(s): Path<String>,
-    b: Result<Bytes, BytesRejection>,
+    JsonBody(req): JsonBody<MapWorldReq>,
 ) -> ApiResult<Json<Value>> {
-    let req: MapWorldReq = parse(&body(b, st.max_body)?)?;
     let st2 = st.clone();
     let (style, seed, size) = (req.style.clone(), req.seed, req.size);
     let world =
@@ -807,9 +814,8 @@ struct FolderReq {
 async fn map_folder(
     State(st): State<Arc<Studio>>,
     Path(s): Path<String>,
-    b: Result<Bytes, BytesRejection>,
+    JsonBody(req): JsonBody<FolderReq>,
 ) -> ApiResult<Json<Value>> {
-    let req: FolderReq = parse(&body(b, st.max_body)?)?;
     let dir = st
         .worlds
         .clone()
@@ -861,9 +867,8 @@ fn realistic() -> String {
 async fn map_run(
     State(st): State<Arc<Studio>>,
     Path((s, m)): Path<(String, u32)>,
-    b: Result<Bytes, BytesRejection>,
+    JsonBody(req): JsonBody<RunReq>,
 ) -> ApiResult<Json<Value>> {
-    let req: RunReq = parse(&body(b, st.max_body)?)?;
     let preference = match req.preference.as_str() {
         "realistic" => pacer_eval::scenario::PreferenceKind::Realistic,
         "inverted" => pacer_eval::scenario::PreferenceKind::Inverted,
