@@ -116,6 +116,11 @@ fn max_diff(a: &[f32], b: &[f32]) -> f32 {
 
 /// Burn's logits and the fast path's on the same input, on 1 and 2 threads.
 fn check(cfg: &ModelConfig, dir: &Path, input: RawInput, what: &str) {
+    // Every burn call of this binary runs under the lock: burn's random stream is shared by
+    // the process, and a model built here while another test seeds and initialises its own
+    // draws from that stream mid-way, which left a random model near zero ("logits too small
+    // to compare", seen once in three full runs even with only `random_model` locked).
+    let _guard = INIT.lock().unwrap_or_else(|e| e.into_inner());
     let dev = Device::flex();
     let (model, _) = load_model(dir, &dev).unwrap();
     let model = model.valid();
