@@ -282,14 +282,13 @@ impl PreferenceContext {
     }
 
     /// A context from YAML text (a file's, or a message's) whose patch paths are relative to
-    /// `base`; `name` is what errors call it. The same rules as [`Self::load_yaml_limited`].
+    /// `base`; `path` is what errors call it. The same rules as [`Self::load_yaml_limited`].
     pub fn from_yaml_text(
         text: &str,
         base: &std::path::Path,
-        name: &std::path::Path,
+        path: &std::path::Path,
         limits: &InputLimits,
     ) -> Result<Self> {
-        let path = name;
         let ctx_err = |problem: String| CoreError::Context {
             path: path.to_path_buf(),
             problem,

@@ -95,7 +95,31 @@ pub struct Stats {
     /// Messages refused (bad encoding, size, context...).
     pub rejected: u64,
     /// Per-frame processing times, ms (the last 1000).
-    pub ms: Vec<f64>,
+    pub ms: std::collections::VecDeque<f64>,
+}
+
+/// Takes every sample waiting on `sub`: the newest, and how many older ones it replaced.
+/// Unreadable samples are logged and counted in `rejected`.
+fn newest<T: serde::de::DeserializeOwned + 'static>(
+    sub: &ros2_client::Subscription<T>,
+    topic: &str,
+    rejected: &mut u64,
+) -> (Option<T>, u64) {
+    let (mut last, mut skipped) = (None, 0);
+    loop {
+        match sub.take() {
+            Ok(Some((m, _))) => {
+                if last.replace(m).is_some() {
+                    skipped += 1;
+                }
+            }
+            Ok(None) => return (last, skipped),
+            Err(e) => {
+                *rejected += 1;
+                tracing::error!("{topic}: unreadable message: {e:?}");
+            }
+        }
+    }
 }
 
 /// Runs the node until `stop` returns true (checked every loop).
@@ -166,17 +190,7 @@ pub fn run(
     while !stop() {
         let mut idle = true;
         // The newest context wins; a bad one is logged and the old one stays.
-        let mut newest_ctx = None;
-        loop {
-            match ctx_sub.take() {
-                Ok(Some((m, _))) => newest_ctx = Some(m),
-                Ok(None) => break,
-                Err(e) => {
-                    stats.rejected += 1;
-                    tracing::error!("{}: unreadable message: {e:?}", topics.context);
-                }
-            }
-        }
+        let (newest_ctx, _) = newest(&ctx_sub, &topics.context, &mut stats.rejected);
         if let Some(m) = newest_ctx {
             idle = false;
             match pipeline.set_context_yaml(&m.data) {
@@ -205,22 +219,9 @@ pub fn run(
                 }
             }
         }
-        let mut newest = None;
-        loop {
-            match bev_sub.take() {
-                Ok(Some((m, _))) => {
-                    if newest.replace(m).is_some() {
-                        stats.dropped += 1;
-                    }
-                }
-                Ok(None) => break,
-                Err(e) => {
-                    stats.rejected += 1;
-                    tracing::error!("{}: unreadable message: {e:?}", topics.bev);
-                }
-            }
-        }
-        if let Some(frame) = newest {
+        let (frame, skipped) = newest(&bev_sub, &topics.bev, &mut stats.rejected);
+        stats.dropped += skipped;
+        if let Some(frame) = frame {
             idle = false;
             match pipeline.process(&frame) {
                 Ok(p) => {
@@ -237,9 +238,9 @@ pub fn run(
                     } else {
                         stats.published += 1;
                         if stats.ms.len() == 1000 {
-                            stats.ms.remove(0);
+                            stats.ms.pop_front();
                         }
-                        stats.ms.push(p.ms);
+                        stats.ms.push_back(p.ms);
                         tracing::debug!("frame costed in {:.1} ms", p.ms);
                     }
                 }
@@ -250,7 +251,7 @@ pub fn run(
             }
         }
         if last_log.elapsed() > Duration::from_secs(10) && !stats.ms.is_empty() {
-            let mut ms = stats.ms.clone();
+            let mut ms: Vec<f64> = stats.ms.iter().copied().collect();
             ms.sort_by(f64::total_cmp);
             tracing::info!(
                 "{} published, {} dropped, {} refused; processing median {:.1} ms",

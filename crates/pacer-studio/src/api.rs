@@ -496,7 +496,7 @@ async fn compute(st: &Arc<Studio>, s: &str, req: CostmapRequest) -> ApiResult<Co
         }
         _ => None,
     };
-    let mut out = Computed {
+    let out = Computed {
         map,
         plan,
         context_cached,
@@ -515,7 +515,6 @@ async fn compute(st: &Arc<Studio>, s: &str, req: CostmapRequest) -> ApiResult<Co
         sess.costmap = Some((map_key, map));
         Ok(())
     })?;
-    out.warnings.dedup();
     Ok(out)
 }
 
@@ -744,14 +743,13 @@ fn store_map(
     let entry = MapEntry::new(world, name.clone(), orderings)?;
     let img = StoredImage {
         valid: Arc::new(vec![true; entry.world.labels.len()]),
-        rgb: Arc::new(crate::map::image(&entry.world)),
+        rgb: Arc::new(entry.world.rgb.clone()),
         name,
     };
     st.sessions.with(s, |sess| {
         let image = sess.add(img.clone())?;
-        let mut v = entry.describe(0);
         let id = sess.add_map(entry)?;
-        v["map"] = json!(id);
+        let mut v = sess.map(id)?.describe(id);
         v["image"] = image_json(image, &img);
         Ok(Json(v))
     })

@@ -157,11 +157,6 @@ impl Studio {
             infer: tokio::sync::Semaphore::new(1),
         }))
     }
-
-    /// The live sessions.
-    pub fn sessions(&self) -> &session::Sessions {
-        &self.sessions
-    }
 }
 
 /// Whether `addr` can only be reached from this machine.

@@ -8,7 +8,6 @@ use std::collections::HashMap;
 use std::sync::atomic::{AtomicUsize, Ordering as AtomicOrdering};
 use std::sync::{Arc, Mutex};
 
-use image::RgbImage;
 use pacer_core::{Cell, InputLimits, TerrainLibrary};
 use pacer_data::world::Legend;
 use pacer_data::{BevCamera, BevRenderer, Split, TerrainSplits, World, WorldConfig, WorldStyle};
@@ -288,9 +287,4 @@ pub fn run(
                      "shares": score.shares, "regret": score.regret},
         "ground_truth": {"path": cells(&gt.path), "shares": gt_shares, "cost": gt.cost},
     }))
-}
-
-/// The world's image for the page (and for cutting patches from it).
-pub fn image(world: &World) -> RgbImage {
-    world.rgb.clone()
 }

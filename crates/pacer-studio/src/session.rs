@@ -151,16 +151,6 @@ impl Sessions {
         f(s)
     }
 
-    /// Number of live sessions.
-    pub fn len(&self) -> usize {
-        self.lock().len()
-    }
-
-    /// Whether there are none.
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-
     fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<String, Session>> {
         // A handler that panicked mid-update leaves at worst a stale cache entry, which every
         // reader re-validates by key, so a poisoned lock is safe to keep using.

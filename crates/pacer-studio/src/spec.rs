@@ -182,28 +182,17 @@ pub fn export_bundle(ctx: &PreferenceContext, spec: &ContextSpec) -> ApiResult<V
         let other = line("other", &pair.other, b)?;
         yaml.push_str(&format!("  - preferred: {pref}\n    other:     {other}\n"));
     }
-    let mut zip = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
-    let opts = zip::write::SimpleFileOptions::default()
-        .compression_method(zip::CompressionMethod::Stored)
-        // A fixed time keeps the bundle of one context byte-identical between exports.
-        .last_modified_time(zip::DateTime::default());
-    let zerr = |e: zip::result::ZipError| ApiError::Internal(format!("zip: {e}"));
-    zip.start_file("context.yaml", opts).map_err(zerr)?;
-    zip.write_all(yaml.as_bytes())
-        .map_err(|e| ApiError::Internal(e.to_string()))?;
-    for (name, bytes) in files {
-        zip.start_file(name, opts).map_err(zerr)?;
-        zip.write_all(&bytes)
-            .map_err(|e| ApiError::Internal(e.to_string()))?;
-    }
-    Ok(zip.finish().map_err(zerr)?.into_inner())
+    let mut entries: Vec<(&str, &[u8])> = vec![("context.yaml", yaml.as_bytes())];
+    entries.extend(files.iter().map(|(n, b)| (n.as_str(), b.as_slice())));
+    zip_files(&entries)
 }
 
-/// A zip of two files (the Nav2 YAML + PGM pair, say).
+/// A zip of `(name, bytes)` files, stored uncompressed.
 pub fn zip_files(files: &[(&str, &[u8])]) -> ApiResult<Vec<u8>> {
     let mut zip = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
     let opts = zip::write::SimpleFileOptions::default()
         .compression_method(zip::CompressionMethod::Stored)
+        // A fixed time keeps the bundle of one context byte-identical between exports.
         .last_modified_time(zip::DateTime::default());
     let zerr = |e: zip::result::ZipError| ApiError::Internal(format!("zip: {e}"));
     for (name, bytes) in files {

@@ -129,7 +129,7 @@ fn go(args: Args) -> anyhow::Result<()> {
     let until = args.duration_s.map(Duration::from_secs_f64);
     let stop = move || until.is_some_and(|d| t0.elapsed() >= d);
     let stats = run(pipeline, &topics, &stop).map_err(|e| anyhow::anyhow!(e))?;
-    let mut ms = stats.ms.clone();
+    let mut ms: Vec<f64> = stats.ms.iter().copied().collect();
     ms.sort_by(f64::total_cmp);
     let q = |p: f64| {
         ms.get(((ms.len().max(1) - 1) as f64 * p).round() as usize)

@@ -156,8 +156,8 @@ async fn drag(c: &Client, id: &str, from: (f64, f64), to: (f64, f64)) {
     c.perform_actions(mouse).await.unwrap();
 }
 
-async fn click_at(c: &Client, id: &str, x: f64, y: f64) {
-    let (vx, vy) = at(c, id, x, y, 3.0).await;
+async fn click_at(c: &Client, id: &str, x: f64, y: f64, scale: f64) {
+    let (vx, vy) = at(c, id, x, y, scale).await;
     let mouse = MouseActions::new("mouse".into())
         .then(PointerAction::MoveTo {
             duration: None,
@@ -282,8 +282,8 @@ fn the_page_cuts_pairs_flips_costs_and_draws_a_path() {
         // A start and a goal: the path is drawn in cyan on the overlay.
         let (start, goal) = pacer_eval::demo::bev_endpoints(&ex.valid, 128, 256).unwrap();
         let before = drawn(&c).await;
-        click_at(&c, "overlay", start.1 as f64, start.0 as f64).await;
-        click_at(&c, "overlay", goal.1 as f64, goal.0 as f64).await;
+        click_at(&c, "overlay", start.1 as f64, start.0 as f64, 3.0).await;
+        click_at(&c, "overlay", goal.1 as f64, goal.0 as f64, 3.0).await;
         settle(&c, before, "the path").await;
         let info = c.find(Locator::Id("path-info")).await.unwrap().text().await.unwrap();
         assert!(info.starts_with("path:"), "{info}");
@@ -331,15 +331,8 @@ fn the_page_cuts_pairs_flips_costs_and_draws_a_path() {
         js(&c, "document.getElementById('world-size').value = '512'; return true;").await;
         c.find(Locator::Id("world-generate")).await.unwrap().click().await.unwrap();
         wait_js(&c, "window.studioMap().map !== null", "the generated world", 120).await;
-                let (sx, sy) = at(&c, "world", 40.0, 470.0, 1.5).await;
-        let (gx, gy) = at(&c, "world", 470.0, 40.0, 1.5).await;
-        for (x, y) in [(sx, sy), (gx, gy)] {
-            let mouse = MouseActions::new("mouse".into())
-                .then(PointerAction::MoveTo { duration: None, x, y })
-                .then(PointerAction::Down { button: MOUSE_BUTTON_LEFT })
-                .then(PointerAction::Up { button: MOUSE_BUTTON_LEFT });
-            c.perform_actions(mouse).await.unwrap();
-        }
+        click_at(&c, "world", 40.0, 470.0, 1.5).await;
+        click_at(&c, "world", 470.0, 40.0, 1.5).await;
         c.find(Locator::Id("world-run")).await.unwrap().click().await.unwrap();
         wait_js(&c, "!window.studioMap().running && window.studioMap().result !== null", "the simulation", 300).await;
         let info = c.find(Locator::Id("world-info")).await.unwrap().text().await.unwrap();
