@@ -50,7 +50,12 @@ fn random_model(cfg: &ModelConfig, dir: &Path, seed: u64) {
     let st = SafeTensors::deserialize(&bytes).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut tensors: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
-    for (name, view) in st.tensors() {
+    // `tensors()` comes in hash-map order, different on every run: sorted, the seeded
+    // perturbation lands on the same tensors every time (unsorted, now and then a model came
+    // out with logits too small to compare).
+    let mut named = st.tensors();
+    named.sort_by(|a, b| a.0.cmp(&b.0));
+    for (name, view) in named {
         assert_eq!(view.dtype(), Dtype::F32);
         let data: Vec<u8> = view
             .data()
@@ -300,6 +305,9 @@ fn cached_context_costmaps_match_the_burn_generator() {
     for (i, cfg) in configs.iter().enumerate() {
         let dir = tempfile::tempdir().unwrap();
         random_model(cfg, dir.path(), 300 + i as u64);
+        // The burn generator loads and runs under the lock too (see `INIT`): a load outside it
+        // ran while another test was initialising its model from the shared stream.
+        let _guard = INIT.lock().unwrap_or_else(|e| e.into_inner());
         let burn = CostmapGenerator::load(dir.path(), &Device::flex()).unwrap();
         let fast = FastGenerator::load_with_threads(dir.path(), 2).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(9 + i as u64);
