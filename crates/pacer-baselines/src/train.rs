@@ -24,7 +24,7 @@ use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
 use burn::tensor::activation::log_softmax;
 use image::RgbImage;
-use pacer_core::TerrainLibrary;
+use pacer_core::{Progress, ProgressFn, TerrainLibrary};
 use pacer_data::bank::{BankConfig, PatchBank};
 use pacer_data::source::derive_rng;
 use pacer_data::splits::TerrainSplits;
@@ -105,17 +105,6 @@ impl Optim {
         let min = 0.05 * self.lr;
         min + (self.lr - min) * 0.5 * (1.0 + (std::f64::consts::PI * t).cos())
     }
-}
-
-/// Progress of a training loop, for a progress bar.
-#[derive(Debug, Clone, Copy)]
-pub struct Progress {
-    /// Steps done.
-    pub step: u64,
-    /// Steps in total.
-    pub total: u64,
-    /// Loss of the last step.
-    pub loss: f64,
 }
 
 /// Training configuration of the classifier.
@@ -225,11 +214,13 @@ fn augment<R: Rng + ?Sized>(p: &RgbImage, rng: &mut R) -> RgbImage {
 }
 
 /// Trains a classifier on `data.train` (classes = its keys, sorted) and scores it on
-/// `data.val`. `progress` is called after every step.
+/// `data.val`, on `device` (wrapped with autodiff for training). `progress` is called after
+/// every step.
 pub fn train_classifier(
     cfg: &ClassifierTrainConfig,
     data: &ClassifierData,
-    progress: &mut dyn FnMut(&Progress),
+    device: &Device,
+    progress: &mut ProgressFn<'_>,
 ) -> Result<(Classifier, ClassifierReport)> {
     let classes: Vec<String> = data.train.keys().map(str::to_owned).collect();
     let model_cfg = ClassifierConfig::new(classes.clone());
@@ -239,7 +230,7 @@ pub fn train_classifier(
             "steps and batch_size must be > 0".into(),
         ));
     }
-    let base = Device::flex();
+    let base = device.clone();
     let dev = base.clone().autodiff();
     dev.seed(cfg.seed);
     let mut net: ClassifierNet = model_cfg.init(&dev)?;
@@ -274,11 +265,8 @@ pub fn train_classifier(
         let grads = GradientsParams::from_grads(loss.backward(), &net);
         net = optim.step(cfg.optim.lr_at(step, cfg.steps), net, grads);
         losses.push(value);
-        progress(&Progress {
-            step: step + 1,
-            total: cfg.steps,
-            loss: value,
-        });
+        let note = format!("loss {value:.4}");
+        progress(&Progress::new("classifier", step + 1, cfg.steps).with_note(&note));
     }
     let wall_s = start.elapsed().as_secs_f64();
     let classifier = Classifier::new(net.valid(), model_cfg, base)?;
@@ -506,12 +494,13 @@ fn val_terms(
     })
 }
 
-/// Trains the STERLING encoder with VICReg on `data.train`. `progress` is called after every
-/// step.
+/// Trains the STERLING encoder with VICReg on `data.train`, on `device`. `progress` is called
+/// after every step.
 pub fn train_sterling(
     cfg: &SterlingTrainConfig,
     data: &SterlingData,
-    progress: &mut dyn FnMut(&Progress),
+    device: &Device,
+    progress: &mut ProgressFn<'_>,
 ) -> Result<(Sterling, SterlingReport)> {
     cfg.model.validate()?;
     if cfg.batch_size < 2 || cfg.steps == 0 || data.train.is_empty() {
@@ -520,7 +509,7 @@ pub fn train_sterling(
         ));
     }
     let s = cfg.model.patch_size;
-    let base = Device::flex();
+    let base = device.clone();
     let dev = base.clone().autodiff();
     dev.seed(cfg.seed);
     let mut net = SterlingTrainNet {
@@ -551,11 +540,8 @@ pub fn train_sterling(
         let grads = GradientsParams::from_grads(loss.backward(), &net);
         net = optim.step(cfg.optim.lr_at(step, cfg.steps), net, grads);
         losses.push(value);
-        progress(&Progress {
-            step: step + 1,
-            total: cfg.steps,
-            loss: value,
-        });
+        let note = format!("VICReg {value:.3}");
+        progress(&Progress::new("sterling", step + 1, cfg.steps).with_note(&note));
     }
     let wall_s = start.elapsed().as_secs_f64();
     let trained = net.valid();

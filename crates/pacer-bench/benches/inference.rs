@@ -11,7 +11,7 @@ use pacer_model::CostmapGenerator;
 
 fn bench_inference(c: &mut Criterion) {
     let scratch = tempfile::tempdir().expect("temp dir");
-    let (dir, _) = default_model(scratch.path()).expect("model");
+    let (dir, _) = default_model(scratch.path(), &burn::prelude::Device::flex()).expect("model");
     let frame = Frame::new(3, 1).expect("frame");
     let mut group = c.benchmark_group("costmap_128x256_3pairs");
     group.sample_size(20);

@@ -221,33 +221,39 @@ impl Frame {
     }
 }
 
-/// Writes a model of `cfg` with seeded random (burn-initialised) weights into `dir`.
-pub fn write_random_model(cfg: &ModelConfig, dir: &Path, seed: u64) -> Result<PathBuf> {
-    let dev = Device::flex();
+/// Writes a model of `cfg` with seeded random (burn-initialised on `dev`) weights into `dir`.
+pub fn write_random_model(
+    cfg: &ModelConfig,
+    dir: &Path,
+    seed: u64,
+    dev: &Device,
+) -> Result<PathBuf> {
     dev.seed(seed);
-    let model = cfg.init(&dev)?;
+    let model = cfg.init(dev)?;
     Ok(save_model(dir, &model, cfg)?)
 }
 
 /// The default model to time: the shipped weights if present, else random weights of the
 /// default `match` config written into `scratch`.
-pub fn default_model(scratch: &Path) -> Result<(PathBuf, bool)> {
+pub fn default_model(scratch: &Path, dev: &Device) -> Result<(PathBuf, bool)> {
     let bundled = pacer_model::bundled_model_dir();
     if bundled.join("config.json").is_file() {
         return Ok((bundled, true));
     }
     let cfg = ModelConfig::Match(MatchConfig::default());
-    write_random_model(&cfg, scratch, 0)?;
+    write_random_model(&cfg, scratch, 0, dev)?;
     Ok((scratch.to_path_buf(), false))
 }
 
 /// Costmap inference of the model in `dir` on `frame`, batch 1: burn (context encoded every
-/// call, as `CostmapGenerator` does) and the fast path, cached and not, on each thread count.
+/// call, as `CostmapGenerator` does, on `dev`) and the fast path, cached and not, on each
+/// thread count.
 pub fn inference(
     dir: &Path,
     frame: &Frame,
     threads: &[usize],
     samples: usize,
+    dev: &Device,
 ) -> Result<Vec<Figure>> {
     let mut out = Vec::new();
     let cfg = pacer_model::load_config(dir)?;
@@ -256,7 +262,7 @@ pub fn inference(
     let gflops = |ms: f64, m: f64| 2.0 * m / (ms * 1e-3) / 1e9;
     for &n in threads {
         let p = pool(n)?;
-        let burn = CostmapGenerator::load(dir, &Device::flex())?;
+        let burn = CostmapGenerator::load(dir, dev)?;
         let times = p.install(|| {
             time_ms(3, samples, || {
                 burn.costmap(&frame.bev, &frame.valid, &frame.context)?;
@@ -290,21 +296,16 @@ pub fn inference(
     Ok(out)
 }
 
-/// The costmaps of both paths for `frame` (for the side-by-side check and `--dump`).
-pub fn both_costmaps(dir: &Path, frame: &Frame) -> Result<(Costmap, Costmap)> {
-    let burn = CostmapGenerator::load(dir, &Device::flex())?;
-    let fast = FastGenerator::load(dir)?;
-    Ok((
-        burn.costmap(&frame.bev, &frame.valid, &frame.context)?,
-        fast.costmaps(&frame.bev, &frame.valid, &[&frame.context])?
-            .remove(0),
-    ))
-}
-
 /// A training step of `cfg` (forward, backward, AdamW) on a batch of `batch` paper-sized
-/// examples with 3 pairs, on all threads of the current rayon pool.
-pub fn training_step(cfg: &ModelConfig, batch: usize, samples: usize) -> Result<Figure> {
-    let dev = Device::flex().autodiff();
+/// examples with 3 pairs, on `base` wrapped with autodiff, on all threads of the current rayon
+/// pool.
+pub fn training_step(
+    cfg: &ModelConfig,
+    batch: usize,
+    samples: usize,
+    base: &Device,
+) -> Result<Figure> {
+    let dev = base.clone().autodiff();
     dev.seed(0);
     let frame = Frame::new(3, 1)?;
     let one = frame.raw()?;
@@ -582,12 +583,11 @@ pub fn unet_fast_frame(cfg: &UnetConfig, threads: usize, samples: usize) -> Resu
     Ok(f.with_note(note))
 }
 
-/// One frame of a U-Net config through burn with its own random initialisation.
-pub fn unet_burn_frame(cfg: &UnetConfig, samples: usize) -> Result<Figure> {
+/// One frame of a U-Net config through burn on `dev` with its own random initialisation.
+pub fn unet_burn_frame(cfg: &UnetConfig, samples: usize, dev: &Device) -> Result<Figure> {
     let model = ModelConfig::Unet(cfg.clone());
-    let dev = Device::flex();
-    let net = model.init(&dev)?;
-    let gen = CostmapGenerator::new(net, model, dev);
+    let net = model.init(dev)?;
+    let gen = CostmapGenerator::new(net, model, dev.clone());
     let frame = Frame::new(cfg.n_pairs, 2)?;
     let times = time_ms(1, samples, || {
         gen.costmap(&frame.bev, &frame.valid, &frame.context)?;
@@ -609,9 +609,10 @@ pub fn fast_rss(dir: &Path, threads: usize, frames: usize) -> Result<Figure> {
     Ok(Figure::new(format!("rss/fast/{threads}t"), &times))
 }
 
-/// Peak RSS of the default model's burn path after a few frames (for a child process).
-pub fn burn_rss(dir: &Path) -> Result<Figure> {
-    let burn = CostmapGenerator::load(dir, &Device::flex())?;
+/// Peak RSS of the default model's burn path on `dev` after a few frames (for a child
+/// process).
+pub fn burn_rss(dir: &Path, dev: &Device) -> Result<Figure> {
+    let burn = CostmapGenerator::load(dir, dev)?;
     let frame = Frame::new(3, 1)?;
     let times = time_ms(2, 10, || {
         burn.costmap(&frame.bev, &frame.valid, &frame.context)?;
@@ -624,16 +625,15 @@ pub fn burn_rss(dir: &Path) -> Result<Figure> {
 /// `model.safetensors`), `io.safetensors` (the frame's `bev` `[1,3,H,W]`, `mask`, `context`
 /// `[1,P,2,3,h,w]`, `pair_mask`, and the logits of both paths, `logits_burn` and
 /// `logits_fast`, `[1,1,H,W]`), and the training batch shape.
-pub fn dump(model_dir: &Path, frame: &Frame, dir: &Path) -> Result<()> {
+pub fn dump(model_dir: &Path, frame: &Frame, dir: &Path, dev: &Device) -> Result<()> {
     let io = |e: std::io::Error| BenchError::Other(format!("{}: {e}", dir.display()));
     std::fs::create_dir_all(dir).map_err(io)?;
     let (w_src, c_src) = pacer_model::model_paths(model_dir);
     std::fs::copy(&w_src, dir.join("model.safetensors")).map_err(io)?;
     std::fs::copy(&c_src, dir.join("config.json")).map_err(io)?;
     let raw = frame.raw()?;
-    let dev = Device::flex();
-    let (model, _) = pacer_model::load_model(model_dir, &dev)?;
-    let input = ModelInput::from_raw(raw.clone(), &dev)?;
+    let (model, _) = pacer_model::load_model(model_dir, dev)?;
+    let input = ModelInput::from_raw(raw.clone(), dev)?;
     let burn: Vec<f32> = model
         .forward(&input)
         .into_data()

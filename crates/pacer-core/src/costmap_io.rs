@@ -37,6 +37,7 @@ use crate::colormap::heatmap_image;
 use crate::costmap::Costmap;
 use crate::error::{CoreError, Result};
 use crate::limits::InputLimits;
+use crate::png::{png_bytes, write_png};
 
 /// Pixel value meaning "unknown" in the Nav2 raw-mode PGM.
 pub const NAV2_UNKNOWN: u8 = 255;
@@ -131,7 +132,7 @@ impl Costmap {
 
     /// Writes the heatmap PNG (see [`crate::colormap`]), atomically.
     pub fn write_png(&self, path: &Path) -> Result<()> {
-        write_rgb_png(&heatmap_image(self), path)
+        write_png(&heatmap_image(self), path)
     }
 
     /// The float32 `.npy` bytes of [`Self::write_npy`].
@@ -301,37 +302,6 @@ pub fn cost_to_occupancy(c: f32) -> u8 {
 /// Occupancy value 0..=99 back to a cost.
 pub fn occupancy_to_cost(o: u8) -> f32 {
     f32::from(o.min(NAV2_MAX_OCCUPANCY)) / f32::from(NAV2_MAX_OCCUPANCY)
-}
-
-/// The PNG encoding of an RGB image.
-pub fn png_bytes(img: &image::RgbImage) -> Result<Vec<u8>> {
-    let mut buf = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png)
-        .map_err(|e| CoreError::Invalid(format!("encoding a PNG: {e}")))?;
-    Ok(buf)
-}
-
-/// Writes an RGB PNG atomically. The name must end in `.png`: PNG bytes under a `.jpg` name
-/// are a file that viewers and scripts misread.
-pub fn write_rgb_png(img: &image::RgbImage, path: &Path) -> Result<()> {
-    check_png_name(path)?;
-    atomic_write(path, &png_bytes(img)?)
-}
-
-/// Fails unless `path` ends in `.png` (any case): the rule of [`write_rgb_png`], for callers
-/// that check an output name before their work.
-pub fn check_png_name(path: &Path) -> Result<()> {
-    if path
-        .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("png"))
-    {
-        Ok(())
-    } else {
-        Err(CoreError::format(
-            path,
-            "pacer writes images as PNG: give a file name ending in .png",
-        ))
-    }
 }
 
 /// Parses a binary (P5) 8-bit PGM: returns (width, height, pixels).

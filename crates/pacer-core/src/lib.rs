@@ -10,6 +10,8 @@
 //!   `data/terrain`, see [`terrain`].
 //! - [`atomic_write`]: every file pacer writes goes through a temp file + rename.
 //! - [`InputLimits`]: how large an input may be; the one image reader that enforces it.
+//! - [`write_png`]: the one PNG writer (atomic, `.png` names only).
+//! - [`Progress`]: how long library work reports progress; only the binary draws bars.
 //!
 //! This crate knows nothing about neural networks, planning or world generation: it only owns
 //! the types that cross those boundaries and how they are stored.
@@ -24,6 +26,8 @@ pub mod figure;
 pub mod font;
 pub mod limits;
 pub mod metrics;
+pub mod png;
+pub mod progress;
 pub mod terrain;
 pub mod terrain_meta;
 
@@ -35,6 +39,8 @@ pub use context::{
 pub use costmap::{Cell, Costmap};
 pub use error::{CoreError, Result};
 pub use limits::{InputLimits, MAX_PATCH_SIZE};
+pub use png::{check_png_name, png_bytes, write_png};
+pub use progress::{no_progress, Progress, ProgressFn};
 pub use terrain::{TerrainClass, TerrainGroup, TerrainLibrary, Texture};
 pub use terrain_meta::{
     CampusRole, NovelRole, NovelTheme, TerrainEntry, TerrainMeta, TerrainRole, TERRAIN_META_FILE,

@@ -422,17 +422,7 @@ impl PatchBank {
                 .map(|(i, p)| {
                     let file = format!("{i:04}.png");
                     let path = dir.join(&sub).join(&file);
-                    let mut bytes = Vec::new();
-                    p.image
-                        .write_to(
-                            &mut std::io::Cursor::new(&mut bytes),
-                            image::ImageFormat::Png,
-                        )
-                        .map_err(|source| pacer_core::CoreError::Image {
-                            path: path.clone(),
-                            source,
-                        })?;
-                    pacer_core::atomic_write(&path, &bytes)?;
+                    pacer_core::write_png(&p.image, &path)?;
                     Ok(BankIndexPatch {
                         file,
                         source: p.source.clone(),

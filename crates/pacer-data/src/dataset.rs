@@ -83,6 +83,7 @@ pub const MAX_PAIRS: usize = pacer_core::context::MAX_PAIRS;
 /// Which of the paper's three datasets an example belongs to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum DatasetKind {
     /// Real views, the realistic ordering.
     Real,
@@ -946,24 +947,6 @@ impl ExampleSet {
     }
 }
 
-fn encode_png<P, C>(img: &image::ImageBuffer<P, C>, path: &Path) -> Result<Vec<u8>>
-where
-    P: image::PixelWithColorType,
-    [P::Subpixel]: image::EncodableLayout,
-    C: std::ops::Deref<Target = [P::Subpixel]>,
-{
-    let mut bytes = Vec::new();
-    img.write_to(
-        &mut std::io::Cursor::new(&mut bytes),
-        image::ImageFormat::Png,
-    )
-    .map_err(|source| pacer_core::CoreError::Image {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    Ok(bytes)
-}
-
 fn write_example(dir: &Path, i: usize, ex: &Example) -> Result<ExampleMeta> {
     let (w, h) = ex.dimensions();
     let names = [
@@ -972,8 +955,8 @@ fn write_example(dir: &Path, i: usize, ex: &Example) -> Result<ExampleMeta> {
         format!("{i:06}_labels.png"),
     ];
     let p = |k: usize| dir.join(&names[k]);
-    pacer_core::atomic_write(&p(0), &encode_png(&ex.bev, &p(0))?)?;
-    pacer_core::atomic_write(&p(1), &encode_png(&context_strip(&ex.context), &p(1))?)?;
+    pacer_core::write_png(&ex.bev, &p(0))?;
+    pacer_core::write_png(&context_strip(&ex.context), &p(1))?;
     let labels = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(
         w,
         h,
@@ -983,7 +966,7 @@ fn write_example(dir: &Path, i: usize, ex: &Example) -> Result<ExampleMeta> {
             .collect(),
     )
     .ok_or_else(|| DataError::Invalid(format!("example {}: label buffer size", ex.index)))?;
-    pacer_core::atomic_write(&p(2), &encode_png(&labels, &p(2))?)?;
+    pacer_core::write_png(&labels, &p(2))?;
     let [bev, context, labels] = names;
     Ok(ExampleMeta {
         index: ex.index,

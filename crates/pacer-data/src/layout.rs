@@ -37,6 +37,7 @@ use crate::noise::{fbm, CoarseField};
 /// What kind of place a world shows.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum WorldStyle {
     /// Campus classes: walkways, plazas and roads between lawns, beds, hedges and rock gardens.
     #[default]

@@ -48,6 +48,7 @@ pub fn fnv1a64(bytes: &[u8]) -> u64 {
 /// Which textures a world (or a data set) may draw from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum Split {
     /// Training: campus classes + synthetic-train novel kinds.
     Train,

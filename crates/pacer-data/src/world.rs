@@ -360,18 +360,8 @@ impl World {
     /// each atomically.
     pub fn save(&self, dir: &Path) -> Result<()> {
         let labels = self.labels_image()?;
-        write_png(
-            &dir.join("world.png"),
-            self.rgb.as_raw(),
-            self.rgb.dimensions(),
-            image::ExtendedColorType::Rgb8,
-        )?;
-        write_png(
-            &dir.join("labels.png"),
-            labels.as_raw(),
-            labels.dimensions(),
-            image::ExtendedColorType::L8,
-        )?;
+        pacer_core::write_png(&self.rgb, &dir.join("world.png"))?;
+        pacer_core::write_png(&labels, &dir.join("labels.png"))?;
         let mut json = serde_json::to_vec_pretty(&self.legend)
             .map_err(|e| DataError::Invalid(format!("legend: {e}")))?;
         json.push(b'\n');
@@ -410,28 +400,6 @@ impl World {
             e => e,
         })
     }
-}
-
-fn write_png(
-    path: &Path,
-    buf: &[u8],
-    dims: (u32, u32),
-    ct: image::ExtendedColorType,
-) -> Result<()> {
-    use image::ImageEncoder;
-    let mut err = None;
-    atomic_write_with(path, |w| {
-        image::codecs::png::PngEncoder::new(w)
-            .write_image(buf, dims.0, dims.1, ct)
-            .map_err(|e| {
-                err = Some(e.to_string());
-                std::io::Error::other("png encoding failed")
-            })
-    })
-    .map_err(|e| match err.take() {
-        Some(m) => DataError::Invalid(format!("{}: {m}", path.display())),
-        None => e.into(),
-    })
 }
 
 #[cfg(test)]

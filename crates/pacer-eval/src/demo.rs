@@ -319,7 +319,7 @@ pub fn figure(result: &DemoResult) -> RgbImage {
 /// Writes the demo's files into `out` as one set (all replaced, or none if any cannot be
 /// written); returns their paths.
 pub fn write(result: &DemoResult, out: &Path) -> Result<Vec<PathBuf>> {
-    use pacer_core::costmap_io::png_bytes;
+    use pacer_core::png_bytes;
     let mut files: Vec<(PathBuf, Vec<u8>)> = vec![
         (out.join("demo.png"), png_bytes(&figure(result))?),
         (out.join("bev.png"), png_bytes(&result.example.bev)?),

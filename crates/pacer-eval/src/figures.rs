@@ -140,7 +140,7 @@ pub fn write_figures(out: &SuiteOutput, dir: &Path) -> Result<Vec<PathBuf>> {
     for env in Env::ALL {
         if let Some(fig) = env_figure(out, env) {
             let p = dir.join(format!("paths_{}.png", env.name()));
-            pacer_core::costmap_io::write_rgb_png(&fig, &p)?;
+            pacer_core::write_png(&fig, &p)?;
             written.push(p);
         }
     }

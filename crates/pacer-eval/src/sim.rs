@@ -83,16 +83,28 @@ impl Fusion {
 /// Which planner the simulated robot replans with at every step ([`receding_horizon`]).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum Replanning {
     /// A new A* search from the robot every step ([`pacer_plan::Planner`]; its grid is updated
     /// in place, the plan is a fresh search's). The reference, and what the published figures
     /// were made with.
     #[default]
+    #[cfg_attr(
+        feature = "clap",
+        value(help = "A fresh A* search per step (the reference the published figures use)")
+    )]
     Astar,
     /// D* Lite ([`pacer_plan::IncrementalPlanner`]): one search rooted at the goal per run,
     /// repaired where the map changed. Plans of the same optimal cost, but among paths of
     /// equal cost it may take another one than A*, so runs (and figures) can differ slightly;
     /// on the benchmark's views it is not faster yet (docs/PERFORMANCE.md).
+    #[cfg_attr(
+        feature = "clap",
+        value(
+            help = "D* Lite, its search repaired each step: same optimal costs; equal-cost \
+                      paths may differ from A*'s"
+        )
+    )]
     Incremental,
 }
 

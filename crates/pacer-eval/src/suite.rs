@@ -18,7 +18,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use burn::prelude::Device;
-use pacer_core::{Cell, TerrainLibrary};
+use pacer_core::{Cell, Progress, ProgressFn, TerrainLibrary};
 use pacer_data::{BevCamera, DatasetKind, Split};
 use pacer_plan::Planner;
 use serde::{Deserialize, Serialize};
@@ -65,8 +65,10 @@ pub fn fusion_row_name(model: &str, fusion: Fusion) -> String {
 /// Suite sizes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum SuiteKind {
     /// Seconds: for tests.
+    #[cfg_attr(feature = "clap", value(hide = true))]
     Tiny,
     /// About 3 minutes on 2 cores.
     Quick,
@@ -77,10 +79,19 @@ pub enum SuiteKind {
 /// Receding horizon or whole map.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum SimMode {
     /// [`crate::sim::receding_horizon`].
+    #[cfg_attr(
+        feature = "clap",
+        value(help = "Re-render the BEV and replan at every step")
+    )]
     Receding,
     /// [`crate::sim::tiled_map`], one plan per pair.
+    #[cfg_attr(
+        feature = "clap",
+        value(help = "Tile the world into BEV windows, plan once per pair")
+    )]
     Full,
 }
 
@@ -291,8 +302,10 @@ pub struct SuiteOutput {
     pub timings: Timings,
 }
 
-/// A progress report: `done` of `total` simulated runs, what is being done.
-pub type ProgressFn<'a> = dyn FnMut(usize, usize, &str) + 'a;
+/// Reports `done` of `total` simulated runs (stage `eval`) with what is being done.
+fn report_runs(progress: &mut ProgressFn<'_>, done: usize, total: usize, what: &str) {
+    progress(&Progress::new("eval", done as u64, total as u64).with_note(what));
+}
 
 #[derive(Default)]
 struct Acc {
@@ -337,7 +350,7 @@ pub fn run_suite(
     progress: &mut ProgressFn<'_>,
 ) -> Result<SuiteOutput> {
     let t0 = Instant::now();
-    progress(0, 0, "building worlds");
+    report_runs(progress, 0, 0, "building worlds");
     let camera = BevCamera::default();
     let scen = Scenarios::build(lib, &cfg.scenario, orderings, &camera)?;
     let banks = [scen.env_bank(Env::Seen), scen.env_bank(Env::Unseen)];
@@ -454,7 +467,8 @@ pub fn run_suite(
                     }
                 }
                 done += 1;
-                progress(
+                report_runs(
+                    progress,
                     done,
                     total,
                     &format!("{} world {} ground truth", w.env.name(), w.index),
@@ -478,7 +492,8 @@ pub fn run_suite(
                         }
                         slots.push((i, run, score));
                         done += 1;
-                        progress(
+                        report_runs(
+                            progress,
                             done,
                             total,
                             &format!("{} world {} {name}", w.env.name(), w.index),
@@ -544,7 +559,8 @@ pub fn run_suite(
                         }
                         slots.push((i, run, score));
                         done += 1;
-                        progress(
+                        report_runs(
+                            progress,
                             done,
                             total,
                             &format!(
@@ -575,7 +591,8 @@ pub fn run_suite(
                                 score_run(&run, g, &truth, gt_costs[j], &mut truth_planner)?;
                             slots.push((i, run, score));
                             done += 1;
-                            progress(
+                            report_runs(
+                                progress,
                                 done,
                                 total,
                                 &format!("{} world {} {name}", w.env.name(), w.index),
@@ -628,10 +645,20 @@ pub fn run_suite(
 
     let t2 = Instant::now();
     if !pacer.is_empty() {
-        progress(done, total, "margin ranking error: held-out examples");
+        report_runs(
+            progress,
+            done,
+            total,
+            "margin ranking error: held-out examples",
+        );
         let examples = held_out_examples(lib, &cfg.mre, cfg.scenario.seed)?;
         for p in pacer.iter() {
-            progress(done, total, &format!("margin ranking error: {}", p.name()));
+            report_runs(
+                progress,
+                done,
+                total,
+                &format!("margin ranking error: {}", p.name()),
+            );
             for (dataset, r) in ranking_errors(p.model(), &examples, &cfg.mre, device)? {
                 json.margin_ranking_error.push(MreRow {
                     model: p.name(),

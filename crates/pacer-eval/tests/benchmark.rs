@@ -277,7 +277,7 @@ fn tiny_suite_rows_are_complete_consistent_and_deterministic() {
             &mut models,
             &mut others,
             &device,
-            &mut |_, _, _| {},
+            &mut pacer_core::no_progress,
         )
         .unwrap()
     };

@@ -52,21 +52,33 @@ pub trait CostmapModel {
 
 /// Which implementation of the network makes the costmaps.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum Inference {
     /// [`crate::fast::FastGenerator`]: the same network rebuilt for CPU inference (folded
     /// norms, GEMM convolutions, the context encoded once per deployment); tested against
     /// burn to 1e-4 on the logits.
     #[default]
+    #[cfg_attr(
+        feature = "clap",
+        value(help = "Folded, GEMM-based CPU path (same costmaps to 1e-4)")
+    )]
     Fast,
     /// [`CostmapGenerator`]: the burn network itself on the flex CPU backend (the reference).
+    #[cfg_attr(feature = "clap", value(help = "The burn network (the reference)"))]
     Burn,
 }
 
-/// Loads the model at `path` (directory or `.safetensors`) with `inference`.
-pub fn load_costmap_model(path: &Path, inference: Inference) -> Result<Box<dyn CostmapModel>> {
+/// Loads the model at `path` (directory or `.safetensors`) with `inference`; `device` is where
+/// [`Inference::Burn`] runs (the fast path is CPU code of its own and ignores it). The caller
+/// chooses the device, so a GPU backend is a change at the binary's edge only.
+pub fn load_costmap_model(
+    path: &Path,
+    inference: Inference,
+    device: &Device,
+) -> Result<Box<dyn CostmapModel>> {
     Ok(match inference {
         Inference::Fast => Box::new(crate::fast::FastGenerator::load(path)?),
-        Inference::Burn => Box::new(CostmapGenerator::load(path, &Device::flex())?),
+        Inference::Burn => Box::new(CostmapGenerator::load(path, device)?),
     })
 }
 

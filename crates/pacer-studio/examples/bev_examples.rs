@@ -26,7 +26,7 @@ fn main() {
                 0
             }])
         });
-        pacer_core::costmap_io::write_rgb_png(&ex.bev, &root.join(format!("{name}.png"))).unwrap();
+        pacer_core::write_png(&ex.bev, &root.join(format!("{name}.png"))).unwrap();
         let m = root.join(format!("{name}_mask.png"));
         mask.save(&m).unwrap();
         println!("{name}: world seed {seed}, terrains {:?}", ex.terrains);

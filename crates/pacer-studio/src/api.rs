@@ -211,7 +211,7 @@ async fn terrain_png(
 }
 
 fn to_png(img: &RgbImage) -> ApiResult<Vec<u8>> {
-    pacer_core::costmap_io::png_bytes(img).map_err(|e| ApiError::Internal(e.to_string()))
+    pacer_core::png_bytes(img).map_err(|e| ApiError::Internal(e.to_string()))
 }
 
 async fn open_session(State(st): State<Arc<Studio>>) -> Json<Value> {

@@ -168,7 +168,7 @@ pub fn export_bundle(ctx: &PreferenceContext, spec: &ContextSpec) -> ApiResult<V
     for (k, (pair, [a, b])) in ctx.pairs().iter().zip(&spec.pairs).enumerate() {
         let mut line = |side: &str, patch: &Patch, id: &String| -> ApiResult<String> {
             let name = format!("patches/pair{k}_{side}.png");
-            let png = pacer_core::costmap_io::png_bytes(&patch.image)
+            let png = pacer_core::png_bytes(&patch.image)
                 .map_err(|e| ApiError::Internal(e.to_string()))?;
             files.push((name.clone(), png));
             let terrain = by_id

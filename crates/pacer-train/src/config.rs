@@ -184,9 +184,10 @@ impl TrainConfig {
         }
     }
 
-    /// The shipped `models/default`: `models/match-phase3` (the end of the default preset's
-    /// run; path relative to the repository root) trained for 600 more phase-3 steps at half
-    /// the learning rate, on a fresh data seed.
+    /// `models/default-v1` (the per-view-target default before alignment v2):
+    /// `models/match-phase3` (the end of the default preset's run; path relative to the
+    /// repository root) trained for 600 more phase-3 steps at half the learning rate, on a
+    /// fresh data seed.
     pub fn finetune_preset() -> Self {
         let mut c = Self::default_preset();
         c.seed = 1;
@@ -291,21 +292,10 @@ impl TrainConfig {
         }
     }
 
-    /// A preset by name.
+    /// A preset by name (`default`, `consistent`, `finetune`, `unet`, `smoke`).
     pub fn preset(name: &str) -> Result<Self> {
-        match name {
-            "default" => Ok(Self::default_preset()),
-            "finetune" => Ok(Self::finetune_preset()),
-            "consistent" => Ok(Self::consistent_preset()),
-            "smoke" => Ok(Self::smoke_preset()),
-            "unet" => Ok(Self::unet_preset()),
-            other => Err(TrainError::Config {
-                path: "<preset>".into(),
-                problem: format!(
-                    "unknown preset `{other}` (expected default, consistent, finetune, unet or smoke)"
-                ),
-            }),
-        }
+        let preset: Preset = name.parse()?;
+        Ok(preset.config())
     }
 
     /// Reads a TOML config file.
@@ -465,13 +455,81 @@ impl TrainConfig {
     }
 }
 
+/// The named starting configurations of `pacer train --preset`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+pub enum Preset {
+    /// The per-view-target base: the context-matching network, three phases (1200 / 400 /
+    /// 800 steps), about an hour on 2 cores.
+    Default,
+    /// Continue `models/default-v1` on the consistent target into the shipped
+    /// `models/default`.
+    Consistent,
+    /// Continue `models/match-phase3` into `models/default-v1` (600 phase-3 steps).
+    Finetune,
+    /// The paper-topology network, with per-patch context pooling and FiLM so it reads the
+    /// context, on a shorter schedule (about 40 minutes).
+    Unet,
+    /// Tiny: trains in well under a minute (tests, a first try).
+    Smoke,
+}
+
+impl Preset {
+    /// Every preset.
+    pub const ALL: [Preset; 5] = [
+        Preset::Default,
+        Preset::Consistent,
+        Preset::Finetune,
+        Preset::Unet,
+        Preset::Smoke,
+    ];
+
+    /// Lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Default => "default",
+            Preset::Consistent => "consistent",
+            Preset::Finetune => "finetune",
+            Preset::Unet => "unet",
+            Preset::Smoke => "smoke",
+        }
+    }
+
+    /// The configuration it names.
+    pub fn config(self) -> TrainConfig {
+        match self {
+            Preset::Default => TrainConfig::default_preset(),
+            Preset::Consistent => TrainConfig::consistent_preset(),
+            Preset::Finetune => TrainConfig::finetune_preset(),
+            Preset::Unet => TrainConfig::unet_preset(),
+            Preset::Smoke => TrainConfig::smoke_preset(),
+        }
+    }
+}
+
+impl std::str::FromStr for Preset {
+    type Err = TrainError;
+    fn from_str(name: &str) -> Result<Self> {
+        Preset::ALL
+            .into_iter()
+            .find(|p| p.name() == name)
+            .ok_or_else(|| TrainError::Config {
+                path: "<preset>".into(),
+                problem: format!(
+                    "unknown preset `{name}` (expected {})",
+                    Preset::ALL.map(Preset::name).join(", ")
+                ),
+            })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
     fn presets_validate_and_round_trip_through_toml() {
-        for p in ["default", "finetune", "unet", "smoke"] {
+        for p in Preset::ALL.map(Preset::name) {
             let c = TrainConfig::preset(p).unwrap();
             c.validate().unwrap();
             let text = c.to_toml().unwrap();

@@ -22,7 +22,7 @@ pub mod log;
 pub mod trainer;
 pub mod validate;
 
-pub use config::{OptimConfig, PhaseConfig, TrainConfig};
+pub use config::{OptimConfig, PhaseConfig, Preset, TrainConfig};
 pub use error::{Result, TrainError};
 pub use trainer::{train, RunOptions, TrainSummary};
 

@@ -123,7 +123,7 @@ pub fn plot_curves(path: &Path, rows: &[MetricsRow]) -> Result<()> {
         path: path.into(),
         problem: "plot buffer has the wrong size".into(),
     })?;
-    Ok(pacer_core::costmap_io::write_rgb_png(&img, path)?)
+    Ok(pacer_core::write_png(&img, path)?)
 }
 
 type DrawResult = std::result::Result<(), Box<dyn std::error::Error>>;

@@ -7,7 +7,7 @@ use std::time::Instant;
 use burn::grad_clipping::GradientClippingConfig;
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
-use indicatif::{ProgressBar, ProgressStyle};
+use pacer_core::{Progress, ProgressFn};
 use pacer_data::dataset::{ExampleEngine, ExampleStream};
 use pacer_data::source::derive_rng;
 use pacer_data::Example;
@@ -32,8 +32,6 @@ pub struct RunOptions {
     pub device: Device,
     /// Stop after this many steps in this invocation, as if killed (tests, time-boxed sessions).
     pub stop_after: Option<u64>,
-    /// Show a progress bar on stderr.
-    pub progress: bool,
     /// Checkpoints kept on disk.
     pub keep_checkpoints: usize,
     /// Split version of the data, recorded in checkpoints.
@@ -143,6 +141,7 @@ pub fn train(
     engine: Arc<ExampleEngine>,
     val: &[Example],
     opts: &RunOptions,
+    progress: &mut ProgressFn<'_>,
 ) -> Result<TrainSummary> {
     cfg.validate()?;
     let run = opts.run_dir.as_path();
@@ -181,20 +180,6 @@ pub fn train(
 
     let total = cfg.total_steps();
     let mut stream = ExampleStream::new(engine, cfg.seed);
-    let bar = if opts.progress {
-        let b = ProgressBar::new(total);
-        b.set_style(
-            ProgressStyle::with_template(
-                "{prefix} [{bar:30}] {pos}/{len} steps  {msg}  {per_sec} ETA {eta}",
-            )
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
-        );
-        b.set_position(step);
-        b
-    } else {
-        ProgressBar::hidden()
-    };
     let session_start = Instant::now();
     let mut last_val = None;
     if step == 0 && rows.is_empty() {
@@ -227,7 +212,7 @@ pub fn train(
         let (pi, _) = cfg.locate(step);
         let phase_cfg = &cfg.phases[pi];
         let phase = phase_cfg.phase()?;
-        bar.set_prefix(format!("phase {}", phase_cfg.phase));
+        let stage = format!("phase {}", phase_cfg.phase);
         stream.seek(step * cfg.batch_size as u64);
         let examples = stream.phase_batch(phase, cfg.batch_size)?;
         let keep = pair_counts(cfg, step, examples.len());
@@ -248,8 +233,8 @@ pub fn train(
         pending.0 += loss_value;
         pending.1 += 1;
         since_row.1 += examples.len() as u64;
-        bar.set_position(step);
-        bar.set_message(format!("loss {:.4}", pending.0 / pending.1 as f64));
+        let note = format!("loss {:.4}", pending.0 / pending.1 as f64);
+        progress(&Progress::new(&stage, step, total).with_note(&note));
 
         let (pi_next, _) = cfg.locate(step);
         let phase_end = step == total || pi_next != pi;
@@ -273,13 +258,14 @@ pub fn train(
             since_row = (Instant::now(), 0);
             write_rows(&csv, &rows)?;
             plot_curves(&run.join("curves.png"), &rows)?;
-            bar.println(format!(
+            let line = format!(
                 "step {step} phase {}: val BCE {:.4}, MRE {:.4}, NC1 {:.4}",
                 phase_cfg.phase,
                 report.overall.bce,
                 report.overall.ranking.mre,
                 report.overall.ranking.nc1
-            ));
+            );
+            progress(&Progress::new(&stage, step, total).with_line(&line));
             last_val = Some(report);
         }
         if phase_end {
@@ -299,7 +285,6 @@ pub fn train(
             checkpoint::save(run, &meta, &model, &optim, opts.keep_checkpoints)?;
         }
     }
-    bar.finish_and_clear();
     let finished = step >= total;
     if finished {
         save_model(&final_dir(run), &model.valid(), &cfg.model)?;
@@ -317,6 +302,7 @@ pub fn train(
 mod tests {
     use super::*;
     use crate::testutil::{frame_engine, model_lock};
+    use pacer_core::no_progress;
     use pacer_data::dataset::ExampleStream;
     use pacer_data::DatasetKind;
 
@@ -333,7 +319,6 @@ mod tests {
             resume,
             device: Device::flex(),
             stop_after,
-            progress: false,
             keep_checkpoints: 2,
             split_version: "test".into(),
         }
@@ -350,7 +335,14 @@ mod tests {
         let val = val_set(&engine);
         let dir = tempfile::tempdir().unwrap();
         let cfg = TrainConfig::smoke_preset();
-        let s = train(&cfg, engine, &val, &opts(dir.path(), false, None)).unwrap();
+        let s = train(
+            &cfg,
+            engine,
+            &val,
+            &opts(dir.path(), false, None),
+            &mut no_progress,
+        )
+        .unwrap();
         assert!(s.finished);
         let first = s.rows.first().unwrap().val_bce;
         let last = s.rows.last().unwrap().val_bce;
@@ -375,14 +367,28 @@ mod tests {
             p.steps = 2;
         }
         let a = tempfile::tempdir().unwrap();
-        let first = train(&cfg, engine.clone(), &val, &opts(a.path(), false, None)).unwrap();
+        let first = train(
+            &cfg,
+            engine.clone(),
+            &val,
+            &opts(a.path(), false, None),
+            &mut no_progress,
+        )
+        .unwrap();
         let ended = first.rows.last().unwrap().val_bce;
 
         let mut tuned = cfg.clone();
         tuned.init = Some(final_dir(a.path()));
         tuned.phases.truncate(1);
         let b = tempfile::tempdir().unwrap();
-        let second = train(&tuned, engine.clone(), &val, &opts(b.path(), false, None)).unwrap();
+        let second = train(
+            &tuned,
+            engine.clone(),
+            &val,
+            &opts(b.path(), false, None),
+            &mut no_progress,
+        )
+        .unwrap();
         // The row before any step scores the loaded weights: the first run's final ones.
         let start = second.rows.first().unwrap();
         assert_eq!(start.step, 0);
@@ -398,7 +404,14 @@ mod tests {
             u.base_width = 8;
         }
         let c = tempfile::tempdir().unwrap();
-        let err = train(&other, engine, &val, &opts(c.path(), false, None)).unwrap_err();
+        let err = train(
+            &other,
+            engine,
+            &val,
+            &opts(c.path(), false, None),
+            &mut no_progress,
+        )
+        .unwrap_err();
         assert!(err.to_string().contains("another network config"), "{err}");
     }
 
@@ -409,7 +422,14 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let run = dir.path().join("does_not_exist");
         let cfg = TrainConfig::smoke_preset();
-        let err = train(&cfg, engine, &[], &opts(&run, true, Some(1))).unwrap_err();
+        let err = train(
+            &cfg,
+            engine,
+            &[],
+            &opts(&run, true, Some(1)),
+            &mut no_progress,
+        )
+        .unwrap_err();
         let msg = err.to_string();
         assert!(
             msg.contains("no run to resume") && msg.contains("does_not_exist"),
@@ -436,6 +456,7 @@ mod tests {
             engine.clone(),
             &val,
             &opts(dir.path(), false, Some(1)),
+            &mut no_progress,
         )
         .unwrap();
         assert_eq!(part.steps, 1);
@@ -448,7 +469,14 @@ mod tests {
                 .map(|m| m.step),
             Some(1)
         );
-        let resumed = train(&cfg, engine, &val, &opts(dir.path(), true, Some(1))).unwrap();
+        let resumed = train(
+            &cfg,
+            engine,
+            &val,
+            &opts(dir.path(), true, Some(1)),
+            &mut no_progress,
+        )
+        .unwrap();
         assert_eq!(resumed.steps, 2);
         assert!(!stale.exists(), "{} survived the resume", stale.display());
     }
@@ -466,12 +494,26 @@ mod tests {
         cfg.val_every = 5;
 
         let a = tempfile::tempdir().unwrap();
-        let full = train(&cfg, engine.clone(), &val, &opts(a.path(), false, None)).unwrap();
+        let full = train(
+            &cfg,
+            engine.clone(),
+            &val,
+            &opts(a.path(), false, None),
+            &mut no_progress,
+        )
+        .unwrap();
         assert!(full.finished);
 
         let b = tempfile::tempdir().unwrap();
         // "Killed" after 9 steps: the last checkpoint is at step 8, step 9 is lost.
-        let part = train(&cfg, engine.clone(), &val, &opts(b.path(), false, Some(9))).unwrap();
+        let part = train(
+            &cfg,
+            engine.clone(),
+            &val,
+            &opts(b.path(), false, Some(9)),
+            &mut no_progress,
+        )
+        .unwrap();
         assert!(!part.finished);
         assert_eq!(
             checkpoint::read_meta(&checkpoint::latest(b.path()).unwrap().unwrap())
@@ -480,8 +522,22 @@ mod tests {
             8
         );
         // A fresh start in the same directory is refused.
-        assert!(train(&cfg, engine.clone(), &val, &opts(b.path(), false, None)).is_err());
-        let resumed = train(&cfg, engine, &val, &opts(b.path(), true, None)).unwrap();
+        assert!(train(
+            &cfg,
+            engine.clone(),
+            &val,
+            &opts(b.path(), false, None),
+            &mut no_progress
+        )
+        .is_err());
+        let resumed = train(
+            &cfg,
+            engine,
+            &val,
+            &opts(b.path(), true, None),
+            &mut no_progress,
+        )
+        .unwrap();
         assert!(resumed.finished);
         assert_eq!(resumed.steps, full.steps);
 

@@ -25,8 +25,13 @@ fn colour_data() -> ClassifierData {
 }
 
 fn colour_classifier(seed: u64, steps: u64) -> (Classifier, f64) {
-    let (c, report) =
-        train_classifier(&small_cfg(seed, steps), &colour_data(), &mut |_| {}).unwrap();
+    let (c, report) = train_classifier(
+        &small_cfg(seed, steps),
+        &colour_data(),
+        &Device::flex(),
+        &mut pacer_core::no_progress,
+    )
+    .unwrap();
     (c, report.val_accuracy)
 }
 
@@ -153,7 +158,8 @@ fn held_out_accuracy_on_rendered_campus_terrain_beats_chance() {
         ..small_cfg(0, 80)
     };
     let data = ClassifierData::build(&pacer_core::terrain::bundled_terrain_dir(), &cfg).unwrap();
-    let (_, report) = train_classifier(&cfg, &data, &mut |_| {}).unwrap();
+    let (_, report) =
+        train_classifier(&cfg, &data, &Device::flex(), &mut pacer_core::no_progress).unwrap();
     assert!(report.classes.len() >= 5, "{:?}", report.classes);
     assert!(report.val_patches >= 40, "{}", report.val_patches);
     assert!(

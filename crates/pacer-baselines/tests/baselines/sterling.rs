@@ -197,12 +197,30 @@ fn training_is_deterministic_lowers_held_out_vicreg_and_round_trips() {
         batch_size: 12,
         ..SterlingTrainConfig::default()
     };
-    let (a, ra) = train_sterling(&cfg(3), &data, &mut |_| {}).unwrap();
-    let (b, rb) = train_sterling(&cfg(3), &data, &mut |_| {}).unwrap();
+    let (a, ra) = train_sterling(
+        &cfg(3),
+        &data,
+        &Device::flex(),
+        &mut pacer_core::no_progress,
+    )
+    .unwrap();
+    let (b, rb) = train_sterling(
+        &cfg(3),
+        &data,
+        &Device::flex(),
+        &mut pacer_core::no_progress,
+    )
+    .unwrap();
     assert_eq!(a.embed(&probe()).unwrap(), b.embed(&probe()).unwrap());
     assert_eq!(ra.final_train_loss, rb.final_train_loss);
 
-    let (t, report) = train_sterling(&cfg(25), &data, &mut |_| {}).unwrap();
+    let (t, report) = train_sterling(
+        &cfg(25),
+        &data,
+        &Device::flex(),
+        &mut pacer_core::no_progress,
+    )
+    .unwrap();
     assert!(
         report.val_after.loss < report.val_before.loss,
         "{:?} -> {:?}",

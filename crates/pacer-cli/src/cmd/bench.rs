@@ -9,6 +9,7 @@ use std::path::PathBuf;
 use std::process::Command;
 
 use anyhow::{bail, Context, Result};
+use burn::prelude::Device;
 use pacer_bench::{Figure, Frame};
 use pacer_model::{ModelConfig, UnetConfig};
 use serde::Serialize;
@@ -60,14 +61,14 @@ fn training_running() -> bool {
     })
 }
 
-fn child(item: &str, model: &std::path::Path) -> Result<Figure> {
+fn child(item: &str, model: &std::path::Path, dev: &Device) -> Result<Figure> {
     let fig = match item {
         "paper-fast-1" => pacer_bench::unet_fast_frame(&UnetConfig::paper(), 1, 3)?,
         "paper-fast-2" => pacer_bench::unet_fast_frame(&UnetConfig::paper(), 2, 3)?,
-        "paper-burn" => pacer_bench::unet_burn_frame(&UnetConfig::paper(), 2)?,
+        "paper-burn" => pacer_bench::unet_burn_frame(&UnetConfig::paper(), 2, dev)?,
         "rss-fast-2" => pacer_bench::fast_rss(model, 2, 10)?,
         "loop-fast-1" => pacer_bench::fast_rss(model, 1, 1000)?,
-        "rss-burn" => pacer_bench::burn_rss(model)?,
+        "rss-burn" => pacer_bench::burn_rss(model, dev)?,
         other => bail!("unknown child item {other}"),
     };
     let rss = pacer_bench::peak_rss_kib().unwrap_or(0);
@@ -138,12 +139,13 @@ const GROUPS: [&str; 8] = [
 /// Runs `pacer bench`.
 pub fn run(args: Args) -> Result<()> {
     let scratch = tempfile_dir()?;
+    let dev = Device::flex();
     let (model, trained) = match &args.model {
         Some(m) => (m.clone(), true),
-        None => pacer_bench::default_model(&scratch)?,
+        None => pacer_bench::default_model(&scratch, &dev)?,
     };
     if let Some(item) = &args.child {
-        let fig = child(item, &model)?;
+        let fig = child(item, &model, &dev)?;
         say!("{}", serde_json::to_string(&fig)?);
         return Ok(());
     }
@@ -184,7 +186,7 @@ pub fn run(args: Args) -> Result<()> {
     let s = args.samples.max(1);
     let frame = Frame::new(3, 1)?;
     if let Some(dir) = &args.dump {
-        pacer_bench::dump(&model, &frame, dir)?;
+        pacer_bench::dump(&model, &frame, dir, &dev)?;
         say!("reference inputs written to {}", dir.display());
     }
     let mut figures = Vec::new();
@@ -194,12 +196,12 @@ pub fn run(args: Args) -> Result<()> {
         Ok(())
     };
     if want("infer") {
-        for f in pacer_bench::inference(&model, &frame, &[1, 2], s)? {
+        for f in pacer_bench::inference(&model, &frame, &[1, 2], s, &dev)? {
             emit(f, &mut figures)?;
         }
     }
     if want("train") {
-        let f = pacer_bench::training_step(&cfg, 16, (s / 3).max(3))?;
+        let f = pacer_bench::training_step(&cfg, 16, (s / 3).max(3), &dev)?;
         emit(f, &mut figures)?;
     }
     if want("astar") {

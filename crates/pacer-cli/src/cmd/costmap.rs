@@ -6,7 +6,7 @@ use anyhow::Context;
 use pacer_core::{InputLimits, PreferenceContext};
 use pacer_model::{bundled_model_dir, fit_bev, load_costmap_model};
 
-use super::InferenceArg;
+use pacer_model::Inference;
 
 /// Arguments of `pacer costmap`.
 #[derive(Debug, clap::Args)]
@@ -29,7 +29,7 @@ pub struct Args {
     pub model: Option<PathBuf>,
     /// Network implementation: `fast` (the CPU inference path) or `burn` (the reference).
     #[arg(long, value_enum, default_value = "fast")]
-    pub inference: InferenceArg,
+    pub inference: Inference,
 }
 
 /// Runs `pacer costmap`.
@@ -39,7 +39,7 @@ pub struct Args {
 pub fn run(args: Args, limits: &InputLimits) -> anyhow::Result<()> {
     let ctx = PreferenceContext::load_yaml_limited(&args.context, limits)?;
     let model_dir = args.model.clone().unwrap_or_else(bundled_model_dir);
-    let gen = load_costmap_model(&model_dir, args.inference.into())
+    let gen = load_costmap_model(&model_dir, args.inference, &burn::prelude::Device::flex())
         .with_context(|| format!("{}: cannot load the model", model_dir.display()))?;
     gen.check_context(&ctx).map_err(|e| {
         anyhow::anyhow!(

@@ -21,9 +21,10 @@ use pacer_data::{
 /// Arguments of `pacer data preview`.
 #[derive(Debug, clap::Args)]
 pub struct PreviewArgs {
-    /// Dataset to draw from (`all`: the three mixed uniformly, as in training phase 3).
-    #[arg(long, default_value = "real", value_parser = ["real", "shuffled", "synthetic", "all"])]
-    pub dataset: String,
+    /// Dataset to draw from; several, comma-separated (`real,shuffled,synthetic`), are mixed
+    /// uniformly, as in training phase 3.
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "real")]
+    pub dataset: Vec<DatasetKind>,
     /// Number of rows (examples), at most 256.
     #[arg(long, default_value_t = 8)]
     pub n: usize,
@@ -105,22 +106,9 @@ fn load_lib(terrain: &Option<PathBuf>) -> anyhow::Result<TerrainLibrary> {
     TerrainLibrary::load(&dir).with_context(|| format!("loading terrain from {}", dir.display()))
 }
 
-fn mix_of(dataset: &str) -> anyhow::Result<Vec<DatasetKind>> {
-    if dataset == "all" {
-        return Ok(DatasetKind::ALL.to_vec());
-    }
-    Ok(vec![dataset.parse::<DatasetKind>()?])
-}
-
 fn write_preview(out: &Path, examples: &[pacer_data::Example]) -> anyhow::Result<PathBuf> {
     let grid = preview_grid(examples);
-    let mut bytes = Vec::new();
-    grid.write_to(
-        &mut std::io::Cursor::new(&mut bytes),
-        image::ImageFormat::Png,
-    )
-    .with_context(|| format!("encoding {}", out.display()))?;
-    pacer_core::atomic_write(out, &bytes)?;
+    pacer_core::write_png(&grid, out)?;
     let caption = out.with_extension("txt");
     pacer_core::atomic_write(&caption, describe(examples).as_bytes())?;
     Ok(caption)
@@ -137,7 +125,9 @@ pub fn run_preview(a: PreviewArgs) -> anyhow::Result<()> {
             a.world_size
         );
     }
-    let mix = mix_of(&a.dataset)?;
+    let mut mix = a.dataset.clone();
+    mix.sort();
+    mix.dedup();
     let lib = load_lib(&a.terrain)?;
     let splits = TerrainSplits::new(&lib);
     let cam = BevCamera::default();
@@ -180,7 +170,7 @@ pub fn run_preview(a: PreviewArgs) -> anyhow::Result<()> {
         "wrote {} ({} rows of {}) and {}",
         a.out.display(),
         examples.len(),
-        a.dataset,
+        mix.iter().map(|d| d.name()).collect::<Vec<_>>().join(" + "),
         caption.display()
     );
     say_inline!("{}", describe(&examples));

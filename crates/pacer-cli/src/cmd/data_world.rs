@@ -25,8 +25,8 @@ pub struct SplitsArgs {
 #[derive(Debug, clap::Args)]
 pub struct WorldArgs {
     /// World style.
-    #[arg(long, default_value = "campus", value_parser = ["campus", "novel"])]
-    pub style: String,
+    #[arg(long, value_enum, default_value = "campus")]
+    pub style: WorldStyle,
     /// Seed (same seed and inputs give byte-identical files).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -44,8 +44,8 @@ pub struct WorldArgs {
     pub terrain: Option<PathBuf>,
     /// Texture split to draw from: train (campus + synthetic-train kinds), test (campus +
     /// unseen-test kinds) or all.
-    #[arg(long, default_value = "all", value_parser = ["train", "test", "all"])]
-    pub split: String,
+    #[arg(long, value_enum, default_value = "all")]
+    pub split: Split,
     /// No soft shadows.
     #[arg(long)]
     pub no_shadows: bool,
@@ -168,8 +168,7 @@ pub fn run_splits(a: SplitsArgs) -> anyhow::Result<()> {
 pub fn run_world(a: WorldArgs) -> anyhow::Result<()> {
     let lib = load_lib(&a.terrain)?;
     let splits = TerrainSplits::new(&lib);
-    let style: WorldStyle = a.style.parse().map_err(anyhow::Error::msg)?;
-    let split: Split = a.split.parse().map_err(anyhow::Error::msg)?;
+    let (style, split) = (a.style, a.split);
     let cfg = WorldConfig {
         style,
         seed: a.seed,
@@ -255,12 +254,8 @@ pub fn run_world(a: WorldArgs) -> anyhow::Result<()> {
                 .collect();
             let gray = image::GrayImage::from_raw(w as u32, cam.height as u32, labels)
                 .context("label buffer")?;
-            write_png(&dir.join(format!("{i:03}.png")), |w| {
-                image::DynamicImage::ImageRgb8(img.clone()).write_to(w, image::ImageFormat::Png)
-            })?;
-            write_png(&dir.join(format!("{i:03}_labels.png")), |w| {
-                image::DynamicImage::ImageLuma8(gray.clone()).write_to(w, image::ImageFormat::Png)
-            })?;
+            pacer_core::write_png(&img, &dir.join(format!("{i:03}.png")))?;
+            pacer_core::write_png(&gray, &dir.join(format!("{i:03}_labels.png")))?;
             say!(
                 "  bev {i:03}: x {:.2} y {:.2} yaw {:.2}",
                 pose.x,
@@ -299,10 +294,7 @@ pub fn run_world(a: WorldArgs) -> anyhow::Result<()> {
                 let v = rdr.render_with_prepared(&world, &pose, &ov, i as u64)?;
                 total += t.elapsed();
                 if i == 0 {
-                    write_png(&dir.join("override_000.png"), |w| {
-                        image::DynamicImage::ImageRgb8(v.rgb.clone())
-                            .write_to(w, image::ImageFormat::Png)
-                    })?;
+                    pacer_core::write_png(&v.rgb, &dir.join("override_000.png"))?;
                 }
             }
             say!(
@@ -317,15 +309,5 @@ pub fn run_world(a: WorldArgs) -> anyhow::Result<()> {
             );
         }
     }
-    Ok(())
-}
-
-fn write_png(
-    path: &std::path::Path,
-    f: impl FnOnce(&mut std::io::Cursor<Vec<u8>>) -> image::ImageResult<()>,
-) -> anyhow::Result<()> {
-    let mut cur = std::io::Cursor::new(Vec::new());
-    f(&mut cur).with_context(|| format!("encoding {}", path.display()))?;
-    pacer_core::atomic_write(path, cur.get_ref())?;
     Ok(())
 }

@@ -7,7 +7,7 @@ use anyhow::Context;
 use pacer_eval::demo::{self, DemoConfig};
 use pacer_model::{bundled_model_dir, load_costmap_model};
 
-use super::InferenceArg;
+use pacer_model::Inference;
 
 /// Arguments of `pacer demo`.
 #[derive(Debug, clap::Args)]
@@ -23,7 +23,7 @@ pub struct Args {
     pub model: Option<PathBuf>,
     /// Network implementation: `fast` (the CPU inference path) or `burn` (the reference).
     #[arg(long, value_enum, default_value = "fast")]
-    pub inference: InferenceArg,
+    pub inference: Inference,
     /// Terrain folder; default: the shipped data/terrain.
     #[arg(long)]
     pub terrain: Option<PathBuf>,
@@ -36,7 +36,7 @@ pub struct Args {
 /// Runs `pacer demo`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let model_dir = args.model.clone().unwrap_or_else(bundled_model_dir);
-    let gen = load_costmap_model(&model_dir, args.inference.into())
+    let gen = load_costmap_model(&model_dir, args.inference, &burn::prelude::Device::flex())
         .with_context(|| format!("{}: cannot load the model", model_dir.display()))?;
     super::check_writable_dir(&args.out, "--out")?;
     let terrain = args

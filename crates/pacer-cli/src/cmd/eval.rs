@@ -6,7 +6,6 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
-use indicatif::{ProgressBar, ProgressStyle};
 use pacer_core::{TerrainGroup, TerrainLibrary};
 use pacer_data::{Ordering, Split, TerrainSplits};
 use pacer_eval::baselines::{ClassifierMethod, SterlingMethod};
@@ -15,45 +14,14 @@ use pacer_eval::suite::{run_suite, SimMode, SuiteConfig, SuiteKind};
 use pacer_eval::{figures, report, CostmapMethod, Inference, PacerMethod};
 use pacer_model::bundled_model_dir;
 
-use super::InferenceArg;
-
-/// Suite size.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Suite {
-    /// About 3 minutes on 2 cores.
-    Quick,
-    /// About 20 minutes on 2 cores.
-    Full,
-    /// Seconds; for tests.
-    #[value(hide = true)]
-    Tiny,
-}
-
-/// Simulation mode.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Mode {
-    /// Re-render the BEV and replan at every step.
-    Receding,
-    /// Tile the world into BEV windows, plan once per pair.
-    Full,
-}
-
-/// How the simulated robot replans each step.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum ReplanArg {
-    /// A fresh A* search per step (the reference the published figures use).
-    Astar,
-    /// D* Lite, its search repaired each step: same optimal costs, faster; equal-cost paths
-    /// may differ from A*'s.
-    Incremental,
-}
+use pacer_eval::sim::Replanning;
 
 /// Arguments of `pacer eval`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Suite size.
     #[arg(long, value_enum, default_value = "quick")]
-    pub suite: Suite,
+    pub suite: SuiteKind,
     /// Terrain folder (`campus/` + `novel/` layout); default: the shipped data/terrain.
     #[arg(long)]
     pub terrain: Option<PathBuf>,
@@ -79,7 +47,7 @@ pub struct Args {
     pub seed: u64,
     /// Simulation mode.
     #[arg(long, value_enum, default_value = "receding")]
-    pub mode: Mode,
+    pub mode: SimMode,
     /// Realistic ordering of the campus (seen) terrains, YAML; default: the tiers of the
     /// terrain folder's terrains.yaml.
     #[arg(long)]
@@ -90,13 +58,13 @@ pub struct Args {
     pub unseen_ordering: Option<PathBuf>,
     /// Network implementation: `fast` (the CPU inference path) or `burn` (the reference).
     #[arg(long, value_enum, default_value = "fast")]
-    pub inference: InferenceArg,
+    pub inference: Inference,
     /// Planner weight of terrain cost against path length.
     #[arg(long, default_value_t = pacer_plan::DEFAULT_LAMBDA)]
     pub lambda: f32,
     /// How the robot replans each step (receding mode).
     #[arg(long, value_enum, default_value = "astar")]
-    pub replanning: ReplanArg,
+    pub replanning: Replanning,
     /// Semantic-classifier baseline weights; default: the shipped ones, when present.
     #[arg(long)]
     pub classifier: Option<PathBuf>,
@@ -245,22 +213,11 @@ fn check_terrain(
 pub fn run(args: Args) -> anyhow::Result<()> {
     let t0 = Instant::now();
     preflight_outputs(&args)?;
-    let kind = match args.suite {
-        Suite::Quick => SuiteKind::Quick,
-        Suite::Full => SuiteKind::Full,
-        Suite::Tiny => SuiteKind::Tiny,
-    };
-    let mut cfg = SuiteConfig::preset(kind, args.seed);
+    let mut cfg = SuiteConfig::preset(args.suite, args.seed);
     cfg.scenario.split = args.split;
-    cfg.mode = match args.mode {
-        Mode::Receding => SimMode::Receding,
-        Mode::Full => SimMode::Full,
-    };
+    cfg.mode = args.mode;
     cfg.sim.lambda = args.lambda;
-    cfg.sim.replanning = match args.replanning {
-        ReplanArg::Astar => pacer_eval::sim::Replanning::Astar,
-        ReplanArg::Incremental => pacer_eval::sim::Replanning::Incremental,
-    };
+    cfg.sim.replanning = args.replanning;
     let terrain = args
         .terrain
         .clone()
@@ -287,7 +244,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     } else {
         args.model.clone()
     };
-    let inference: Inference = args.inference.into();
+    let inference = args.inference;
     let mut models = Vec::new();
     for p in &paths {
         models.push(
@@ -297,17 +254,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let mut others = baselines(&args, &device)?;
 
-    let bar = ProgressBar::new(0);
-    bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} runs  {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
-    let mut progress = |done: usize, total: usize, msg: &str| {
-        bar.set_length(total as u64);
-        bar.set_position(done as u64);
-        bar.set_message(msg.to_owned());
-    };
+    let bar = super::bar::Bar::new("runs");
+    let mut progress = |p: &pacer_core::Progress<'_>| bar.report(p);
     let out = run_suite(
         &cfg,
         &lib,
@@ -317,7 +265,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &device,
         &mut progress,
     )?;
-    bar.finish_and_clear();
+    bar.finish();
 
     let md = report::markdown(&out);
     let json = serde_json::to_string_pretty(&out.json)? + "\n";

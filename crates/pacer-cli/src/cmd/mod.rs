@@ -31,6 +31,7 @@ pub fn write_stdout(text: std::fmt::Arguments<'_>) -> anyhow::Result<()> {
     }
 }
 
+pub mod bar;
 pub mod bench;
 pub mod costmap;
 pub mod data;
@@ -57,22 +58,4 @@ pub fn writable_dir(dir: &std::path::Path) -> std::io::Result<()> {
 pub fn check_writable_dir(dir: &std::path::Path, flag: &str) -> anyhow::Result<()> {
     writable_dir(dir)
         .map_err(|e| anyhow::anyhow!("{}: {flag} cannot be written: {e}", dir.display()))
-}
-
-/// `--inference`: which implementation of the network makes the costmaps.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum InferenceArg {
-    /// Folded, GEMM-based CPU path (same costmaps to 1e-4).
-    Fast,
-    /// The burn network.
-    Burn,
-}
-
-impl From<InferenceArg> for pacer_model::Inference {
-    fn from(a: InferenceArg) -> Self {
-        match a {
-            InferenceArg::Fast => pacer_model::Inference::Fast,
-            InferenceArg::Burn => pacer_model::Inference::Burn,
-        }
-    }
 }

@@ -67,8 +67,7 @@ pub(crate) fn parse_weight(s: &str) -> Result<f32, String> {
 pub fn run(args: Args, limits: &InputLimits) -> anyhow::Result<()> {
     // Before planning, so a bad overlay name costs nothing.
     if let Some(out) = &args.overlay {
-        pacer_core::costmap_io::check_png_name(out)
-            .map_err(|e| anyhow::anyhow!("--overlay: {e}"))?;
+        pacer_core::check_png_name(out).map_err(|e| anyhow::anyhow!("--overlay: {e}"))?;
     }
     // Formatted rather than chained: the core error already names the file, and its I/O
     // source would otherwise be printed a second time on the one error line.
@@ -105,7 +104,7 @@ pub fn run(args: Args, limits: &InputLimits) -> anyhow::Result<()> {
             &plan.path,
             &PathStyle::default(),
         );
-        pacer_core::costmap_io::write_rgb_png(&img, out)
+        pacer_core::write_png(&img, out)
             .map_err(|e| anyhow::anyhow!("cannot write the overlay: {e}"))?;
     }
 

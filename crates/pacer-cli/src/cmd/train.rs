@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use pacer_train::{RunOptions, TrainConfig};
+use pacer_train::{Preset, RunOptions, TrainConfig};
 
 /// Arguments of `pacer train`.
 #[derive(Debug, clap::Args)]
@@ -11,19 +11,9 @@ pub struct Args {
     /// Run directory: config, checkpoints, metrics.csv, curves.png, per-phase weights.
     #[arg(long, default_value = "runs/default")]
     pub run: PathBuf,
-    /// Start from a preset (`smoke`: tiny, under a minute; `default`: the schedule of the
-    /// per-view-target base; `unet`: the paper-topology network, with per-patch context
-    /// pooling and FiLM so it reads the context, on a shorter schedule; `finetune`: continue `models/match-phase3` into `models/default-v1`; `consistent`:
-    /// continue `models/default-v1` on the consistent target into the shipped
-    /// `models/default`).
-    /// Default: `default`.
-    #[arg(
-        long,
-        value_name = "NAME",
-        conflicts_with = "config",
-        value_parser = ["smoke", "default", "unet", "finetune", "consistent"]
-    )]
-    pub preset: Option<String>,
+    /// Start from a preset. Default: `default`.
+    #[arg(long, value_enum, conflicts_with = "config")]
+    pub preset: Option<Preset>,
     /// Start from a TOML config file instead of a preset.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -63,7 +53,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     } else {
         let base = match &args.config {
             Some(p) => TrainConfig::load(p)?,
-            None => TrainConfig::preset(args.preset.as_deref().unwrap_or("default"))?,
+            None => args.preset.unwrap_or(Preset::Default).config(),
         };
         base.with_overrides(&args.overrides)?
     };
@@ -111,11 +101,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         resume: args.resume,
         device: burn::prelude::Device::flex(),
         stop_after: args.max_steps,
-        progress: true,
         keep_checkpoints: 2,
         split_version: data.split_version.clone(),
     };
-    let summary = pacer_train::train(&cfg, data.engine.clone(), &data.validation, &opts)?;
+    let bar = super::bar::Bar::new("steps");
+    let summary = pacer_train::train(
+        &cfg,
+        data.engine.clone(),
+        &data.validation,
+        &opts,
+        &mut |p| bar.report(p),
+    )?;
+    bar.finish();
     say!(
         "{} at step {}/{} ({:.0} s in total); run directory {}",
         if summary.finished {

@@ -5,10 +5,9 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use indicatif::{ProgressBar, ProgressStyle};
 use pacer_baselines::train::{
     save_classifier_run, save_sterling_run, train_classifier, train_sterling, ClassifierData,
-    ClassifierTrainConfig, Progress, SterlingData, SterlingTrainConfig,
+    ClassifierTrainConfig, SterlingData, SterlingTrainConfig,
 };
 
 /// Which baseline.
@@ -40,16 +39,6 @@ pub struct Args {
     pub terrain: Option<PathBuf>,
 }
 
-fn bar(total: u64) -> ProgressBar {
-    let b = ProgressBar::new(total);
-    b.set_style(
-        ProgressStyle::with_template("[{bar:30}] {pos}/{len} steps  {msg}  {per_sec} ETA {eta}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
-    b
-}
-
 /// Runs `pacer train-baseline`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     super::check_writable_dir(&args.out, "--out")?;
@@ -60,6 +49,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .terrain
         .clone()
         .unwrap_or_else(pacer_core::terrain::bundled_terrain_dir);
+    let device = burn::prelude::Device::flex();
     let started = std::time::Instant::now();
     match args.baseline {
         Baseline::Classifier => {
@@ -73,13 +63,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             eprintln!("rendering campus worlds and cutting patch banks...");
             let data = ClassifierData::build(&terrain, &cfg)
                 .with_context(|| format!("building banks from {}", terrain.display()))?;
-            let pb = bar(cfg.steps);
-            let mut tick = |p: &Progress| {
-                pb.set_position(p.step);
-                pb.set_message(format!("loss {:.4}", p.loss));
-            };
-            let (model, report) = train_classifier(&cfg, &data, &mut tick)?;
-            pb.finish_and_clear();
+            let bar = super::bar::Bar::new("steps");
+            let (model, report) = train_classifier(&cfg, &data, &device, &mut |p| bar.report(p))?;
+            bar.finish();
             save_classifier_run(&args.out, &model, &report)
                 .with_context(|| format!("writing {}", args.out.display()))?;
             say!(
@@ -105,13 +91,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             eprintln!("rendering campus worlds and cutting view pairs...");
             let data = SterlingData::build(&terrain, &cfg)
                 .with_context(|| format!("building view pairs from {}", terrain.display()))?;
-            let pb = bar(cfg.steps);
-            let mut tick = |p: &Progress| {
-                pb.set_position(p.step);
-                pb.set_message(format!("VICReg {:.3}", p.loss));
-            };
-            let (model, report) = train_sterling(&cfg, &data, &mut tick)?;
-            pb.finish_and_clear();
+            let bar = super::bar::Bar::new("steps");
+            let (model, report) = train_sterling(&cfg, &data, &device, &mut |p| bar.report(p))?;
+            bar.finish();
             save_sterling_run(&args.out, &model, &report)
                 .with_context(|| format!("writing {}", args.out.display()))?;
             say!(

@@ -155,11 +155,9 @@ fn the_node_answers_a_cyclone_dds_peer_and_swaps_the_context_live() {
     let got: Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
 
     // What `pacer costmap` makes of the same frame and contexts, as a grid.
-    let gen = pacer_model::load_costmap_model(
-        &pacer_model::bundled_model_dir(),
-        pacer_model::Inference::Fast,
-    )
-    .unwrap();
+    let gen: Box<dyn pacer_model::CostmapModel> = Box::new(
+        pacer_model::fast::FastGenerator::load(&pacer_model::bundled_model_dir()).unwrap(),
+    );
     let expect = |ctx: &Path, stamp: Time| {
         let ctx = PreferenceContext::load_yaml(ctx).unwrap();
         let map = gen.costmap(&ex.bev, &vec![true; 256 * 128], &ctx).unwrap();

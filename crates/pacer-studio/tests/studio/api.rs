@@ -5,7 +5,7 @@ use std::io::Read;
 
 use axum::http::StatusCode;
 use pacer_core::{Costmap, InputLimits, PreferenceContext};
-use pacer_model::{load_costmap_model, Inference};
+use pacer_model::CostmapModel;
 use serde_json::json;
 
 use crate::common::*;
@@ -90,7 +90,9 @@ fn costmap_equals_pacer_costmap_on_the_exported_context() {
             .read_rgb(&dir.path().join("bev.png"), "BEV")
             .unwrap();
         assert_eq!(bev_img, ex.bev);
-        let gen = load_costmap_model(&pacer_model::bundled_model_dir(), Inference::Fast).unwrap();
+        let gen: Box<dyn CostmapModel> = Box::new(
+            pacer_model::fast::FastGenerator::load(&pacer_model::bundled_model_dir()).unwrap(),
+        );
         let fitted = pacer_model::fit_bev(bev_img, ex.valid.clone()).unwrap();
         let cli = gen.costmap(&fitted.image, &fitted.valid, &ctx).unwrap();
         let cli = fitted.restore(cli).unwrap();
