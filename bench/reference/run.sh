@@ -1,11 +1,16 @@
 #!/usr/bin/env bash
 # Side-by-side benchmark: ours (pacer bench) and PyTorch on the same weights and frame.
-# Usage: bench/reference/run.sh [OUT_DIR] [SAMPLES]   (PYTHON defaults to /work/venv-torch/bin/python)
+# Usage: [PYTHON=venv/bin/python] bench/reference/run.sh [OUT_DIR] [SAMPLES]
+# PYTHON defaults to the python3 on PATH; it needs torch, numpy and safetensors (README.md).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 OUT=${1:-/tmp/pacer-reference}
 SAMPLES=${2:-30}
-PYTHON=${PYTHON:-/work/venv-torch/bin/python}
+PYTHON=${PYTHON:-python3}
+if ! "$PYTHON" -c 'import torch, numpy, safetensors' 2>/dev/null; then
+    echo "run.sh: $PYTHON cannot import torch, numpy and safetensors; set PYTHON=... to a venv that has them (bench/reference/README.md)" >&2
+    exit 2
+fi
 cargo build --release -p pacer-cli
 mkdir -p "$OUT"
 ./target/release/pacer bench --only infer,train --samples "$SAMPLES" --dump "$OUT" --json "$OUT/ours.json"

@@ -519,16 +519,6 @@ impl SterlingUtility {
         &self.head
     }
 
-    /// Costs of single patches, in `[0, 1]`.
-    pub fn patch_costs(&self, patches: &[RgbImage]) -> Result<Vec<f32>> {
-        Ok(self
-            .sterling
-            .embed(patches)?
-            .iter()
-            .map(|z| self.head.cost(z))
-            .collect())
-    }
-
     /// The costmap of a BEV: sliding 64 x 64 windows, the head's cost per window,
     /// interpolated between window centres. `valid` is the BEV's row-major validity mask;
     /// masked pixels come back masked. Costs are in `[0, 1]`.

@@ -22,6 +22,7 @@ pub mod context;
 pub mod costmap;
 pub mod costmap_io;
 pub mod error;
+#[cfg(feature = "figure")]
 pub mod figure;
 pub mod font;
 pub mod limits;

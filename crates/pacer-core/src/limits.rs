@@ -73,14 +73,6 @@ impl InputLimits {
         }
     }
 
-    /// [`Self::dims_problem`] as an error naming `path`.
-    pub fn check_dims(&self, path: &Path, what: &str, width: u64, height: u64) -> Result<()> {
-        match self.dims_problem(what, width, height) {
-            Some(problem) => Err(CoreError::format(path, problem)),
-            None => Ok(()),
-        }
-    }
-
     /// Reads an image whose dimensions are checked from its header before decoding, and decodes
     /// it under an allocation limit; `what` names it in errors ("BEV", "mask"...).
     pub fn read_image(&self, path: &Path, what: &str) -> Result<DynamicImage> {

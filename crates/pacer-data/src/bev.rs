@@ -292,11 +292,6 @@ impl BevRenderer {
         &self.valid
     }
 
-    /// Mean number of world samples per valid cell.
-    pub fn mean_samples(&self) -> f64 {
-        self.samples.len() as f64 / self.cells.len() as f64
-    }
-
     /// Largest distance (metres) from the robot of any ground point the view reads.
     pub fn reach_m(&self) -> f64 {
         self.hull
@@ -695,11 +690,6 @@ impl World {
     /// sampling pattern each call; in loops use [`BevRenderer::random_pose`].
     pub fn random_pose(&self, cam: &BevCamera, rng: &mut impl Rng) -> Result<Pose> {
         BevRenderer::new(cam)?.random_pose(self, rng)
-    }
-
-    /// A random pose on a walkway, heading along it (see [`BevRenderer::random_pose_on`]).
-    pub fn random_walkway_pose(&self, cam: &BevCamera, rng: &mut impl Rng) -> Result<Pose> {
-        BevRenderer::new(cam)?.random_pose_on(self, rng, &self.walkway_labels())
     }
 }
 

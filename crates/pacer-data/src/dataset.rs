@@ -57,7 +57,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 use image::RgbImage;
-use pacer_core::{Costmap, PreferenceContext, PreferencePair, TerrainClass, Texture};
+use pacer_core::{PreferenceContext, PreferencePair, TerrainClass, Texture};
 use rand::seq::{IndexedRandom, SliceRandom};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -290,17 +290,6 @@ impl Example {
     /// `(width, height)` of the BEV.
     pub fn dimensions(&self) -> (u32, u32) {
         self.bev.dimensions()
-    }
-
-    /// The target as a [`Costmap`].
-    pub fn target_costmap(&self) -> Result<Costmap> {
-        let (w, h) = self.dimensions();
-        Ok(Costmap::new(
-            h as usize,
-            w as usize,
-            self.target.clone(),
-            self.valid.clone(),
-        )?)
     }
 }
 

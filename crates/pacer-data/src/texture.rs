@@ -138,7 +138,7 @@ fn rotations() -> &'static [(f32, f32); 64] {
     })
 }
 
-/// A texture ready for sampling: mip chain, mean colour, seam handling mode.
+/// A texture ready for sampling: mip chain, seam handling mode.
 #[derive(Debug, Clone)]
 pub struct PreparedTexture {
     /// Texture file (relative to the terrain root).
@@ -151,7 +151,6 @@ pub struct PreparedTexture {
     pub tileable: bool,
     /// Whether patches may be rotated independently (isotropic, unstructured texture).
     pub isotropic: bool,
-    mean: [f32; 3],
     mips: Vec<Mip>,
 }
 
@@ -178,21 +177,14 @@ impl PreparedTexture {
         let (w, h) = (tex.image.width() as usize, tex.image.height() as usize);
         let (w, h) = (w.max(1), h.max(1));
         let mut px = Vec::with_capacity(w * h);
-        let mut mean = [0.0f64; 3];
         if tex.image.width() == 0 || tex.image.height() == 0 {
             px.push([128.0; 3]);
-            mean = [128.0; 3];
         } else {
-            for p in tex.image.pixels() {
-                let v = [p[0] as f32, p[1] as f32, p[2] as f32];
-                for c in 0..3 {
-                    mean[c] += v[c] as f64;
-                }
-                px.push(v);
-            }
-            for m in &mut mean {
-                *m /= (w * h) as f64;
-            }
+            px.extend(
+                tex.image
+                    .pixels()
+                    .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32]),
+            );
         }
         let base = Mip { w, h, px };
         let tileable = seam_ratio(&base) < 1.6;
@@ -215,7 +207,6 @@ impl PreparedTexture {
             mode,
             tileable,
             isotropic: !regular,
-            mean: [mean[0] as f32, mean[1] as f32, mean[2] as f32],
             mips,
         }
     }
@@ -225,11 +216,6 @@ impl PreparedTexture {
             .iter()
             .position(|m| m.w.min(m.h) <= 8)
             .unwrap_or(self.mips.len() - 1)
-    }
-
-    /// Mean colour of the image (RGB, 0..255).
-    pub fn mean_color(&self) -> [f32; 3] {
-        self.mean
     }
 
     /// Texture (width, height) in pixels (level 0).
@@ -488,19 +474,9 @@ impl TexSampler<'_> {
 #[derive(Debug, Clone)]
 pub struct ShadeMap {
     field: CoarseField,
-    resolution: f64,
-    height_px: usize,
 }
 
 impl ShadeMap {
-    /// Shading factor at world point `(x, y)` metres.
-    #[inline]
-    pub fn at_m(&self, x: f64, y: f64) -> f32 {
-        let col = x / self.resolution;
-        let row = self.height_px as f64 - y / self.resolution;
-        self.field.at(col as f32, row as f32)
-    }
-
     /// Shading factor at the centre of pixel `(col, row)`.
     #[inline]
     pub fn at_px(&self, col: usize, row: usize) -> f32 {
@@ -588,11 +564,7 @@ pub fn shade_map(layout: &Layout, seed: u64, shadows: bool) -> ShadeMap {
             *f *= s;
         }
     }
-    ShadeMap {
-        field,
-        resolution: res,
-        height_px: h,
-    }
+    ShadeMap { field }
 }
 
 /// Renders the RGB image of a layout: `textures[label]` must hold the prepared texture of every

@@ -73,12 +73,6 @@ impl WorldSource {
         WorldSource::new(worlds, camera)
     }
 
-    /// Sets the share of poses drawn on walkways (the rest uniformly over the world).
-    pub fn with_walkway_fraction(mut self, fraction: f64) -> Self {
-        self.walkway_fraction = fraction.clamp(0.0, 1.0);
-        self
-    }
-
     /// Share of walkway poses.
     pub fn walkway_fraction(&self) -> f64 {
         self.walkway_fraction

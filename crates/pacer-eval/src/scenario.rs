@@ -35,7 +35,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{EvalError, Result};
-use crate::tiers::{Tier, TierMap};
+use crate::tiers::TierMap;
 
 /// First world seed of benchmark worlds (training 0.., validation 1 000 000.., demo
 /// 2 000 000..). Seen worlds of suite seed `s` use `EVAL_WORLD_SEED + 10 000 s + i`, unseen
@@ -500,16 +500,6 @@ impl Scenarios {
             },
         }))
     }
-}
-
-/// Whether a straight line crosses tiers `[low, medium, high]` (for tests and messages).
-pub fn tiers_on_line(world: &World, tiers: &TierMap, a: Cell, b: Cell) -> [bool; 3] {
-    let mut seen = [false; 3];
-    for c in line_cells(a, b) {
-        let t: Tier = tiers.tier(world.labels[c.0 * world.width() + c.1]);
-        seen[t.index()] = true;
-    }
-    seen
 }
 
 #[cfg(test)]

@@ -136,11 +136,6 @@ fn nearest<T: Copy>(src: &[T], from: (u32, u32), to: (u32, u32)) -> Vec<T> {
 }
 
 impl FittedBev {
-    /// `(width, height)` the BEV came in at.
-    pub fn original_size(&self) -> (u32, u32) {
-        self.original
-    }
-
     /// Whether the BEV was resized for the network.
     pub fn was_resized(&self) -> bool {
         self.original != self.image.dimensions()
