@@ -22,9 +22,127 @@ fn stderr_of(out: &std::process::Output) -> String {
 
 #[test]
 fn every_subcommand_has_help() {
-    for sub in ["plan", "demo", "costmap", "train", "data", "studio"] {
-        pacer().args([sub, "--help"]).assert().success();
+    let subs: [&[&str]; 14] = [
+        &["demo"],
+        &["costmap"],
+        &["plan"],
+        &["data"],
+        &["data", "splits"],
+        &["data", "world"],
+        &["data", "preview"],
+        &["data", "import"],
+        &["data", "init-terrain"],
+        &["train"],
+        &["bench"],
+        &["eval"],
+        &["train-baseline"],
+        &["studio"],
+    ];
+    for sub in subs {
+        let out = pacer().args(sub).arg("--help").output().unwrap();
+        assert!(out.status.success(), "{sub:?}: {}", stderr_of(&out));
+        assert!(
+            String::from_utf8_lossy(&out.stdout).contains("Usage: pacer"),
+            "{sub:?}"
+        );
     }
+}
+
+/// `data splits` lists every class and kind of the shipped folder, each in one group.
+#[test]
+fn data_splits_lists_every_terrain_in_one_group() {
+    let out = pacer().args(["data", "splits"]).output().unwrap();
+    assert!(out.status.success(), "{}", stderr_of(&out));
+    let text = String::from_utf8_lossy(&out.stdout);
+    let lib =
+        pacer_core::TerrainLibrary::load(&pacer_core::terrain::bundled_terrain_dir()).unwrap();
+    let rows: Vec<&str> = text
+        .lines()
+        .filter(|l| l.starts_with("campus ") || l.starts_with("novel "))
+        .collect();
+    let n = lib.group(pacer_core::TerrainGroup::Campus).count()
+        + lib.group(pacer_core::TerrainGroup::Novel).count();
+    assert_eq!(rows.len(), n, "{text}");
+    for row in rows {
+        let group = row.split_whitespace().nth(2).unwrap();
+        assert!(
+            ["seen", "synthetic-train", "unseen-test"].contains(&group),
+            "{row}"
+        );
+    }
+}
+
+/// `data preview` with two datasets mixed: a picture with one row per example and its
+/// caption file, the same for the same seed.
+#[test]
+fn data_preview_mixes_datasets_and_is_deterministic() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str| {
+        let out_png = dir.path().join(name);
+        let out = pacer()
+            .args(["data", "preview", "--dataset", "real,shuffled", "--n", "3"])
+            .args(["--world-size", "256", "--out"])
+            .arg(&out_png)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", stderr_of(&out));
+        out_png
+    };
+    let (a, b) = (run("a.png"), run("b.png"));
+    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    let img = image::open(&a).unwrap();
+    assert!(img.width() > 0 && img.height() > 0);
+    let caption = std::fs::read_to_string(a.with_extension("txt")).unwrap();
+    let rows = caption.lines().filter(|l| !l.trim().is_empty()).count();
+    assert!(rows >= 3, "{caption}");
+    assert!(
+        caption.contains("real") || caption.contains("shuffled"),
+        "{caption}"
+    );
+}
+
+/// `bench --only render --json`: the JSON report holds the render figures (world and BEV) and
+/// only them.
+#[test]
+fn bench_writes_the_chosen_groups_as_json() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("bench.json");
+    let out = pacer()
+        .args(["bench", "--only", "render", "--samples", "1", "--json"])
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr_of(&out));
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    let figures = v["figures"].as_array().unwrap();
+    assert!(!figures.is_empty());
+    for f in figures {
+        let name = f["name"].as_str().unwrap();
+        assert!(
+            name.starts_with("world/") || name.starts_with("bev/"),
+            "{name}"
+        );
+        assert!(f["median_ms"].as_f64().unwrap() > 0.0, "{f}");
+    }
+}
+
+/// `train-baseline classifier` for two steps writes a folder that `eval` would load: config,
+/// weights and the run record with its held-out accuracy.
+#[test]
+fn train_baseline_writes_a_loadable_classifier_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("classifier");
+    let out = pacer()
+        .args(["train-baseline", "classifier", "--steps", "2", "--out"])
+        .arg(&out_dir)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr_of(&out));
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out_dir.join("train.json")).unwrap()).unwrap();
+    let acc = report["val_accuracy"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&acc), "{report}");
+    pacer_baselines::Classifier::load(&out_dir, &burn::prelude::Device::flex()).unwrap();
 }
 
 #[test]

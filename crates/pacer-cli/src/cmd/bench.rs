@@ -23,10 +23,9 @@ pub struct Args {
     /// Timed calls per item (after warm-up).
     #[arg(long, default_value_t = 30)]
     samples: usize,
-    /// Comma-separated groups to run: infer, train, astar, render, eval, rss, paper, paper-burn
-    /// (default: all but paper-burn, which takes minutes).
-    #[arg(long, value_delimiter = ',')]
-    only: Vec<String>,
+    /// Comma-separated groups to run (default: all but paper-burn, which takes minutes).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    only: Vec<Group>,
     /// Model directory to time (default: the shipped weights, else random default weights).
     #[arg(long)]
     model: Option<PathBuf>,
@@ -125,16 +124,25 @@ fn print(f: &Figure) -> Result<()> {
 }
 
 /// The groups `--only` may name.
-const GROUPS: [&str; 8] = [
-    "infer",
-    "train",
-    "astar",
-    "render",
-    "eval",
-    "rss",
-    "paper",
-    "paper-burn",
-];
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Group {
+    /// Costmap inference: burn and the fast path, cached and not, 1 and 2 threads.
+    Infer,
+    /// One training step (forward, backward, AdamW), batch 16.
+    Train,
+    /// A* on 1024^2 (fresh and replanned) and 4096^2.
+    Astar,
+    /// World and BEV rendering.
+    Render,
+    /// One receding-horizon eval step, and its breakdown.
+    Eval,
+    /// Peak RSS of inference (child processes).
+    Rss,
+    /// The paper-width U-Net on the fast path.
+    Paper,
+    /// The paper-width U-Net through burn (minutes; only when named).
+    PaperBurn,
+}
 
 /// Runs `pacer bench`.
 pub fn run(args: Args) -> Result<()> {
@@ -149,17 +157,11 @@ pub fn run(args: Args) -> Result<()> {
         say!("{}", serde_json::to_string(&fig)?);
         return Ok(());
     }
-    if let Some(bad) = args.only.iter().find(|o| !GROUPS.contains(&o.as_str())) {
-        anyhow::bail!(
-            "--only: unknown group `{bad}`; the groups are {}",
-            GROUPS.join(", ")
-        );
-    }
-    let want = |g: &str| {
+    let want = |g: Group| {
         if args.only.is_empty() {
-            g != "paper-burn"
+            g != Group::PaperBurn
         } else {
-            args.only.iter().any(|o| o == g)
+            args.only.contains(&g)
         }
     };
     let cfg = pacer_model::load_config(&model)?;
@@ -195,25 +197,25 @@ pub fn run(args: Args) -> Result<()> {
         figures.push(f);
         Ok(())
     };
-    if want("infer") {
+    if want(Group::Infer) {
         for f in pacer_bench::inference(&model, &frame, &[1, 2], s, &dev)? {
             emit(f, &mut figures)?;
         }
     }
-    if want("train") {
+    if want(Group::Train) {
         let f = pacer_bench::training_step(&cfg, 16, (s / 3).max(3), &dev)?;
         emit(f, &mut figures)?;
     }
-    if want("astar") {
+    if want(Group::Astar) {
         emit(pacer_bench::astar(1024, s.min(20))?, &mut figures)?;
         emit(pacer_bench::astar_replan(1024, s.min(20))?, &mut figures)?;
         emit(pacer_bench::astar(4096, (s / 6).max(3))?, &mut figures)?;
     }
-    if want("render") {
+    if want(Group::Render) {
         emit(pacer_bench::world_render((s / 10).max(3))?, &mut figures)?;
         emit(pacer_bench::bev_render(s)?, &mut figures)?;
     }
-    if want("eval") {
+    if want(Group::Eval) {
         use pacer_eval::sim::Replanning;
         for r in [Replanning::Astar, Replanning::Incremental] {
             emit(pacer_bench::eval_step(&model, &frame, 3, r)?, &mut figures)?;
@@ -222,15 +224,15 @@ pub fn run(args: Args) -> Result<()> {
             emit(f, &mut figures)?;
         }
     }
-    if want("rss") {
+    if want(Group::Rss) {
         emit(in_child("rss-fast-2", &model)?, &mut figures)?;
         emit(in_child("rss-burn", &model)?, &mut figures)?;
     }
-    if want("paper") {
+    if want(Group::Paper) {
         emit(in_child("paper-fast-1", &model)?, &mut figures)?;
         emit(in_child("paper-fast-2", &model)?, &mut figures)?;
     }
-    if want("paper-burn") {
+    if want(Group::PaperBurn) {
         emit(in_child("paper-burn", &model)?, &mut figures)?;
     }
     let report = Report {

@@ -580,8 +580,8 @@ fn demo_bench_and_train_baseline_refuse_bad_arguments_before_working() {
         case(
             "bench_unknown_group",
             s(&["bench", "--only", "infer,nope"]),
-            1,
-            &["unknown group `nope`", "astar"],
+            2,
+            &["invalid value 'nope'", "astar"],
         ),
         case(
             "train_baseline_out_is_a_file",
