@@ -97,13 +97,7 @@ pub struct Optim {
 
 impl Optim {
     fn lr_at(&self, step: u64, total: u64) -> f64 {
-        if step < self.warmup_steps {
-            return self.lr * (step + 1) as f64 / self.warmup_steps as f64;
-        }
-        let span = total.saturating_sub(self.warmup_steps).max(1) as f64;
-        let t = ((step - self.warmup_steps) as f64 / span).min(1.0);
-        let min = 0.05 * self.lr;
-        min + (self.lr - min) * 0.5 * (1.0 + (std::f64::consts::PI * t).cos())
+        pacer_model::schedule::warmup_cosine(self.lr, 0.05, self.warmup_steps, total, step)
     }
 }
 

@@ -31,6 +31,30 @@ pub fn draw_text(img: &mut RgbImage, text: &str, x: i32, y: i32, size: f64, colo
     let _ = root.present();
 }
 
+/// Width in pixels of `text` drawn `size` pixels high (0 when the font cannot measure it).
+pub fn text_width(text: &str, size: f64) -> u32 {
+    register_font();
+    ("sans-serif", size)
+        .into_font()
+        .box_size(text)
+        .map_or(0, |(w, _)| w)
+}
+
+/// `text`, cut with an ellipsis so that it fits `max_w` pixels at `size`.
+pub fn fit_text(text: &str, size: f64, max_w: u32) -> String {
+    if text_width(text, size) <= max_w {
+        return text.to_owned();
+    }
+    let mut chars: Vec<char> = text.chars().collect();
+    while chars.pop().is_some() {
+        let cut: String = chars.iter().collect::<String>() + "...";
+        if text_width(&cut, size) <= max_w {
+            return cut;
+        }
+    }
+    String::new()
+}
+
 /// Scales an image by an integer factor with nearest-neighbour sampling (keeps cells crisp).
 pub fn upscale(img: &RgbImage, factor: u32) -> RgbImage {
     image::imageops::resize(

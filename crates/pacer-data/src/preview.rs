@@ -8,9 +8,9 @@
 //! view's terrains cheapest first; [`describe`] gives the full text (ordering, replacements,
 //! costs) for a caption file.
 
-use ab_glyph::{Font, FontRef, PxScale, ScaleFont};
 use image::{Rgb, RgbImage};
 use pacer_core::colormap::{cost_color, MASKED_GREY};
+use pacer_core::figure::{draw_text, fit_text, upscale};
 
 use crate::dataset::{DatasetKind, Example};
 
@@ -23,7 +23,7 @@ const INNER_GAP: u32 = 2;
 const ROW_GAP: u32 = 6;
 /// Height of the caption strip above each row, and its font size.
 const CAPTION_H: u32 = 16;
-const CAPTION_PX: f32 = 12.0;
+const CAPTION_PX: f64 = 12.0;
 const CAPTION_COLOR: Rgb<u8> = Rgb([225, 225, 225]);
 
 /// Colour of the dataset bar of an example.
@@ -79,15 +79,18 @@ pub fn preview_grid(examples: &[Example]) -> RgbImage {
     let pitch = CAPTION_H + row_h + ROW_GAP;
     let height = ROW_GAP + examples.len() as u32 * pitch;
     let mut canvas = RgbImage::from_pixel(layout.row_w(), height, BACKGROUND);
-    // Without the font (it is embedded, so only a corrupt build) the grid is drawn uncaptioned.
-    let font = FontRef::try_from_slice(pacer_core::font::DEJAVU_SANS).ok();
     for (r, ex) in examples.iter().enumerate() {
         let y = ROW_GAP + r as u32 * pitch;
-        if let Some(font) = &font {
-            let max_w = canvas.width().saturating_sub(BAR_W + GAP + GAP);
-            let text = fit_text(font, &caption(ex), max_w);
-            draw_text(&mut canvas, font, BAR_W + GAP, y + 1, &text, CAPTION_COLOR);
-        }
+        let max_w = canvas.width().saturating_sub(BAR_W + GAP + GAP);
+        let text = fit_text(&caption(ex), CAPTION_PX, max_w);
+        draw_text(
+            &mut canvas,
+            &text,
+            (BAR_W + GAP) as i32,
+            (y + 1) as i32,
+            CAPTION_PX,
+            CAPTION_COLOR,
+        );
         draw_row(&mut canvas, ex, &layout, y + CAPTION_H);
     }
     canvas
@@ -124,74 +127,6 @@ pub fn caption(ex: &Example) -> String {
         "{kind}{replaced}: {}   |   view cost: {order}",
         pairs.join(", ")
     )
-}
-
-fn text_width(font: &FontRef<'_>, text: &str) -> f32 {
-    let f = font.as_scaled(PxScale::from(CAPTION_PX));
-    let mut w = 0.0;
-    let mut prev = None;
-    for ch in text.chars() {
-        let id = f.glyph_id(ch);
-        if let Some(p) = prev {
-            w += f.kern(p, id);
-        }
-        w += f.h_advance(id);
-        prev = Some(id);
-    }
-    w
-}
-
-/// `text`, cut with an ellipsis so that it fits `max_w` pixels.
-fn fit_text(font: &FontRef<'_>, text: &str, max_w: u32) -> String {
-    if text_width(font, text) <= max_w as f32 {
-        return text.to_owned();
-    }
-    let mut chars: Vec<char> = text.chars().collect();
-    while !chars.is_empty() {
-        chars.pop();
-        let cut: String = chars.iter().collect::<String>() + "...";
-        if text_width(font, &cut) <= max_w as f32 {
-            return cut;
-        }
-    }
-    String::new()
-}
-
-/// Draws `text` with its top at `y`, blending the glyph coverage over the canvas.
-fn draw_text(canvas: &mut RgbImage, font: &FontRef<'_>, x: u32, y: u32, text: &str, c: Rgb<u8>) {
-    let scale = PxScale::from(CAPTION_PX);
-    let f = font.as_scaled(scale);
-    let baseline = y as f32 + f.ascent();
-    let mut caret = x as f32;
-    let mut prev = None;
-    for ch in text.chars() {
-        let id = f.glyph_id(ch);
-        if let Some(p) = prev {
-            caret += f.kern(p, id);
-        }
-        let glyph = id.with_scale_and_position(scale, ab_glyph::point(caret, baseline));
-        caret += f.h_advance(id);
-        prev = Some(id);
-        let Some(outlined) = font.outline_glyph(glyph) else {
-            continue;
-        };
-        let b = outlined.px_bounds();
-        let (cw, ch) = (i64::from(canvas.width()), i64::from(canvas.height()));
-        outlined.draw(|gx, gy, cov| {
-            let (px, py) = (
-                b.min.x as i64 + i64::from(gx),
-                b.min.y as i64 + i64::from(gy),
-            );
-            if px < 0 || py < 0 || px >= cw || py >= ch {
-                return;
-            }
-            let dst = canvas.get_pixel_mut(px as u32, py as u32);
-            let a = cov.clamp(0.0, 1.0);
-            for k in 0..3 {
-                dst[k] = (f32::from(dst[k]) * (1.0 - a) + f32::from(c[k]) * a).round() as u8;
-            }
-        });
-    }
 }
 
 fn draw_row(canvas: &mut RgbImage, ex: &Example, l: &Layout, y0: u32) {
@@ -245,17 +180,7 @@ fn fill_rect(canvas: &mut RgbImage, x: u32, y: u32, w: u32, h: u32, c: Rgb<u8>) 
 /// Pastes `patch` magnified by an integer `zoom` into `canvas` at `(x, y)`, nearest neighbour
 /// so the preview shows the patch's real pixels.
 fn blit_zoomed(canvas: &mut RgbImage, patch: &RgbImage, x: u32, y: u32, zoom: u32) {
-    let zoom = zoom.max(1);
-    for (px, py, c) in patch.enumerate_pixels() {
-        for dy in 0..zoom {
-            for dx in 0..zoom {
-                let (cx, cy) = (x + px * zoom + dx, y + py * zoom + dy);
-                if cx < canvas.width() && cy < canvas.height() {
-                    canvas.put_pixel(cx, cy, *c);
-                }
-            }
-        }
-    }
+    image::imageops::replace(canvas, &upscale(patch, zoom), i64::from(x), i64::from(y));
 }
 
 /// One caption line per example: row, dataset, ordering, context pairs, replacements, and the
@@ -404,10 +329,9 @@ mod tests {
             texture: "novel/mud/m.png".into(),
         }];
         assert!(caption(&syn).starts_with("synthetic [grass -> mud]: concrete > grass"));
-        let font = FontRef::try_from_slice(pacer_core::font::DEJAVU_SANS).unwrap();
-        let cut = fit_text(&font, &caption(&ex), 80);
+        let cut = fit_text(&caption(&ex), CAPTION_PX, 80);
         assert!(
-            cut.ends_with("...") && text_width(&font, &cut) <= 80.0,
+            cut.ends_with("...") && pacer_core::figure::text_width(&cut, CAPTION_PX) <= 80,
             "{cut}"
         );
     }

@@ -51,6 +51,7 @@ pub mod input;
 pub mod loss;
 pub mod matchnet;
 pub mod model;
+pub mod schedule;
 pub mod store;
 pub mod unet;
 

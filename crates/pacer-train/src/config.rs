@@ -388,13 +388,7 @@ impl TrainConfig {
         let phase = &self.phases[i];
         let peak = phase.lr.unwrap_or(self.optim.lr);
         let warm = self.optim.warmup_steps.min(phase.steps / 2);
-        if s < warm {
-            return peak * (s + 1) as f64 / warm as f64;
-        }
-        let span = (phase.steps - warm).max(1) as f64;
-        let t = ((s - warm) as f64 / span).clamp(0.0, 1.0);
-        let min = peak * self.optim.min_lr_ratio;
-        min + (peak - min) * 0.5 * (1.0 + (std::f64::consts::PI * t).cos())
+        pacer_model::schedule::warmup_cosine(peak, self.optim.min_lr_ratio, warm, phase.steps, s)
     }
 
     /// Whether the model takes a variable number of pairs (and trains on random lengths).

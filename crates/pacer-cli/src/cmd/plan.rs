@@ -91,12 +91,7 @@ pub fn run(args: Args, limits: &InputLimits) -> anyhow::Result<()> {
         let side = img.width().min(img.height()).max(1);
         if side < MIN_OVERLAY_PX {
             let k = MIN_OVERLAY_PX.div_ceil(side);
-            img = image::imageops::resize(
-                &img,
-                img.width() * k,
-                img.height() * k,
-                image::imageops::FilterType::Nearest,
-            );
+            img = pacer_core::figure::upscale(&img, k);
         }
         pacer_plan::draw_path(
             &mut img,
