@@ -823,6 +823,30 @@ impl ExampleStream {
     }
 }
 
+/// Seed offset of [`held_out_set`]'s stream, so its examples are not those of a training
+/// stream with the same seed.
+const HELD_OUT_STREAM_SEED: u64 = 77_777;
+
+/// A fixed held-out set: `per_dataset` examples of each of the three datasets (D_synthetic only
+/// if the engine has novel kinds), in dataset order, from a stream seeded apart from
+/// training's. Training's validation and the benchmark's ranking-error examples are made by
+/// it (from engines over held-out worlds).
+pub fn held_out_set(
+    engine: &Arc<ExampleEngine>,
+    per_dataset: usize,
+    seed: u64,
+) -> Result<Vec<Example>> {
+    let mut stream = ExampleStream::new(engine.clone(), seed.wrapping_add(HELD_OUT_STREAM_SEED));
+    let mut out = Vec::new();
+    for kind in DatasetKind::ALL {
+        if kind == DatasetKind::Synthetic && !engine.has_synthetic() {
+            continue;
+        }
+        out.extend(stream.batch(&[kind], per_dataset)?);
+    }
+    Ok(out)
+}
+
 fn examples_range(
     engine: &ExampleEngine,
     seed: u64,

@@ -69,7 +69,7 @@ pub fn held_out_examples(lib: &TerrainLibrary, cfg: &MreConfig, seed: u64) -> Re
     let engine = std::sync::Arc::new(world_engine(
         lib, &splits, source, config, &bank, world_seed,
     )?);
-    Ok(pacer_train::data_setup::validation_set(
+    Ok(pacer_data::dataset::held_out_set(
         &engine,
         cfg.per_dataset,
         world_seed,

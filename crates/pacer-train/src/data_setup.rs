@@ -7,18 +7,16 @@ use std::sync::Arc;
 
 use pacer_core::{TerrainGroup, TerrainLibrary};
 use pacer_data::bank::BankConfig;
-use pacer_data::dataset::{ExampleConfig, ExampleEngine, ExampleStream};
+use pacer_data::dataset::{held_out_set, ExampleConfig, ExampleEngine};
 use pacer_data::splits::{TerrainSplits, SPLIT_VERSION};
-use pacer_data::world_source::WorldSource;
-use pacer_data::{BevCamera, DatasetKind, Example, Ordering};
+use pacer_data::world_source::{world_engine, WorldSource};
+use pacer_data::{BevCamera, Example, Ordering};
 
 use crate::config::TrainConfig;
 use crate::error::Result;
 
 /// Seeds of validation worlds start here; training worlds use `seed .. seed + worlds`.
 const VALIDATION_WORLD_SEED: u64 = 1_000_000;
-/// Seed offset of the validation example stream.
-const VALIDATION_STREAM_SEED: u64 = 77_777;
 
 /// Training engine and validation set.
 pub struct TrainingData {
@@ -40,9 +38,7 @@ fn engine(
 ) -> Result<Arc<ExampleEngine>> {
     let cam = BevCamera::default();
     let size = cfg.data.world_size as usize;
-    let mut source = WorldSource::generate(lib, splits, worlds, size, world_seed, &cam)?;
-    let synthetic = splits.synthetic_train_classes(lib);
-    source.prepare(synthetic.iter().flat_map(|c| c.textures.iter()));
+    let source = WorldSource::generate(lib, splits, worlds, size, world_seed, &cam)?;
     let config = ExampleConfig {
         pairs: cfg.pairs,
         uniform_context_share: cfg.data.uniform_context_share,
@@ -56,12 +52,8 @@ fn engine(
         per_terrain: cfg.data.bank_per_terrain,
         ..BankConfig::default()
     };
-    Ok(Arc::new(ExampleEngine::build(
-        Arc::new(source),
-        &synthetic,
-        config,
-        &bank,
-        world_seed,
+    Ok(Arc::new(world_engine(
+        lib, splits, source, config, &bank, world_seed,
     )?))
 }
 
@@ -80,29 +72,11 @@ impl TrainingData {
             VALIDATION_WORLD_SEED + cfg.seed,
             false,
         )?;
-        let validation = validation_set(&val_engine, cfg.data.val_examples, cfg.seed)?;
+        let validation = held_out_set(&val_engine, cfg.data.val_examples, cfg.seed)?;
         Ok(TrainingData {
             engine: train,
             validation,
             split_version: SPLIT_VERSION.to_owned(),
         })
     }
-}
-
-/// `per_dataset` examples of each of the three datasets (D_synthetic only if the engine has
-/// novel kinds), from a stream seeded apart from training's.
-pub fn validation_set(
-    engine: &Arc<ExampleEngine>,
-    per_dataset: usize,
-    seed: u64,
-) -> Result<Vec<Example>> {
-    let mut stream = ExampleStream::new(engine.clone(), seed.wrapping_add(VALIDATION_STREAM_SEED));
-    let mut out = Vec::new();
-    for kind in DatasetKind::ALL {
-        if kind == DatasetKind::Synthetic && !engine.has_synthetic() {
-            continue;
-        }
-        out.extend(stream.batch(&[kind], per_dataset)?);
-    }
-    Ok(out)
 }
