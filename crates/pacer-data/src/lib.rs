@@ -17,6 +17,7 @@ pub mod layout;
 pub(crate) mod noise;
 pub mod ordering;
 pub mod preview;
+pub mod samples;
 pub mod source;
 pub mod splits;
 pub mod texture;

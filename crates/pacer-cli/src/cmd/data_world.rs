@@ -7,8 +7,7 @@ use anyhow::Context as _;
 use pacer_core::terrain::bundled_terrain_dir;
 use pacer_core::{TerrainLibrary, TerrainMeta, TERRAIN_META_FILE};
 use pacer_data::layout::MAX_WORLD_SIDE;
-use pacer_data::{BevCamera, BevRenderer, Split, TerrainSplits, World, WorldConfig, WorldStyle};
-use rand::SeedableRng;
+use pacer_data::{Split, TerrainSplits, World, WorldConfig, WorldStyle};
 
 /// Arguments of `pacer data splits`.
 #[derive(Debug, clap::Args)]
@@ -223,39 +222,17 @@ pub fn run_world(a: WorldArgs) -> anyhow::Result<()> {
         );
     }
     if a.bev_samples > 0 {
-        let cam = BevCamera::default();
-        let rdr = BevRenderer::new(&cam)?;
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed ^ 0xbe5);
-        let walk = world.walkway_labels();
         let dir = a.out.join("bev");
-        let mut total = std::time::Duration::ZERO;
-        for i in 0..a.bev_samples {
-            let pose = if i % 2 == 0 {
-                rdr.random_pose_on(&world, &mut rng, &walk)?
-            } else {
-                rdr.random_pose(&world, &mut rng)?
-            };
-            let t = Instant::now();
-            let v = rdr.render(&world, &pose)?;
-            total += t.elapsed();
-            let mut img = v.rgb.clone();
-            let w = cam.width;
-            for (k, ok) in v.valid.iter().enumerate() {
-                if !ok {
-                    let (x, y) = ((k % w) as u32, (k / w) as u32);
-                    img.put_pixel(x, y, image::Rgb([40, 40, 48]));
-                }
-            }
-            let labels: Vec<u8> = v
-                .labels
-                .iter()
-                .zip(&v.valid)
-                .map(|(&l, &ok)| if ok { l as u8 } else { 255 })
-                .collect();
-            let gray = image::GrayImage::from_raw(w as u32, cam.height as u32, labels)
-                .context("label buffer")?;
-            pacer_core::write_png(&img, &dir.join(format!("{i:03}.png")))?;
-            pacer_core::write_png(&gray, &dir.join(format!("{i:03}_labels.png")))?;
+        let report = pacer_data::samples::write_bev_samples(
+            &lib,
+            &splits,
+            &world,
+            &dir,
+            a.bev_samples,
+            a.seed,
+        )
+        .with_context(|| format!("writing BEV samples to {}", dir.display()))?;
+        for (i, pose) in report.poses.iter().enumerate() {
             say!(
                 "  bev {i:03}: x {:.2} y {:.2} yaw {:.2}",
                 pose.x,
@@ -267,45 +244,13 @@ pub fn run_world(a: WorldArgs) -> anyhow::Result<()> {
             "{} BEV views in {}/ ({:.2} ms per view to render)",
             a.bev_samples,
             dir.display(),
-            total.as_secs_f64() * 1e3 / a.bev_samples as f64
+            report.per_view.as_secs_f64() * 1e3
         );
-        // Timing of the D_synthetic path: the two most common labels re-textured with
-        // synthetic-train textures.
-        let train = splits.synthetic_train_classes(&lib);
-        let mut common: Vec<(u64, u16)> = counts.iter().map(|(&l, &c)| (c, l)).collect();
-        common.sort_unstable_by(|x, y| y.cmp(x));
-        if train.len() >= 2 && !common.is_empty() {
-            let prepared: Vec<pacer_data::PreparedTexture> = train
-                .iter()
-                .take(2)
-                .map(|c| pacer_data::PreparedTexture::new(&c.textures[0]))
-                .collect();
-            let ov: Vec<(u16, &pacer_data::PreparedTexture)> = common
-                .iter()
-                .take(2)
-                .zip(&prepared)
-                .map(|(&(_, l), t)| (l, t))
-                .collect();
-            let n = a.bev_samples.max(20);
-            let mut total = std::time::Duration::ZERO;
-            for i in 0..n {
-                let pose = rdr.random_pose(&world, &mut rng)?;
-                let t = Instant::now();
-                let v = rdr.render_with_prepared(&world, &pose, &ov, i as u64)?;
-                total += t.elapsed();
-                if i == 0 {
-                    pacer_core::write_png(&v.rgb, &dir.join("override_000.png"))?;
-                }
-            }
+        if let Some((names, n, per_view)) = &report.retextured {
             say!(
                 "{n} views with the 2 most common labels re-textured ({}): {:.2} ms per view",
-                train
-                    .iter()
-                    .take(2)
-                    .map(|c| c.name.as_str())
-                    .collect::<Vec<_>>()
-                    .join(", "),
-                total.as_secs_f64() * 1e3 / n as f64
+                names.join(", "),
+                per_view.as_secs_f64() * 1e3
             );
         }
     }
