@@ -1,28 +1,25 @@
-//! The terrain data engine: texture splits, aerial worlds, BEV views, patch banks and the
-//! PACER training examples (D_real, D_shuffled, D_synthetic), as in section V of the paper.
+//! The terrain data engine: patch banks, orderings and the PACER training examples (D_real,
+//! D_shuffled, D_synthetic), as in section V of the paper, over the worlds and BEV views of
+//! `pacer-world` (re-exported here as [`splits`], [`layout`], [`texture`], [`world`], [`bev`]
+//! and [`samples`], so `pacer_data::World` and `pacer_data::bev::BevCamera` keep working).
 //!
-//! Flow: [`TerrainLibrary`](pacer_core::TerrainLibrary) -> [`splits`] -> [`world`] (an aerial
-//! map with exact per-pixel labels) -> [`bev`] (what a robot at a [`Pose`] sees ahead of it) ->
-//! patch banks + orderings -> training examples.
+//! Flow: worlds and views ([`world_source`], or your own frames: [`source`], [`import`]) ->
+//! [`bank`] (patches per terrain) + [`ordering`] -> [`dataset`] (examples, their targets and
+//! the seeded stream) -> [`preview`] pictures.
 //!
 //! This crate knows nothing about neural networks or planning.
 
 pub mod augment;
 pub mod bank;
-pub mod bev;
 pub mod dataset;
 pub mod error;
 pub mod import;
-pub mod layout;
-pub(crate) mod noise;
 pub mod ordering;
 pub mod preview;
-pub mod samples;
 pub mod source;
-pub mod splits;
-pub mod texture;
-pub mod world;
 pub mod world_source;
+
+pub use pacer_world::{bev, layout, samples, splits, texture, world};
 
 pub use bank::{BankConfig, PatchBank};
 pub use bev::{render_bev, render_bev_with, BevCamera, BevRenderer, BevView, Pose};

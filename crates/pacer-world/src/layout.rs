@@ -31,7 +31,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::error::{DataError, Result};
+use crate::error::{Result, WorldError};
 use crate::noise::{fbm, CoarseField};
 
 /// What kind of place a world shows.
@@ -603,25 +603,25 @@ pub const MAX_WORLD_SIDE: usize = 8192;
 /// Builds the label map of a world (no texturing).
 pub fn generate_layout(req: &LayoutRequest<'_>) -> Result<Layout> {
     if req.classes.is_empty() {
-        return Err(DataError::Invalid(format!(
+        return Err(WorldError::Invalid(format!(
             "no {} terrain class available for this split",
             req.style
         )));
     }
     if req.width < 16 || req.height < 16 {
-        return Err(DataError::Invalid(format!(
+        return Err(WorldError::Invalid(format!(
             "world of {} x {} px is too small (at least 16 x 16)",
             req.width, req.height
         )));
     }
     if req.width > MAX_WORLD_SIDE || req.height > MAX_WORLD_SIDE {
-        return Err(DataError::Invalid(format!(
+        return Err(WorldError::Invalid(format!(
             "world of {} x {} px is too large (at most {MAX_WORLD_SIDE} x {MAX_WORLD_SIDE})",
             req.width, req.height
         )));
     }
     if !(req.resolution > 0.0 && req.resolution.is_finite()) {
-        return Err(DataError::Invalid(format!(
+        return Err(WorldError::Invalid(format!(
             "bad resolution {} m/px",
             req.resolution
         )));

@@ -11,7 +11,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::bev::{BevCamera, BevRenderer, Pose};
-use crate::error::{DataError, Result};
+use crate::error::{Result, WorldError};
 use crate::splits::TerrainSplits;
 use crate::texture::PreparedTexture;
 use crate::world::World;
@@ -73,7 +73,7 @@ pub fn write_bev_samples(
             .map(|(&l, &ok)| if ok { l as u8 } else { 255 })
             .collect();
         let gray = GrayImage::from_raw(cam.width as u32, cam.height as u32, labels)
-            .ok_or_else(|| DataError::Invalid("label buffer size mismatch".into()))?;
+            .ok_or_else(|| WorldError::Invalid("label buffer size mismatch".into()))?;
         pacer_core::write_png(&img, &dir.join(format!("{i:03}.png")))?;
         pacer_core::write_png(&gray, &dir.join(format!("{i:03}_labels.png")))?;
         poses.push(pose);

@@ -18,7 +18,7 @@ use image::{GrayImage, RgbImage};
 use pacer_core::{atomic_write_with, CoreError, TerrainGroup, TerrainLibrary};
 use serde::{Deserialize, Serialize};
 
-use crate::error::{DataError, Result};
+use crate::error::{Result, WorldError};
 use crate::layout::{generate_layout, style_group, Layout, LayoutRequest, WorldStyle};
 use crate::splits::{Split, TerrainSplits};
 use crate::texture::{render_layout, shade_map, PreparedTexture, ShadeMap};
@@ -124,7 +124,7 @@ impl World {
     pub fn new(rgb: RgbImage, labels: Vec<u16>, legend: Legend) -> Result<Self> {
         let n = rgb.width() as usize * rgb.height() as usize;
         if n == 0 || labels.len() != n {
-            return Err(DataError::Invalid(format!(
+            return Err(WorldError::Invalid(format!(
                 "world image is {} x {} (width x height) but there are {} labels",
                 rgb.width(),
                 rgb.height(),
@@ -132,7 +132,7 @@ impl World {
             )));
         }
         if !(legend.resolution_m_per_px > 0.0 && legend.resolution_m_per_px.is_finite()) {
-            return Err(DataError::Invalid(format!(
+            return Err(WorldError::Invalid(format!(
                 "bad world resolution {} m/px",
                 legend.resolution_m_per_px
             )));
@@ -140,7 +140,7 @@ impl World {
         let known: std::collections::BTreeSet<u16> =
             legend.entries.iter().map(|e| e.index).collect();
         if let Some(l) = labels.iter().find(|l| !known.contains(l)) {
-            return Err(DataError::Invalid(format!(
+            return Err(WorldError::Invalid(format!(
                 "label {l} is not in the legend"
             )));
         }
@@ -174,7 +174,7 @@ impl World {
         cfg: &WorldConfig,
     ) -> Result<Layout> {
         if lib.classes.len() > 256 {
-            return Err(DataError::Invalid(format!(
+            return Err(WorldError::Invalid(format!(
                 "the terrain library has {} classes; labels.png holds at most 256",
                 lib.classes.len()
             )));
@@ -220,11 +220,11 @@ impl World {
         let mut walkways = Vec::new();
         for (&label, _) in counts.iter() {
             let class = lib.classes.get(label as usize).ok_or_else(|| {
-                DataError::Invalid(format!("layout label {label} is not a library class"))
+                WorldError::Invalid(format!("layout label {label} is not a library class"))
             })?;
             let ti = layout.textures.get(&label).copied().unwrap_or(0);
             let tex = class.textures.get(ti).ok_or_else(|| {
-                DataError::Invalid(format!("class {} has no texture {ti}", class.name))
+                WorldError::Invalid(format!("class {} has no texture {ti}", class.name))
             })?;
             let mut p = PreparedTexture::new(tex);
             p.kind = class.name.clone();
@@ -349,11 +349,11 @@ impl World {
         let mut v = Vec::with_capacity(self.labels.len());
         for &l in &self.labels {
             v.push(u8::try_from(l).map_err(|_| {
-                DataError::Invalid(format!("label {l} does not fit an 8-bit labels.png"))
+                WorldError::Invalid(format!("label {l} does not fit an 8-bit labels.png"))
             })?);
         }
         GrayImage::from_raw(self.width() as u32, self.height() as u32, v)
-            .ok_or_else(|| DataError::Invalid("label buffer size mismatch".into()))
+            .ok_or_else(|| WorldError::Invalid("label buffer size mismatch".into()))
     }
 
     /// Writes `world.png`, `labels.png` and `legend.json` into `dir` (created if needed),
@@ -363,7 +363,7 @@ impl World {
         pacer_core::write_png(&self.rgb, &dir.join("world.png"))?;
         pacer_core::write_png(&labels, &dir.join("labels.png"))?;
         let mut json = serde_json::to_vec_pretty(&self.legend)
-            .map_err(|e| DataError::Invalid(format!("legend: {e}")))?;
+            .map_err(|e| WorldError::Invalid(format!("legend: {e}")))?;
         json.push(b'\n');
         let p = dir.join("legend.json");
         atomic_write_with(&p, |w| std::io::Write::write_all(w, &json))?;
@@ -396,7 +396,7 @@ impl World {
         }
         let labels = gray.as_raw().iter().map(|&v| u16::from(v)).collect();
         World::new(rgb, labels, legend).map_err(|e| match e {
-            DataError::Invalid(m) => CoreError::format(dir, m).into(),
+            WorldError::Invalid(m) => CoreError::format(dir, m).into(),
             e => e,
         })
     }

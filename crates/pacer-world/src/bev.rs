@@ -24,7 +24,7 @@ use image::RgbImage;
 use pacer_core::Texture;
 use rand::Rng;
 
-use crate::error::{DataError, Result};
+use crate::error::{Result, WorldError};
 use crate::texture::{PreparedTexture, TexParams, TexSampler};
 use crate::world::World;
 
@@ -164,7 +164,7 @@ impl BevCamera {
         if ok {
             Ok(())
         } else {
-            Err(DataError::Invalid(format!("bad BEV camera {self:?}")))
+            Err(WorldError::Invalid(format!("bad BEV camera {self:?}")))
         }
     }
 }
@@ -260,7 +260,7 @@ impl BevRenderer {
             }
         }
         if cells.is_empty() {
-            return Err(DataError::Invalid(
+            return Err(WorldError::Invalid(
                 "BEV camera sees no ground cell (check pitch, field of view and near_m)".into(),
             ));
         }
@@ -325,7 +325,7 @@ impl BevRenderer {
         {
             Ok(())
         } else {
-            Err(DataError::PoseOutsideWorld {
+            Err(WorldError::PoseOutsideWorld {
                 x: pose.x,
                 y: pose.y,
                 yaw: pose.yaw,
@@ -335,7 +335,7 @@ impl BevRenderer {
         }
     }
 
-    /// Renders the view from `pose`; [`DataError::PoseOutsideWorld`] if it leaves the world.
+    /// Renders the view from `pose`; [`WorldError::PoseOutsideWorld`] if it leaves the world.
     pub fn render(&self, world: &World, pose: &Pose) -> Result<BevView> {
         self.render_with_prepared(world, pose, &[], 0)
     }
@@ -471,7 +471,7 @@ impl BevRenderer {
             });
         }
         let rgb = RgbImage::from_raw(bw as u32, bh as u32, out)
-            .ok_or_else(|| DataError::Invalid("BEV buffer size mismatch".into()))?;
+            .ok_or_else(|| WorldError::Invalid("BEV buffer size mismatch".into()))?;
         Ok(BevView {
             rgb,
             valid: self.valid.clone(),
@@ -612,8 +612,8 @@ impl BevRenderer {
         (fmax - fmin).min(lmax - lmin) * 0.5
     }
 
-    fn too_small(&self, world: &World) -> DataError {
-        DataError::Invalid(format!(
+    fn too_small(&self, world: &World) -> WorldError {
+        WorldError::Invalid(format!(
             "world of {:.1} x {:.1} m is too small to hold a {:.1} m BEV view",
             world.width_m(),
             world.height_m(),
@@ -821,7 +821,7 @@ mod tests {
             },
         ] {
             match rdr.render(w, &pose) {
-                Err(DataError::PoseOutsideWorld { .. }) => {}
+                Err(WorldError::PoseOutsideWorld { .. }) => {}
                 other => panic!("{pose:?}: {:?}", other.map(|_| ())),
             }
         }

@@ -1,0 +1,28 @@
+//! Synthetic aerial worlds and the camera that views them (section V of the paper: the
+//! simulated deployments of training and the benchmark).
+//!
+//! Flow: [`TerrainLibrary`](pacer_core::TerrainLibrary) -> [`splits`] (which textures a world
+//! may draw) -> [`layout`] (where each terrain goes, driven by the library's `terrains.yaml`)
+//! -> [`texture`] (real photographs tiled over the layout, shading) -> [`world`] (an aerial map
+//! with exact per-pixel labels, saved as `world.png` + `labels.png` + `legend.json`) ->
+//! [`bev`] (what a robot at a [`Pose`] sees ahead of it) and [`samples`] (views written for a
+//! person to look at).
+//!
+//! This crate knows nothing about training examples, networks or planning: `pacer-data`
+//! builds its patch banks and examples on top of it.
+
+pub mod bev;
+pub mod error;
+pub mod layout;
+pub(crate) mod noise;
+pub mod samples;
+pub mod splits;
+pub mod texture;
+pub mod world;
+
+pub use bev::{render_bev, render_bev_with, BevCamera, BevRenderer, BevView, Pose};
+pub use error::{Result, WorldError};
+pub use layout::{Layout, WorldStyle};
+pub use splits::{Split, SplitRole, TerrainSplits, SPLIT_VERSION};
+pub use texture::{PreparedTexture, TexParams};
+pub use world::{Legend, LegendEntry, World, WorldConfig, WorldInfo};
