@@ -26,18 +26,18 @@
 //! # Ok(()) }
 //! ```
 
-pub mod classifier;
+mod classifier;
 pub mod error;
 pub mod kmeans;
-pub mod net;
+mod net;
 pub mod pairs;
-pub mod patches;
+mod patches;
 pub mod sterling;
 pub mod store;
 pub mod train;
 pub mod utility;
 pub mod vicreg;
-pub mod windows;
+mod windows;
 
 pub use classifier::{Classifier, ClassifierConfig};
 pub use error::{BaselineError, Result};

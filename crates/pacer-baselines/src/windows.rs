@@ -31,8 +31,6 @@ pub struct WindowGrid {
 /// The scored windows of one image, ready for a batched forward pass.
 #[derive(Debug, Clone)]
 pub struct WindowBatch {
-    /// The grid.
-    pub grid: WindowGrid,
     /// Row-major grid indices of the scored windows.
     pub kept: Vec<usize>,
     /// Their crops as planar `[N, 3, size, size]` floats in `[0, 1]`.
@@ -87,11 +85,7 @@ impl WindowGrid {
                 }
             }
         }
-        Ok(WindowBatch {
-            grid: self.clone(),
-            kept,
-            pixels,
-        })
+        Ok(WindowBatch { kept, pixels })
     }
 
     /// Per-pixel values (row-major, `w * h`) from the scores of the `kept` windows: unscored

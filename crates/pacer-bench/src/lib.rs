@@ -6,7 +6,7 @@
 //! `Parallelism::Rayon(0)`), so burn on N threads is burn called inside
 //! `ThreadPool::install` of an N-thread pool.
 
-pub mod flops;
+mod flops;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;

@@ -14,7 +14,7 @@ pub mod bank;
 pub mod dataset;
 pub mod error;
 pub mod import;
-pub mod ordering;
+mod ordering;
 pub mod preview;
 pub mod source;
 pub mod world_source;

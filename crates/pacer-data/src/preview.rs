@@ -37,14 +37,14 @@ pub fn dataset_color(ex: &Example) -> Rgb<u8> {
 }
 
 /// Layout numbers shared by every row of a grid.
-struct Layout {
+struct GridLayout {
     zoom: u32,
     patch: (u32, u32),
     pairs: usize,
     bev: (u32, u32),
 }
 
-impl Layout {
+impl GridLayout {
     fn context_w(&self) -> u32 {
         let n = self.pairs as u32;
         n * self.patch.0 * self.zoom + n.saturating_sub(1) * PAIR_GAP
@@ -69,7 +69,7 @@ pub fn preview_grid(examples: &[Example]) -> RgbImage {
     let patch = first.context.patch_size();
     let bev = first.bev.dimensions();
     let zoom = (bev.1.saturating_sub(INNER_GAP) / (2 * patch.1.max(1))).max(1);
-    let layout = Layout {
+    let layout = GridLayout {
         zoom,
         patch,
         pairs: examples.iter().map(|e| e.context.len()).max().unwrap_or(1),
@@ -129,7 +129,7 @@ pub fn caption(ex: &Example) -> String {
     )
 }
 
-fn draw_row(canvas: &mut RgbImage, ex: &Example, l: &Layout, y0: u32) {
+fn draw_row(canvas: &mut RgbImage, ex: &Example, l: &GridLayout, y0: u32) {
     let row_h = l.row_h();
     fill_rect(canvas, 0, y0, BAR_W, row_h, dataset_color(ex));
     let mut x = BAR_W + GAP;

@@ -22,7 +22,7 @@ pub mod demo;
 pub mod error;
 pub mod figures;
 pub mod method;
-pub mod mre;
+mod mre;
 pub mod report;
 pub mod scenario;
 pub mod sim;

@@ -42,18 +42,18 @@
 //! # Ok::<(), pacer_model::ModelError>(())
 //! ```
 
-pub mod blocks;
+mod blocks;
 pub mod error;
 pub mod fast;
 pub mod fit;
-pub mod infer;
+mod infer;
 pub mod input;
-pub mod loss;
-pub mod matchnet;
-pub mod model;
+mod loss;
+mod matchnet;
+mod model;
 pub mod schedule;
 pub mod store;
-pub mod unet;
+mod unet;
 
 pub use error::{ModelError, Result};
 pub use fit::{fit_bev, FittedBev};

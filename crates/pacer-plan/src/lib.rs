@@ -13,11 +13,11 @@
 //! It only sees costmaps: it never knows about burn, neural networks or how costs were
 //! predicted, so it plans equally on predicted, ground-truth or hand-made maps.
 
-pub mod astar;
-pub mod draw;
+mod astar;
+mod draw;
 pub mod error;
-pub mod incremental;
-pub mod objective;
+mod incremental;
+mod objective;
 mod queue;
 
 pub use astar::{plan, Plan, Planner, Region};

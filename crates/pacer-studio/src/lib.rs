@@ -9,10 +9,10 @@
 //! Inference is the fast path with the context encoded once per change; planning is
 //! `pacer_plan`'s A*. It knows nothing of training.
 
-pub mod api;
+mod api;
 pub mod error;
 pub mod map;
-pub mod session;
+mod session;
 pub mod spec;
 
 use std::net::SocketAddr;

@@ -54,7 +54,7 @@ pub fn raw_batch(examples: &[Example], keep: Option<&[usize]>) -> Result<RawBatc
 
 impl RawBatch {
     /// Moves the buffers to `device`.
-    pub fn to_device(self, device: &Device) -> Result<Batch> {
+    pub fn into_device(self, device: &Device) -> Result<Batch> {
         let [h, w] = self.input.bev_size;
         let b = self.input.batch;
         let target = Tensor::from_data(TensorData::new(self.target, [b, 1, h, w]), device);

@@ -313,7 +313,7 @@ mod tests {
         let mut model = cfg.model.init(&dev).unwrap();
         let mut optim = crate::trainer::optimizer_for_tests(&cfg);
         let step = |model: PacerModel, optim: &mut ModuleOptimizer, ex: &[pacer_data::Example]| {
-            let b = raw_batch(ex, None).unwrap().to_device(&dev).unwrap();
+            let b = raw_batch(ex, None).unwrap().into_device(&dev).unwrap();
             let out = model.forward(&b.input);
             let loss = pacer_model::soft_bce_with_logits(out, b.target, b.input.mask.clone());
             let g = GradientsParams::from_grads(loss.backward(), &model);

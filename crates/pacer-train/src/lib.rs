@@ -13,13 +13,13 @@
 //! The data stream is a pure function of `(seed, example index)`, so the trainer's only
 //! "RNG state" is its step counter: resuming seeks the stream to `step * batch_size`.
 
-pub mod batcher;
+mod batcher;
 pub mod checkpoint;
-pub mod config;
+mod config;
 pub mod data_setup;
 pub mod error;
-pub mod log;
-pub mod trainer;
+mod log;
+mod trainer;
 pub mod validate;
 
 pub use config::{OptimConfig, PhaseConfig, Preset, TrainConfig};

@@ -216,7 +216,7 @@ pub fn train(
         stream.seek(step * cfg.batch_size as u64);
         let examples = stream.phase_batch(phase, cfg.batch_size)?;
         let keep = pair_counts(cfg, step, examples.len());
-        let batch = raw_batch(&examples, keep.as_deref())?.to_device(&dev)?;
+        let batch = raw_batch(&examples, keep.as_deref())?.into_device(&dev)?;
         let out = model.forward(&batch.input);
         let loss = soft_bce_with_logits(out, batch.target, batch.input.mask.clone());
         let loss_value = f64::from(loss.clone().into_scalar::<f32>());

@@ -49,7 +49,7 @@ pub fn logits(
 ) -> Result<Vec<Vec<f32>>> {
     let mut out = Vec::with_capacity(examples.len());
     for chunk in examples.chunks(batch.max(1)) {
-        let b = raw_batch(chunk, None)?.to_device(device)?;
+        let b = raw_batch(chunk, None)?.into_device(device)?;
         let logits = model.forward(&b.input);
         let [n, _, h, w] = logits.dims();
         let v: Vec<f32> =
