@@ -20,6 +20,7 @@
 //! present and every chosen terrain is.
 
 use std::collections::BTreeMap;
+use std::f64::consts::{FRAC_PI_2, PI};
 
 use pacer_core::NovelTheme as Theme;
 use pacer_core::{
@@ -150,6 +151,33 @@ enum Geom {
 }
 
 impl Geom {
+    /// An ellipse of half axes `rx`, `ry` turned by `angle` (radians).
+    fn ellipse(c: [f64; 2], rx: f64, ry: f64, angle: f64) -> Geom {
+        Geom::Ellipse {
+            c,
+            rx,
+            ry,
+            cos: angle.cos(),
+            sin: angle.sin(),
+        }
+    }
+
+    /// An ellipse with its axes along x and y.
+    fn upright(c: [f64; 2], rx: f64, ry: f64) -> Geom {
+        Geom::Ellipse {
+            c,
+            rx,
+            ry,
+            cos: 1.0,
+            sin: 0.0,
+        }
+    }
+
+    /// A disc of radius `r`.
+    fn circle(c: [f64; 2], r: f64) -> Geom {
+        Geom::upright(c, r, r)
+    }
+
     fn contains(&self, p: [f64; 2]) -> bool {
         match self {
             Geom::Poly { pts, hw } => {
@@ -281,6 +309,18 @@ impl Canvas {
     /// Metres to pixels.
     fn px(&self, m: f64) -> f64 {
         m / self.res
+    }
+
+    /// Area of the canvas in (100 m)^2, the unit feature counts are given in.
+    fn area(&self) -> f64 {
+        self.wm() * self.hm() / 1.0e4
+    }
+
+    /// How many of a feature with `base` per (100 m)^2: the expected count with its fraction
+    /// rounded up at random, at least one.
+    fn count(&self, rng: &mut ChaCha8Rng, base: f64) -> usize {
+        let x = base * self.area();
+        (x.floor() as usize + usize::from(rng.random_bool(x.fract().clamp(0.0, 1.0)))).max(1)
     }
 
     fn wm(&self) -> f64 {
@@ -665,13 +705,7 @@ pub fn generate_layout(req: &LayoutRequest<'_>) -> Result<Layout> {
             let c = cv.rand_pt(&mut rng, 3.0);
             let a = rng.random_range(0.0..std::f64::consts::PI);
             cv.add(
-                Geom::Ellipse {
-                    c,
-                    rx: r * rng.random_range(1.0..1.6),
-                    ry: r,
-                    cos: a.cos(),
-                    sin: a.sin(),
-                },
+                Geom::ellipse(c, r * rng.random_range(1.0..1.6), r, a),
                 l,
                 Warp::Fine,
             );
@@ -736,54 +770,122 @@ impl<'a> Picker<'a> {
 
 type Generated = (Vec<u16>, Vec<u16>, String);
 
+/// The campus roles of a world's classes (from `terrains.yaml`), fixed for one layout.
+struct CampusRoles {
+    grass: u16,
+    mulch: Option<u16>,
+    bush: Option<u16>,
+    rock: Option<u16>,
+    asphalt: Option<u16>,
+    concrete: Option<u16>,
+    pavings: Vec<u16>,
+    /// Classes with no campus part, scattered as beds (library order, not file order:
+    /// scattered beds were placed in label order before the roles became data, and worlds
+    /// must not change with them).
+    extra: Vec<u16>,
+    /// The material of the first walkway.
+    walk_main: u16,
+}
+
+impl CampusRoles {
+    fn pick(meta: &TerrainMeta, classes: &[(u16, &TerrainClass)], rng: &mut ChaCha8Rng) -> Self {
+        let pk = Picker::new(meta, classes);
+        let all: Vec<u16> = classes.iter().map(|&(l, _)| l).collect();
+        let concrete = pk.get(CampusRole::Sidewalk);
+        let pavings = pk.all(CampusRole::Paving);
+        CampusRoles {
+            grass: pk.get(CampusRole::Lawn).unwrap_or(all[0]),
+            mulch: pk.get(CampusRole::Bed),
+            bush: pk.get(CampusRole::Hedge),
+            rock: pk.get(CampusRole::Rock),
+            asphalt: pk.get(CampusRole::Road),
+            concrete,
+            extra: classes
+                .iter()
+                .filter(|(_, c)| !pk.has_part(&c.name))
+                .map(|&(l, _)| l)
+                .collect(),
+            walk_main: concrete
+                .or(pavings.first().copied())
+                .unwrap_or_else(|| all[rng.random_range(0..all.len())]),
+            pavings,
+        }
+    }
+}
+
+/// A main walkway: a point on it, its angle, half width (px) and centre line.
+type Walk = ([f64; 2], f64, f64, Vec<[f64; 2]>);
+/// A road: centre line and half width (px).
+type Road = (Vec<[f64; 2]>, f64);
+
+/// A campus: lawns, walkways and roads planned first, then beds, trees, rock gardens,
+/// scattered classes, shrubs and hedges (bottom of the stack), then the paved surfaces on top.
+/// The order of the steps is the order of the random draws, so it is part of every world.
 fn campus(
     cv: &mut Canvas,
     rng: &mut ChaCha8Rng,
     meta: &TerrainMeta,
     classes: &[(u16, &TerrainClass)],
 ) -> Generated {
-    use std::f64::consts::{FRAC_PI_2, PI};
-    let pk = Picker::new(meta, classes);
-    let all: Vec<u16> = classes.iter().map(|&(l, _)| l).collect();
-    let any = |rng: &mut ChaCha8Rng| all[rng.random_range(0..all.len())];
-    let grass = pk.get(CampusRole::Lawn).unwrap_or(all[0]);
-    let mulch = pk.get(CampusRole::Bed);
-    let bush = pk.get(CampusRole::Hedge);
-    let rock = pk.get(CampusRole::Rock);
-    let asphalt = pk.get(CampusRole::Road);
-    let concrete = pk.get(CampusRole::Sidewalk);
-    let pavings = pk.all(CampusRole::Paving);
-    // Library order, not file order: scattered beds were placed in label order before the
-    // roles became data, and worlds must not change with them.
-    let extra: Vec<u16> = classes
-        .iter()
-        .filter(|(_, c)| !pk.has_part(&c.name))
-        .map(|&(l, _)| l)
-        .collect();
-    let walk_main = concrete
-        .or(pavings.first().copied())
-        .unwrap_or_else(|| any(rng));
-
-    let (w, h) = (cv.w as f64, cv.h as f64);
-    let area = cv.wm() * cv.hm() / 1.0e4; // in (100 m)^2
-    let count = |rng: &mut ChaCha8Rng, base: f64| -> usize {
-        let x = base * area;
-        (x.floor() as usize + usize::from(rng.random_bool((x.fract()).clamp(0.0, 1.0)))).max(1)
+    let roles = CampusRoles::pick(meta, classes, rng);
+    let mut chosen = vec![roles.grass];
+    lawns(cv, rng, roles.grass);
+    let theta0 = rng.random_range(-PI..PI);
+    let walks = plan_walks(cv, rng, theta0);
+    let roads = match roles.asphalt {
+        Some(asph) => {
+            chosen.push(asph);
+            plan_roads(cv, rng, theta0)
+        }
+        None => Vec::new(),
     };
-    let mut chosen = vec![grass];
+    if let Some(m) = roles.mulch {
+        chosen.push(m);
+        beds(cv, rng, &walks, m, roles.bush);
+    }
+    trees(cv, rng, &walks, roles.mulch, roles.bush);
+    if let Some(rk) = roles.rock {
+        chosen.push(rk);
+        rock_gardens(cv, rng, rk, roles.bush);
+    }
+    for &e in &roles.extra {
+        chosen.push(e);
+        scattered_beds(cv, rng, e);
+    }
+    if let Some(b) = roles.bush {
+        chosen.push(b);
+        shrubs_and_hedges(cv, rng, &walks, &roads, b);
+    }
+    let mut mats = Materials::new(&roles, rng);
+    chosen.push(roles.walk_main);
+    chosen.extend(roles.pavings.iter().copied());
+    walkways(cv, rng, &walks, &mut mats);
+    secondary_paths(cv, rng, &walks, &mut mats);
+    plazas(cv, rng, &walks, theta0, &roles, &mut mats);
+    if let Some(asph) = roles.asphalt {
+        roads_and_parking(cv, rng, &roads, asph, roles.concrete);
+    }
+    chosen.sort_unstable();
+    chosen.dedup();
+    let tall: Vec<u16> = roles.bush.into_iter().collect();
+    (chosen, tall, "campus".to_owned())
+}
 
-    // Lawns: Voronoi cells of grass of different tone.
-    let n_lawn = count(rng, 7.0).clamp(2, 16);
+/// Lawns: Voronoi cells of grass of different tone.
+fn lawns(cv: &mut Canvas, rng: &mut ChaCha8Rng, grass: u16) {
+    let (w, h) = (cv.w as f64, cv.h as f64);
+    let n_lawn = cv.count(rng, 7.0).clamp(2, 16);
     for _ in 0..n_lawn {
         let p = [rng.random_range(0.0..w), rng.random_range(0.0..h)];
         cv.add_base(p, grass);
     }
+}
 
-    let theta0 = rng.random_range(-PI..PI);
-    // Main walkways (planned first: beds are placed beside them).
-    let n_walk = count(rng, 3.0).clamp(1, 5);
-    // (a point on it, angle, half width, polyline)
-    type Walk = ([f64; 2], f64, f64, Vec<[f64; 2]>);
+/// Main walkways, crossing the map on a grid turned by `theta0` (planned first: beds are
+/// placed beside them, and they are drawn late, on top).
+fn plan_walks(cv: &Canvas, rng: &mut ChaCha8Rng, theta0: f64) -> Vec<Walk> {
+    let (w, h) = (cv.w as f64, cv.h as f64);
+    let n_walk = cv.count(rng, 3.0).clamp(1, 5);
     let mut walks: Vec<Walk> = Vec::new();
     for i in 0..n_walk {
         let a = theta0 + if i % 2 == 0 { 0.0 } else { FRAC_PI_2 } + rng.random_range(-0.12..0.12);
@@ -796,96 +898,86 @@ fn campus(
         };
         walks.push((c, a, hw, pts));
     }
+    walks
+}
 
-    // Roads (asphalt) with a sidewalk.
-    let mut roads: Vec<(Vec<[f64; 2]>, f64)> = Vec::new();
-    if let Some(asph) = asphalt {
-        let n_road = if cv.wm().min(cv.hm()) >= 40.0 {
-            1 + usize::from(area > 0.6 && rng.random_bool(0.4))
-        } else {
-            1
-        };
-        for i in 0..n_road {
-            let a = theta0
-                + if i == 0 {
-                    FRAC_PI_2 * 0.5 * rng.random_range(-0.3..0.3)
-                } else {
-                    FRAC_PI_2
-                };
-            // Keep roads off-centre, towards an edge.
-            let side = if rng.random_bool(0.5) { 0.2 } else { 0.8 };
-            let c = [
-                w * rng.random_range(0.15..0.85),
-                h * (side + rng.random_range(-0.08..0.08)),
-            ];
-            let hw = cv.px(rng.random_range(3.0..4.0));
-            let pts = if rng.random_bool(0.5) {
-                curve_across(c, a, cv.px(rng.random_range(-20.0..20.0)), w, h)
+/// Roads (asphalt, with a sidewalk), off-centre towards an edge.
+fn plan_roads(cv: &Canvas, rng: &mut ChaCha8Rng, theta0: f64) -> Vec<Road> {
+    let (w, h) = (cv.w as f64, cv.h as f64);
+    let area = cv.area();
+    let n_road = if cv.wm().min(cv.hm()) >= 40.0 {
+        1 + usize::from(area > 0.6 && rng.random_bool(0.4))
+    } else {
+        1
+    };
+    let mut roads = Vec::new();
+    for i in 0..n_road {
+        let a = theta0
+            + if i == 0 {
+                FRAC_PI_2 * 0.5 * rng.random_range(-0.3..0.3)
             } else {
-                line_across(c, a, w, h)
+                FRAC_PI_2
             };
-            roads.push((pts, hw));
-        }
-        let _ = asph;
-        chosen.push(asph);
+        let side = if rng.random_bool(0.5) { 0.2 } else { 0.8 };
+        let c = [
+            w * rng.random_range(0.15..0.85),
+            h * (side + rng.random_range(-0.08..0.08)),
+        ];
+        let hw = cv.px(rng.random_range(3.0..4.0));
+        let pts = if rng.random_bool(0.5) {
+            curve_across(c, a, cv.px(rng.random_range(-20.0..20.0)), w, h)
+        } else {
+            line_across(c, a, w, h)
+        };
+        roads.push((pts, hw));
     }
+    roads
+}
 
-    // --- Beds and vegetation (bottom of the stack) -----------------------------------------
-    if let Some(m) = mulch {
-        chosen.push(m);
-        for _ in 0..count(rng, 5.0) {
-            let c = cv.rand_pt(rng, 2.0);
-            let a = rng.random_range(0.0..PI);
-            let rx = cv.px(rng.random_range(2.0..6.0));
-            let ry = rx * rng.random_range(0.35..0.8);
-            cv.add(
-                Geom::Ellipse {
-                    c,
-                    rx,
-                    ry,
-                    cos: a.cos(),
-                    sin: a.sin(),
-                },
-                m,
-                Warp::Coarse,
-            );
-        }
-        // Planting beds along walkways: mulch strips with shrubs in them.
-        for (_, _, hw, pts) in walks.iter() {
-            for _ in 0..rng.random_range(0..=2) {
-                let side = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
-                let sw = cv.px(rng.random_range(0.7..1.5));
-                let t0: f64 = rng.random_range(0.1..0.8);
-                let t1 = (t0 + rng.random_range(0.04..0.12)).min(0.98);
-                let gap = cv.px(rng.random_range(0.0..0.6));
-                let off = offset_poly(&sub_poly(pts, t0, t1), side * (hw + gap + sw));
-                if let Some(b) = bush {
-                    for k in 0..rng.random_range(1..=4) {
-                        let q = off[(k * 7 + 3) % off.len()];
-                        let rb = sw * rng.random_range(0.5..0.9);
-                        cv.add_later(
-                            Geom::Ellipse {
-                                c: q,
-                                rx: rb * 1.3,
-                                ry: rb,
-                                cos: 1.0,
-                                sin: 0.0,
-                            },
-                            b,
-                            Warp::Coarse,
-                        );
-                    }
-                }
-                cv.add(Geom::Poly { pts: off, hw: sw }, m, Warp::Fine);
-            }
-        }
-        cv.flush_later();
+/// Mulch beds on the lawns, and planting beds along walkways: mulch strips with shrubs in
+/// them.
+fn beds(cv: &mut Canvas, rng: &mut ChaCha8Rng, walks: &[Walk], m: u16, bush: Option<u16>) {
+    for _ in 0..cv.count(rng, 5.0) {
+        let c = cv.rand_pt(rng, 2.0);
+        let a = rng.random_range(0.0..PI);
+        let rx = cv.px(rng.random_range(2.0..6.0));
+        let ry = rx * rng.random_range(0.35..0.8);
+        cv.add(Geom::ellipse(c, rx, ry, a), m, Warp::Coarse);
     }
-    // Trees: rows along walkways and scattered on lawns. A tree shows as a round mulch bed
-    // (often) and a soft canopy shadow; its canopy itself is not drawn (the ground under it
-    // keeps its label).
+    for (_, _, hw, pts) in walks {
+        for _ in 0..rng.random_range(0..=2) {
+            let side = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+            let sw = cv.px(rng.random_range(0.7..1.5));
+            let t0: f64 = rng.random_range(0.1..0.8);
+            let t1 = (t0 + rng.random_range(0.04..0.12)).min(0.98);
+            let gap = cv.px(rng.random_range(0.0..0.6));
+            let off = offset_poly(&sub_poly(pts, t0, t1), side * (hw + gap + sw));
+            if let Some(b) = bush {
+                for k in 0..rng.random_range(1..=4) {
+                    let q = off[(k * 7 + 3) % off.len()];
+                    let rb = sw * rng.random_range(0.5..0.9);
+                    cv.add_later(Geom::upright(q, rb * 1.3, rb), b, Warp::Coarse);
+                }
+            }
+            cv.add(Geom::Poly { pts: off, hw: sw }, m, Warp::Fine);
+        }
+    }
+    cv.flush_later();
+}
+
+/// Trees: rows along walkways and scattered on lawns. A tree shows as a round mulch bed
+/// (often) and a soft canopy shadow; its canopy itself is not drawn (the ground under it keeps
+/// its label).
+fn trees(
+    cv: &mut Canvas,
+    rng: &mut ChaCha8Rng,
+    walks: &[Walk],
+    mulch: Option<u16>,
+    bush: Option<u16>,
+) {
+    let (w, h) = (cv.w as f64, cv.h as f64);
     let mut tree_spots: Vec<[f64; 2]> = Vec::new();
-    for (_, _, hw, pts) in walks.iter() {
+    for (_, _, hw, pts) in walks {
         if !rng.random_bool(0.6) {
             continue;
         }
@@ -909,7 +1001,7 @@ fn campus(
             acc = (acc + l) % spacing;
         }
     }
-    for _ in 0..count(rng, 10.0) {
+    for _ in 0..cv.count(rng, 10.0) {
         tree_spots.push(cv.rand_pt(rng, 1.0));
     }
     for c in tree_spots {
@@ -918,161 +1010,127 @@ fn campus(
         if let Some(m) = mulch {
             if rng.random_bool(0.75) {
                 let r = cv.px(rng.random_range(0.8..1.6));
-                cv.add(
-                    Geom::Ellipse {
-                        c,
-                        rx: r,
-                        ry: r,
-                        cos: 1.0,
-                        sin: 0.0,
-                    },
-                    m,
-                    Warp::Fine,
-                );
+                cv.add(Geom::circle(c, r), m, Warp::Fine);
                 if let Some(b) = bush {
                     if rng.random_bool(0.2) {
                         let rb = r * rng.random_range(0.35..0.6);
-                        cv.add(
-                            Geom::Ellipse {
-                                c,
-                                rx: rb,
-                                ry: rb,
-                                cos: 1.0,
-                                sin: 0.0,
-                            },
-                            b,
-                            Warp::Coarse,
-                        );
+                        cv.add(Geom::circle(c, rb), b, Warp::Coarse);
                     }
                 }
             }
         }
     }
-    if let Some(rk) = rock {
-        chosen.push(rk);
-        for _ in 0..count(rng, 3.0) {
-            let c = cv.rand_pt(rng, 3.0);
-            let a = rng.random_range(0.0..PI);
-            let rx = cv.px(rng.random_range(2.5..6.5));
-            let ry = rx * rng.random_range(0.4..0.9);
-            cv.add(
-                Geom::Ellipse {
-                    c,
-                    rx,
-                    ry,
-                    cos: a.cos(),
-                    sin: a.sin(),
-                },
-                rk,
-                Warp::Coarse,
-            );
-            if let Some(b) = bush {
-                for _ in 0..rng.random_range(0..3) {
-                    let o = [
-                        c[0] + rng.random_range(-0.5..0.5) * rx,
-                        c[1] + rng.random_range(-0.5..0.5) * ry,
-                    ];
-                    let rb = cv.px(rng.random_range(0.6..1.4));
-                    cv.add(
-                        Geom::Ellipse {
-                            c: o,
-                            rx: rb,
-                            ry: rb * 0.8,
-                            cos: a.cos(),
-                            sin: a.sin(),
-                        },
-                        b,
-                        Warp::Coarse,
-                    );
-                }
+}
+
+/// Rock gardens, some with shrubs in them.
+fn rock_gardens(cv: &mut Canvas, rng: &mut ChaCha8Rng, rk: u16, bush: Option<u16>) {
+    for _ in 0..cv.count(rng, 3.0) {
+        let c = cv.rand_pt(rng, 3.0);
+        let a = rng.random_range(0.0..PI);
+        let rx = cv.px(rng.random_range(2.5..6.5));
+        let ry = rx * rng.random_range(0.4..0.9);
+        cv.add(Geom::ellipse(c, rx, ry, a), rk, Warp::Coarse);
+        if let Some(b) = bush {
+            for _ in 0..rng.random_range(0..3) {
+                let o = [
+                    c[0] + rng.random_range(-0.5..0.5) * rx,
+                    c[1] + rng.random_range(-0.5..0.5) * ry,
+                ];
+                let rb = cv.px(rng.random_range(0.6..1.4));
+                cv.add(Geom::ellipse(o, rb, rb * 0.8, a), b, Warp::Coarse);
             }
         }
     }
-    for &e in &extra {
-        chosen.push(e);
-        for _ in 0..count(rng, 2.0) {
-            let c = cv.rand_pt(rng, 3.0);
-            let a = rng.random_range(0.0..PI);
-            let rx = cv.px(rng.random_range(2.0..5.0));
-            cv.add(
-                Geom::Ellipse {
-                    c,
-                    rx,
-                    ry: rx * 0.7,
-                    cos: a.cos(),
-                    sin: a.sin(),
-                },
-                e,
-                Warp::Coarse,
-            );
-        }
+}
+
+/// Beds of a class with no campus part.
+fn scattered_beds(cv: &mut Canvas, rng: &mut ChaCha8Rng, e: u16) {
+    for _ in 0..cv.count(rng, 2.0) {
+        let c = cv.rand_pt(rng, 3.0);
+        let a = rng.random_range(0.0..PI);
+        let rx = cv.px(rng.random_range(2.0..5.0));
+        cv.add(Geom::ellipse(c, rx, rx * 0.7, a), e, Warp::Coarse);
     }
-    if let Some(b) = bush {
-        chosen.push(b);
-        for _ in 0..count(rng, 5.0) {
-            let c = cv.rand_pt(rng, 2.0);
-            let a = rng.random_range(0.0..PI);
-            let rx = cv.px(rng.random_range(1.2..3.5));
-            let ry = rx * rng.random_range(0.5..1.0);
-            cv.add(
-                Geom::Ellipse {
-                    c,
-                    rx,
-                    ry,
-                    cos: a.cos(),
-                    sin: a.sin(),
-                },
-                b,
-                Warp::Coarse,
-            );
+}
+
+/// Shrubs on the lawns, and hedges along walkways and roads.
+fn shrubs_and_hedges(
+    cv: &mut Canvas,
+    rng: &mut ChaCha8Rng,
+    walks: &[Walk],
+    roads: &[Road],
+    b: u16,
+) {
+    for _ in 0..cv.count(rng, 5.0) {
+        let c = cv.rand_pt(rng, 2.0);
+        let a = rng.random_range(0.0..PI);
+        let rx = cv.px(rng.random_range(1.2..3.5));
+        let ry = rx * rng.random_range(0.5..1.0);
+        cv.add(Geom::ellipse(c, rx, ry, a), b, Warp::Coarse);
+    }
+    let mut hedged = 0;
+    for (_, _, hw, pts) in walks {
+        if hedged >= 2 || !rng.random_bool(0.7) {
+            continue;
         }
-        // Hedges along walkways and roads.
-        let mut hedged = 0;
-        for (_, _, hw, pts) in &walks {
-            if hedged >= 2 || !rng.random_bool(0.7) {
-                continue;
-            }
-            hedged += 1;
-            let side = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
-            let hh = cv.px(rng.random_range(0.45..0.8));
-            let gap = cv.px(rng.random_range(0.3..1.2));
-            let t0: f64 = rng.random_range(0.25..0.5);
-            let t1 = (t0 + rng.random_range(0.1..0.3)).min(0.95);
-            let off = offset_poly(&sub_poly(pts, t0, t1), side * (hw + gap + hh));
+        hedged += 1;
+        let side = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+        let hh = cv.px(rng.random_range(0.45..0.8));
+        let gap = cv.px(rng.random_range(0.3..1.2));
+        let t0: f64 = rng.random_range(0.25..0.5);
+        let t1 = (t0 + rng.random_range(0.1..0.3)).min(0.95);
+        let off = offset_poly(&sub_poly(pts, t0, t1), side * (hw + gap + hh));
+        cv.add(Geom::Poly { pts: off, hw: hh }, b, Warp::Fine);
+    }
+    for (pts, hw) in roads {
+        if rng.random_bool(0.5) {
+            let hh = cv.px(rng.random_range(0.5..0.8));
+            let d = hw + cv.px(rng.random_range(5.0..7.0));
+            let t0 = rng.random_range(0.3..0.5);
+            let off = offset_poly(&sub_poly(pts, t0, t0 + 0.12), d);
             cv.add(Geom::Poly { pts: off, hw: hh }, b, Warp::Fine);
         }
-        for (pts, hw) in &roads {
-            if rng.random_bool(0.5) {
-                let hh = cv.px(rng.random_range(0.5..0.8));
-                let d = hw + cv.px(rng.random_range(5.0..7.0));
-                let t0 = rng.random_range(0.3..0.5);
-                let off = offset_poly(&sub_poly(pts, t0, t0 + 0.12), d);
-                cv.add(Geom::Poly { pts: off, hw: hh }, b, Warp::Fine);
-            }
+    }
+}
+
+/// The paving plan: the first walkway is the main material, then every paving appears once
+/// (in a shuffled order), then main or a random paving.
+struct Materials {
+    plan: Vec<u16>,
+    pavings: Vec<u16>,
+    walk_main: u16,
+}
+
+impl Materials {
+    fn new(roles: &CampusRoles, rng: &mut ChaCha8Rng) -> Self {
+        let mut plan: Vec<u16> = roles.pavings.clone();
+        plan.shuffle(rng);
+        Materials {
+            plan,
+            pavings: roles.pavings.clone(),
+            walk_main: roles.walk_main,
         }
     }
 
-    // --- Walkways, paths, plazas -----------------------------------------------------------
-    // Material plan: first walkway concrete, then make sure every paving appears once.
-    let mut plan: Vec<u16> = pavings.clone();
-    plan.shuffle(rng);
-    let next_mat = |rng: &mut ChaCha8Rng, plan: &mut Vec<u16>| -> u16 {
-        if let Some(m) = plan.pop() {
+    fn next(&mut self, rng: &mut ChaCha8Rng) -> u16 {
+        if let Some(m) = self.plan.pop() {
             return m;
         }
-        if rng.random_bool(0.5) || pavings.is_empty() {
-            walk_main
+        if rng.random_bool(0.5) || self.pavings.is_empty() {
+            self.walk_main
         } else {
-            pavings[rng.random_range(0..pavings.len())]
+            self.pavings[rng.random_range(0..self.pavings.len())]
         }
-    };
-    chosen.push(walk_main);
-    chosen.extend(pavings.iter().copied());
+    }
+}
+
+/// The main walkways themselves.
+fn walkways(cv: &mut Canvas, rng: &mut ChaCha8Rng, walks: &[Walk], mats: &mut Materials) {
     for (i, (_, _, hw, pts)) in walks.iter().enumerate() {
         let mat = if i == 0 || rng.random_bool(0.5) {
-            walk_main
+            mats.walk_main
         } else {
-            next_mat(rng, &mut plan)
+            mats.next(rng)
         };
         cv.add(
             Geom::Poly {
@@ -1083,8 +1141,11 @@ fn campus(
             Warp::Fine,
         );
     }
-    // Curved secondary paths between points on walkways / the map.
-    for _ in 0..count(rng, 3.0).clamp(1, 6) {
+}
+
+/// Curved secondary paths between points on walkways or the map.
+fn secondary_paths(cv: &mut Canvas, rng: &mut ChaCha8Rng, walks: &[Walk], mats: &mut Materials) {
+    for _ in 0..cv.count(rng, 3.0).clamp(1, 6) {
         let p0 = if !walks.is_empty() && rng.random_bool(0.7) {
             let wk = &walks[rng.random_range(0..walks.len())].3;
             wk[rng.random_range(0..wk.len())]
@@ -1109,10 +1170,21 @@ fn campus(
         ];
         let pts = bezier([p0, p1, p2, p3], 48);
         let hw = cv.px(rng.random_range(0.9..1.5));
-        let mat = next_mat(rng, &mut plan);
+        let mat = mats.next(rng);
         cv.add(Geom::Poly { pts, hw }, mat, Warp::Fine);
     }
-    // Plazas at walkway crossings (or anywhere), with planters.
+}
+
+/// Plazas at walkway crossings (or anywhere), round or square, each with a planter.
+fn plazas(
+    cv: &mut Canvas,
+    rng: &mut ChaCha8Rng,
+    walks: &[Walk],
+    theta0: f64,
+    roles: &CampusRoles,
+    mats: &mut Materials,
+) {
+    let (w, h) = (cv.w as f64, cv.h as f64);
     let mut plaza_pts: Vec<[f64; 2]> = Vec::new();
     for i in 0..walks.len() {
         for j in i + 1..walks.len() {
@@ -1124,36 +1196,24 @@ fn campus(
         }
     }
     plaza_pts.shuffle(rng);
-    let n_plaza = count(rng, 2.0).clamp(1, 4);
+    let n_plaza = cv.count(rng, 2.0).clamp(1, 4);
     while plaza_pts.len() < n_plaza {
         let p = cv.rand_pt(rng, 10.0);
         plaza_pts.push(p);
     }
     for &c in plaza_pts.iter().take(n_plaza) {
-        let mat = next_mat(rng, &mut plan);
+        let mat = mats.next(rng);
         let small = cv.wm().min(cv.hm()) < 40.0;
         let scale = if small { 0.5 } else { 1.0 };
-        let round = rng.random_bool(0.4);
-        let r;
-        if round {
-            r = cv.px(rng.random_range(6.0..11.0) * scale);
-            cv.add(
-                Geom::Ellipse {
-                    c,
-                    rx: r,
-                    ry: r,
-                    cos: 1.0,
-                    sin: 0.0,
-                },
-                mat,
-                Warp::Fine,
-            );
+        let r = if rng.random_bool(0.4) {
+            let r = cv.px(rng.random_range(6.0..11.0) * scale);
+            cv.add(Geom::circle(c, r), mat, Warp::Fine);
+            r
         } else {
             let (hx, hy) = (
                 cv.px(rng.random_range(6.0..12.0) * scale),
                 cv.px(rng.random_range(5.0..10.0) * scale),
             );
-            r = hx.min(hy);
             cv.add(
                 Geom::Rect {
                     c,
@@ -1166,143 +1226,98 @@ fn campus(
                 mat,
                 Warp::Fine,
             );
-        }
-        // Planter in the middle.
+            hx.min(hy)
+        };
         let rp = r * rng.random_range(0.2..0.4);
-        match (rng.random_range(0..3), mulch, bush, rock) {
-            (0, Some(m), Some(b), _) => {
-                cv.add(
-                    Geom::Ellipse {
-                        c,
-                        rx: rp,
-                        ry: rp,
-                        cos: 1.0,
-                        sin: 0.0,
-                    },
-                    m,
-                    Warp::None,
-                );
-                let rb = rp * 0.55;
-                cv.add(
-                    Geom::Ellipse {
-                        c,
-                        rx: rb,
-                        ry: rb,
-                        cos: 1.0,
-                        sin: 0.0,
-                    },
-                    b,
-                    Warp::Coarse,
-                );
-            }
-            (1, _, Some(b), Some(rk)) => {
-                cv.add(
-                    Geom::Ellipse {
-                        c,
-                        rx: rp,
-                        ry: rp,
-                        cos: 1.0,
-                        sin: 0.0,
-                    },
-                    rk,
-                    Warp::None,
-                );
-                cv.add(
-                    Geom::Ring {
-                        c,
-                        r: rp * 0.6,
-                        hw: rp * 0.12,
-                    },
-                    b,
-                    Warp::None,
-                );
-            }
-            _ => {
-                let g = grass;
-                cv.add(
-                    Geom::Ellipse {
-                        c,
-                        rx: rp,
-                        ry: rp,
-                        cos: 1.0,
-                        sin: 0.0,
-                    },
-                    g,
-                    Warp::None,
-                );
-                if let Some(m) = mulch {
-                    let rm = rp * 0.3;
-                    cv.add(
-                        Geom::Ellipse {
-                            c,
-                            rx: rm,
-                            ry: rm,
-                            cos: 1.0,
-                            sin: 0.0,
-                        },
-                        m,
-                        Warp::None,
-                    );
-                }
+        planter(cv, rng, c, rp, roles);
+    }
+}
+
+/// The planter in the middle of a plaza, of radius `rp`: mulch with a shrub, rock with a
+/// hedge ring, or grass with a mulch spot.
+fn planter(cv: &mut Canvas, rng: &mut ChaCha8Rng, c: [f64; 2], rp: f64, roles: &CampusRoles) {
+    match (rng.random_range(0..3), roles.mulch, roles.bush, roles.rock) {
+        (0, Some(m), Some(b), _) => {
+            cv.add(Geom::circle(c, rp), m, Warp::None);
+            cv.add(Geom::circle(c, rp * 0.55), b, Warp::Coarse);
+        }
+        (1, _, Some(b), Some(rk)) => {
+            cv.add(Geom::circle(c, rp), rk, Warp::None);
+            cv.add(
+                Geom::Ring {
+                    c,
+                    r: rp * 0.6,
+                    hw: rp * 0.12,
+                },
+                b,
+                Warp::None,
+            );
+        }
+        _ => {
+            cv.add(Geom::circle(c, rp), roles.grass, Warp::None);
+            if let Some(m) = roles.mulch {
+                cv.add(Geom::circle(c, rp * 0.3), m, Warp::None);
             }
         }
     }
-    // --- Roads, sidewalks, parking ---------------------------------------------------------
-    if let Some(asph) = asphalt {
-        for (pts, hw) in &roads {
+}
+
+/// The roads on top, their sidewalks (both sides or one), and a parking lot by the first.
+fn roads_and_parking(
+    cv: &mut Canvas,
+    rng: &mut ChaCha8Rng,
+    roads: &[Road],
+    asph: u16,
+    concrete: Option<u16>,
+) {
+    for (pts, hw) in roads {
+        cv.add(
+            Geom::Poly {
+                pts: pts.clone(),
+                hw: *hw,
+            },
+            asph,
+            Warp::None,
+        );
+        if let Some(cn) = concrete {
+            let sw = cv.px(rng.random_range(0.9..1.3));
+            let verge = cv.px(rng.random_range(0.8..2.0));
+            for side in [1.0, -1.0] {
+                if side < 0.0 && rng.random_bool(0.5) {
+                    continue;
+                }
+                let off = offset_poly(pts, side * (hw + verge + sw));
+                cv.add(Geom::Poly { pts: off, hw: sw }, cn, Warp::None);
+            }
+        }
+    }
+    if let Some((pts, hw)) = roads.first() {
+        if rng.random_bool(0.6) && cv.wm() >= 40.0 {
+            let t = rng.random_range(0.3..0.7);
+            let i = ((pts.len() - 1) as f64 * t) as usize;
+            let (a, b) = (pts[i], pts[(i + 1).min(pts.len() - 1)]);
+            let ang = (b[1] - a[1]).atan2(b[0] - a[0]);
+            let side = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+            let (hx, hy) = (
+                cv.px(rng.random_range(8.0..14.0)),
+                cv.px(rng.random_range(6.0..9.0)),
+            );
+            let n = [-ang.sin() * side, ang.cos() * side];
+            let c = [a[0] + n[0] * (hw + hy), a[1] + n[1] * (hw + hy)];
             cv.add(
-                Geom::Poly {
-                    pts: pts.clone(),
-                    hw: *hw,
+                Geom::Rect {
+                    c,
+                    hx,
+                    hy,
+                    r: cv.px(1.5),
+                    cos: ang.cos(),
+                    sin: ang.sin(),
                 },
                 asph,
                 Warp::None,
             );
-            if let Some(cn) = concrete {
-                let sw = cv.px(rng.random_range(0.9..1.3));
-                let verge = cv.px(rng.random_range(0.8..2.0));
-                for side in [1.0, -1.0] {
-                    if side < 0.0 && rng.random_bool(0.5) {
-                        continue;
-                    }
-                    let off = offset_poly(pts, side * (hw + verge + sw));
-                    cv.add(Geom::Poly { pts: off, hw: sw }, cn, Warp::None);
-                }
-            }
-        }
-        if let Some((pts, hw)) = roads.first() {
-            if rng.random_bool(0.6) && cv.wm() >= 40.0 {
-                let t = rng.random_range(0.3..0.7);
-                let i = ((pts.len() - 1) as f64 * t) as usize;
-                let (a, b) = (pts[i], pts[(i + 1).min(pts.len() - 1)]);
-                let ang = (b[1] - a[1]).atan2(b[0] - a[0]);
-                let side = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
-                let (hx, hy) = (
-                    cv.px(rng.random_range(8.0..14.0)),
-                    cv.px(rng.random_range(6.0..9.0)),
-                );
-                let n = [-ang.sin() * side, ang.cos() * side];
-                let c = [a[0] + n[0] * (hw + hy), a[1] + n[1] * (hw + hy)];
-                cv.add(
-                    Geom::Rect {
-                        c,
-                        hx,
-                        hy,
-                        r: cv.px(1.5),
-                        cos: ang.cos(),
-                        sin: ang.sin(),
-                    },
-                    asph,
-                    Warp::None,
-                );
-            }
         }
     }
-
-    chosen.sort_unstable();
-    chosen.dedup();
-    let tall: Vec<u16> = bush.into_iter().collect();
-    (chosen, tall, "campus".to_owned())
 }
 
 /// What a novel kind is good for in a layout, from the library's `terrains.yaml`; a kind with
@@ -1363,7 +1378,6 @@ fn novel(
     meta: &TerrainMeta,
     classes: &[(u16, &TerrainClass)],
 ) -> Generated {
-    use std::f64::consts::PI;
     let themes = [
         Theme::Trail,
         Theme::Beach,
@@ -1415,13 +1429,8 @@ fn novel(
     let name_of = |l: u16| named.iter().find(|x| x.0 == l).map(|x| x.1).unwrap_or("");
 
     let (w, h) = (cv.w as f64, cv.h as f64);
-    let area = cv.wm() * cv.hm() / 1.0e4;
-    let count = |rng: &mut ChaCha8Rng, base: f64| -> usize {
-        let x = base * area;
-        (x.floor() as usize + usize::from(rng.random_bool(x.fract().clamp(0.0, 1.0)))).max(1)
-    };
     // Base: large patches of the ground kinds, the first dominant.
-    let n_cells = count(rng, 10.0).clamp(3, 24);
+    let n_cells = cv.count(rng, 10.0).clamp(3, 24);
     for i in 0..n_cells {
         let g = if i < ground.len() {
             ground[i]
@@ -1507,19 +1516,13 @@ fn novel(
         _ => {}
     }
     // Natural blobs of the other ground kinds.
-    for _ in 0..count(rng, 6.0) {
+    for _ in 0..cv.count(rng, 6.0) {
         let g = ground[rng.random_range(0..ground.len())];
         let c = cv.rand_pt(rng, 0.0);
         let a = rng.random_range(0.0..PI);
         let rx = cv.px(rng.random_range(3.0..10.0));
         cv.add(
-            Geom::Ellipse {
-                c,
-                rx,
-                ry: rx * rng.random_range(0.4..0.9),
-                cos: a.cos(),
-                sin: a.sin(),
-            },
+            Geom::ellipse(c, rx, rx * rng.random_range(0.4..0.9), a),
             g,
             Warp::Coarse,
         );
@@ -1530,7 +1533,7 @@ fn novel(
         let n = if i == 0 && skip_first_feat {
             1
         } else {
-            count(rng, 3.0)
+            cv.count(rng, 3.0)
         };
         let big = meta
             .entry(TerrainGroup::Novel, name_of(f))
@@ -1544,20 +1547,14 @@ fn novel(
                 rng.random_range(1.5..5.0)
             });
             cv.add(
-                Geom::Ellipse {
-                    c,
-                    rx,
-                    ry: rx * rng.random_range(0.5..0.9),
-                    cos: a.cos(),
-                    sin: a.sin(),
-                },
+                Geom::ellipse(c, rx, rx * rng.random_range(0.5..0.9), a),
                 f,
                 Warp::Coarse,
             );
         }
     }
     // Trails and yards of the path kinds.
-    let n_trails = count(rng, 3.0).clamp(1, 5);
+    let n_trails = cv.count(rng, 3.0).clamp(1, 5);
     for i in 0..n_trails {
         let p = path[i % path.len()];
         let start = match rng.random_range(0..4) {
@@ -1572,9 +1569,9 @@ fn novel(
         cv.add(Geom::Poly { pts, hw }, p, Warp::Coarse);
     }
     let n_yards = if theme == Theme::Yard {
-        count(rng, 4.0)
+        cv.count(rng, 4.0)
     } else {
-        count(rng, 1.0)
+        cv.count(rng, 1.0)
     };
     for _ in 0..n_yards {
         let p = path[rng.random_range(0..path.len())];
@@ -1598,7 +1595,7 @@ fn novel(
         );
     }
     if matches!(theme, Theme::Trail | Theme::Yard) {
-        let n = count(rng, if theme == Theme::Trail { 30.0 } else { 8.0 });
+        let n = cv.count(rng, if theme == Theme::Trail { 30.0 } else { 8.0 });
         for _ in 0..n {
             let c = cv.rand_pt(rng, 0.0);
             let r = cv.px(rng.random_range(2.0..5.0));
