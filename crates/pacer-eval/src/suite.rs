@@ -27,7 +27,7 @@ use crate::error::{EvalError, Result};
 use crate::method::{CostmapMethod, PacerMethod, PreferenceSpec};
 use crate::mre::{held_out_examples, ranking_errors, MreConfig};
 use crate::scenario::{
-    ContextKind, Env, NamedPairs, Orderings, PreferenceKind, ScenarioConfig, Scenarios,
+    ContextKind, Env, EvalWorld, NamedPairs, Orderings, PreferenceKind, ScenarioConfig, Scenarios,
 };
 use crate::sim::{
     oracle_costmap, oracle_costmap_in_view, receding_horizon, receding_horizon_with, score_run,
@@ -335,11 +335,269 @@ pub fn percentile90(v: &[f64]) -> f64 {
 
 type Key = (Env, PreferenceKind, ContextKind, String);
 
+/// Where the runs of a suite go: per-row accumulators (in order of first use), the path
+/// figures' runs, the two planners every run shares, and the progress count.
+struct Recorder<'p, 'q> {
+    acc: Vec<(Key, Acc)>,
+    figure_runs: Vec<FigureRun>,
+    robot: Planner,
+    truth_planner: Planner,
+    done: usize,
+    total: usize,
+    progress: &'p mut ProgressFn<'q>,
+}
+
+impl Recorder<'_, '_> {
+    fn slot(&mut self, key: Key) -> usize {
+        if let Some(i) = self.acc.iter().position(|(k, _)| *k == key) {
+            i
+        } else {
+            self.acc.push((key, Acc::default()));
+            self.acc.len() - 1
+        }
+    }
+
+    /// Scores `run` against the truth and adds it to the row `key`; `figure` keeps it for the
+    /// path figures.
+    fn record(
+        &mut self,
+        key: Key,
+        run: RunResult,
+        score: RunScore,
+        figure: bool,
+        what: &str,
+    ) -> Result<()> {
+        if figure {
+            self.figure_runs
+                .push(FigureRun::of(key.0, key.1, key.2, &key.3, &run));
+        }
+        let i = self.slot(key);
+        self.acc[i].1.push(&run, score);
+        self.done += 1;
+        report_runs(self.progress, self.done, self.total, what);
+        Ok(())
+    }
+}
+
+/// Progress total of a suite: every (method, context, pair), the ground truth's pairs, the
+/// fusion rows and, in receding mode, the two oracles.
+fn run_count(
+    cfg: &SuiteConfig,
+    scen: &Scenarios,
+    methods: &[&mut dyn CostmapMethod],
+    fusions: usize,
+) -> usize {
+    let k = cfg.scenario.runs_per_world;
+    let mut total = 0;
+    for w in &scen.worlds {
+        for m in methods {
+            if m.supports(w.env) {
+                let ctxs = if m.uses_context() { 2 } else { 1 };
+                total += 2 * ctxs * k;
+            }
+        }
+        total += 2 * k;
+        if fusions > 0 && methods[0].supports(w.env) {
+            total += 2 * fusions * k;
+        }
+        if cfg.mode == SimMode::Receding {
+            total += 4 * k;
+        }
+    }
+    total
+}
+
+/// The A* path on the ground-truth costmap of each pair (a row of both context kinds), and
+/// its costs: every other run's reference.
+fn ground_truth_runs(
+    rec: &mut Recorder<'_, '_>,
+    cfg: &SuiteConfig,
+    w: &EvalWorld,
+    pref: PreferenceKind,
+    truth: &Truth<'_>,
+) -> Result<Vec<f64>> {
+    let world = w.world();
+    let mut gt_costs = Vec::with_capacity(w.pairs.len());
+    for (j, &(s, g)) in w.pairs.iter().enumerate() {
+        let plan = cfg
+            .sim
+            .window(world, s, g)
+            .plan(&mut rec.truth_planner, truth.map, s, g)?;
+        gt_costs.push(plan.cost);
+        let run = RunResult {
+            path: plan.path,
+            reached: true,
+            steps: 1,
+            blind_steps: 0,
+        };
+        let score = score_run(&run, g, truth, plan.cost, &mut rec.truth_planner)?;
+        // Both context kinds share the ground truth; the progress counts it once.
+        let figure = w.index == 0 && j == 0;
+        let key = |ctx| (w.env, pref, ctx, GROUND_TRUTH.to_owned());
+        let i = rec.slot(key(ContextKind::Informative));
+        rec.acc[i].1.push(&run, score);
+        if figure {
+            rec.figure_runs.push(FigureRun::of(
+                w.env,
+                pref,
+                ContextKind::Informative,
+                GROUND_TRUTH,
+                &run,
+            ));
+        }
+        let what = format!("{} world {} ground truth", w.env.name(), w.index);
+        rec.record(key(ContextKind::Uninformative), run, score, figure, &what)?;
+    }
+    Ok(gt_costs)
+}
+
+/// The two oracles of receding mode: true local costs, and the same re-ranked per view.
+fn oracle_runs(
+    rec: &mut Recorder<'_, '_>,
+    cfg: &SuiteConfig,
+    w: &EvalWorld,
+    pref: PreferenceKind,
+    truth: &Truth<'_>,
+    gt_costs: &[f64],
+) -> Result<()> {
+    let (world, renderer, tiers) = (w.world(), w.source.renderer(), w.tiers(pref));
+    for (name, oracle) in [
+        (ORACLE, oracle_costmap as OracleFn),
+        (ORACLE_IN_VIEW, oracle_costmap_in_view as OracleFn),
+    ] {
+        for (j, &(s, g)) in w.pairs.iter().enumerate() {
+            let mut local = |v: &pacer_data::BevView| oracle(v, tiers, renderer);
+            let run =
+                receding_horizon_with(world, renderer, &mut local, s, g, &cfg.sim, &mut rec.robot)?;
+            let score = score_run(&run, g, truth, gt_costs[j], &mut rec.truth_planner)?;
+            let key = (w.env, pref, ContextKind::Informative, name.to_owned());
+            let what = format!("{} world {} {name}", w.env.name(), w.index);
+            rec.record(key, run, score, w.index == 0 && j == 0, &what)?;
+        }
+    }
+    Ok(())
+}
+
+/// One method's runs on every pair of a world under one context: receding horizon, or one
+/// plan per pair on the tiled map in full mode.
+// Eight arguments: the run's inputs (world, method, simulator) and its reference (truth and
+// ground-truth costs) are separate borrows of the suite's loop state, not one value.
+#[allow(clippy::too_many_arguments)]
+fn method_runs(
+    rec: &mut Recorder<'_, '_>,
+    cfg: &SuiteConfig,
+    sim: &SimConfig,
+    w: &EvalWorld,
+    key: Key,
+    m: &dyn CostmapMethod,
+    truth: &Truth<'_>,
+    gt_costs: &[f64],
+) -> Result<()> {
+    let (world, renderer) = (w.world(), w.source.renderer());
+    let tiled = match cfg.mode {
+        SimMode::Full => Some(tiled_map(world, renderer, m, sim)?.0),
+        SimMode::Receding => None,
+    };
+    let what = format!(
+        "{} world {} {} {} {}",
+        w.env.name(),
+        w.index,
+        key.1.name(),
+        key.2.name(),
+        key.3
+    );
+    for (j, &(s, g)) in w.pairs.iter().enumerate() {
+        let run = match &tiled {
+            Some(map) => {
+                let plan = sim
+                    .window(world, s, g)
+                    .plan(&mut rec.robot, &map.map, s, g)?;
+                RunResult {
+                    path: plan.path,
+                    reached: true,
+                    steps: 1,
+                    blind_steps: 0,
+                }
+            }
+            None => receding_horizon(world, renderer, m, s, g, sim, &mut rec.robot)?,
+        };
+        let score = score_run(&run, g, truth, gt_costs[j], &mut rec.truth_planner)?;
+        rec.record(key.clone(), run, score, w.index == 0 && j == 0, &what)?;
+    }
+    Ok(())
+}
+
+/// The table rows of the accumulated runs: environment, preference, context, then methods in
+/// `order`; rows without runs are left out.
+fn rows(acc: &mut [(Key, Acc)], order: &[String]) -> (Vec<ScenarioRow>, Vec<RowDetail>) {
+    acc.sort_by_key(|((e, p, c, m), _)| (*e, *p, *c, order.iter().position(|o| o == m)));
+    let mut scenarios = Vec::new();
+    let mut details = Vec::new();
+    for ((env, pref, ctx, method), a) in acc.iter() {
+        let n = a.scores.len();
+        if n == 0 {
+            continue;
+        }
+        let mean = |f: &dyn Fn(&RunScore) -> f64| a.scores.iter().map(f).sum::<f64>() / n as f64;
+        let regrets: Vec<f64> = a.scores.iter().map(|s| s.regret).collect();
+        scenarios.push(ScenarioRow {
+            env: *env,
+            preference: *pref,
+            context: *ctx,
+            method: method.clone(),
+            low: mean(&|s| s.shares[0]),
+            medium: mean(&|s| s.shares[1]),
+            high: mean(&|s| s.shares[2]),
+            regret: mean(&|s| s.regret),
+            runs: n,
+        });
+        details.push(RowDetail {
+            regret_p90: percentile90(&regrets),
+            reached: a.scores.iter().filter(|s| s.reached).count(),
+            steps: a.steps,
+            blind_steps: a.blind,
+        });
+    }
+    (scenarios, details)
+}
+
+/// The margin ranking error rows of one model on the held-out examples, per dataset.
+fn mre_rows(
+    p: &PacerMethod,
+    examples: &[pacer_data::Example],
+    cfg: &MreConfig,
+    device: &Device,
+) -> Result<Vec<MreRow>> {
+    Ok(ranking_errors(p.model(), examples, cfg, device)?
+        .into_iter()
+        .map(|(dataset, r)| MreRow {
+            model: p.name(),
+            dataset,
+            mre: r.mre,
+            nc1: r.nc1,
+        })
+        .collect())
+}
+
+impl WorldSummary {
+    fn of(w: &EvalWorld) -> Self {
+        let info = w.world().legend.world.as_ref();
+        WorldSummary {
+            env: w.env,
+            seed: info.map_or(0, |i| i.seed),
+            scene: info.map_or_else(String::new, |i| i.scene.clone()),
+            tiers: w.realistic.names_by_tier(),
+        }
+    }
+}
+
 /// Runs the suite over the textures of `terrain`.
 ///
 /// `pacer` are the PACER models (the first is the headline one of Tables I-II; all of them
 /// appear in Tables III-IV and V); `others` are further methods (baselines).
-#[allow(clippy::too_many_arguments)]
+// About 180 lines: the loop nest (worlds x preferences x contexts x methods) is the suite's
+// definition and stays in one place, in the order its runs are made; each run kind is its own
+// function ([`ground_truth_runs`], [`oracle_runs`], [`method_runs`]).
 pub fn run_suite(
     cfg: &SuiteConfig,
     lib: &TerrainLibrary,
@@ -371,7 +629,6 @@ pub fn run_suite(
             return Err(EvalError::Scenario(format!("two methods are named `{n}`")));
         }
     }
-
     let fusion_names: Vec<(Fusion, String)> = if fusion_rows {
         EXTRA_FUSIONS
             .iter()
@@ -380,50 +637,23 @@ pub fn run_suite(
     } else {
         Vec::new()
     };
-    // Progress total: every (method, context, pair) and the ground truth's pairs.
-    let k = cfg.scenario.runs_per_world;
-    let mut total = 0;
-    for w in &scen.worlds {
-        for m in &methods {
-            if m.supports(w.env) {
-                let ctxs = if m.uses_context() { 2 } else { 1 };
-                total += 2 * ctxs * k;
-            }
-        }
-        total += 2 * k;
-        if fusion_rows && methods[0].supports(w.env) {
-            total += 2 * fusion_names.len() * k;
-        }
-        if cfg.mode == SimMode::Receding {
-            // Two oracles.
-            total += 4 * k;
-        }
-    }
-    let mut done = 0;
 
     let t1 = Instant::now();
-    let mut acc: Vec<(Key, Acc)> = Vec::new();
-    let mut slot = |key: Key| -> usize {
-        if let Some(i) = acc.iter().position(|(k, _)| *k == key) {
-            i
-        } else {
-            acc.push((key, Acc::default()));
-            acc.len() - 1
-        }
+    let mut rec = Recorder {
+        acc: Vec::new(),
+        figure_runs: Vec::new(),
+        robot: Planner::new(cfg.sim.robot_planner())?,
+        truth_planner: Planner::new(cfg.sim.truth_planner())?,
+        done: 0,
+        total: run_count(cfg, &scen, &methods, fusion_names.len()),
+        progress,
     };
-    let mut slots: Vec<(usize, RunResult, RunScore)> = Vec::new();
-    let mut figure_runs = Vec::new();
     let mut figure_worlds = Vec::new();
     let mut contexts = Vec::new();
-    let mut robot = Planner::new(cfg.sim.robot_planner())?;
-    let mut truth_planner = Planner::new(cfg.sim.truth_planner())?;
-
     for w in &scen.worlds {
         let world = w.world();
-        let renderer = w.source.renderer();
         let other_bank = &banks[w.env.other() as usize];
-        let first = w.index == 0;
-        if first {
+        if w.index == 0 {
             let (s, g) = w.pairs[0];
             figure_worlds.push((w.env, world.rgb.clone(), s, g));
         }
@@ -442,64 +672,9 @@ pub fn run_suite(
                 map: &gt_map,
                 cfg: &cfg.sim,
             };
-            // Ground truth first: its costs are every other run's reference.
-            let mut gt_costs = Vec::with_capacity(k);
-            for (j, &(s, g)) in w.pairs.iter().enumerate() {
-                let plan = cfg
-                    .sim
-                    .window(world, s, g)
-                    .plan(&mut truth_planner, &gt_map, s, g)?;
-                gt_costs.push(plan.cost);
-                let run = RunResult {
-                    path: plan.path,
-                    reached: true,
-                    steps: 1,
-                    blind_steps: 0,
-                };
-                let score = score_run(&run, g, &truth, plan.cost, &mut truth_planner)?;
-                for ctx in ContextKind::ALL {
-                    let i = slot((w.env, pref, ctx, GROUND_TRUTH.into()));
-                    slots.push((i, run.clone(), score));
-                }
-                if first && j == 0 {
-                    for ctx in ContextKind::ALL {
-                        figure_runs.push(FigureRun::of(w.env, pref, ctx, GROUND_TRUTH, &run));
-                    }
-                }
-                done += 1;
-                report_runs(
-                    progress,
-                    done,
-                    total,
-                    &format!("{} world {} ground truth", w.env.name(), w.index),
-                );
-            }
+            let gt_costs = ground_truth_runs(&mut rec, cfg, w, pref, &truth)?;
             if cfg.mode == SimMode::Receding {
-                for (name, oracle) in [
-                    (ORACLE, oracle_costmap as OracleFn),
-                    (ORACLE_IN_VIEW, oracle_costmap_in_view as OracleFn),
-                ] {
-                    let i = slot((w.env, pref, ContextKind::Informative, name.into()));
-                    for (j, &(s, g)) in w.pairs.iter().enumerate() {
-                        let mut local = |v: &pacer_data::BevView| oracle(v, tiers, renderer);
-                        let run = receding_horizon_with(
-                            world, renderer, &mut local, s, g, &cfg.sim, &mut robot,
-                        )?;
-                        let score = score_run(&run, g, &truth, gt_costs[j], &mut truth_planner)?;
-                        if first && j == 0 {
-                            let inf = ContextKind::Informative;
-                            figure_runs.push(FigureRun::of(w.env, pref, inf, name, &run));
-                        }
-                        slots.push((i, run, score));
-                        done += 1;
-                        report_runs(
-                            progress,
-                            done,
-                            total,
-                            &format!("{} world {} {name}", w.env.name(), w.index),
-                        );
-                    }
-                }
+                oracle_runs(&mut rec, cfg, w, pref, &truth, &gt_costs)?;
             }
             for ctx in ContextKind::ALL {
                 let Some(sc) = scen.context(w, pref, ctx, other_bank)? else {
@@ -511,7 +686,7 @@ pub fn run_suite(
                     );
                     continue;
                 };
-                if first {
+                if w.index == 0 {
                     contexts.push((w.env, pref, ctx, sc.pairs.clone()));
                 }
                 let spec = PreferenceSpec {
@@ -528,50 +703,9 @@ pub fn run_suite(
                     {
                         continue;
                     }
-                    let name = m.name();
                     m.prepare(&spec)?;
-                    let i = slot((w.env, pref, ctx, name.clone()));
-                    let tiled = match cfg.mode {
-                        SimMode::Full => Some(tiled_map(world, renderer, &**m, &cfg.sim)?.0),
-                        SimMode::Receding => None,
-                    };
-                    for (j, &(s, g)) in w.pairs.iter().enumerate() {
-                        let run = match &tiled {
-                            Some(map) => {
-                                let plan = cfg
-                                    .sim
-                                    .window(world, s, g)
-                                    .plan(&mut robot, &map.map, s, g)?;
-                                RunResult {
-                                    path: plan.path,
-                                    reached: true,
-                                    steps: 1,
-                                    blind_steps: 0,
-                                }
-                            }
-                            None => {
-                                receding_horizon(world, renderer, &**m, s, g, &cfg.sim, &mut robot)?
-                            }
-                        };
-                        let score = score_run(&run, g, &truth, gt_costs[j], &mut truth_planner)?;
-                        if first && j == 0 {
-                            figure_runs.push(FigureRun::of(w.env, pref, ctx, &name, &run));
-                        }
-                        slots.push((i, run, score));
-                        done += 1;
-                        report_runs(
-                            progress,
-                            done,
-                            total,
-                            &format!(
-                                "{} world {} {} {} {name}",
-                                w.env.name(),
-                                w.index,
-                                pref.name(),
-                                ctx.name()
-                            ),
-                        );
-                    }
+                    let key = (w.env, pref, ctx, m.name());
+                    method_runs(&mut rec, cfg, &cfg.sim, w, key, &**m, &truth, &gt_costs)?;
                 }
                 // The headline model again with the other fusion rules (informative context,
                 // receding mode): what fusing views brings, see [`Fusion`].
@@ -579,32 +713,16 @@ pub fn run_suite(
                     let m = &mut methods[0];
                     m.prepare(&spec)?;
                     for (fusion, name) in &fusion_names {
-                        let i = slot((w.env, pref, ctx, name.clone()));
                         let sim = SimConfig {
                             fusion: *fusion,
                             ..cfg.sim
                         };
-                        for (j, &(s, g)) in w.pairs.iter().enumerate() {
-                            let run =
-                                receding_horizon(world, renderer, &**m, s, g, &sim, &mut robot)?;
-                            let score =
-                                score_run(&run, g, &truth, gt_costs[j], &mut truth_planner)?;
-                            slots.push((i, run, score));
-                            done += 1;
-                            report_runs(
-                                progress,
-                                done,
-                                total,
-                                &format!("{} world {} {name}", w.env.name(), w.index),
-                            );
-                        }
+                        let key = (w.env, pref, ctx, name.clone());
+                        method_runs(&mut rec, cfg, &sim, w, key, &**m, &truth, &gt_costs)?;
                     }
                 }
             }
         }
-    }
-    for (i, run, score) in slots {
-        acc[i].1.push(&run, score);
     }
     let sim_s = t1.elapsed().as_secs_f64();
 
@@ -614,34 +732,14 @@ pub fn run_suite(
     order.push(ORACLE.into());
     order.push(ORACLE_IN_VIEW.into());
     order.push(GROUND_TRUTH.into());
-    acc.sort_by_key(|((e, p, c, m), _)| (*e, *p, *c, order.iter().position(|o| o == m)));
-    let mut json = BenchmarkJson::default();
-    let mut details = Vec::new();
-    for ((env, pref, ctx, method), a) in &acc {
-        let n = a.scores.len();
-        if n == 0 {
-            continue;
-        }
-        let mean = |f: &dyn Fn(&RunScore) -> f64| a.scores.iter().map(f).sum::<f64>() / n as f64;
-        let regrets: Vec<f64> = a.scores.iter().map(|s| s.regret).collect();
-        json.scenarios.push(ScenarioRow {
-            env: *env,
-            preference: *pref,
-            context: *ctx,
-            method: method.clone(),
-            low: mean(&|s| s.shares[0]),
-            medium: mean(&|s| s.shares[1]),
-            high: mean(&|s| s.shares[2]),
-            regret: mean(&|s| s.regret),
-            runs: n,
-        });
-        details.push(RowDetail {
-            regret_p90: percentile90(&regrets),
-            reached: a.scores.iter().filter(|s| s.reached).count(),
-            steps: a.steps,
-            blind_steps: a.blind,
-        });
-    }
+    let (scenarios, details) = rows(&mut rec.acc, &order);
+    let mut json = BenchmarkJson {
+        scenarios,
+        ..BenchmarkJson::default()
+    };
+    let (done, total) = (rec.done, rec.total);
+    let figure_runs = std::mem::take(&mut rec.figure_runs);
+    drop(rec);
 
     let t2 = Instant::now();
     if !pacer.is_empty() {
@@ -659,33 +757,13 @@ pub fn run_suite(
                 total,
                 &format!("margin ranking error: {}", p.name()),
             );
-            for (dataset, r) in ranking_errors(p.model(), &examples, &cfg.mre, device)? {
-                json.margin_ranking_error.push(MreRow {
-                    model: p.name(),
-                    dataset,
-                    mre: r.mre,
-                    nc1: r.nc1,
-                });
-            }
+            json.margin_ranking_error
+                .extend(mre_rows(p, &examples, &cfg.mre, device)?);
         }
     }
     let mre_s = t2.elapsed().as_secs_f64();
 
-    let worlds = scen
-        .worlds
-        .iter()
-        .map(|w| WorldSummary {
-            env: w.env,
-            seed: w.world().legend.world.as_ref().map_or(0, |i| i.seed),
-            scene: w
-                .world()
-                .legend
-                .world
-                .as_ref()
-                .map_or_else(String::new, |i| i.scene.clone()),
-            tiers: w.realistic.names_by_tier(),
-        })
-        .collect();
+    let worlds = scen.worlds.iter().map(WorldSummary::of).collect();
     Ok(SuiteOutput {
         json,
         details,
