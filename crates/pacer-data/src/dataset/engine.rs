@@ -1,0 +1,485 @@
+//! The example engine: one view, an ordering and patch banks in, an example (context, BEV,
+//! target) out, for each of the three datasets.
+
+use super::*;
+
+/// A novel terrain kind available to D_synthetic.
+#[derive(Debug, Clone)]
+struct SyntheticKind {
+    name: String,
+    textures: Vec<Texture>,
+}
+
+/// Everything examples are made from: a view source, patch banks, novel textures and the
+/// configuration. Shared (`Arc`) by any number of [`ExampleStream`]s.
+pub struct ExampleEngine {
+    source: Arc<dyn ViewSource>,
+    terrain_bank: PatchBank,
+    synthetic: Vec<SyntheticKind>,
+    texture_bank: PatchBank,
+    config: ExampleConfig,
+}
+
+impl std::fmt::Debug for ExampleEngine {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ExampleEngine")
+            .field("scenes", &self.source.num_scenes())
+            .field("terrain_patches", &self.terrain_bank.total())
+            .field("synthetic_kinds", &self.synthetic.len())
+            .field("texture_patches", &self.texture_bank.total())
+            .field("config", &self.config)
+            .finish()
+    }
+}
+
+impl ExampleEngine {
+    /// Builds the banks (terrain banks from `source`, texture banks for every texture of the
+    /// `synthetic` kinds) with `seed` and checks the configuration.
+    ///
+    /// `synthetic` are the synthetic-train novel kinds; pass none to use only D_real and
+    /// D_shuffled.
+    pub fn build(
+        source: Arc<dyn ViewSource>,
+        synthetic: &[&TerrainClass],
+        config: ExampleConfig,
+        bank_config: &BankConfig,
+        seed: u64,
+    ) -> Result<Self> {
+        // Fail on a bad configuration before the (seconds-long) bank building.
+        check_config(source.as_ref(), synthetic, &config)?;
+        let terrain_bank = PatchBank::build(source.as_ref(), bank_config, seed)?;
+        let textures: Vec<(String, &Texture)> = synthetic
+            .iter()
+            .flat_map(|c| c.textures.iter().map(|t| (t.file.clone(), t)))
+            .collect();
+        let texture_bank =
+            PatchBank::build_textures(source.as_ref(), &textures, bank_config, seed)?;
+        ExampleEngine::from_parts(source, terrain_bank, synthetic, texture_bank, config)
+    }
+
+    /// Assembles an engine from banks built elsewhere (imported, or loaded).
+    ///
+    /// Fails if n is outside 1..=8, if the realistic ordering implies no pair, if a terrain of
+    /// the source is not ordered, or if a novel kind's name is also an ordered terrain.
+    pub fn from_parts(
+        source: Arc<dyn ViewSource>,
+        terrain_bank: PatchBank,
+        synthetic: &[&TerrainClass],
+        texture_bank: PatchBank,
+        config: ExampleConfig,
+    ) -> Result<Self> {
+        check_config(source.as_ref(), synthetic, &config)?;
+        let mut kinds = Vec::new();
+        for c in synthetic {
+            let textures: Vec<Texture> = c
+                .textures
+                .iter()
+                .filter(|t| texture_bank.has(&t.file))
+                .cloned()
+                .collect();
+            if !textures.is_empty() {
+                kinds.push(SyntheticKind {
+                    name: c.name.clone(),
+                    textures,
+                });
+            }
+        }
+        if config.realistic.num_pairs() < config.pairs {
+            tracing::warn!(
+                "the ordering implies {} pairs, fewer than n = {}: contexts repeat pairs",
+                config.realistic.num_pairs(),
+                config.pairs
+            );
+        }
+        Ok(ExampleEngine {
+            source,
+            terrain_bank,
+            synthetic: kinds,
+            texture_bank,
+            config,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &ExampleConfig {
+        &self.config
+    }
+
+    /// The view source.
+    pub fn source(&self) -> &dyn ViewSource {
+        self.source.as_ref()
+    }
+
+    /// Banks of the seen terrains, keyed by name.
+    pub fn terrain_bank(&self) -> &PatchBank {
+        &self.terrain_bank
+    }
+
+    /// Banks of the synthetic textures, keyed by texture file.
+    pub fn texture_bank(&self) -> &PatchBank {
+        &self.texture_bank
+    }
+
+    /// Whether D_synthetic examples can be made (some novel texture has a bank).
+    pub fn has_synthetic(&self) -> bool {
+        !self.synthetic.is_empty()
+    }
+
+    /// Example `index` of the stream with `seed`, of a dataset drawn uniformly from `mix`.
+    pub fn example(&self, seed: u64, index: u64, mix: &[DatasetKind]) -> Result<Example> {
+        let mut rng = derive_rng(seed, DOMAIN_EXAMPLE, index);
+        let kind = *mix
+            .choose(&mut rng)
+            .ok_or_else(|| DataError::Invalid("empty dataset mix".into()))?;
+        if kind == DatasetKind::Synthetic && self.synthetic.is_empty() {
+            return Err(DataError::Invalid(
+                "D_synthetic needs novel textures (synthetic-train kinds with a patch bank)".into(),
+            ));
+        }
+        for _ in 0..self.config.max_tries.max(1) {
+            if let Some(mut ex) = self.try_example(kind, index, &mut rng)? {
+                if let Some(aug) = &self.config.augment {
+                    let mut rng = derive_rng(seed, DOMAIN_AUGMENT, index);
+                    aug.apply(&mut ex.bev, &mut ex.context, &mut rng)?;
+                }
+                return Ok(ex);
+            }
+        }
+        Err(DataError::Invalid(format!(
+            "example {index}: no view with at least {} terrains in {} tries",
+            self.config.min_terrains, self.config.max_tries
+        )))
+    }
+
+    /// A random ordering of `base`'s terrains, see [`ExampleConfig::random_ties`].
+    fn random_ordering(&self, base: &Ordering, rng: &mut ChaCha8Rng) -> Ordering {
+        if self.config.random_ties {
+            base.shuffled(rng)
+        } else {
+            base.permuted(rng)
+        }
+    }
+
+    /// One attempt on a freshly drawn view; `None` if the view is unusable.
+    fn try_example(
+        &self,
+        kind: DatasetKind,
+        index: u64,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Option<Example>> {
+        let key = self.source.sample_key(rng)?;
+        // Decide on the labels alone, render (the costly part) only a view that is kept.
+        let (pre_labels, pre_valid) = self.source.view_labels(&key)?;
+        let names = LabelNames::new(self.source.scene_labels(key.scene));
+        let counts = terrain_pixels(&pre_labels, &pre_valid, &names, key.scene)?;
+        let total: usize = counts.values().sum();
+        // Terrains large enough to see: a sliver of a few pixels does not make a view
+        // "two-terrain", nor is it worth replacing.
+        let min_px = (f64::from(self.config.min_terrain_share) * total as f64).ceil() as usize;
+        let significant: Vec<&String> = counts
+            .iter()
+            .filter(|(_, &n)| n >= min_px.max(1))
+            .map(|(t, _)| t)
+            .collect();
+        if significant.len() < self.config.min_terrains.max(1) {
+            return Ok(None);
+        }
+        let mut ordering = self.config.realistic.clone();
+        let mut inverted = false;
+        let mut replaced = Vec::new();
+        let view = match kind {
+            DatasetKind::Real => self.source.render(&key)?,
+            DatasetKind::Shuffled => {
+                if rng.random_bool(self.config.inverted_probability.clamp(0.0, 1.0)) {
+                    ordering = ordering.inverted();
+                    inverted = true;
+                } else {
+                    ordering = self.random_ordering(&ordering, rng);
+                }
+                self.source.render(&key)?
+            }
+            DatasetKind::Synthetic => {
+                let max_k = self
+                    .config
+                    .max_replaced
+                    .min(significant.len())
+                    .min(self.synthetic.len())
+                    .max(1);
+                let k = rng.random_range(1..=max_k);
+                let present_v = &significant;
+                let terrains = rand::seq::index::sample(rng, present_v.len(), k).into_vec();
+                let kinds = rand::seq::index::sample(rng, self.synthetic.len(), k).into_vec();
+                let mut overrides: Vec<(u16, &Texture)> = Vec::new();
+                for (&t, &s) in terrains.iter().zip(&kinds) {
+                    let original = (*present_v[t]).clone();
+                    let novel = &self.synthetic[s];
+                    let tex = novel
+                        .textures
+                        .choose(rng)
+                        .ok_or_else(|| DataError::Invalid("novel kind without texture".into()))?;
+                    overrides.extend(names.labels_of(&original).map(|l| (l, tex)));
+                    ordering = ordering.substitute(&original, &novel.name)?;
+                    replaced.push(Replacement {
+                        original,
+                        name: novel.name.clone(),
+                        texture: tex.file.clone(),
+                    });
+                }
+                let view = self
+                    .source
+                    .render_overridden(&key, &overrides, rng.random())?;
+                ordering = self.random_ordering(&ordering, rng);
+                view
+            }
+        };
+        let present = terrain_pixels(&view.labels, &view.valid, &names, key.scene)?;
+        // Scene labels -> view terrain names (after replacement).
+        let renamed = |n: &str| -> String {
+            replaced
+                .iter()
+                .find(|r| r.original == n)
+                .map_or_else(|| n.to_owned(), |r| r.name.clone())
+        };
+        let terrains: Vec<String> = {
+            let mut v: Vec<String> = present.keys().map(|n| renamed(n)).collect();
+            v.sort();
+            v
+        };
+        let in_view: BTreeSet<&str> = terrains.iter().map(String::as_str).collect();
+        let local: HashMap<u16, u16> = names
+            .iter()
+            .filter_map(|(l, n)| {
+                let n = renamed(n);
+                terrains.iter().position(|t| *t == n).map(|i| (l, i as u16))
+            })
+            .collect();
+        let terrain_costs = terrain_targets(self.config.target_rule, &ordering, &terrains)?;
+        let mut labels = Vec::with_capacity(view.labels.len());
+        let mut target = Vec::with_capacity(view.labels.len());
+        for (&l, &ok) in view.labels.iter().zip(&view.valid) {
+            match (ok, local.get(&l)) {
+                (true, Some(&i)) => {
+                    labels.push(i);
+                    target.push(terrain_costs[i as usize]);
+                }
+                _ => {
+                    labels.push(NO_LABEL);
+                    target.push(0.0);
+                }
+            }
+        }
+        let bank_key = |t: &str| -> (bool, String) {
+            match replaced.iter().find(|r| r.name == t) {
+                Some(r) => (true, r.texture.clone()),
+                None => (false, t.to_owned()),
+            }
+        };
+        let has_bank = |t: &str| {
+            let (tex, k) = bank_key(t);
+            if tex {
+                self.texture_bank.has(&k)
+            } else {
+                self.terrain_bank.has(&k)
+            }
+        };
+        let share = self.config.uniform_context_share;
+        let uniform = share > 0.0 && rng.random_bool(share.min(1.0));
+        let pairs = choose_pairs(
+            &ordering,
+            |t| !uniform && in_view.contains(t),
+            has_bank,
+            self.config.pairs,
+            rng,
+        );
+        if pairs.is_empty() {
+            return Err(DataError::Invalid(format!(
+                "no pair of `{ordering}` has patches in both banks"
+            )));
+        }
+        let mut draw = |t: &str| -> Result<pacer_core::Patch> {
+            let (tex, k) = bank_key(t);
+            let bank = if tex {
+                &self.texture_bank
+            } else {
+                &self.terrain_bank
+            };
+            bank.sample(&k, rng)
+                .cloned()
+                .ok_or_else(|| DataError::Invalid(format!("no patch of `{k}`")))
+        };
+        let mut context_pairs = Vec::with_capacity(pairs.len());
+        for (a, b) in &pairs {
+            let preferred = draw(a)?;
+            let other = draw(b)?;
+            context_pairs.push(PreferencePair { preferred, other });
+        }
+        let context = PreferenceContext::new(context_pairs)?;
+        Ok(Some(Example {
+            bev: view.rgb,
+            valid: view.valid,
+            target,
+            context,
+            dataset: kind,
+            index,
+            terrains,
+            terrain_costs,
+            labels,
+            ordering,
+            pairs,
+            inverted,
+            replaced,
+            scene: key.scene,
+            pose: key.pose,
+        }))
+    }
+}
+
+/// Target cost of each of a view's `terrains` (distinct names) under `rule` and the example's
+/// `ordering`, see the module docs. Under [`TargetRule::Context`] a terrain's cost depends on
+/// the ordering only, never on the other terrains of the view. A terrain the ordering does
+/// not hold costs 0 (the engine checks beforehand that the ordering holds every terrain).
+pub fn terrain_targets(
+    rule: TargetRule,
+    ordering: &Ordering,
+    terrains: &[String],
+) -> Result<Vec<f32>> {
+    let mut costs: Vec<f32> = match rule {
+        TargetRule::InView => {
+            let restricted = ordering
+                .restrict(|n| terrains.iter().any(|t| t == n))
+                .ok_or_else(|| DataError::Ordering("no terrain of the view is ordered".into()))?;
+            terrains
+                .iter()
+                .map(|t| restricted.cost(t).unwrap_or(0.0))
+                .collect()
+        }
+        TargetRule::FullStretched | TargetRule::Context => terrains
+            .iter()
+            .map(|t| ordering.cost(t).unwrap_or(0.0))
+            .collect(),
+    };
+    if rule != TargetRule::Context {
+        // Every listed terrain has a valid pixel, so stretching the per-terrain costs is the
+        // stretch over the valid area.
+        let all = vec![true; costs.len()];
+        contrast_stretch(&mut costs, &all);
+    }
+    Ok(costs)
+}
+
+/// The checks of [`ExampleEngine::from_parts`] that need no bank.
+fn check_config(
+    source: &dyn ViewSource,
+    synthetic: &[&TerrainClass],
+    config: &ExampleConfig,
+) -> Result<()> {
+    if !(1..=MAX_PAIRS).contains(&config.pairs) {
+        return Err(DataError::Invalid(format!(
+            "context pairs n = {} is outside 1..={MAX_PAIRS}",
+            config.pairs
+        )));
+    }
+    if config.realistic.num_pairs() == 0 {
+        return Err(DataError::Ordering(format!(
+            "`{}` has a single tier: it implies no preference pair",
+            config.realistic
+        )));
+    }
+    let unordered: Vec<String> = source
+        .terrain_names()
+        .into_iter()
+        .filter(|n| !config.realistic.contains(n))
+        .collect();
+    if !unordered.is_empty() {
+        return Err(DataError::Ordering(format!(
+            "terrains {} of the views are not in the ordering `{}`",
+            unordered.join(", "),
+            config.realistic
+        )));
+    }
+    if let Some(c) = synthetic
+        .iter()
+        .find(|c| config.realistic.contains(&c.name))
+    {
+        return Err(DataError::Ordering(format!(
+            "novel kind `{}` is also a terrain of the ordering",
+            c.name
+        )));
+    }
+    Ok(())
+}
+
+/// Valid pixels per terrain name in the view (names with none are absent); fails on a label
+/// the scene does not name.
+fn terrain_pixels(
+    labels: &[u16],
+    valid: &[bool],
+    names: &LabelNames,
+    scene: usize,
+) -> Result<BTreeMap<String, usize>> {
+    let mut by_label: BTreeMap<u16, usize> = BTreeMap::new();
+    let mut run: Option<(u16, usize)> = None;
+    // Labels come in long runs: count runs, not pixels, in the map.
+    for (&l, &ok) in labels.iter().zip(valid) {
+        if !ok {
+            continue;
+        }
+        match &mut run {
+            Some((cur, n)) if *cur == l => *n += 1,
+            _ => {
+                if let Some((cur, n)) = run {
+                    *by_label.entry(cur).or_default() += n;
+                }
+                run = Some((l, 1));
+            }
+        }
+    }
+    if let Some((cur, n)) = run {
+        *by_label.entry(cur).or_default() += n;
+    }
+    let mut out = BTreeMap::new();
+    for (l, n) in by_label {
+        let name = names.get(l).ok_or_else(|| {
+            DataError::Invalid(format!("scene {scene}: label {l} has no terrain name"))
+        })?;
+        *out.entry(name.to_owned()).or_default() += n;
+    }
+    Ok(out)
+}
+
+/// Draws the `n` context pairs of an example (see the module docs for the rule): eligible pairs
+/// are those of `ordering` whose two terrains are `available`; they are taken without
+/// replacement, pairs with both terrains `in_view` first, then with one, then the rest, each
+/// group in random order; only if fewer than `n` are eligible are they drawn again. The result
+/// is shuffled. Empty if no pair is eligible.
+pub fn choose_pairs<R: Rng + ?Sized>(
+    ordering: &Ordering,
+    in_view: impl Fn(&str) -> bool,
+    available: impl Fn(&str) -> bool,
+    n: usize,
+    rng: &mut R,
+) -> Vec<(String, String)> {
+    let mut groups: [Vec<(String, String)>; 3] = Default::default();
+    for (a, b) in ordering.pairs() {
+        if !(available(&a) && available(&b)) {
+            continue;
+        }
+        let seen = usize::from(in_view(&a)) + usize::from(in_view(&b));
+        groups[2 - seen].push((a, b));
+    }
+    let eligible: usize = groups.iter().map(Vec::len).sum();
+    if eligible == 0 {
+        return Vec::new();
+    }
+    let mut out = Vec::with_capacity(n);
+    while out.len() < n {
+        for g in &groups {
+            let mut g = g.clone();
+            g.shuffle(rng);
+            let room = n - out.len();
+            out.extend(g.into_iter().take(room));
+        }
+    }
+    out.shuffle(rng);
+    out
+}
