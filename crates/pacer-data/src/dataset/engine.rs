@@ -2,6 +2,8 @@
 //! target) out, for each of the three datasets.
 
 use super::*;
+use crate::bev::BevView;
+use crate::source::ViewKey;
 
 /// A novel terrain kind available to D_synthetic.
 #[derive(Debug, Clone)]
@@ -168,27 +170,78 @@ impl ExampleEngine {
         rng: &mut ChaCha8Rng,
     ) -> Result<Option<Example>> {
         let key = self.source.sample_key(rng)?;
-        // Decide on the labels alone, render (the costly part) only a view that is kept.
-        let (pre_labels, pre_valid) = self.source.view_labels(&key)?;
         let names = LabelNames::new(self.source.scene_labels(key.scene));
-        let counts = terrain_pixels(&pre_labels, &pre_valid, &names, key.scene)?;
+        let Some(significant) = self.significant_terrains(&key, &names)? else {
+            return Ok(None);
+        };
+        let (view, ordering, inverted, replaced) =
+            self.draw_view(kind, &key, &names, &significant, rng)?;
+        let labelled = label_view(
+            &view,
+            &names,
+            &replaced,
+            &ordering,
+            self.config.target_rule,
+            key.scene,
+        )?;
+        let (context, pairs) = self.draw_context(&ordering, &labelled.terrains, &replaced, rng)?;
+        Ok(Some(Example {
+            bev: view.rgb,
+            valid: view.valid,
+            target: labelled.target,
+            context,
+            dataset: kind,
+            index,
+            terrains: labelled.terrains,
+            terrain_costs: labelled.terrain_costs,
+            labels: labelled.labels,
+            ordering,
+            pairs,
+            inverted,
+            replaced,
+            scene: key.scene,
+            pose: key.pose,
+        }))
+    }
+
+    /// The terrains of the view at `key` large enough to count (from its labels alone, before
+    /// the costly render), or `None` when there are fewer than the config's minimum.
+    fn significant_terrains(
+        &self,
+        key: &ViewKey,
+        names: &LabelNames,
+    ) -> Result<Option<Vec<String>>> {
+        let (pre_labels, pre_valid) = self.source.view_labels(key)?;
+        let counts = terrain_pixels(&pre_labels, &pre_valid, names, key.scene)?;
         let total: usize = counts.values().sum();
         // Terrains large enough to see: a sliver of a few pixels does not make a view
         // "two-terrain", nor is it worth replacing.
         let min_px = (f64::from(self.config.min_terrain_share) * total as f64).ceil() as usize;
-        let significant: Vec<&String> = counts
+        let significant: Vec<String> = counts
             .iter()
             .filter(|(_, &n)| n >= min_px.max(1))
-            .map(|(t, _)| t)
+            .map(|(t, _)| t.clone())
             .collect();
-        if significant.len() < self.config.min_terrains.max(1) {
-            return Ok(None);
-        }
+        Ok((significant.len() >= self.config.min_terrains.max(1)).then_some(significant))
+    }
+
+    /// The rendered view and the example's ordering for `kind`: the realistic one (D_real),
+    /// inverted or random (D_shuffled), or random over the view with some terrains re-textured
+    /// by synthetic-train kinds (D_synthetic); with whether it is the inversion and what was
+    /// replaced.
+    fn draw_view(
+        &self,
+        kind: DatasetKind,
+        key: &ViewKey,
+        names: &LabelNames,
+        significant: &[String],
+        rng: &mut ChaCha8Rng,
+    ) -> Result<(BevView, Ordering, bool, Vec<Replacement>)> {
         let mut ordering = self.config.realistic.clone();
         let mut inverted = false;
         let mut replaced = Vec::new();
         let view = match kind {
-            DatasetKind::Real => self.source.render(&key)?,
+            DatasetKind::Real => self.source.render(key)?,
             DatasetKind::Shuffled => {
                 if rng.random_bool(self.config.inverted_probability.clamp(0.0, 1.0)) {
                     ordering = ordering.inverted();
@@ -196,7 +249,7 @@ impl ExampleEngine {
                 } else {
                     ordering = self.random_ordering(&ordering, rng);
                 }
-                self.source.render(&key)?
+                self.source.render(key)?
             }
             DatasetKind::Synthetic => {
                 let max_k = self
@@ -206,12 +259,11 @@ impl ExampleEngine {
                     .min(self.synthetic.len())
                     .max(1);
                 let k = rng.random_range(1..=max_k);
-                let present_v = &significant;
-                let terrains = rand::seq::index::sample(rng, present_v.len(), k).into_vec();
+                let terrains = rand::seq::index::sample(rng, significant.len(), k).into_vec();
                 let kinds = rand::seq::index::sample(rng, self.synthetic.len(), k).into_vec();
                 let mut overrides: Vec<(u16, &Texture)> = Vec::new();
                 for (&t, &s) in terrains.iter().zip(&kinds) {
-                    let original = (*present_v[t]).clone();
+                    let original = significant[t].clone();
                     let novel = &self.synthetic[s];
                     let tex = novel
                         .textures
@@ -227,47 +279,25 @@ impl ExampleEngine {
                 }
                 let view = self
                     .source
-                    .render_overridden(&key, &overrides, rng.random())?;
+                    .render_overridden(key, &overrides, rng.random())?;
                 ordering = self.random_ordering(&ordering, rng);
                 view
             }
         };
-        let present = terrain_pixels(&view.labels, &view.valid, &names, key.scene)?;
-        // Scene labels -> view terrain names (after replacement).
-        let renamed = |n: &str| -> String {
-            replaced
-                .iter()
-                .find(|r| r.original == n)
-                .map_or_else(|| n.to_owned(), |r| r.name.clone())
-        };
-        let terrains: Vec<String> = {
-            let mut v: Vec<String> = present.keys().map(|n| renamed(n)).collect();
-            v.sort();
-            v
-        };
+        Ok((view, ordering, inverted, replaced))
+    }
+
+    /// The context: pairs chosen from `ordering` (see [`choose_pairs`]; uniformly for the
+    /// config's share of examples), each patch drawn from the terrain's bank, or from the
+    /// replacing texture's bank for a re-textured terrain.
+    fn draw_context(
+        &self,
+        ordering: &Ordering,
+        terrains: &[String],
+        replaced: &[Replacement],
+        rng: &mut ChaCha8Rng,
+    ) -> Result<(PreferenceContext, Vec<(String, String)>)> {
         let in_view: BTreeSet<&str> = terrains.iter().map(String::as_str).collect();
-        let local: HashMap<u16, u16> = names
-            .iter()
-            .filter_map(|(l, n)| {
-                let n = renamed(n);
-                terrains.iter().position(|t| *t == n).map(|i| (l, i as u16))
-            })
-            .collect();
-        let terrain_costs = terrain_targets(self.config.target_rule, &ordering, &terrains)?;
-        let mut labels = Vec::with_capacity(view.labels.len());
-        let mut target = Vec::with_capacity(view.labels.len());
-        for (&l, &ok) in view.labels.iter().zip(&view.valid) {
-            match (ok, local.get(&l)) {
-                (true, Some(&i)) => {
-                    labels.push(i);
-                    target.push(terrain_costs[i as usize]);
-                }
-                _ => {
-                    labels.push(NO_LABEL);
-                    target.push(0.0);
-                }
-            }
-        }
         let bank_key = |t: &str| -> (bool, String) {
             match replaced.iter().find(|r| r.name == t) {
                 Some(r) => (true, r.texture.clone()),
@@ -285,7 +315,7 @@ impl ExampleEngine {
         let share = self.config.uniform_context_share;
         let uniform = share > 0.0 && rng.random_bool(share.min(1.0));
         let pairs = choose_pairs(
-            &ordering,
+            ordering,
             |t| !uniform && in_view.contains(t),
             has_bank,
             self.config.pairs,
@@ -313,25 +343,71 @@ impl ExampleEngine {
             let other = draw(b)?;
             context_pairs.push(PreferencePair { preferred, other });
         }
-        let context = PreferenceContext::new(context_pairs)?;
-        Ok(Some(Example {
-            bev: view.rgb,
-            valid: view.valid,
-            target,
-            context,
-            dataset: kind,
-            index,
-            terrains,
-            terrain_costs,
-            labels,
-            ordering,
-            pairs,
-            inverted,
-            replaced,
-            scene: key.scene,
-            pose: key.pose,
-        }))
+        Ok((PreferenceContext::new(context_pairs)?, pairs))
     }
+}
+
+/// A rendered view's labels mapped to the example's terrains (sorted names, after
+/// replacement), and its target.
+struct LabelledView {
+    terrains: Vec<String>,
+    labels: Vec<u16>,
+    target: Vec<f32>,
+    terrain_costs: Vec<f32>,
+}
+
+/// Labels and target of `view`: each valid pixel gets its terrain's index among the view's
+/// terrains and that terrain's cost under `rule` and `ordering`; other pixels [`NO_LABEL`]
+/// and 0.
+fn label_view(
+    view: &BevView,
+    names: &LabelNames,
+    replaced: &[Replacement],
+    ordering: &Ordering,
+    rule: TargetRule,
+    scene: usize,
+) -> Result<LabelledView> {
+    let present = terrain_pixels(&view.labels, &view.valid, names, scene)?;
+    // Scene labels -> view terrain names (after replacement).
+    let renamed = |n: &str| -> String {
+        replaced
+            .iter()
+            .find(|r| r.original == n)
+            .map_or_else(|| n.to_owned(), |r| r.name.clone())
+    };
+    let terrains: Vec<String> = {
+        let mut v: Vec<String> = present.keys().map(|n| renamed(n)).collect();
+        v.sort();
+        v
+    };
+    let local: HashMap<u16, u16> = names
+        .iter()
+        .filter_map(|(l, n)| {
+            let n = renamed(n);
+            terrains.iter().position(|t| *t == n).map(|i| (l, i as u16))
+        })
+        .collect();
+    let terrain_costs = terrain_targets(rule, ordering, &terrains)?;
+    let mut labels = Vec::with_capacity(view.labels.len());
+    let mut target = Vec::with_capacity(view.labels.len());
+    for (&l, &ok) in view.labels.iter().zip(&view.valid) {
+        match (ok, local.get(&l)) {
+            (true, Some(&i)) => {
+                labels.push(i);
+                target.push(terrain_costs[i as usize]);
+            }
+            _ => {
+                labels.push(NO_LABEL);
+                target.push(0.0);
+            }
+        }
+    }
+    Ok(LabelledView {
+        terrains,
+        labels,
+        target,
+        terrain_costs,
+    })
 }
 
 /// Target cost of each of a view's `terrains` (distinct names) under `rule` and the example's
