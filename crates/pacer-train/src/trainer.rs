@@ -135,14 +135,9 @@ fn warm_start(model: &mut PacerModel, init: &Path, expected: &ModelConfig) -> Re
     Ok(())
 }
 
-/// Trains `cfg` on examples of `engine`, validating on `val` (a fixed held-out set).
-pub fn train(
-    cfg: &TrainConfig,
-    engine: Arc<ExampleEngine>,
-    val: &[Example],
-    opts: &RunOptions,
-    progress: &mut ProgressFn<'_>,
-) -> Result<TrainSummary> {
+/// Checks `cfg` and the run directory (created if needed; an existing one must hold the same
+/// run, and `--resume` needs one) and clears temp files of an interrupted checkpoint write.
+fn open_run(cfg: &TrainConfig, opts: &RunOptions) -> Result<PathBuf> {
     cfg.validate()?;
     let run = opts.run_dir.as_path();
     if opts.resume && !run.join("train.toml").is_file() {
@@ -151,6 +146,35 @@ pub fn train(
     std::fs::create_dir_all(run).map_err(|e| pacer_core::CoreError::io(run, e))?;
     check_run_dir(run, cfg, opts.resume)?;
     checkpoint::remove_stale_temps(run)?;
+    Ok(run.to_path_buf())
+}
+
+/// A metrics row of a validation at `step`; the training figures (loss, learning rate,
+/// throughput, wall time) are 0 for the caller to fill in.
+fn metrics_row(step: u64, phase: u32, report: &ValReport) -> MetricsRow {
+    MetricsRow {
+        step,
+        phase,
+        train_loss: 0.0,
+        val_bce: report.overall.bce,
+        val_mre: report.overall.ranking.mre,
+        val_nc1: report.overall.ranking.nc1,
+        lr: 0.0,
+        examples_per_s: 0.0,
+        wall_s: 0.0,
+    }
+}
+
+/// Trains `cfg` on examples of `engine`, validating on `val` (a fixed held-out set).
+pub fn train(
+    cfg: &TrainConfig,
+    engine: Arc<ExampleEngine>,
+    val: &[Example],
+    opts: &RunOptions,
+    progress: &mut ProgressFn<'_>,
+) -> Result<TrainSummary> {
+    let run_dir = open_run(cfg, opts)?;
+    let run = run_dir.as_path();
 
     let dev = opts.device.clone().autodiff();
     dev.seed(cfg.seed);
@@ -191,15 +215,8 @@ pub fn train(
             cfg.data.val_points,
         );
         rows.push(MetricsRow {
-            step: 0,
-            phase: cfg.phases[0].phase,
             train_loss: f64::NAN,
-            val_bce: report.overall.bce,
-            val_mre: report.overall.ranking.mre,
-            val_nc1: report.overall.ranking.nc1,
-            lr: 0.0,
-            examples_per_s: 0.0,
-            wall_s: 0.0,
+            ..metrics_row(0, cfg.phases[0].phase, &report)
         });
         last_val = Some(report);
     }
@@ -244,15 +261,11 @@ pub fn train(
             let report = score(val, &lg, cfg.data.val_points);
             let wall = wall_prev + session_start.elapsed().as_secs_f64();
             rows.push(MetricsRow {
-                step,
-                phase: phase_cfg.phase,
                 train_loss: pending.0 / pending.1.max(1) as f64,
-                val_bce: report.overall.bce,
-                val_mre: report.overall.ranking.mre,
-                val_nc1: report.overall.ranking.nc1,
                 lr: cfg.lr_at(step - 1),
                 examples_per_s: since_row.1 as f64 / since_row.0.elapsed().as_secs_f64().max(1e-9),
                 wall_s: wall,
+                ..metrics_row(step, phase_cfg.phase, &report)
             });
             pending = (0.0, 0);
             since_row = (Instant::now(), 0);
