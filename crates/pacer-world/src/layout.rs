@@ -1445,74 +1445,8 @@ fn novel(
     let theta0 = rng.random_range(-PI..PI);
     // Theme-specific large structures.
     match theme {
-        Theme::Field => {
-            // Rows of rectangular plots.
-            let plot_kinds: Vec<u16> = ground
-                .iter()
-                .copied()
-                .skip(1)
-                .chain(ground.first().copied())
-                .collect();
-            let (pw, ph) = (
-                cv.px(rng.random_range(10.0..18.0)),
-                cv.px(rng.random_range(18.0..30.0)),
-            );
-            let (ca, sa) = (theta0.cos(), theta0.sin());
-            let n = ((w.max(h) * 1.5) / pw.min(ph)).ceil() as i64;
-            let c0 = [w / 2.0, h / 2.0];
-            for i in -n / 2..=n / 2 {
-                for j in -n / 2..=n / 2 {
-                    if rng.random_bool(0.35) {
-                        continue;
-                    }
-                    let (u, v) = (
-                        i as f64 * (pw * 2.0 + cv.px(2.0)),
-                        j as f64 * (ph * 2.0 + cv.px(2.0)),
-                    );
-                    let c = [c0[0] + u * ca - v * sa, c0[1] + u * sa + v * ca];
-                    if c[0] < -pw * 2.0
-                        || c[1] < -pw * 2.0
-                        || c[0] > w + pw * 2.0
-                        || c[1] > h + pw * 2.0
-                    {
-                        continue;
-                    }
-                    let k = plot_kinds[rng.random_range(0..plot_kinds.len())];
-                    cv.add(
-                        Geom::Rect {
-                            c,
-                            hx: pw,
-                            hy: ph,
-                            r: cv.px(1.0),
-                            cos: ca,
-                            sin: sa,
-                        },
-                        k,
-                        Warp::Fine,
-                    );
-                }
-            }
-        }
-        Theme::Beach => {
-            // A shoreline: the sea (a feature, preferably water) beyond a warped line, with a
-            // band of the first ground kind (sand, preferably) along it.
-            let a = rng.random_range(-PI..PI);
-            let n = [a.cos(), a.sin()];
-            let c = [w / 2.0, h / 2.0];
-            let d = n[0] * c[0] + n[1] * c[1] + rng.random_range(0.1..0.3) * w.min(h);
-            let shore = ground[0];
-            cv.add(
-                Geom::Half {
-                    n,
-                    d: d - cv.px(rng.random_range(6.0..12.0)),
-                },
-                shore,
-                Warp::Coarse,
-            );
-            if let Some(&sea) = feat.first() {
-                cv.add(Geom::Half { n, d }, sea, Warp::Coarse);
-            }
-        }
+        Theme::Field => field_plots(cv, rng, &ground, theta0),
+        Theme::Beach => shoreline(cv, rng, ground[0], feat.first().copied()),
         _ => {}
     }
     // Natural blobs of the other ground kinds.
@@ -1553,7 +1487,32 @@ fn novel(
             );
         }
     }
-    // Trails and yards of the path kinds.
+    trails_and_yards(cv, rng, &path, theme, theta0);
+    if matches!(theme, Theme::Trail | Theme::Yard) {
+        let n = cv.count(rng, if theme == Theme::Trail { 30.0 } else { 8.0 });
+        for _ in 0..n {
+            let c = cv.rand_pt(rng, 0.0);
+            let r = cv.px(rng.random_range(2.0..5.0));
+            cv.trees.push([c[0], c[1], r]);
+        }
+    }
+    let mut chosen: Vec<u16> = taken;
+    chosen.sort_unstable();
+    chosen.dedup();
+    let tall: Vec<u16> = Vec::new();
+    (chosen, tall, format!("novel/{}", theme.name()))
+}
+
+/// Trails of the path kinds wandering in from the edges, and yards (rectangles, many in the
+/// yard theme) turned near `theta0`.
+fn trails_and_yards(
+    cv: &mut Canvas,
+    rng: &mut ChaCha8Rng,
+    path: &[u16],
+    theme: Theme,
+    theta0: f64,
+) {
+    let (w, h) = (cv.w as f64, cv.h as f64);
     let n_trails = cv.count(rng, 3.0).clamp(1, 5);
     for i in 0..n_trails {
         let p = path[i % path.len()];
@@ -1594,19 +1553,75 @@ fn novel(
             Warp::Fine,
         );
     }
-    if matches!(theme, Theme::Trail | Theme::Yard) {
-        let n = cv.count(rng, if theme == Theme::Trail { 30.0 } else { 8.0 });
-        for _ in 0..n {
-            let c = cv.rand_pt(rng, 0.0);
-            let r = cv.px(rng.random_range(2.0..5.0));
-            cv.trees.push([c[0], c[1], r]);
+}
+
+/// Field theme: rows of rectangular plots of the ground kinds (the first last), turned by
+/// `theta0`.
+fn field_plots(cv: &mut Canvas, rng: &mut ChaCha8Rng, ground: &[u16], theta0: f64) {
+    let (w, h) = (cv.w as f64, cv.h as f64);
+    // Rows of rectangular plots.
+    let plot_kinds: Vec<u16> = ground
+        .iter()
+        .copied()
+        .skip(1)
+        .chain(ground.first().copied())
+        .collect();
+    let (pw, ph) = (
+        cv.px(rng.random_range(10.0..18.0)),
+        cv.px(rng.random_range(18.0..30.0)),
+    );
+    let (ca, sa) = (theta0.cos(), theta0.sin());
+    let n = ((w.max(h) * 1.5) / pw.min(ph)).ceil() as i64;
+    let c0 = [w / 2.0, h / 2.0];
+    for i in -n / 2..=n / 2 {
+        for j in -n / 2..=n / 2 {
+            if rng.random_bool(0.35) {
+                continue;
+            }
+            let (u, v) = (
+                i as f64 * (pw * 2.0 + cv.px(2.0)),
+                j as f64 * (ph * 2.0 + cv.px(2.0)),
+            );
+            let c = [c0[0] + u * ca - v * sa, c0[1] + u * sa + v * ca];
+            if c[0] < -pw * 2.0 || c[1] < -pw * 2.0 || c[0] > w + pw * 2.0 || c[1] > h + pw * 2.0 {
+                continue;
+            }
+            let k = plot_kinds[rng.random_range(0..plot_kinds.len())];
+            cv.add(
+                Geom::Rect {
+                    c,
+                    hx: pw,
+                    hy: ph,
+                    r: cv.px(1.0),
+                    cos: ca,
+                    sin: sa,
+                },
+                k,
+                Warp::Fine,
+            );
         }
     }
-    let mut chosen: Vec<u16> = taken;
-    chosen.sort_unstable();
-    chosen.dedup();
-    let tall: Vec<u16> = Vec::new();
-    (chosen, tall, format!("novel/{}", theme.name()))
+}
+
+/// Beach theme: the sea (a feature, preferably water) beyond a warped line, with a band of the
+/// `shore` kind (sand, preferably) along it.
+fn shoreline(cv: &mut Canvas, rng: &mut ChaCha8Rng, shore: u16, sea: Option<u16>) {
+    let (w, h) = (cv.w as f64, cv.h as f64);
+    let a = rng.random_range(-PI..PI);
+    let n = [a.cos(), a.sin()];
+    let c = [w / 2.0, h / 2.0];
+    let d = n[0] * c[0] + n[1] * c[1] + rng.random_range(0.1..0.3) * w.min(h);
+    cv.add(
+        Geom::Half {
+            n,
+            d: d - cv.px(rng.random_range(6.0..12.0)),
+        },
+        shore,
+        Warp::Coarse,
+    );
+    if let Some(sea) = sea {
+        cv.add(Geom::Half { n, d }, sea, Warp::Coarse);
+    }
 }
 
 /// The group a style draws its classes from.
