@@ -71,7 +71,8 @@ pub struct ImportArgs {
     /// Replace an existing, non-empty --out folder as a whole (nothing of it survives).
     #[arg(long)]
     pub force: bool,
-    /// Ordering YAML (`[best, [tied, tied], ..., worst]`); default: the realistic campus one.
+    /// Ordering YAML (`[best, [tied, tied], ..., worst]`); default: the campus tiers of the
+    /// --terrain folder's terrains.yaml (the shipped folder's without --terrain).
     #[arg(long, value_name = "FILE.yaml")]
     pub ordering: Option<PathBuf>,
     /// Resize frames to WIDTHxHEIGHT (each side at most 4096), or `native` to keep their size
@@ -90,7 +91,8 @@ pub struct ImportArgs {
     /// Also make D_synthetic examples, with the synthetic-train textures of the terrain folder.
     #[arg(long)]
     pub synthetic: bool,
-    /// Terrain folder for --synthetic; default: the bundled data/terrain.
+    /// Terrain folder for --synthetic and the default ordering; default: the bundled
+    /// data/terrain.
     #[arg(long, value_name = "DIR")]
     pub terrain: Option<PathBuf>,
     /// Seed of banks and examples.
@@ -286,14 +288,17 @@ fn import_into(a: &ImportArgs, dir: &Path) -> anyhow::Result<()> {
         size: parse_size(&a.size)?,
     };
     // Inputs that cannot fail late are read before the frames.
-    let ordering = match &a.ordering {
-        Some(p) => Ordering::load(p)?,
-        None => Ordering::realistic(),
-    };
-    let lib = if a.synthetic {
+    let lib = if a.synthetic || a.terrain.is_some() {
         Some(load_lib(&a.terrain)?)
     } else {
         None
+    };
+    // Without --ordering: the campus tiers of the terrain folder's terrains.yaml (the
+    // shipped file's when no --terrain is given).
+    let ordering = match (&a.ordering, &lib) {
+        (Some(p), _) => Ordering::load(p)?,
+        (None, Some(lib)) => Ordering::realistic_of(&lib.meta, pacer_core::TerrainGroup::Campus)?,
+        (None, None) => Ordering::realistic(),
     };
     let (frames, report) = import_frames(&a.images, &a.labels, &legend, &opts)?;
     for m in report.messages() {
@@ -322,8 +327,8 @@ fn import_into(a: &ImportArgs, dir: &Path) -> anyhow::Result<()> {
         ..ExampleConfig::default()
     };
     let synthetic = match &lib {
-        Some(lib) => TerrainSplits::new(lib).synthetic_train_classes(lib),
-        None => Vec::new(),
+        Some(lib) if a.synthetic => TerrainSplits::new(lib).synthetic_train_classes(lib),
+        _ => Vec::new(),
     };
     let engine = ExampleEngine::build(source, &synthetic, config, &bank_cfg, a.seed)
         .context("building patch banks and the example engine from the imported frames")?;
