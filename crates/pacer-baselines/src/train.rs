@@ -20,7 +20,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use burn::optim::{AdamWConfig, GradientsParams};
+use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use burn::tensor::activation::log_softmax;
 use image::RgbImage;
@@ -207,6 +207,23 @@ fn augment<R: Rng + ?Sized>(p: &RgbImage, rng: &mut R) -> RgbImage {
     q
 }
 
+/// One optimiser step of a baseline loop: the loss value (a non-finite one stops training as
+/// diverged at `step`), then backward and the update at `lr`.
+fn descend<M: Module>(
+    net: M,
+    optim: &mut ModuleOptimizer,
+    loss: Tensor<1>,
+    lr: f64,
+    step: u64,
+) -> Result<(M, f64)> {
+    let value = f64::from(loss.clone().into_scalar::<f32>());
+    if !value.is_finite() {
+        return Err(BaselineError::Diverged { step, loss: value });
+    }
+    let grads = GradientsParams::from_grads(loss.backward(), &net);
+    Ok((optim.step(lr, net, grads), value))
+}
+
 /// Trains a classifier on `data.train` (classes = its keys, sorted) and scores it on
 /// `data.val`, on `device` (wrapped with autodiff for training). `progress` is called after
 /// every step.
@@ -252,12 +269,14 @@ pub fn train_classifier(
         let y = Tensor::<2>::from_data(TensorData::new(onehot, [cfg.batch_size, k]), &dev);
         let logp = log_softmax(net.forward(x), 1);
         let loss = (logp * y).sum().neg().div_scalar(cfg.batch_size as f64);
-        let value = f64::from(loss.clone().into_scalar::<f32>());
-        if !value.is_finite() {
-            return Err(BaselineError::Diverged { step, loss: value });
-        }
-        let grads = GradientsParams::from_grads(loss.backward(), &net);
-        net = optim.step(cfg.optim.lr_at(step, cfg.steps), net, grads);
+        let value;
+        (net, value) = descend(
+            net,
+            &mut optim,
+            loss,
+            cfg.optim.lr_at(step, cfg.steps),
+            step,
+        )?;
         losses.push(value);
         let note = format!("loss {value:.4}");
         progress(&Progress::new("classifier", step + 1, cfg.steps).with_note(&note));
@@ -527,12 +546,14 @@ pub fn train_sterling(
         let za = net.projector.forward(net.encoder.forward(t(a)));
         let zb = net.projector.forward(net.encoder.forward(t(b)));
         let loss = vicreg(za, zb, &cfg.vicreg).loss;
-        let value = f64::from(loss.clone().into_scalar::<f32>());
-        if !value.is_finite() {
-            return Err(BaselineError::Diverged { step, loss: value });
-        }
-        let grads = GradientsParams::from_grads(loss.backward(), &net);
-        net = optim.step(cfg.optim.lr_at(step, cfg.steps), net, grads);
+        let value;
+        (net, value) = descend(
+            net,
+            &mut optim,
+            loss,
+            cfg.optim.lr_at(step, cfg.steps),
+            step,
+        )?;
         losses.push(value);
         let note = format!("VICReg {value:.3}");
         progress(&Progress::new("sterling", step + 1, cfg.steps).with_note(&note));
