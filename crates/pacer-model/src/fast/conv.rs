@@ -293,38 +293,18 @@ impl Conv {
             chunk = chunk.min(total.div_ceil(4 * threads)).max(16);
         }
         let n_chunks = total.div_ceil(chunk);
+        // Chunk `i` of the output, on the calling thread.
+        let run = |(i, o): (usize, &mut [f32])| {
+            let p0 = i * chunk;
+            let p1 = (p0 + chunk).min(total);
+            self.run_chunk(x, h, w, wo, p0, p1, o, post, Parallelism::None);
+        };
         if threads <= 1 {
-            for (i, o) in out.chunks_mut(chunk * self.co).enumerate() {
-                let p0 = i * chunk;
-                self.run_chunk(
-                    x,
-                    h,
-                    w,
-                    wo,
-                    p0,
-                    (p0 + chunk).min(total),
-                    o,
-                    post,
-                    Parallelism::None,
-                );
-            }
+            out.chunks_mut(chunk * self.co).enumerate().for_each(run);
         } else if n_chunks >= 2 * threads {
             out.par_chunks_mut(chunk * self.co)
                 .enumerate()
-                .for_each(|(i, o)| {
-                    let p0 = i * chunk;
-                    self.run_chunk(
-                        x,
-                        h,
-                        w,
-                        wo,
-                        p0,
-                        (p0 + chunk).min(total),
-                        o,
-                        post,
-                        Parallelism::None,
-                    );
-                });
+                .for_each(run);
         } else {
             // Few pixels, many channels: one GEMM split by gemm itself (over output columns).
             self.run_chunk(
