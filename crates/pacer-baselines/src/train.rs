@@ -269,14 +269,9 @@ pub fn train_classifier(
         let y = Tensor::<2>::from_data(TensorData::new(onehot, [cfg.batch_size, k]), &dev);
         let logp = log_softmax(net.forward(x), 1);
         let loss = (logp * y).sum().neg().div_scalar(cfg.batch_size as f64);
+        let lr = cfg.optim.lr_at(step, cfg.steps);
         let value;
-        (net, value) = descend(
-            net,
-            &mut optim,
-            loss,
-            cfg.optim.lr_at(step, cfg.steps),
-            step,
-        )?;
+        (net, value) = descend(net, &mut optim, loss, lr, step)?;
         losses.push(value);
         let note = format!("loss {value:.4}");
         progress(&Progress::new("classifier", step + 1, cfg.steps).with_note(&note));
@@ -546,14 +541,9 @@ pub fn train_sterling(
         let za = net.projector.forward(net.encoder.forward(t(a)));
         let zb = net.projector.forward(net.encoder.forward(t(b)));
         let loss = vicreg(za, zb, &cfg.vicreg).loss;
+        let lr = cfg.optim.lr_at(step, cfg.steps);
         let value;
-        (net, value) = descend(
-            net,
-            &mut optim,
-            loss,
-            cfg.optim.lr_at(step, cfg.steps),
-            step,
-        )?;
+        (net, value) = descend(net, &mut optim, loss, lr, step)?;
         losses.push(value);
         let note = format!("VICReg {value:.3}");
         progress(&Progress::new("sterling", step + 1, cfg.steps).with_note(&note));

@@ -357,25 +357,20 @@ impl Recorder<'_, '_> {
         }
     }
 
-    /// Scores `run` against the truth and adds it to the row `key`; `figure` keeps it for the
-    /// path figures.
-    fn record(
-        &mut self,
-        key: Key,
-        run: RunResult,
-        score: RunScore,
-        figure: bool,
-        what: &str,
-    ) -> Result<()> {
+    /// Adds `run` and its score to the row `key`; `figure` also keeps it for the path figures.
+    fn add(&mut self, key: Key, run: &RunResult, score: RunScore, figure: bool) {
         if figure {
             self.figure_runs
-                .push(FigureRun::of(key.0, key.1, key.2, &key.3, &run));
+                .push(FigureRun::of(key.0, key.1, key.2, &key.3, run));
         }
         let i = self.slot(key);
-        self.acc[i].1.push(&run, score);
+        self.acc[i].1.push(run, score);
+    }
+
+    /// Counts one simulated run done, with what it was.
+    fn tick(&mut self, what: &str) {
         self.done += 1;
         report_runs(self.progress, self.done, self.total, what);
-        Ok(())
     }
 }
 
@@ -432,21 +427,11 @@ fn ground_truth_runs(
         };
         let score = score_run(&run, g, truth, plan.cost, &mut rec.truth_planner)?;
         // Both context kinds share the ground truth; the progress counts it once.
-        let figure = w.index == 0 && j == 0;
-        let key = |ctx| (w.env, pref, ctx, GROUND_TRUTH.to_owned());
-        let i = rec.slot(key(ContextKind::Informative));
-        rec.acc[i].1.push(&run, score);
-        if figure {
-            rec.figure_runs.push(FigureRun::of(
-                w.env,
-                pref,
-                ContextKind::Informative,
-                GROUND_TRUTH,
-                &run,
-            ));
+        for ctx in ContextKind::ALL {
+            let key = (w.env, pref, ctx, GROUND_TRUTH.to_owned());
+            rec.add(key, &run, score, w.index == 0 && j == 0);
         }
-        let what = format!("{} world {} ground truth", w.env.name(), w.index);
-        rec.record(key(ContextKind::Uninformative), run, score, figure, &what)?;
+        rec.tick(&format!("{} world {} ground truth", w.env.name(), w.index));
     }
     Ok(gt_costs)
 }
@@ -472,7 +457,8 @@ fn oracle_runs(
             let score = score_run(&run, g, truth, gt_costs[j], &mut rec.truth_planner)?;
             let key = (w.env, pref, ContextKind::Informative, name.to_owned());
             let what = format!("{} world {} {name}", w.env.name(), w.index);
-            rec.record(key, run, score, w.index == 0 && j == 0, &what)?;
+            rec.add(key, &run, score, w.index == 0 && j == 0);
+            rec.tick(&what);
         }
     }
     Ok(())
@@ -522,7 +508,8 @@ fn method_runs(
             None => receding_horizon(world, renderer, m, s, g, sim, &mut rec.robot)?,
         };
         let score = score_run(&run, g, truth, gt_costs[j], &mut rec.truth_planner)?;
-        rec.record(key.clone(), run, score, w.index == 0 && j == 0, &what)?;
+        rec.add(key.clone(), &run, score, w.index == 0 && j == 0);
+        rec.tick(&what);
     }
     Ok(())
 }
@@ -732,14 +719,18 @@ pub fn run_suite(
     order.push(ORACLE.into());
     order.push(ORACLE_IN_VIEW.into());
     order.push(GROUND_TRUTH.into());
-    let (scenarios, details) = rows(&mut rec.acc, &order);
+    let Recorder {
+        mut acc,
+        figure_runs,
+        done,
+        total,
+        ..
+    } = rec;
+    let (scenarios, details) = rows(&mut acc, &order);
     let mut json = BenchmarkJson {
         scenarios,
         ..BenchmarkJson::default()
     };
-    let (done, total) = (rec.done, rec.total);
-    let figure_runs = std::mem::take(&mut rec.figure_runs);
-    drop(rec);
 
     let t2 = Instant::now();
     if !pacer.is_empty() {

@@ -1095,40 +1095,36 @@ fn shrubs_and_hedges(
 
 /// The paving plan: the first walkway is the main material, then every paving appears once
 /// (in a shuffled order), then main or a random paving.
-struct Materials {
+struct Materials<'a> {
     plan: Vec<u16>,
-    pavings: Vec<u16>,
-    walk_main: u16,
+    roles: &'a CampusRoles,
 }
 
-impl Materials {
-    fn new(roles: &CampusRoles, rng: &mut ChaCha8Rng) -> Self {
+impl<'a> Materials<'a> {
+    fn new(roles: &'a CampusRoles, rng: &mut ChaCha8Rng) -> Self {
         let mut plan: Vec<u16> = roles.pavings.clone();
         plan.shuffle(rng);
-        Materials {
-            plan,
-            pavings: roles.pavings.clone(),
-            walk_main: roles.walk_main,
-        }
+        Materials { plan, roles }
     }
 
     fn next(&mut self, rng: &mut ChaCha8Rng) -> u16 {
         if let Some(m) = self.plan.pop() {
             return m;
         }
-        if rng.random_bool(0.5) || self.pavings.is_empty() {
-            self.walk_main
+        let pavings = &self.roles.pavings;
+        if rng.random_bool(0.5) || pavings.is_empty() {
+            self.roles.walk_main
         } else {
-            self.pavings[rng.random_range(0..self.pavings.len())]
+            pavings[rng.random_range(0..pavings.len())]
         }
     }
 }
 
 /// The main walkways themselves.
-fn walkways(cv: &mut Canvas, rng: &mut ChaCha8Rng, walks: &[Walk], mats: &mut Materials) {
+fn walkways(cv: &mut Canvas, rng: &mut ChaCha8Rng, walks: &[Walk], mats: &mut Materials<'_>) {
     for (i, (_, _, hw, pts)) in walks.iter().enumerate() {
         let mat = if i == 0 || rng.random_bool(0.5) {
-            mats.walk_main
+            mats.roles.walk_main
         } else {
             mats.next(rng)
         };
@@ -1144,7 +1140,12 @@ fn walkways(cv: &mut Canvas, rng: &mut ChaCha8Rng, walks: &[Walk], mats: &mut Ma
 }
 
 /// Curved secondary paths between points on walkways or the map.
-fn secondary_paths(cv: &mut Canvas, rng: &mut ChaCha8Rng, walks: &[Walk], mats: &mut Materials) {
+fn secondary_paths(
+    cv: &mut Canvas,
+    rng: &mut ChaCha8Rng,
+    walks: &[Walk],
+    mats: &mut Materials<'_>,
+) {
     for _ in 0..cv.count(rng, 3.0).clamp(1, 6) {
         let p0 = if !walks.is_empty() && rng.random_bool(0.7) {
             let wk = &walks[rng.random_range(0..walks.len())].3;
@@ -1182,7 +1183,7 @@ fn plazas(
     walks: &[Walk],
     theta0: f64,
     roles: &CampusRoles,
-    mats: &mut Materials,
+    mats: &mut Materials<'_>,
 ) {
     let (w, h) = (cv.w as f64, cv.h as f64);
     let mut plaza_pts: Vec<[f64; 2]> = Vec::new();

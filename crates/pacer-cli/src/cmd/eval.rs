@@ -244,11 +244,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     } else {
         args.model.clone()
     };
-    let inference = args.inference;
     let mut models = Vec::new();
     for p in &paths {
         models.push(
-            PacerMethod::load(p, &device, inference)
+            PacerMethod::load(p, &device, args.inference)
                 .with_context(|| format!("{}: cannot load the model", p.display()))?,
         );
     }
