@@ -71,7 +71,10 @@ pub struct PreferenceSpec<'a> {
 }
 
 /// A way of making local costmaps from BEV images: PACER, a baseline, an ablation.
-pub trait CostmapMethod {
+///
+/// `Send + Sync`: the suite asks one prepared method for the costmaps of several runs at once,
+/// from one thread per core, so [`CostmapMethod::costmap`] takes `&self`.
+pub trait CostmapMethod: Send + Sync {
     /// Row name in tables and JSON (`pacer:default`, `classifier`, `sterling`).
     fn name(&self) -> String;
 

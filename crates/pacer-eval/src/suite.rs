@@ -4,8 +4,11 @@
 //!
 //! Order of work (and of rows) is fixed: environments seen then unseen, worlds in index
 //! order, realistic then inverted, informative then uninformative, methods as given (PACER
-//! models first, then other methods), Ground Truth last. With every random choice seeded
-//! (see [`crate::scenario`]) and inference on the CPU, a seed gives the same JSON every run.
+//! models first, then other methods), Ground Truth last. The runs of one world, preference and
+//! context (every method and pair, with the oracles) are simulated side by side on one thread
+//! per core, then recorded in that order. With every random choice seeded (see
+//! [`crate::scenario`]) and inference on the CPU, a seed gives the same JSON every run, on
+//! any number of cores.
 //!
 //! Ground Truth (`ground_truth`) is A* on the ground-truth costmap of the world (true labels,
 //! hidden ordering; no BEV). It is the reference of every row's regret, so it is reported
@@ -15,10 +18,12 @@
 //! ([`CostmapMethod::uses_context`]) are reported under the informative context only.
 
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicUsize, Ordering as AtomicOrdering};
+use std::sync::{Mutex, PoisonError};
 use std::time::Instant;
 
 use burn::prelude::Device;
-use pacer_core::{Cell, Progress, ProgressFn, TerrainLibrary};
+use pacer_core::{Cell, Costmap, Progress, ProgressFn, TerrainLibrary};
 use pacer_data::{BevCamera, DatasetKind, Split};
 use pacer_plan::Planner;
 use serde::{Deserialize, Serialize};
@@ -70,9 +75,9 @@ pub enum SuiteKind {
     /// Seconds: for tests.
     #[cfg_attr(feature = "clap", value(hide = true))]
     Tiny,
-    /// About 3 minutes on 2 cores.
+    /// About 1.5 minutes on 2 cores with one model and both baselines.
     Quick,
-    /// About 20 minutes on 2 cores.
+    /// About 7 minutes on 2 cores with one model and both baselines.
     Full,
 }
 
@@ -335,13 +340,133 @@ pub fn percentile90(v: &[f64]) -> f64 {
 
 type Key = (Env, PreferenceKind, ContextKind, String);
 
+/// The two planners a run needs: the robot's (its costmaps) and the ground truth's (scoring).
+struct Planners {
+    robot: Planner,
+    truth: Planner,
+}
+
+impl Planners {
+    fn new(sim: &SimConfig) -> Result<Self> {
+        Ok(Planners {
+            robot: Planner::new(sim.robot_planner())?,
+            truth: Planner::new(sim.truth_planner())?,
+        })
+    }
+}
+
+/// `f` over `jobs` on `threads` scoped threads, each with its own state from `init` (its
+/// planners, whose buffers are then reused across its jobs); results in job order.
+///
+/// Not rayon: a rayon worker that waits inside another pool (the fast network's
+/// `ThreadPool::install`) picks up further jobs of its own pool onto its stack and cannot
+/// return to the first until they finish, so the runs stacked up one behind the other (job
+/// times grew by one run each, measured on the quick suite). Plain threads block while the
+/// network's pool works.
+fn par_map<J: Sync, S, T: Send>(
+    jobs: &[J],
+    threads: usize,
+    init: impl Fn() -> Result<S> + Sync,
+    f: impl Fn(&J, &mut S) -> Result<T> + Sync,
+) -> Result<Vec<T>> {
+    let next = AtomicUsize::new(0);
+    let slots: Vec<Mutex<Option<Result<T>>>> = jobs.iter().map(|_| Mutex::new(None)).collect();
+    std::thread::scope(|scope| {
+        for _ in 0..threads.clamp(1, jobs.len().max(1)) {
+            scope.spawn(|| {
+                let mut state = None;
+                loop {
+                    let i = next.fetch_add(1, AtomicOrdering::Relaxed);
+                    let Some(job) = jobs.get(i) else { break };
+                    let result = match &mut state {
+                        Some(s) => f(job, s),
+                        None => init().and_then(|s| f(job, state.insert(s))),
+                    };
+                    *slots[i].lock().unwrap_or_else(PoisonError::into_inner) = Some(result);
+                }
+            });
+        }
+    });
+    slots
+        .into_iter()
+        .map(|slot| {
+            slot.into_inner()
+                .unwrap_or_else(PoisonError::into_inner)
+                .unwrap_or_else(|| Err(EvalError::Scenario("a suite run did not finish".into())))
+        })
+        .collect()
+}
+
+/// Where a run's local costmaps come from.
+#[derive(Clone, Copy)]
+enum Perception<'a> {
+    /// The method's costmap of each view (receding mode).
+    Method(&'a dyn CostmapMethod),
+    /// One plan per pair on the method's tiled map of the world (full mode).
+    Tiled(&'a Costmap),
+    /// Perfect perception of the true costs (the oracle rows, receding mode).
+    Oracle(OracleFn),
+}
+
+/// One simulated run: pair `pair` of a world through `perception`, recorded under `key`.
+struct Job<'a> {
+    key: Key,
+    pair: usize,
+    sim: SimConfig,
+    perception: Perception<'a>,
+}
+
+/// Runs `job` on world `w` and scores it against the ground truth.
+fn simulate(
+    job: &Job<'_>,
+    w: &EvalWorld,
+    truth: &Truth<'_>,
+    gt_costs: &[f64],
+    planners: &mut Planners,
+) -> Result<(RunResult, RunScore)> {
+    let (world, renderer) = (w.world(), w.source.renderer());
+    let (s, g) = w.pairs[job.pair];
+    let run = match job.perception {
+        Perception::Method(m) => {
+            receding_horizon(world, renderer, m, s, g, &job.sim, &mut planners.robot)?
+        }
+        Perception::Tiled(map) => {
+            let plan = job
+                .sim
+                .window(world, s, g)
+                .plan(&mut planners.robot, map, s, g)?;
+            RunResult {
+                path: plan.path,
+                reached: true,
+                steps: 1,
+                blind_steps: 0,
+            }
+        }
+        Perception::Oracle(oracle) => {
+            let tiers = truth.tiers;
+            let mut local = |v: &pacer_data::BevView| oracle(v, tiers, renderer);
+            receding_horizon_with(
+                world,
+                renderer,
+                &mut local,
+                s,
+                g,
+                &job.sim,
+                &mut planners.robot,
+            )?
+        }
+    };
+    let score = score_run(&run, g, truth, gt_costs[job.pair], &mut planners.truth)?;
+    Ok((run, score))
+}
+
 /// Where the runs of a suite go: per-row accumulators (in order of first use), the path
-/// figures' runs, the two planners every run shares, and the progress count.
+/// figures' runs, the planners the runs share, and the progress count.
 struct Recorder<'p, 'q> {
     acc: Vec<(Key, Acc)>,
     figure_runs: Vec<FigureRun>,
-    robot: Planner,
-    truth_planner: Planner,
+    sim: SimConfig,
+    threads: usize,
     done: usize,
     total: usize,
     progress: &'p mut ProgressFn<'q>,
@@ -371,6 +496,41 @@ impl Recorder<'_, '_> {
     fn tick(&mut self, what: &str) {
         self.done += 1;
         report_runs(self.progress, self.done, self.total, what);
+    }
+
+    /// Runs `jobs` of world `w` side by side on rayon's pool (the runs are independent and
+    /// most of a suite's time), then records them in job order: rows, figures and progress
+    /// come out as a sequential loop makes them, so the JSON does not depend on the threads.
+    fn run(
+        &mut self,
+        w: &EvalWorld,
+        truth: &Truth<'_>,
+        gt_costs: &[f64],
+        jobs: Vec<Job<'_>>,
+    ) -> Result<()> {
+        let sim = self.sim;
+        let results = par_map(
+            &jobs,
+            self.threads,
+            || Planners::new(&sim),
+            |job, p| simulate(job, w, truth, gt_costs, p),
+        )?;
+        for (job, (run, score)) in jobs.into_iter().zip(results) {
+            let (env, pref, ctx, name) = &job.key;
+            let what = match job.perception {
+                Perception::Oracle(_) => format!("{} world {} {name}", env.name(), w.index),
+                _ => format!(
+                    "{} world {} {} {} {name}",
+                    env.name(),
+                    w.index,
+                    pref.name(),
+                    ctx.name()
+                ),
+            };
+            self.add(job.key, &run, score, w.index == 0 && job.pair == 0);
+            self.tick(&what);
+        }
+        Ok(())
     }
 }
 
@@ -412,20 +572,28 @@ fn ground_truth_runs(
     truth: &Truth<'_>,
 ) -> Result<Vec<f64>> {
     let world = w.world();
+    let runs = par_map(
+        &w.pairs,
+        rec.threads,
+        || Planners::new(&cfg.sim),
+        |&(s, g), p| {
+            let plan = cfg
+                .sim
+                .window(world, s, g)
+                .plan(&mut p.truth, truth.map, s, g)?;
+            let run = RunResult {
+                path: plan.path,
+                reached: true,
+                steps: 1,
+                blind_steps: 0,
+            };
+            let score = score_run(&run, g, truth, plan.cost, &mut p.truth)?;
+            Ok((run, score, plan.cost))
+        },
+    )?;
     let mut gt_costs = Vec::with_capacity(w.pairs.len());
-    for (j, &(s, g)) in w.pairs.iter().enumerate() {
-        let plan = cfg
-            .sim
-            .window(world, s, g)
-            .plan(&mut rec.truth_planner, truth.map, s, g)?;
-        gt_costs.push(plan.cost);
-        let run = RunResult {
-            path: plan.path,
-            reached: true,
-            steps: 1,
-            blind_steps: 0,
-        };
-        let score = score_run(&run, g, truth, plan.cost, &mut rec.truth_planner)?;
+    for (j, (run, score, cost)) in runs.into_iter().enumerate() {
+        gt_costs.push(cost);
         // Both context kinds share the ground truth; the progress counts it once.
         for ctx in ContextKind::ALL {
             let key = (w.env, pref, ctx, GROUND_TRUTH.to_owned());
@@ -436,82 +604,46 @@ fn ground_truth_runs(
     Ok(gt_costs)
 }
 
-/// The two oracles of receding mode: true local costs, and the same re-ranked per view.
-fn oracle_runs(
-    rec: &mut Recorder<'_, '_>,
-    cfg: &SuiteConfig,
-    w: &EvalWorld,
-    pref: PreferenceKind,
-    truth: &Truth<'_>,
-    gt_costs: &[f64],
-) -> Result<()> {
-    let (world, renderer, tiers) = (w.world(), w.source.renderer(), w.tiers(pref));
+/// The runs of the two oracles of receding mode: true local costs, and the same re-ranked
+/// per view.
+fn oracle_jobs(cfg: &SuiteConfig, w: &EvalWorld, pref: PreferenceKind) -> Vec<Job<'static>> {
+    let mut jobs = Vec::new();
     for (name, oracle) in [
         (ORACLE, oracle_costmap as OracleFn),
         (ORACLE_IN_VIEW, oracle_costmap_in_view as OracleFn),
     ] {
-        for (j, &(s, g)) in w.pairs.iter().enumerate() {
-            let mut local = |v: &pacer_data::BevView| oracle(v, tiers, renderer);
-            let run =
-                receding_horizon_with(world, renderer, &mut local, s, g, &cfg.sim, &mut rec.robot)?;
-            let score = score_run(&run, g, truth, gt_costs[j], &mut rec.truth_planner)?;
-            let key = (w.env, pref, ContextKind::Informative, name.to_owned());
-            let what = format!("{} world {} {name}", w.env.name(), w.index);
-            rec.add(key, &run, score, w.index == 0 && j == 0);
-            rec.tick(&what);
+        for pair in 0..w.pairs.len() {
+            jobs.push(Job {
+                key: (w.env, pref, ContextKind::Informative, name.to_owned()),
+                pair,
+                sim: cfg.sim,
+                perception: Perception::Oracle(oracle),
+            });
         }
     }
-    Ok(())
+    jobs
 }
 
-/// One method's runs on every pair of a world under one context: receding horizon, or one
-/// plan per pair on the tiled map in full mode.
-// Eight arguments: the run's inputs (world, method, simulator) and its reference (truth and
-// ground-truth costs) are separate borrows of the suite's loop state, not one value.
-#[allow(clippy::too_many_arguments)]
-fn method_runs(
-    rec: &mut Recorder<'_, '_>,
-    cfg: &SuiteConfig,
+/// One method's runs on every pair of a world: receding horizon through the method, or, when
+/// `tiled` holds the method's tiled map (full mode), one plan per pair on it.
+fn method_jobs<'a>(
     sim: &SimConfig,
     w: &EvalWorld,
-    key: Key,
-    m: &dyn CostmapMethod,
-    truth: &Truth<'_>,
-    gt_costs: &[f64],
-) -> Result<()> {
-    let (world, renderer) = (w.world(), w.source.renderer());
-    let tiled = match cfg.mode {
-        SimMode::Full => Some(tiled_map(world, renderer, m, sim)?.0),
-        SimMode::Receding => None,
-    };
-    let what = format!(
-        "{} world {} {} {} {}",
-        w.env.name(),
-        w.index,
-        key.1.name(),
-        key.2.name(),
-        key.3
-    );
-    for (j, &(s, g)) in w.pairs.iter().enumerate() {
-        let run = match &tiled {
-            Some(map) => {
-                let plan = sim
-                    .window(world, s, g)
-                    .plan(&mut rec.robot, &map.map, s, g)?;
-                RunResult {
-                    path: plan.path,
-                    reached: true,
-                    steps: 1,
-                    blind_steps: 0,
-                }
-            }
-            None => receding_horizon(world, renderer, m, s, g, sim, &mut rec.robot)?,
-        };
-        let score = score_run(&run, g, truth, gt_costs[j], &mut rec.truth_planner)?;
-        rec.add(key.clone(), &run, score, w.index == 0 && j == 0);
-        rec.tick(&what);
-    }
-    Ok(())
+    key: &Key,
+    m: &'a dyn CostmapMethod,
+    tiled: Option<&'a Costmap>,
+) -> Vec<Job<'a>> {
+    (0..w.pairs.len())
+        .map(|pair| Job {
+            key: key.clone(),
+            pair,
+            sim: *sim,
+            perception: match tiled {
+                Some(map) => Perception::Tiled(map),
+                None => Perception::Method(m),
+            },
+        })
+        .collect()
 }
 
 /// The table rows of the accumulated runs: environment, preference, context, then methods in
@@ -629,8 +761,8 @@ pub fn run_suite(
     let mut rec = Recorder {
         acc: Vec::new(),
         figure_runs: Vec::new(),
-        robot: Planner::new(cfg.sim.robot_planner())?,
-        truth_planner: Planner::new(cfg.sim.truth_planner())?,
+        sim: cfg.sim,
+        threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
         done: 0,
         total: run_count(cfg, &scen, &methods, fusion_names.len()),
         progress,
@@ -660,9 +792,12 @@ pub fn run_suite(
                 cfg: &cfg.sim,
             };
             let gt_costs = ground_truth_runs(&mut rec, cfg, w, pref, &truth)?;
-            if cfg.mode == SimMode::Receding {
-                oracle_runs(&mut rec, cfg, w, pref, &truth, &gt_costs)?;
-            }
+            // Runs go to the recorder in batches, one per context: the methods hold one
+            // prepared preference at a time. The oracles join the first batch.
+            let mut oracles = match cfg.mode {
+                SimMode::Receding => oracle_jobs(cfg, w, pref),
+                SimMode::Full => Vec::new(),
+            };
             for ctx in ContextKind::ALL {
                 let Some(sc) = scen.context(w, pref, ctx, other_bank)? else {
                     tracing::warn!(
@@ -685,30 +820,46 @@ pub fn run_suite(
                     context_pairs: &sc.pairs,
                     patches: &w.bank,
                 };
+                let mut jobs = std::mem::take(&mut oracles);
+                let runs = |m: &dyn CostmapMethod| {
+                    m.supports(w.env) && (m.uses_context() || ctx == ContextKind::Informative)
+                };
                 for m in methods.iter_mut() {
-                    if !m.supports(w.env) || (!m.uses_context() && ctx != ContextKind::Informative)
-                    {
-                        continue;
+                    if runs(&**m) {
+                        m.prepare(&spec)?;
                     }
-                    m.prepare(&spec)?;
+                }
+                let active: Vec<&dyn CostmapMethod> =
+                    methods.iter().map(|m| &**m).filter(|m| runs(*m)).collect();
+                let tiled = match cfg.mode {
+                    SimMode::Full => active
+                        .iter()
+                        .map(|m| Ok(Some(tiled_map(world, w.source.renderer(), *m, &cfg.sim)?.0)))
+                        .collect::<Result<Vec<_>>>()?,
+                    SimMode::Receding => vec![None; active.len()],
+                };
+                for (m, tiled) in active.iter().zip(&tiled) {
                     let key = (w.env, pref, ctx, m.name());
-                    method_runs(&mut rec, cfg, &cfg.sim, w, key, &**m, &truth, &gt_costs)?;
+                    let map = tiled.as_ref().map(|t| &t.map);
+                    jobs.extend(method_jobs(&cfg.sim, w, &key, *m, map));
                 }
                 // The headline model again with the other fusion rules (informative context,
                 // receding mode): what fusing views brings, see [`Fusion`].
                 if fusion_rows && ctx == ContextKind::Informative && methods[0].supports(w.env) {
-                    let m = &mut methods[0];
-                    m.prepare(&spec)?;
+                    let m: &dyn CostmapMethod = &*methods[0];
                     for (fusion, name) in &fusion_names {
                         let sim = SimConfig {
                             fusion: *fusion,
                             ..cfg.sim
                         };
                         let key = (w.env, pref, ctx, name.clone());
-                        method_runs(&mut rec, cfg, &sim, w, key, &**m, &truth, &gt_costs)?;
+                        jobs.extend(method_jobs(&sim, w, &key, m, None));
                     }
                 }
+                rec.run(w, &truth, &gt_costs, jobs)?;
             }
+            // Both contexts skipped: the oracles still run.
+            rec.run(w, &truth, &gt_costs, oracles)?;
         }
     }
     let sim_s = t1.elapsed().as_secs_f64();
@@ -787,5 +938,39 @@ mod tests {
         assert_eq!(percentile90(&v), 9.0);
         assert_eq!(percentile90(&[3.0]), 3.0);
         assert_eq!(percentile90(&[]), 0.0);
+    }
+
+    #[test]
+    fn par_map_keeps_job_order_reuses_state_and_reports_errors() {
+        use std::sync::atomic::AtomicUsize;
+        let jobs: Vec<u64> = (0..50).collect();
+        let inits = AtomicUsize::new(0);
+        let init = || {
+            inits.fetch_add(1, AtomicOrdering::Relaxed);
+            Ok(0usize)
+        };
+        // Uneven job lengths, so the threads take jobs out of order.
+        let square = |&j: &u64, seen: &mut usize| {
+            std::thread::sleep(std::time::Duration::from_micros((j * 37) % 400));
+            *seen += 1;
+            Ok(j * j)
+        };
+        let got = par_map(&jobs, 3, init, square).unwrap();
+        assert_eq!(got, jobs.iter().map(|j| j * j).collect::<Vec<_>>());
+        assert!((1..=3).contains(&inits.load(AtomicOrdering::Relaxed)));
+
+        // The first failing job's error comes back, whatever order the threads finish in.
+        let fail = |&j: &u64, _: &mut usize| {
+            if j % 20 == 7 {
+                Err(EvalError::Scenario(format!("job {j}")))
+            } else {
+                Ok(j)
+            }
+        };
+        let err = par_map(&jobs, 2, || Ok(0usize), fail).unwrap_err();
+        assert!(err.to_string().contains("job 7"), "{err}");
+        assert!(par_map(&[] as &[u64], 2, || Ok(0usize), fail)
+            .unwrap()
+            .is_empty());
     }
 }
