@@ -44,5 +44,6 @@ pub use png::{check_png_name, png_bytes, write_png};
 pub use progress::{no_progress, Progress, ProgressFn};
 pub use terrain::{TerrainClass, TerrainGroup, TerrainLibrary, Texture};
 pub use terrain_meta::{
-    CampusRole, NovelRole, NovelTheme, TerrainEntry, TerrainMeta, TerrainRole, TERRAIN_META_FILE,
+    CampusRole, NovelRole, NovelTheme, TerrainEntry, TerrainMeta, TerrainRole, TextureLook,
+    TexturePattern, TERRAIN_META_FILE,
 };

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use image::RgbImage;
 
 use crate::error::{CoreError, Result};
-use crate::terrain_meta::{TerrainMeta, TERRAIN_META_FILE};
+use crate::terrain_meta::{TerrainMeta, TextureLook, TERRAIN_META_FILE};
 
 /// Which top-level folder a class came from.
 #[derive(
@@ -42,6 +42,8 @@ pub struct Texture {
     pub file: String,
     /// The decoded RGB image.
     pub image: RgbImage,
+    /// How it is laid on the ground: its class's `tile_m` and `pattern` in `terrains.yaml`.
+    pub look: TextureLook,
 }
 
 impl Texture {
@@ -93,6 +95,7 @@ impl TerrainLibrary {
         meta.check_classes(&root.join(TERRAIN_META_FILE), &names)?;
         let mut classes = Vec::new();
         for (group, name, files) in found {
+            let look = meta.entry(group, &name).map(|e| e.look).unwrap_or_default();
             let mut textures = Vec::new();
             for f in files {
                 let image = image::open(&f)
@@ -106,7 +109,7 @@ impl TerrainLibrary {
                     .unwrap_or(&f)
                     .to_string_lossy()
                     .replace('\\', "/");
-                textures.push(Texture { file, image });
+                textures.push(Texture { file, image, look });
             }
             classes.push(TerrainClass {
                 name,
@@ -256,6 +259,22 @@ mod tests {
         .unwrap();
         let lib = TerrainLibrary::load(dir.path()).unwrap();
         assert_eq!(lib.meta.entries.len(), 1);
+        assert_eq!(lib.classes[0].textures[0].look, TextureLook::default());
+
+        // The optional texturing keys reach every texture of the class.
+        std::fs::write(
+            dir.path().join(TERRAIN_META_FILE),
+            "novel:\n  mud: { role: ground, tier: 1, tile_m: 3.5, pattern: regular }\n",
+        )
+        .unwrap();
+        let lib = TerrainLibrary::load(dir.path()).unwrap();
+        assert_eq!(
+            lib.classes[0].textures[0].look,
+            TextureLook {
+                tile_m: Some(3.5),
+                pattern: Some(crate::terrain_meta::TexturePattern::Regular)
+            }
+        );
     }
 
     #[test]
@@ -263,6 +282,7 @@ mod tests {
         let t = Texture {
             file: "novel/mud/0ad-data__mud__v512crop.png".into(),
             image: RgbImage::new(1, 1),
+            look: Default::default(),
         };
         assert_eq!(t.source_id(), "0ad-data__mud");
     }

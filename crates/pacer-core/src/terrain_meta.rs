@@ -5,7 +5,11 @@
 //! layouts (`role`), whether robots walk on it (`walkway`: poses are biased onto walkways), and
 //! its tier in the realistic preference ordering (`tier`, 1 = most preferred; equal tiers are
 //! ties). Novel kinds also name the scene `themes` they belong in and whether, as a feature,
-//! they are drawn `large` (lakes, ice sheets).
+//! they are drawn `large` (lakes, ice sheets). Two optional keys say how the class's photos
+//! are laid on the ground ([`TextureLook`]): `tile_m`, the metres of ground one photo covers,
+//! and `pattern`, `regular` for oriented patterns (bricks, planks, setts: tiled or mirrored,
+//! never rotated patch by patch) or `irregular` (blended patches at random rotations). Where
+//! they are left out, world texturing falls back to its guess from the class and file names.
 //!
 //! ```yaml
 //! campus:
@@ -156,8 +160,32 @@ pub enum TerrainRole {
     Novel(NovelRole),
 }
 
+/// How the photos of a class are laid on the ground: a pattern's seams and orientation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TexturePattern {
+    /// Oriented, regular patterns (bricks, planks, setts): tiled (mirrored if the photo has
+    /// seams), one orientation per region.
+    Regular,
+    /// Unstructured ground (grass, gravel, mud): blended patches at random rotations.
+    Irregular,
+}
+
+/// The optional texturing keys of a class (`tile_m`, `pattern`); `None` leaves the choice to
+/// world texturing's guess from names.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TextureLook {
+    /// Metres of ground one photo covers.
+    pub tile_m: Option<f32>,
+    /// Seams and orientation.
+    pub pattern: Option<TexturePattern>,
+}
+
+/// Accepted range of `tile_m`, metres: from a tile of a few centimetres to a field.
+pub const TILE_M_RANGE: std::ops::RangeInclusive<f32> = 0.05..=100.0;
+
 /// One class's line in the file.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct TerrainEntry {
     /// Group (the section it is listed under).
     pub group: TerrainGroup,
@@ -173,12 +201,14 @@ pub struct TerrainEntry {
     pub themes: Vec<NovelTheme>,
     /// Novel features drawn large.
     pub large: bool,
+    /// How its photos are laid on the ground.
+    pub look: TextureLook,
     /// 1-based line of the entry in the file, when known.
     pub line: Option<usize>,
 }
 
 /// The parsed `terrains.yaml` of a terrain folder, entries in file order.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct TerrainMeta {
     /// Entries, campus section first, each section in file order.
     pub entries: Vec<TerrainEntry>,
@@ -200,6 +230,10 @@ struct CampusSpec {
     #[serde(default)]
     walkway: bool,
     tier: u32,
+    #[serde(default)]
+    tile_m: Option<f32>,
+    #[serde(default)]
+    pattern: Option<TexturePattern>,
 }
 
 #[derive(Deserialize)]
@@ -213,6 +247,10 @@ struct NovelSpec {
     themes: Vec<NovelTheme>,
     #[serde(default)]
     large: bool,
+    #[serde(default)]
+    tile_m: Option<f32>,
+    #[serde(default)]
+    pattern: Option<TexturePattern>,
 }
 
 /// A YAML mapping kept as a list: file order matters (ties, pavings) and a name listed twice
@@ -310,6 +348,10 @@ impl TerrainMeta {
                 tier: s.tier,
                 themes: Vec::new(),
                 large: false,
+                look: TextureLook {
+                    tile_m: s.tile_m,
+                    pattern: s.pattern,
+                },
             });
         }
         for (name, s) in spec.novel.0 {
@@ -322,6 +364,10 @@ impl TerrainMeta {
                 tier: s.tier,
                 themes: s.themes,
                 large: s.large,
+                look: TextureLook {
+                    tile_m: s.tile_m,
+                    pattern: s.pattern,
+                },
             });
         }
         let mut seen: BTreeMap<(TerrainGroup, String), Option<usize>> = BTreeMap::new();
@@ -356,6 +402,21 @@ impl TerrainMeta {
                         e.name
                     ),
                 ));
+            }
+            if let Some(t) = e.look.tile_m {
+                if !TILE_M_RANGE.contains(&t) {
+                    return Err(CoreError::format(
+                        path,
+                        format!(
+                            "{}`{}`: tile_m {t} is outside {}..={} (metres of ground one photo \
+                             covers)",
+                            at(e.line),
+                            e.name,
+                            TILE_M_RANGE.start(),
+                            TILE_M_RANGE.end()
+                        ),
+                    ));
+                }
             }
             if let TerrainRole::Campus(r) = e.role {
                 if r.is_single() {
@@ -491,6 +552,11 @@ const TEMPLATE_HEADER: &str = "\
 #   themes:  novel only: scenes the kind is drawn more often in:
 #            trail, beach, yard, field, snow, mud; default []
 #   large:   novel only: as a feature, drawn large (lakes, ice sheets); default false
+#   tile_m:  optional: metres of ground one photo covers (0.05..100); default: a guess from
+#            the names (e.g. 3.2 for *brick*, 6 for *grass*, else 5)
+#   pattern: optional: regular (bricks, planks, setts: tiled, never rotated patch by patch)
+#            or irregular (blended patches at random rotations); default: regular if the
+#            class or file name has a pattern word (brick, tile, setts, plank, ...)
 ";
 
 /// A class name as a YAML key, quoted when plain YAML would read it as something else.
@@ -616,6 +682,44 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("themes") && err.contains("line 2"), "{err}");
+    }
+
+    #[test]
+    fn texture_look_keys_parse_and_are_checked() {
+        let m = parse(
+            "campus:\n  grass: { role: lawn, tier: 1 }\n  \
+             red_brick: { role: paving, tier: 2, tile_m: 2.5, pattern: irregular }\n\
+             novel:\n  boardwalk: { role: path, tier: 1, pattern: regular }\n",
+        )
+        .unwrap();
+        let look = |g, n| m.entry(g, n).unwrap().look;
+        assert_eq!(look(TerrainGroup::Campus, "grass"), TextureLook::default());
+        assert_eq!(
+            look(TerrainGroup::Campus, "red_brick"),
+            TextureLook {
+                tile_m: Some(2.5),
+                pattern: Some(TexturePattern::Irregular)
+            }
+        );
+        assert_eq!(
+            look(TerrainGroup::Novel, "boardwalk").pattern,
+            Some(TexturePattern::Regular)
+        );
+        for bad in ["0", "-3", "250", ".nan"] {
+            let err = parse(&format!(
+                "campus:\n  grass: {{ role: lawn, tier: 1 }}\n  mulch: {{ role: bed, tier: 2, tile_m: {bad} }}\n"
+            ))
+            .unwrap_err()
+            .to_string();
+            assert!(
+                err.contains(P) && err.contains("line 3") && err.contains("tile_m"),
+                "{bad}: {err}"
+            );
+        }
+        let err = parse("campus:\n  grass: { role: lawn, tier: 1, pattern: stripes }\n")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("stripes") && err.contains("line 2"), "{err}");
     }
 
     #[test]

@@ -697,6 +697,7 @@ mod tests {
         let tex = Texture {
             file: "novel/mud/m.png".into(),
             image: image::RgbImage::from_pixel(8, 8, image::Rgb([9, 8, 7])),
+            look: Default::default(),
         };
         let cfg = BankConfig {
             per_terrain: 5,

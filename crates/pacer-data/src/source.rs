@@ -317,6 +317,7 @@ mod tests {
         let tex = Texture {
             file: "novel/x/t.png".into(),
             image: image::RgbImage::from_pixel(2, 2, image::Rgb([1, 2, 3])),
+            look: Default::default(),
         };
         paste_textures(&mut v, &[(1, &tex)], 0);
         for y in 0..2 {

@@ -394,7 +394,7 @@ impl BevRenderer {
             .map(|(l, t)| {
                 (
                     *l,
-                    t.sampler(&TexParams::for_override(seed, *l, &t.kind), res),
+                    t.sampler(&TexParams::for_override(seed, *l, t.tile_m), res),
                 )
             })
             .collect();

@@ -1683,6 +1683,7 @@ mod tests {
                 textures: vec![pacer_core::terrain::Texture {
                     file: format!("{}/{n}/t.png", group.dir_name()),
                     image: image::RgbImage::new(4, 4),
+                    look: Default::default(),
                 }],
             })
             .collect()

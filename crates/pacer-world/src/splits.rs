@@ -356,6 +356,7 @@ mod tests {
                 .map(|f| Texture {
                     file: format!("{}/{name}/{f}.png", group.dir_name()),
                     image: RgbImage::new(1, 1),
+                    look: Default::default(),
                 })
                 .collect(),
         }

@@ -21,7 +21,7 @@
 //! vegetation and soft tree-canopy shadows) multiplies the result.
 
 use image::RgbImage;
-use pacer_core::Texture;
+use pacer_core::{Texture, TexturePattern};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -143,8 +143,11 @@ fn rotations() -> &'static [(f32, f32); 64] {
 pub struct PreparedTexture {
     /// Texture file (relative to the terrain root).
     pub file: String,
-    /// Class or kind name (the folder above the file), which sets the typical tile size.
+    /// Class or kind name (the folder above the file).
     pub kind: String,
+    /// Typical metres of ground one image covers (regions jitter it): the class's `tile_m` in
+    /// `terrains.yaml`, else a guess from the kind name ([`nominal_tile_m`]).
+    pub tile_m: f32,
     /// Seam handling.
     pub mode: TexMode,
     /// Whether the image wraps around without a visible seam.
@@ -154,7 +157,8 @@ pub struct PreparedTexture {
     mips: Vec<Mip>,
 }
 
-/// Name fragments of regular, oriented patterns.
+/// Name fragments of regular, oriented patterns: the guess where `terrains.yaml` gives a
+/// class no `pattern`.
 const REGULAR: [&str; 12] = [
     "brick",
     "tile",
@@ -188,9 +192,13 @@ impl PreparedTexture {
         }
         let base = Mip { w, h, px };
         let tileable = seam_ratio(&base) < 1.6;
-        let regular = REGULAR
-            .iter()
-            .any(|k| tex.file.contains(k) || kind.contains(k));
+        let regular = match tex.look.pattern {
+            Some(p) => p == TexturePattern::Regular,
+            None => REGULAR
+                .iter()
+                .any(|k| tex.file.contains(k) || kind.contains(k)),
+        };
+        let tile_m = tex.look.tile_m.unwrap_or_else(|| nominal_tile_m(&kind));
         let mode = match (regular, tileable) {
             (true, true) => TexMode::Tile,
             (true, false) => TexMode::Mirror,
@@ -204,6 +212,7 @@ impl PreparedTexture {
         PreparedTexture {
             file: tex.file.clone(),
             kind,
+            tile_m,
             mode,
             tileable,
             isotropic: !regular,
@@ -274,7 +283,8 @@ fn seam_ratio(m: &Mip) -> f32 {
     ((seam / ns as f64) / inner) as f32
 }
 
-/// Typical ground size (metres) covered by one texture image of a kind, from its name.
+/// Typical ground size (metres) covered by one texture image of a kind, guessed from its name
+/// where `terrains.yaml` gives the class no `tile_m`.
 pub fn nominal_tile_m(kind: &str) -> f32 {
     const TABLE: [(&str, f32); 24] = [
         ("grass_field", 9.0),
@@ -329,10 +339,11 @@ pub struct TexParams {
 }
 
 impl TexParams {
-    /// Deterministic random parameters for texture `kind`, drawn from `seed`.
-    pub fn random(seed: u64, kind: &str) -> Self {
+    /// Deterministic random parameters for a texture of typical tile size `nominal_tile_m`
+    /// ([`PreparedTexture::tile_m`]), drawn from `seed`.
+    pub fn random(seed: u64, nominal_tile_m: f32) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(mix64(seed));
-        let tile_m = nominal_tile_m(kind) * rng.random_range(0.8f32..1.25);
+        let tile_m = nominal_tile_m * rng.random_range(0.8f32..1.25);
         TexParams {
             tile_m,
             angle: rng.random_range(0.0..std::f32::consts::TAU),
@@ -349,13 +360,19 @@ impl TexParams {
     }
 
     /// The parameters of region `region` of a world made with `world_seed`.
-    pub fn for_region(world_seed: u64, region: u16, kind: &str) -> Self {
-        Self::random(mix64(world_seed ^ 0x7e47) ^ (u64::from(region) << 20), kind)
+    pub fn for_region(world_seed: u64, region: u16, nominal_tile_m: f32) -> Self {
+        Self::random(
+            mix64(world_seed ^ 0x7e47) ^ (u64::from(region) << 20),
+            nominal_tile_m,
+        )
     }
 
     /// The parameters of a replacement texture for `label` in a BEV rendered with `seed`.
-    pub fn for_override(seed: u64, label: u16, kind: &str) -> Self {
-        Self::random(mix64(seed ^ 0x0ee1_0000) ^ (u64::from(label) << 24), kind)
+    pub fn for_override(seed: u64, label: u16, nominal_tile_m: f32) -> Self {
+        Self::random(
+            mix64(seed ^ 0x0ee1_0000) ^ (u64::from(label) << 24),
+            nominal_tile_m,
+        )
     }
 }
 
@@ -584,7 +601,7 @@ pub fn render_layout(
         .map(|(r, l)| {
             textures
                 .get(l)
-                .map(|t| TexParams::for_region(seed, r as u16, &t.kind))
+                .map(|t| TexParams::for_region(seed, r as u16, t.tile_m))
         })
         .collect();
     let samplers: Vec<Option<TexSampler<'_>>> = layout
@@ -666,6 +683,7 @@ mod tests {
         Texture {
             file: file.into(),
             image: RgbImage::from_fn(64, 64, |x, y| image::Rgb(f(x, y))),
+            look: Default::default(),
         }
     }
 
@@ -687,6 +705,48 @@ mod tests {
         let r = PreparedTexture::new(&ramp);
         assert!(!r.tileable && r.mode == TexMode::Blend && r.isotropic);
         assert_eq!(r.kind, "grass");
+        assert_eq!(r.tile_m, 6.0);
+    }
+
+    #[test]
+    fn terrains_yaml_look_overrides_the_name_guesses() {
+        use pacer_core::TextureLook;
+        let periodic = |file: &str, look: TextureLook| Texture {
+            look,
+            ..tex(file, |x, y| {
+                let v = (((x as f32 / 64.0 * std::f32::consts::TAU).sin()
+                    + (y as f32 / 16.0 * std::f32::consts::TAU).cos())
+                    * 50.0
+                    + 128.0) as u8;
+                [v, v, v]
+            })
+        };
+        // A brick by name, declared irregular: blended and rotated like unstructured ground.
+        let brick = PreparedTexture::new(&periodic(
+            "campus/red_brick/a.png",
+            TextureLook {
+                tile_m: Some(1.5),
+                pattern: Some(TexturePattern::Irregular),
+            },
+        ));
+        assert!(brick.tileable && brick.mode == TexMode::Blend && brick.isotropic);
+        assert_eq!(brick.tile_m, 1.5);
+        // A name without a pattern word, declared regular: tiled, one orientation.
+        let deck = PreparedTexture::new(&periodic(
+            "novel/boardwalk/a.png",
+            TextureLook {
+                tile_m: None,
+                pattern: Some(TexturePattern::Regular),
+            },
+        ));
+        assert!(deck.mode == TexMode::Tile && !deck.isotropic);
+        // No tile_m: the name guess (5 m for a name the table does not know).
+        assert_eq!(deck.tile_m, 5.0);
+        // Regions jitter the class's tile size by 0.8..1.25.
+        for seed in 0..50 {
+            let t = TexParams::for_region(seed, 3, brick.tile_m).tile_m;
+            assert!((1.2..=1.875).contains(&t), "{t}");
+        }
     }
 
     #[test]
@@ -695,7 +755,7 @@ mod tests {
             let v = ((x * 7 + y * 13) % 50 + 100) as u8;
             [v, v / 2, 30]
         }));
-        let p = TexParams::random(4, "moss");
+        let p = TexParams::random(4, nominal_tile_m("moss"));
         let s = t.sampler(&p, 0.05);
         for i in 0..500 {
             let (x, y) = (i as f32 * 0.173, i as f32 * 0.091);

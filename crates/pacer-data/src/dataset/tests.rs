@@ -52,6 +52,7 @@ fn mud() -> TerrainClass {
         textures: vec![Texture {
             file: "novel/mud/m.png".into(),
             image: img,
+            look: Default::default(),
         }],
     }
 }
@@ -63,6 +64,7 @@ fn snow() -> TerrainClass {
         textures: vec![Texture {
             file: "novel/snow/s.png".into(),
             image: RgbImage::from_pixel(8, 8, image::Rgb([250, 250, 251])),
+            look: Default::default(),
         }],
     }
 }
