@@ -86,8 +86,10 @@ pub struct DataConfig {
     /// view-first ([`pacer_data::dataset::ExampleConfig::uniform_context_share`]).
     pub uniform_context_share: f64,
     /// Target rule: `"view"` (the paper's per-view ranks, the default so configs written
-    /// before the option train as they did) or `"context"` (one cost per terrain for the
-    /// whole ordering, [`pacer_data::dataset::TargetRule::Context`]).
+    /// before the option train as they did), `"context"` (one cost per terrain for the
+    /// whole ordering, [`pacer_data::dataset::TargetRule::Context`]) or `"implied"` (levels of
+    /// the order the context's pairs imply, [`pacer_data::dataset::TargetRule::Implied`]; needs
+    /// `min_pairs = pairs`).
     pub target: TargetRule,
     /// Appearance augmentation ([`pacer_data::augment`]); absent = none.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -347,6 +349,13 @@ impl TrainConfig {
                 self.pairs, self.min_pairs
             ));
         }
+        if self.data.target == TargetRule::Implied && self.min_pairs != self.pairs {
+            return bad(format!(
+                "data.target = \"implied\" needs min_pairs = pairs ({}), got {}: the target \
+                 follows the pairs an example was made with, so none may be dropped",
+                self.pairs, self.min_pairs
+            ));
+        }
         if self.phases.is_empty() {
             return bad("at least one phase is needed".into());
         }
@@ -565,5 +574,24 @@ mod tests {
         assert!(c.with_overrides(&["nope=1".into()]).is_err());
         assert!(c.with_overrides(&["batch_size=0".into()]).is_err());
         assert!(c.with_overrides(&["batch_size".into()]).is_err());
+    }
+
+    #[test]
+    fn implied_target_refuses_dropped_pairs() {
+        let c = TrainConfig::smoke_preset().with_overrides(&[
+            "data.target=\"implied\"".into(),
+            "pairs=3".into(),
+            "min_pairs=3".into(),
+        ]);
+        assert_eq!(c.unwrap().data.target, TargetRule::Implied);
+        let err = TrainConfig::smoke_preset()
+            .with_overrides(&[
+                "data.target=\"implied\"".into(),
+                "pairs=3".into(),
+                "min_pairs=1".into(),
+            ])
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("min_pairs = pairs"), "{err}");
     }
 }

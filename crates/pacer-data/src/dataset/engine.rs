@@ -185,6 +185,13 @@ impl ExampleEngine {
             key.scene,
         )?;
         let (context, pairs) = self.draw_context(&ordering, &labelled.terrains, &replaced, rng)?;
+        let labelled = match self.config.target_rule {
+            TargetRule::Implied => {
+                let costs = implied_costs(&ordering, &pairs, &labelled.terrains);
+                labelled.with_costs(costs)
+            }
+            _ => labelled,
+        };
         Ok(Some(Example {
             bev: view.rgb,
             valid: view.valid,
@@ -410,6 +417,112 @@ fn label_view(
     })
 }
 
+impl LabelledView {
+    /// The same labels with other per-terrain costs (the target follows them).
+    fn with_costs(self, terrain_costs: Vec<f32>) -> Self {
+        let target = self
+            .labels
+            .iter()
+            .map(|&l| match terrain_costs.get(usize::from(l)) {
+                Some(&c) if l != NO_LABEL => c,
+                _ => 0.0,
+            })
+            .collect();
+        LabelledView {
+            target,
+            terrain_costs,
+            ..self
+        }
+    }
+}
+
+/// Costs of `terrains` under [`TargetRule::Implied`]: levels of the order that the context's
+/// `pairs` (`(preferred, other)` names) imply, placed on `[0, 1]`.
+///
+/// - A terrain the context names gets `level / (levels - 1)`, its level being the longest
+///   chain of pairs that leads to it from a terrain no pair prefers anything to (the
+///   context's most preferred terrains are level 0). A terrain in two pairs takes the longer
+///   chain. This needs nothing but the context, so the network can read it off the patches.
+/// - A terrain it does not name is placed by the hidden `ordering` between its nearest named
+///   neighbours: the mean cost of the named terrains it ties with if there are any, else the
+///   midpoint of the nearest more and less preferred named tiers' mean costs; 1 if every named
+///   terrain is preferred to it, 0 if it is preferred to every named terrain, 0.5 if it is
+///   not ordered or the context names nothing ordered. This part is the learnt prior's job at
+///   deployment (the context does not say it).
+///
+/// Pairs that would close a cycle (contexts are drawn from an ordering, so none do) are not
+/// followed beyond the number of named terrains.
+pub fn implied_costs(
+    ordering: &Ordering,
+    pairs: &[(String, String)],
+    terrains: &[String],
+) -> Vec<f32> {
+    let mut named: Vec<&str> = Vec::new();
+    for (a, b) in pairs {
+        for t in [a.as_str(), b.as_str()] {
+            if !named.contains(&t) {
+                named.push(t);
+            }
+        }
+    }
+    // Longest-chain levels by relaxation: at most `named.len()` rounds on an acyclic context.
+    let mut level = vec![0usize; named.len()];
+    for _ in 0..named.len() {
+        let mut changed = false;
+        for (a, b) in pairs {
+            let (ia, ib) = (
+                named.iter().position(|n| n == a),
+                named.iter().position(|n| n == b),
+            );
+            if let (Some(ia), Some(ib)) = (ia, ib) {
+                if level[ib] < level[ia] + 1 {
+                    level[ib] = level[ia] + 1;
+                    changed = true;
+                }
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
+    let top = level.iter().copied().max().unwrap_or(0).max(1) as f32;
+    let named_cost = |t: &str| {
+        named
+            .iter()
+            .position(|n| *n == t)
+            .map(|i| level[i] as f32 / top)
+    };
+    let mean = |tier: usize| -> Option<f32> {
+        let costs: Vec<f32> = ordering.tiers()[tier]
+            .iter()
+            .filter_map(|t| named_cost(t))
+            .collect();
+        (!costs.is_empty()).then(|| costs.iter().sum::<f32>() / costs.len() as f32)
+    };
+    terrains
+        .iter()
+        .map(|t| {
+            if let Some(c) = named_cost(t) {
+                return c;
+            }
+            let Some(tier) = ordering.tier_of(t) else {
+                return 0.5;
+            };
+            if let Some(c) = mean(tier) {
+                return c;
+            }
+            let above = (0..tier).rev().find_map(mean);
+            let below = (tier + 1..ordering.num_tiers()).find_map(mean);
+            match (above, below) {
+                (Some(a), Some(b)) => 0.5 * (a + b),
+                (Some(_), None) => 1.0,
+                (None, Some(_)) => 0.0,
+                (None, None) => 0.5,
+            }
+        })
+        .collect()
+}
+
 /// Target cost of each of a view's `terrains` (distinct names) under `rule` and the example's
 /// `ordering`, see the module docs. Under [`TargetRule::Context`] a terrain's cost depends on
 /// the ordering only, never on the other terrains of the view. A terrain the ordering does
@@ -429,12 +542,14 @@ pub fn terrain_targets(
                 .map(|t| restricted.cost(t).unwrap_or(0.0))
                 .collect()
         }
-        TargetRule::FullStretched | TargetRule::Context => terrains
+        // Implied costs need the context, drawn after the labels: `try_example` replaces
+        // these by `implied_costs`.
+        TargetRule::FullStretched | TargetRule::Context | TargetRule::Implied => terrains
             .iter()
             .map(|t| ordering.cost(t).unwrap_or(0.0))
             .collect(),
     };
-    if rule != TargetRule::Context {
+    if matches!(rule, TargetRule::InView | TargetRule::FullStretched) {
         // Every listed terrain has a valid pixel, so stretching the per-terrain costs is the
         // stretch over the valid area.
         let all = vec![true; costs.len()];

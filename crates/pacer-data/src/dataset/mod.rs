@@ -18,6 +18,12 @@
 //!   what the context does say and from the prior it learnt (the realistic ordering dominates
 //!   the data). Its answer for such a terrain is a learnt prior, not a reading of the context;
 //!   `docs/MODEL.md` says how far to trust it.
+//! - **implied target** ([`TargetRule::Implied`]): each terrain the context names costs its
+//!   level in the order the context's own pairs imply ([`implied_costs`]); a terrain it does
+//!   not name is placed by the hidden ordering between its nearest named neighbours. Consistent
+//!   across views like the consistent target, but the named terrains' costs follow from the
+//!   context alone, where under the consistent target a named terrain's place in a random
+//!   ordering is not readable from a few pairs.
 //! - **context**: n ordered pairs drawn without replacement from the ordering's pairs, first
 //!   among pairs of two terrains in the view, then pairs with one terrain in the view, then any
 //!   other pair of ordered terrains that have a bank (the *fill* rule): the paper's context
@@ -181,6 +187,12 @@ pub enum TargetRule {
     /// (`target = "context"` in a training config): a terrain costs the same in every view of
     /// one deployment, so costmaps of successive views can be fused. See the module docs.
     Context,
+    /// Levels of the order the context's own pairs imply (`target = "implied"`), see
+    /// [`implied_costs`]: consistent across views like [`TargetRule::Context`], and inferable
+    /// from the context for every terrain it names (under `Context` a named terrain's place in
+    /// a random ordering of nine terrains is not, from a few pairs). Computed from the pairs the
+    /// example was made with, so training must not drop pairs (`min_pairs = pairs`).
+    Implied,
 }
 
 /// Parameters of example generation.
@@ -299,6 +311,6 @@ mod stream;
 #[cfg(test)]
 mod tests;
 
-pub use engine::{choose_pairs, terrain_targets, ExampleEngine};
+pub use engine::{choose_pairs, implied_costs, terrain_targets, ExampleEngine};
 pub use set::{context_strip, ExampleSet};
 pub use stream::{held_out_set, ExampleStream};

@@ -636,3 +636,79 @@ fn kinds_and_phases_parse() {
     );
     assert!(Phase::from_number(4).is_err());
 }
+
+#[test]
+fn implied_target_on_hand_computed_contexts() {
+    let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    let pairs = strs;
+    // Hidden: a > {b, c} > d > e > f.
+    let ord = Ordering::new(vec![
+        vec!["a".into()],
+        vec!["b".into(), "c".into()],
+        vec!["d".into()],
+        vec!["e".into()],
+        vec!["f".into()],
+    ])
+    .unwrap();
+    let all = names(&["a", "b", "c", "d", "e", "f", "zz"]);
+
+    // A chain a > d > f: levels 0, 1, 2. b and c tie with nothing named and sit between a and
+    // d (midpoint 0.25); e between d and f (0.75); zz is not ordered (0.5).
+    let got = implied_costs(&ord, &pairs(&[("d", "f"), ("a", "d")]), &all);
+    assert_eq!(got, vec![0.0, 0.25, 0.25, 0.5, 0.75, 1.0, 0.5]);
+
+    // d in two pairs takes the longer chain: b > d, a > b, d > e gives a 0, b 1/3, d 2/3,
+    // e 1; c ties with b and takes its cost; f is below every named terrain.
+    let got = implied_costs(&ord, &pairs(&[("b", "d"), ("a", "b"), ("d", "e")]), &all);
+    let third = 1.0 / 3.0;
+    assert_eq!(&got[..6], &[0.0, third, third, 2.0 * third, 1.0, 1.0]);
+
+    // Two disjoint pairs a > b, d > e: both preferred ends level 0, both others level 1, what
+    // the context says and all it says; c ties with b (1); f below everything (1).
+    let got = implied_costs(&ord, &pairs(&[("a", "b"), ("d", "e")]), &all);
+    assert_eq!(&got[..6], &[0.0, 1.0, 1.0, 0.0, 1.0, 1.0]);
+
+    // Every named terrain below a: a is preferred to all of them (0); a repeated pair (a
+    // context padded to its size) changes nothing.
+    let got = implied_costs(&ord, &pairs(&[("d", "e"), ("d", "e")]), &all);
+    assert_eq!(&got[..6], &[0.0, 0.0, 0.0, 0.0, 1.0, 1.0]);
+
+    // The same context gives the same cost in any view: consistent like `Context`.
+    let p = pairs(&[("a", "d"), ("d", "f")]);
+    let one = implied_costs(&ord, &p, &names(&["e", "b"]));
+    let two = implied_costs(&ord, &p, &names(&["b", "a", "e"]));
+    assert_eq!((one[0], one[1]), (two[2], two[0]));
+}
+
+#[test]
+fn implied_target_examples_follow_their_own_pairs() {
+    let e = engine_with(
+        campus_frames(),
+        ExampleConfig {
+            target_rule: TargetRule::Implied,
+            uniform_context_share: 0.5,
+            ..ExampleConfig::default()
+        },
+    )
+    .unwrap();
+    for i in 0..24 {
+        let ex = e.example(9, i, &DatasetKind::ALL).unwrap();
+        let want = implied_costs(&ex.ordering, &ex.pairs, &ex.terrains);
+        assert_eq!(ex.terrain_costs, want, "example {i}");
+        for (k, &l) in ex.labels.iter().enumerate() {
+            let c = if l == NO_LABEL {
+                0.0
+            } else {
+                want[usize::from(l)]
+            };
+            assert_eq!(ex.target[k], c);
+        }
+        // Each pair's preferred terrain is cheaper where both are in view.
+        for (a, b) in &ex.pairs {
+            let pos = |t: &str| ex.terrains.iter().position(|x| x == t);
+            if let (Some(ia), Some(ib)) = (pos(a), pos(b)) {
+                assert!(want[ia] < want[ib], "{a} vs {b} in example {i}");
+            }
+        }
+    }
+}
