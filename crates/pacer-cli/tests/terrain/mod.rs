@@ -96,7 +96,8 @@ fn a_new_terrain_class_needs_only_photos_and_its_metadata_lines() {
     append(
         &t,
         "campus",
-        "slate_walk: { role: paving, walkway: true, tier: 2 }",
+        // With the optional texturing keys: laid as a regular pattern, 1.5 m per photo.
+        "slate_walk: { role: paving, walkway: true, tier: 2, tile_m: 1.5, pattern: regular }",
     );
     append(
         &t,
