@@ -430,6 +430,18 @@ pub struct RunResult {
     pub blind_steps: usize,
 }
 
+impl RunResult {
+    /// A deployment that executed one whole plan, start to goal.
+    pub fn planned(path: Vec<Cell>) -> Self {
+        RunResult {
+            path,
+            reached: true,
+            steps: 1,
+            blind_steps: 0,
+        }
+    }
+}
+
 /// Index of the path cell `dist` cells of length after `from` (or the last cell).
 pub fn advance_index(path: &[Cell], from: usize, dist: f64) -> usize {
     let mut acc = 0.0;

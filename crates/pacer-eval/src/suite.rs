@@ -435,12 +435,7 @@ fn simulate(
                 .sim
                 .window(world, s, g)
                 .plan(&mut planners.robot, map, s, g)?;
-            RunResult {
-                path: plan.path,
-                reached: true,
-                steps: 1,
-                blind_steps: 0,
-            }
+            RunResult::planned(plan.path)
         }
         Perception::Oracle(oracle) => {
             let tiers = truth.tiers;
@@ -498,9 +493,9 @@ impl Recorder<'_, '_> {
         report_runs(self.progress, self.done, self.total, what);
     }
 
-    /// Runs `jobs` of world `w` side by side on rayon's pool (the runs are independent and
-    /// most of a suite's time), then records them in job order: rows, figures and progress
-    /// come out as a sequential loop makes them, so the JSON does not depend on the threads.
+    /// Runs `jobs` of world `w` side by side ([`par_map`]: the runs are independent and most
+    /// of a suite's time), then records them in job order: rows, figures and progress come out
+    /// as a sequential loop makes them, so the JSON does not depend on the threads.
     fn run(
         &mut self,
         w: &EvalWorld,
@@ -581,12 +576,7 @@ fn ground_truth_runs(
                 .sim
                 .window(world, s, g)
                 .plan(&mut p.truth, truth.map, s, g)?;
-            let run = RunResult {
-                path: plan.path,
-                reached: true,
-                steps: 1,
-                blind_steps: 0,
-            };
+            let run = RunResult::planned(plan.path);
             let score = score_run(&run, g, truth, plan.cost, &mut p.truth)?;
             Ok((run, score, plan.cost))
         },
@@ -834,14 +824,17 @@ pub fn run_suite(
                 let tiled = match cfg.mode {
                     SimMode::Full => active
                         .iter()
-                        .map(|m| Ok(Some(tiled_map(world, w.source.renderer(), *m, &cfg.sim)?.0)))
+                        .map(|m| {
+                            Ok(Some(
+                                tiled_map(world, w.source.renderer(), *m, &cfg.sim)?.0.map,
+                            ))
+                        })
                         .collect::<Result<Vec<_>>>()?,
                     SimMode::Receding => vec![None; active.len()],
                 };
                 for (m, tiled) in active.iter().zip(&tiled) {
                     let key = (w.env, pref, ctx, m.name());
-                    let map = tiled.as_ref().map(|t| &t.map);
-                    jobs.extend(method_jobs(&cfg.sim, w, &key, *m, map));
+                    jobs.extend(method_jobs(&cfg.sim, w, &key, *m, tiled.as_ref()));
                 }
                 // The headline model again with the other fusion rules (informative context,
                 // receding mode): what fusing views brings, see [`Fusion`].

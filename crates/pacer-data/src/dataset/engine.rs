@@ -176,31 +176,34 @@ impl ExampleEngine {
         };
         let (view, ordering, inverted, replaced) =
             self.draw_view(kind, &key, &names, &significant, rng)?;
-        let labelled = label_view(
-            &view,
-            &names,
-            &replaced,
-            &ordering,
-            self.config.target_rule,
-            key.scene,
-        )?;
+        let labelled = label_view(&view, &names, &replaced, key.scene)?;
         let (context, pairs) = self.draw_context(&ordering, &labelled.terrains, &replaced, rng)?;
-        let labelled = match self.config.target_rule {
-            TargetRule::Implied => {
-                let costs = implied_costs(&ordering, &pairs, &labelled.terrains);
-                labelled.with_costs(costs)
-            }
-            _ => labelled,
+        // Costed after the context is drawn: the implied target needs its pairs (the others
+        // do not, and costing draws nothing from the stream).
+        let terrain_costs = match self.config.target_rule {
+            TargetRule::Implied => implied_costs(&ordering, &pairs, &labelled.terrains),
+            rule => terrain_targets(rule, &ordering, &labelled.terrains)?,
         };
+        let target = labelled
+            .labels
+            .iter()
+            .map(|&l| {
+                if l == NO_LABEL {
+                    0.0
+                } else {
+                    terrain_costs[usize::from(l)]
+                }
+            })
+            .collect();
         Ok(Some(Example {
             bev: view.rgb,
             valid: view.valid,
-            target: labelled.target,
+            target,
             context,
             dataset: kind,
             index,
             terrains: labelled.terrains,
-            terrain_costs: labelled.terrain_costs,
+            terrain_costs,
             labels: labelled.labels,
             ordering,
             pairs,
@@ -355,23 +358,18 @@ impl ExampleEngine {
 }
 
 /// A rendered view's labels mapped to the example's terrains (sorted names, after
-/// replacement), and its target.
+/// replacement).
 struct LabelledView {
     terrains: Vec<String>,
     labels: Vec<u16>,
-    target: Vec<f32>,
-    terrain_costs: Vec<f32>,
 }
 
-/// Labels and target of `view`: each valid pixel gets its terrain's index among the view's
-/// terrains and that terrain's cost under `rule` and `ordering`; other pixels [`NO_LABEL`]
-/// and 0.
+/// Labels of `view`: each valid pixel gets its terrain's index among the view's terrains,
+/// other pixels [`NO_LABEL`].
 fn label_view(
     view: &BevView,
     names: &LabelNames,
     replaced: &[Replacement],
-    ordering: &Ordering,
-    rule: TargetRule,
     scene: usize,
 ) -> Result<LabelledView> {
     let present = terrain_pixels(&view.labels, &view.valid, names, scene)?;
@@ -394,46 +392,16 @@ fn label_view(
             terrains.iter().position(|t| *t == n).map(|i| (l, i as u16))
         })
         .collect();
-    let terrain_costs = terrain_targets(rule, ordering, &terrains)?;
-    let mut labels = Vec::with_capacity(view.labels.len());
-    let mut target = Vec::with_capacity(view.labels.len());
-    for (&l, &ok) in view.labels.iter().zip(&view.valid) {
-        match (ok, local.get(&l)) {
-            (true, Some(&i)) => {
-                labels.push(i);
-                target.push(terrain_costs[i as usize]);
-            }
-            _ => {
-                labels.push(NO_LABEL);
-                target.push(0.0);
-            }
-        }
-    }
-    Ok(LabelledView {
-        terrains,
-        labels,
-        target,
-        terrain_costs,
-    })
-}
-
-impl LabelledView {
-    /// The same labels with other per-terrain costs (the target follows them).
-    fn with_costs(self, terrain_costs: Vec<f32>) -> Self {
-        let target = self
-            .labels
-            .iter()
-            .map(|&l| match terrain_costs.get(usize::from(l)) {
-                Some(&c) if l != NO_LABEL => c,
-                _ => 0.0,
-            })
-            .collect();
-        LabelledView {
-            target,
-            terrain_costs,
-            ..self
-        }
-    }
+    let labels = view
+        .labels
+        .iter()
+        .zip(&view.valid)
+        .map(|(&l, &ok)| match (ok, local.get(&l)) {
+            (true, Some(&i)) => i,
+            _ => NO_LABEL,
+        })
+        .collect();
+    Ok(LabelledView { terrains, labels })
 }
 
 /// Costs of `terrains` under [`TargetRule::Implied`]: levels of the order that the context's
@@ -527,6 +495,8 @@ pub fn implied_costs(
 /// `ordering`, see the module docs. Under [`TargetRule::Context`] a terrain's cost depends on
 /// the ordering only, never on the other terrains of the view. A terrain the ordering does
 /// not hold costs 0 (the engine checks beforehand that the ordering holds every terrain).
+/// [`TargetRule::Implied`] also needs the context's pairs: it is an error here, see
+/// [`implied_costs`].
 pub fn terrain_targets(
     rule: TargetRule,
     ordering: &Ordering,
@@ -542,14 +512,17 @@ pub fn terrain_targets(
                 .map(|t| restricted.cost(t).unwrap_or(0.0))
                 .collect()
         }
-        // Implied costs need the context, drawn after the labels: `try_example` replaces
-        // these by `implied_costs`.
-        TargetRule::FullStretched | TargetRule::Context | TargetRule::Implied => terrains
+        TargetRule::Implied => {
+            return Err(DataError::Invalid(
+                "the implied target needs the context's pairs: use `implied_costs`".into(),
+            ))
+        }
+        TargetRule::FullStretched | TargetRule::Context => terrains
             .iter()
             .map(|t| ordering.cost(t).unwrap_or(0.0))
             .collect(),
     };
-    if matches!(rule, TargetRule::InView | TargetRule::FullStretched) {
+    if rule != TargetRule::Context {
         // Every listed terrain has a valid pixel, so stretching the per-terrain costs is the
         // stretch over the valid area.
         let all = vec![true; costs.len()];
