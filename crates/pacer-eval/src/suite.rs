@@ -19,7 +19,7 @@
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering as AtomicOrdering};
-use std::sync::{Mutex, PoisonError};
+use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Instant;
 
 use burn::prelude::Device;
@@ -398,12 +398,13 @@ fn par_map<J: Sync, S, T: Send>(
 }
 
 /// Where a run's local costmaps come from.
-#[derive(Clone, Copy)]
+#[derive(Clone)]
 enum Perception<'a> {
     /// The method's costmap of each view (receding mode).
     Method(&'a dyn CostmapMethod),
-    /// One plan per pair on the method's tiled map of the world (full mode).
-    Tiled(&'a Costmap),
+    /// One plan per pair on the method's tiled map of the world (full mode), shared by the
+    /// method's runs of the world.
+    Tiled(Arc<Costmap>),
     /// Perfect perception of the true costs (the oracle rows, receding mode).
     Oracle(OracleFn),
 }
@@ -426,9 +427,9 @@ fn simulate(
 ) -> Result<(RunResult, RunScore)> {
     let (world, renderer) = (w.world(), w.source.renderer());
     let (s, g) = w.pairs[job.pair];
-    let run = match job.perception {
+    let run = match &job.perception {
         Perception::Method(m) => {
-            receding_horizon(world, renderer, m, s, g, &job.sim, &mut planners.robot)?
+            receding_horizon(world, renderer, *m, s, g, &job.sim, &mut planners.robot)?
         }
         Perception::Tiled(map) => {
             let plan = job
@@ -614,26 +615,30 @@ fn oracle_jobs(cfg: &SuiteConfig, w: &EvalWorld, pref: PreferenceKind) -> Vec<Jo
     jobs
 }
 
-/// One method's runs on every pair of a world: receding horizon through the method, or, when
-/// `tiled` holds the method's tiled map (full mode), one plan per pair on it.
+/// One method's runs on every pair of a world: receding horizon through the method, or in
+/// full mode one plan per pair on the method's tiled map of the world (made here, once).
 fn method_jobs<'a>(
+    cfg: &SuiteConfig,
     sim: &SimConfig,
     w: &EvalWorld,
     key: &Key,
     m: &'a dyn CostmapMethod,
-    tiled: Option<&'a Costmap>,
-) -> Vec<Job<'a>> {
-    (0..w.pairs.len())
+) -> Result<Vec<Job<'a>>> {
+    let perception = match cfg.mode {
+        SimMode::Full => {
+            let tiled = tiled_map(w.world(), w.source.renderer(), m, sim)?.0.map;
+            Perception::Tiled(Arc::new(tiled))
+        }
+        SimMode::Receding => Perception::Method(m),
+    };
+    Ok((0..w.pairs.len())
         .map(|pair| Job {
             key: key.clone(),
             pair,
             sim: *sim,
-            perception: match tiled {
-                Some(map) => Perception::Tiled(map),
-                None => Perception::Method(m),
-            },
+            perception: perception.clone(),
         })
-        .collect()
+        .collect())
 }
 
 /// The table rows of the accumulated runs: environment, preference, context, then methods in
@@ -704,9 +709,9 @@ impl WorldSummary {
 ///
 /// `pacer` are the PACER models (the first is the headline one of Tables I-II; all of them
 /// appear in Tables III-IV and V); `others` are further methods (baselines).
-// About 180 lines: the loop nest (worlds x preferences x contexts x methods) is the suite's
-// definition and stays in one place, in the order its runs are made; each run kind is its own
-// function ([`ground_truth_runs`], [`oracle_runs`], [`method_runs`]).
+// About 200 lines: the loop nest (worlds x preferences x contexts x methods) is the suite's
+// definition and stays in one place, in the order its runs are made; each run kind has its own
+// function ([`ground_truth_runs`], [`oracle_jobs`], [`method_jobs`], [`simulate`]).
 pub fn run_suite(
     cfg: &SuiteConfig,
     lib: &TerrainLibrary,
@@ -819,22 +824,9 @@ pub fn run_suite(
                         m.prepare(&spec)?;
                     }
                 }
-                let active: Vec<&dyn CostmapMethod> =
-                    methods.iter().map(|m| &**m).filter(|m| runs(*m)).collect();
-                let tiled = match cfg.mode {
-                    SimMode::Full => active
-                        .iter()
-                        .map(|m| {
-                            Ok(Some(
-                                tiled_map(world, w.source.renderer(), *m, &cfg.sim)?.0.map,
-                            ))
-                        })
-                        .collect::<Result<Vec<_>>>()?,
-                    SimMode::Receding => vec![None; active.len()],
-                };
-                for (m, tiled) in active.iter().zip(&tiled) {
+                for m in methods.iter().filter(|m| runs(&***m)) {
                     let key = (w.env, pref, ctx, m.name());
-                    jobs.extend(method_jobs(&cfg.sim, w, &key, *m, tiled.as_ref()));
+                    jobs.extend(method_jobs(cfg, &cfg.sim, w, &key, &**m)?);
                 }
                 // The headline model again with the other fusion rules (informative context,
                 // receding mode): what fusing views brings, see [`Fusion`].
@@ -846,7 +838,7 @@ pub fn run_suite(
                             ..cfg.sim
                         };
                         let key = (w.env, pref, ctx, name.clone());
-                        jobs.extend(method_jobs(&sim, w, &key, m, None));
+                        jobs.extend(method_jobs(cfg, &sim, w, &key, m)?);
                     }
                 }
                 rec.run(w, &truth, &gt_costs, jobs)?;
