@@ -10,6 +10,7 @@
 //!   - [`baselines`]: the semantic classifier and STERLING as methods;
 //!   - [`sim`]: the receding-horizon simulator (and the whole-map variant) and run scores;
 //!   - [`mre`]: margin ranking error and NC1 per model and held-out dataset;
+//!   - [`posterior`]: what a context alone implies about the costs (the context oracle row);
 //!   - [`suite`]: suite sizes, the benchmark loop, the JSON rows;
 //!   - [`report`]: the Markdown report (the paper's Tables I-V);
 //!   - [`figures`]: executed paths over the world, realistic vs inverted.
@@ -23,6 +24,7 @@ pub mod error;
 pub mod figures;
 pub mod method;
 mod mre;
+pub mod posterior;
 pub mod report;
 pub mod scenario;
 pub mod sim;

@@ -10,8 +10,8 @@ use pacer_data::DatasetKind;
 use crate::scenario::{ContextKind, Env, PreferenceKind};
 use crate::sim::Fusion;
 use crate::suite::{
-    fusion_row_name, RowDetail, ScenarioRow, SuiteOutput, EXTRA_FUSIONS, GROUND_TRUTH, ORACLE,
-    ORACLE_IN_VIEW,
+    fusion_row_name, RowDetail, ScenarioRow, SuiteOutput, CONTEXT_ORACLE, EXTRA_FUSIONS,
+    GROUND_TRUTH, ORACLE, ORACLE_IN_VIEW,
 };
 
 /// Looks a row up.
@@ -81,6 +81,12 @@ fn nav_table(out: &SuiteOutput, env: Env, pref: PreferenceKind) -> String {
     if let Some(r) = find(out, env, pref, ContextKind::Informative, ORACLE_IN_VIEW) {
         s += &row_line(
             "Local oracle, costs re-ranked per view (perfect training targets)",
+            Some(r),
+        );
+    }
+    if let Some(r) = find(out, env, pref, ContextKind::Informative, CONTEXT_ORACLE) {
+        s += &row_line(
+            "Context oracle (true terrains, costs the context implies under the training prior)",
             Some(r),
         );
     }
@@ -305,7 +311,11 @@ pub fn markdown(out: &SuiteOutput) -> String {
           path's planning cost on the ground-truth costmap over the Ground Truth path's, minus \
           one. Runs that did not reach the goal are completed by the ground-truth path for the \
           regret. The local oracle drives the same simulator on the true costs of what it sees: \
-          its gap to Ground Truth is what the receding horizon alone costs.\n\n";
+          its gap to Ground Truth is what the receding horizon alone costs. The context oracle \
+          recognises every terrain too, but costs each one by what the context's pairs imply \
+          under the training data's prior over orderings (its posterior mean): its gap to the \
+          local oracle is what the context leaves open, and a model's gap to it is the model's \
+          own.\n\n";
     for (n, env) in [("I", Env::Seen), ("II", Env::Unseen)] {
         for pref in PreferenceKind::ALL {
             let _ = writeln!(

@@ -31,6 +31,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{EvalError, Result};
 use crate::method::{CostmapMethod, PacerMethod, PreferenceSpec};
 use crate::mre::{held_out_examples, ranking_errors, MreConfig};
+use crate::posterior::{posterior_costs, OrderingPrior};
 use crate::scenario::{
     ContextKind, Env, EvalWorld, NamedPairs, Orderings, PreferenceKind, ScenarioConfig, Scenarios,
 };
@@ -38,7 +39,7 @@ use crate::sim::{
     oracle_costmap, oracle_costmap_in_view, receding_horizon, receding_horizon_with, score_run,
     tiled_map, Fusion, RunResult, RunScore, SimConfig, Truth,
 };
-use crate::tiers::ground_truth_costmap;
+use crate::tiers::{ground_truth_costmap, TierMap};
 
 /// Name of the Ground Truth row.
 pub const GROUND_TRUTH: &str = "ground_truth";
@@ -57,6 +58,11 @@ type OracleFn = fn(
 /// Row name of the local oracle whose costs are re-ranked per view like training targets, see
 /// [`crate::sim::oracle_costmap_in_view`].
 pub const ORACLE_IN_VIEW: &str = "local_oracle_in_view";
+
+/// Row name of the context oracle (receding mode, informative context): perfect recognition of
+/// the terrains, each costing what the context implies under the training data's prior over
+/// orderings, see [`context_oracle_tiers`].
+pub const CONTEXT_ORACLE: &str = "context_oracle";
 
 /// The fusion rules the headline PACER model is run with besides the suite's own (receding
 /// mode, informative context), in row order.
@@ -407,6 +413,8 @@ enum Perception<'a> {
     Tiled(Arc<Costmap>),
     /// Perfect perception of the true costs (the oracle rows, receding mode).
     Oracle(OracleFn),
+    /// Perfect recognition, each terrain costing what the map gives it (the context oracle).
+    Costs(Arc<TierMap>),
 }
 
 /// One simulated run: pair `pair` of a world through `perception`, recorded under `key`.
@@ -441,6 +449,18 @@ fn simulate(
         Perception::Oracle(oracle) => {
             let tiers = truth.tiers;
             let mut local = |v: &pacer_data::BevView| oracle(v, tiers, renderer);
+            receding_horizon_with(
+                world,
+                renderer,
+                &mut local,
+                s,
+                g,
+                &job.sim,
+                &mut planners.robot,
+            )?
+        }
+        Perception::Costs(map) => {
+            let mut local = |v: &pacer_data::BevView| oracle_costmap(v, map, renderer);
             receding_horizon_with(
                 world,
                 renderer,
@@ -514,7 +534,9 @@ impl Recorder<'_, '_> {
         for (job, (run, score)) in jobs.into_iter().zip(results) {
             let (env, pref, ctx, name) = &job.key;
             let what = match job.perception {
-                Perception::Oracle(_) => format!("{} world {} {name}", env.name(), w.index),
+                Perception::Oracle(_) | Perception::Costs(_) => {
+                    format!("{} world {} {name}", env.name(), w.index)
+                }
                 _ => format!(
                     "{} world {} {} {} {name}",
                     env.name(),
@@ -552,7 +574,7 @@ fn run_count(
             total += 2 * fusions * k;
         }
         if cfg.mode == SimMode::Receding {
-            total += 4 * k;
+            total += 6 * k;
         }
     }
     total
@@ -613,6 +635,69 @@ fn oracle_jobs(cfg: &SuiteConfig, w: &EvalWorld, pref: PreferenceKind) -> Vec<Jo
         }
     }
     jobs
+}
+
+/// The world's terrains costed by what the informative context's `pairs` imply
+/// ([`crate::posterior`]), with the prior of phase-3 training data: on seen worlds the
+/// realistic ordering (D_real, a third of the examples), its inversion (half of D_shuffled, a
+/// sixth) and uniformly random strict orderings (the rest of D_shuffled and all of
+/// D_synthetic, half); on unseen worlds only the random ones, since training never ranks the
+/// novel kinds by their realistic order. Tiers stay the truth's (they score the runs).
+pub fn context_oracle_tiers(
+    w: &EvalWorld,
+    truth: &TierMap,
+    pairs: &[(String, String)],
+) -> Result<TierMap> {
+    let names: Vec<String> = truth.labels.values().map(|(n, _, _)| n.clone()).collect();
+    let mut terrains = names.clone();
+    terrains.sort();
+    terrains.dedup();
+    let realistic = &w.realistic.ordering;
+    let prior = match w.env {
+        Env::Seen => OrderingPrior {
+            families: vec![
+                (1.0 / 3.0, realistic.clone()),
+                (1.0 / 6.0, realistic.inverted()),
+            ],
+            uniform: 0.5,
+        },
+        Env::Unseen => OrderingPrior {
+            families: Vec::new(),
+            uniform: 1.0,
+        },
+    };
+    let costs = posterior_costs(&terrains, pairs, &prior)?;
+    let mut map = truth.clone();
+    for (name, _, cost) in map.labels.values_mut() {
+        if let Some(i) = terrains.iter().position(|t| t == name) {
+            *cost = costs[i] as f32;
+        }
+    }
+    Ok(map)
+}
+
+/// The context oracle's runs on every pair of a world (receding mode, informative context).
+fn context_oracle_jobs(
+    cfg: &SuiteConfig,
+    w: &EvalWorld,
+    pref: PreferenceKind,
+    truth: &TierMap,
+    pairs: &[(String, String)],
+) -> Result<Vec<Job<'static>>> {
+    let map = Arc::new(context_oracle_tiers(w, truth, pairs)?);
+    Ok((0..w.pairs.len())
+        .map(|pair| Job {
+            key: (
+                w.env,
+                pref,
+                ContextKind::Informative,
+                CONTEXT_ORACLE.to_owned(),
+            ),
+            pair,
+            sim: cfg.sim,
+            perception: Perception::Costs(Arc::clone(&map)),
+        })
+        .collect())
 }
 
 /// One method's runs on every pair of a world: receding horizon through the method, or in
@@ -739,7 +824,9 @@ pub fn run_suite(
     }
     let names: Vec<String> = methods.iter().map(|m| m.name()).collect();
     for (i, n) in names.iter().enumerate() {
-        if names[..i].contains(n) || n == GROUND_TRUTH || n == ORACLE || n == ORACLE_IN_VIEW {
+        if names[..i].contains(n)
+            || [GROUND_TRUTH, ORACLE, ORACLE_IN_VIEW, CONTEXT_ORACLE].contains(&n.as_str())
+        {
             return Err(EvalError::Scenario(format!("two methods are named `{n}`")));
         }
     }
@@ -816,6 +903,9 @@ pub fn run_suite(
                     patches: &w.bank,
                 };
                 let mut jobs = std::mem::take(&mut oracles);
+                if cfg.mode == SimMode::Receding && ctx == ContextKind::Informative {
+                    jobs.extend(context_oracle_jobs(cfg, w, pref, tiers, &sc.pairs)?);
+                }
                 let runs = |m: &dyn CostmapMethod| {
                     m.supports(w.env) && (m.uses_context() || ctx == ContextKind::Informative)
                 };
@@ -854,6 +944,7 @@ pub fn run_suite(
     order.splice(1..1, fusion_names.iter().map(|(_, n)| n.clone()));
     order.push(ORACLE.into());
     order.push(ORACLE_IN_VIEW.into());
+    order.push(CONTEXT_ORACLE.into());
     order.push(GROUND_TRUTH.into());
     let Recorder {
         mut acc,

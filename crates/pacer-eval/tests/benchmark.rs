@@ -10,7 +10,8 @@ use pacer_eval::sim::{
     receding_horizon, score_run, tiled_map, Fusion, RunResult, SimConfig, Truth,
 };
 use pacer_eval::suite::{
-    fusion_row_name, run_suite, SuiteConfig, SuiteKind, GROUND_TRUTH, ORACLE, ORACLE_IN_VIEW,
+    fusion_row_name, run_suite, SuiteConfig, SuiteKind, CONTEXT_ORACLE, GROUND_TRUTH, ORACLE,
+    ORACLE_IN_VIEW,
 };
 use pacer_eval::tiers::{ground_truth_costmap, tier_shares, Tier, TierMap};
 use pacer_plan::Planner;
@@ -287,9 +288,9 @@ fn tiny_suite_rows_are_complete_consistent_and_deterministic() {
     let jb = serde_json::to_string(&b.json).unwrap();
     assert_eq!(ja, jb, "two runs with one seed differ");
 
-    // 2 envs x 2 preferences x (2 contexts x (PACER + GT) + the two local oracles + PACER
-    // under the two other fusion rules).
-    assert_eq!(a.json.scenarios.len(), 32);
+    // 2 envs x 2 preferences x (2 contexts x (PACER + GT) + the two local oracles + the
+    // context oracle + PACER under the two other fusion rules).
+    assert_eq!(a.json.scenarios.len(), 36);
     for fusion in [Fusion::Mean, Fusion::None] {
         let name = fusion_row_name("pacer:random", fusion);
         let rows: Vec<_> = a
@@ -306,8 +307,15 @@ fn tiny_suite_rows_are_complete_consistent_and_deterministic() {
     for env in Env::ALL {
         for pref in PreferenceKind::ALL {
             for ctx in ContextKind::ALL {
-                for m in ["pacer:random", GROUND_TRUTH, ORACLE, ORACLE_IN_VIEW] {
-                    if (m == ORACLE || m == ORACLE_IN_VIEW) && ctx == ContextKind::Uninformative {
+                let oracles = [ORACLE, ORACLE_IN_VIEW, CONTEXT_ORACLE];
+                for m in [
+                    "pacer:random",
+                    GROUND_TRUTH,
+                    ORACLE,
+                    ORACLE_IN_VIEW,
+                    CONTEXT_ORACLE,
+                ] {
+                    if oracles.contains(&m) && ctx == ContextKind::Uninformative {
                         continue;
                     }
                     let row = a
