@@ -11,7 +11,8 @@
 //!   falling back to a learned prior; takes any number of pairs, in any order.
 //! - [`ModelInput`]: a batch as tensors, from plain `Vec<f32>` buffers ([`ModelInput::new`],
 //!   [`ModelInput::from_raw`]); contexts are `[B, P, 2, 3, h, w]` plus a `[B, P]` pair mask.
-//! - [`soft_bce_with_logits`]: the training loss (soft targets, valid pixels only).
+//! - [`soft_bce_with_logits`]: the training loss (soft targets, valid pixels only), and
+//!   [`level_rank_hinge`], an optional contrast term between the cost levels of a view.
 //! - [`save_model`] / [`load_model`]: safetensors weights with `config.json` beside them.
 //! - [`fit_bev`]: the one rule for BEV sizes (native `256 x 128`, same-shape sizes resized,
 //!   others refused) that every front end applies before the network.
@@ -61,8 +62,8 @@ pub use infer::{bundled_model_dir, load_costmap_model, CostmapGenerator, Costmap
 pub use input::{
     context_pairs, pairs_from_packed, ModelInput, RawInput, BEV_HEIGHT, BEV_WIDTH, PATCH_SIZE,
 };
-pub use loss::soft_bce_with_logits;
+pub use loss::{cost_levels, level_rank_hinge, soft_bce_with_logits};
 pub use matchnet::{MatchConfig, MatchOutput, PrefMatchNet};
 pub use model::{ModelConfig, PacerModel};
-pub use store::{load_config, load_model, load_weights, model_paths, save_model};
+pub use store::{load_config, load_model, load_weights, load_weights_but, model_paths, save_model};
 pub use unet::{CtxPool, Fusion, PacerUnet, UnetConfig};

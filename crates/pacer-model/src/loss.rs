@@ -10,6 +10,15 @@
 //!
 //! which never exponentiates a positive number, and is averaged over the pixels the mask marks
 //! valid.
+//!
+//! [`level_rank_hinge`] is an optional second term (`[loss] rank_weight` in `train.toml`). BCE
+//! against soft targets is minimised by the *expected* cost, so a network unsure of a terrain's
+//! place predicts the middle of the range, and the trained costmaps came out flat (the five
+//! campus terrains of the shipped-model test span 0.10 of cost where the targets span 0.67),
+//! which lets the planner cut across costlier ground. The hinge asks each pair of cost levels
+//! in a view to be at least as far apart in mean predicted cost as in target cost, so it
+//! rewards getting the order of what is in view right with contrast, and is 0 for a network
+//! that predicts the targets exactly.
 
 use burn::prelude::*;
 
@@ -31,9 +40,140 @@ pub fn soft_bce_with_logits<const D: usize>(
     (per_pixel * mask).sum() / valid
 }
 
+/// Mean over the ordered level pairs of every sample of `max(0, (t_i - t_j) - (p_i - p_j))`,
+/// for the pairs with `t_i > t_j`, where `p_l` is the mean of `sigmoid(logits)` over the
+/// pixels of level `l` and `t_l` its target cost.
+///
+/// A batch without any such pair gives 0.
+///
+/// # Shapes
+/// - `logits`: `[B, 1, H, W]`
+/// - `levels`: `[B, L, H, W]`, 1 where a valid pixel belongs to level `l` (padding levels are
+///   all 0)
+/// - `level_cost`: `[B, L]`, the target cost of each level (any value for padding levels)
+/// - output: `[1]`
+pub fn level_rank_hinge(logits: Tensor<4>, levels: Tensor<4>, level_cost: Tensor<2>) -> Tensor<1> {
+    let [b, l, _, _] = levels.dims();
+    let p = burn::tensor::activation::sigmoid(logits);
+    let count: Tensor<2> = levels.clone().sum_dims(&[2, 3]).reshape([b, l]);
+    let sum: Tensor<2> = (p * levels).sum_dims(&[2, 3]).reshape([b, l]);
+    let present = count.clone().greater_elem(0.0).float();
+    let mean = sum / count.clamp_min(1.0);
+    let dp = mean.clone().reshape([b, l, 1]) - mean.reshape([b, 1, l]);
+    let dt = level_cost.clone().reshape([b, l, 1]) - level_cost.reshape([b, 1, l]);
+    let both = present.clone().reshape([b, l, 1]) * present.reshape([b, 1, l]);
+    let pairs = dt.clone().greater_elem(0.0).float() * both;
+    let hinge = (dt - dp).clamp_min(0.0) * pairs.clone();
+    hinge.sum() / pairs.sum().clamp_min(1.0)
+}
+
+/// The cost levels of one sample: each distinct target over its valid pixels (ascending), and
+/// each pixel's level index (`None` for invalid pixels).
+pub fn cost_levels(target: &[f32], valid: &[bool]) -> (Vec<f32>, Vec<Option<usize>>) {
+    let mut costs: Vec<f32> = target
+        .iter()
+        .zip(valid)
+        .filter(|(_, &v)| v)
+        .map(|(&t, _)| t)
+        .collect();
+    costs.sort_by(f32::total_cmp);
+    costs.dedup();
+    let index = target
+        .iter()
+        .zip(valid)
+        .map(|(t, &v)| v.then(|| costs.partition_point(|c| c.total_cmp(t).is_lt())))
+        .collect();
+    (costs, index)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rank_hinge_matches_a_direct_loop() {
+        let dev = Device::flex();
+        // Two samples of 2 x 3 pixels, up to 3 levels.
+        let logits = [
+            0.3f32, -1.0, 2.0, 0.0, 0.5, -0.2, 1.0, 1.0, -3.0, 0.7, 0.1, 0.0,
+        ];
+        let target = [
+            0.0f32, 0.5, 1.0, 0.0, 0.5, 1.0, 0.2, 0.2, 0.9, 0.9, 0.2, 0.9,
+        ];
+        let valid = [
+            true, true, true, true, false, true, true, true, true, true, true, false,
+        ];
+        let (b, l, hw) = (2usize, 3usize, 6usize);
+        let mut levels = vec![0.0f32; b * l * hw];
+        let mut level_cost = vec![0.0f32; b * l];
+        for s in 0..b {
+            let (costs, idx) = cost_levels(&target[s * hw..][..hw], &valid[s * hw..][..hw]);
+            for (k, c) in costs.iter().enumerate() {
+                level_cost[s * l + k] = *c;
+            }
+            for (px, i) in idx.iter().enumerate() {
+                if let Some(i) = i {
+                    levels[(s * l + i) * hw + px] = 1.0;
+                }
+            }
+        }
+        // Direct: per sample, mean sigmoid per distinct target, hinge over pairs.
+        let sig = |x: f32| 1.0 / (1.0 + (-(x as f64)).exp());
+        let (mut total, mut n) = (0.0f64, 0.0f64);
+        for s in 0..b {
+            let mut groups: Vec<(f64, f64, f64)> = Vec::new(); // (cost, sum, count)
+            for px in 0..hw {
+                let k = s * hw + px;
+                if !valid[k] {
+                    continue;
+                }
+                let t = target[k] as f64;
+                match groups.iter_mut().find(|g| g.0 == t) {
+                    Some(g) => {
+                        g.1 += sig(logits[k]);
+                        g.2 += 1.0;
+                    }
+                    None => groups.push((t, sig(logits[k]), 1.0)),
+                }
+            }
+            for a in &groups {
+                for c in &groups {
+                    if a.0 > c.0 {
+                        total += ((a.0 - c.0) - (a.1 / a.2 - c.1 / c.2)).max(0.0);
+                        n += 1.0;
+                    }
+                }
+            }
+        }
+        let want = total / n;
+        let t4 =
+            |v: Vec<f32>, c: usize| Tensor::<4>::from_data(TensorData::new(v, [b, c, 2, 3]), &dev);
+        let cost = Tensor::<2>::from_data(TensorData::new(level_cost, [b, l]), &dev);
+        let got: f32 =
+            level_rank_hinge(t4(logits.to_vec(), 1), t4(levels.clone(), l), cost.clone())
+                .into_scalar();
+        assert!((got as f64 - want).abs() < 1e-6, "{got} vs {want}");
+        assert!(want > 0.0);
+        // No pair of levels (all pixels in one level): 0.
+        let one_level = t4(
+            (0..b * l * hw)
+                .map(|i| if (i / hw) % l == 0 { 1.0 } else { 0.0 })
+                .collect(),
+            l,
+        );
+        let zero: f32 = level_rank_hinge(t4(logits.to_vec(), 1), one_level, cost).into_scalar();
+        assert_eq!(zero, 0.0);
+    }
+
+    #[test]
+    fn cost_levels_by_hand() {
+        let (c, i) = cost_levels(
+            &[0.5, 0.0, 0.5, 1.0, 0.25],
+            &[true, true, true, true, false],
+        );
+        assert_eq!(c, vec![0.0, 0.5, 1.0]);
+        assert_eq!(i, vec![Some(1), Some(0), Some(1), Some(2), None]);
+    }
 
     /// The textbook formula, in f64, with `log σ(x) = -log(1 + e^-x)` taken where it is exact.
     fn direct(x: f64, y: f64) -> f64 {

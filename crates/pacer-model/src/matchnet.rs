@@ -99,6 +99,13 @@ pub struct MatchConfig {
     pub token_layers: usize,
     /// Decoder channels at 1/2 resolution (half of it at full resolution); even, >= 2.
     pub dec_width: usize,
+    /// Let the context modulate the prior path too ([`PrefMatchNet`], step 4): a per-channel
+    /// scale and shift of the prior's features from the mean preferred and mean
+    /// less-preferred token, zero-initialised so a warm start begins at the old network.
+    /// Without it a terrain that no context patch matches gets the BEV-only prior, which is
+    /// the realistic ordering's cost even when the context's pairs are all inverted.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub context_prior: bool,
 }
 
 impl Default for MatchConfig {
@@ -109,6 +116,7 @@ impl Default for MatchConfig {
             heads: 4,
             token_layers: 1,
             dec_width: 16,
+            context_prior: false,
         }
     }
 }
@@ -169,7 +177,12 @@ impl MatchConfig {
             + ConvNormAct::pointwise_params(dw / 2 + 3, dw / 2)
             + dw / 2
             + 1;
-        encoder + 2 * d + self.token_layers * token_layer + attention + heads + decoder
+        let film = if self.context_prior {
+            linear(2 * d, 2 * d)
+        } else {
+            0
+        };
+        encoder + 2 * d + self.token_layers * token_layer + attention + heads + decoder + film
     }
 
     /// Builds the network.
@@ -211,6 +224,11 @@ impl MatchConfig {
             null_key: Param::from_tensor(Tensor::random([d], normal, dev)),
             null_value: Param::from_tensor(Tensor::random([d], normal, dev)),
             prior: ConvNormAct::new(d, d, 1, dev),
+            prior_film: self.context_prior.then(|| {
+                LinearConfig::new(2 * d, 2 * d)
+                    .with_initializer(burn::nn::Initializer::Zeros)
+                    .init(dev)
+            }),
             matched: ConvNormAct::pointwise(2 * d + self.heads, d, dev),
             log_temperature: Param::from_tensor(Tensor::zeros([self.heads], dev)),
             log_colour_scale: Param::from_tensor(Tensor::full(
@@ -358,6 +376,9 @@ pub struct PrefMatchNet {
     null_key: Param<Tensor<1>>,
     null_value: Param<Tensor<1>>,
     prior: ConvNormAct,
+    /// Context modulation of the prior (`MatchConfig::context_prior`): `[mean preferred token,
+    /// mean other token] -> [scale - 1, shift]` per channel.
+    prior_film: Option<Linear>,
     matched: ConvNormAct,
     /// Per-head log of the cross-attention temperature (multiplies the scaled scores).
     log_temperature: Param<Tensor<1>>,
@@ -426,6 +447,7 @@ impl PrefMatchNet {
         let emb = fp.mean_dim(3).mean_dim(2).reshape([b, t, d]); // [B, 2P, d], order (pair, side)
 
         let token_mask = pair_mask
+            .clone()
             .reshape([b, p, 1])
             .expand([b, p, 2])
             .reshape([b, t]);
@@ -442,6 +464,24 @@ impl PrefMatchNet {
         }
 
         let keys = self.match_proj.forward(self.match_norm.forward(emb)); // [B, 2P, d]
+        let film = self.prior_film.as_ref().map(|film| {
+            // Mean preferred and mean less-preferred token over the real pairs.
+            let real = pair_mask.clone().reshape([b, p, 1, 1]);
+            let count = pair_mask
+                .clone()
+                .sum_dim(1)
+                .clamp_min(1.0)
+                .reshape([b, 1, 1]);
+            let sides = (tokens.clone().reshape([b, p, 2, d]) * real)
+                .sum_dim(1)
+                .reshape([b, 2, d])
+                / count;
+            let v = film.forward(sides.reshape([b, 2 * d])); // [B, 2d]
+            (
+                v.clone().narrow(1, 0, d).reshape([b, d, 1, 1]),
+                v.narrow(1, d, d).reshape([b, d, 1, 1]),
+            )
+        });
         let values = self.value_proj.forward(tokens); // [B, 2P, d]
         let null_k = self.null_key.val().reshape([1, 1, d]).expand([b, 1, d]);
         let null_v = self.null_value.val().reshape([1, 1, d]).expand([b, 1, d]);
@@ -495,7 +535,10 @@ impl PrefMatchNet {
             .mean_dim(1)
             .reshape([b, 1, h4, w4]);
 
-        let prior = self.prior.forward(f.clone()); // [B, d, H/4, W/4]
+        let mut prior = self.prior.forward(f.clone()); // [B, d, H/4, W/4]
+        if let Some((scale, shift)) = film {
+            prior = prior.clone() + prior * scale + shift;
+        }
         let matched = self.matched.forward(Tensor::cat(vec![f, att, evidence], 1)); // [B, d, H/4, W/4]
         let x = prior * null_weight.clone() + matched * null_weight.clone().neg().add_scalar(1.0);
 
@@ -527,15 +570,92 @@ mod tests {
                 heads: 2,
                 token_layers: 2,
                 dec_width: 6,
+                context_prior: false,
             },
             MatchConfig {
                 token_layers: 0,
+                ..MatchConfig::default()
+            },
+            MatchConfig {
+                context_prior: true,
                 ..MatchConfig::default()
             },
         ] {
             let net = cfg.init(&dev).unwrap();
             assert_eq!(net.num_params(), cfg.param_count(), "{cfg:?}");
         }
+    }
+
+    /// Random tensor of `shape` in [0, 1).
+    fn rand<const D: usize>(shape: [usize; D], dev: &Device) -> Tensor<D> {
+        Tensor::random(shape, Distribution::Uniform(0.0, 1.0), dev)
+    }
+
+    #[test]
+    fn context_prior_starts_as_identity_and_reads_only_real_pairs_in_any_order() {
+        let dev = Device::flex();
+        dev.seed(7);
+        let cfg = MatchConfig {
+            enc_width: 4,
+            embed_dim: 8,
+            heads: 2,
+            token_layers: 1,
+            dec_width: 4,
+            context_prior: false,
+        };
+        let plain = cfg.init(&dev).unwrap();
+        let (bev, mask) = (
+            rand([1, 3, 32, 32], &dev),
+            Tensor::ones([1, 1, 32, 32], &dev),
+        );
+        let context = rand([1, 3, 2, 3, 16, 16], &dev);
+        let pair_mask =
+            Tensor::<2>::from_data(TensorData::new(vec![1.0f32, 1.0, 0.0], [1, 3]), &dev);
+        let out = |net: &PrefMatchNet, ctx: Tensor<6>| -> Vec<f32> {
+            net.forward(bev.clone(), mask.clone(), ctx, pair_mask.clone())
+                .into_data()
+                .try_to_vec::<f32>()
+                .unwrap()
+        };
+        let base = out(&plain, context.clone());
+
+        // Zero-initialised modulation: the same logits as the network without it.
+        let mut film = plain.clone();
+        film.prior_film = Some(
+            LinearConfig::new(16, 16)
+                .with_initializer(burn::nn::Initializer::Zeros)
+                .init(&dev),
+        );
+        assert_eq!(out(&film, context.clone()), base);
+
+        // With random weights the output moves, but not with the padding slot's patches nor
+        // with the order of the real pairs.
+        film.prior_film = Some(LinearConfig::new(16, 16).init(&dev));
+        let moved = out(&film, context.clone());
+        let diff = |a: &[f32], b: &[f32]| {
+            a.iter()
+                .zip(b)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0f32, f32::max)
+        };
+        assert!(diff(&moved, &base) > 1e-4);
+        let padded = Tensor::cat(
+            vec![
+                context.clone().narrow(1, 0, 2),
+                rand([1, 1, 2, 3, 16, 16], &dev),
+            ],
+            1,
+        );
+        assert!(diff(&out(&film, padded), &moved) < 1e-5);
+        let swapped = Tensor::cat(
+            vec![
+                context.clone().narrow(1, 1, 1),
+                context.clone().narrow(1, 0, 1),
+                context.narrow(1, 2, 1),
+            ],
+            1,
+        );
+        assert!(diff(&out(&film, swapped), &moved) < 1e-5);
     }
 
     #[test]

@@ -479,6 +479,24 @@ pub fn load_weights(model: &mut PacerModel, weights: &Path) -> Result<()> {
 /// [`load_weights`] for any burn module: checks the file ([`read_weight_file`]), then loads
 /// it, refusing missing tensors, extra tensors and tensors of another shape.
 pub fn load_module_weights<M: Module>(module: &mut M, weights: &Path) -> Result<()> {
+    load_module_weights_but(module, weights, |_| false)
+}
+
+/// [`load_weights`] for a warm start of a network that extends the saved one: tensors whose
+/// path `new` accepts may be missing from the file and keep their initial values.
+pub fn load_weights_but(
+    model: &mut PacerModel,
+    weights: &Path,
+    new: impl Fn(&str) -> bool,
+) -> Result<()> {
+    load_module_weights_but(model, weights, new)
+}
+
+fn load_module_weights_but<M: Module>(
+    module: &mut M,
+    weights: &Path,
+    new: impl Fn(&str) -> bool,
+) -> Result<()> {
     let file = read_weight_file(weights)?;
     let err = |problem: String| ModelError::Weights {
         path: weights.to_path_buf(),
@@ -508,8 +526,13 @@ pub fn load_module_weights<M: Module>(module: &mut M, weights: &Path) -> Result<
             other => format!("{other}{more}"),
         }));
     }
-    if !applied.missing.is_empty() {
-        let names: Vec<&str> = applied.missing.iter().map(|(p, _)| p.as_str()).collect();
+    let names: Vec<&str> = applied
+        .missing
+        .iter()
+        .map(|(p, _)| p.as_str())
+        .filter(|p| !new(p))
+        .collect();
+    if !names.is_empty() {
         return Err(err(format!(
             "missing tensors the configured network needs: {}",
             names.join(", ")
@@ -577,6 +600,7 @@ mod tests {
                 heads: 2,
                 token_layers: 1,
                 dec_width: 4,
+                context_prior: false,
             }),
         ]
     }

@@ -159,6 +159,7 @@ fn match_configs() -> Vec<MatchConfig> {
             heads: 2,
             token_layers: 0,
             dec_width: 4,
+            context_prior: false,
         },
         MatchConfig {
             enc_width: 8,
@@ -166,6 +167,7 @@ fn match_configs() -> Vec<MatchConfig> {
             heads: 3,
             token_layers: 2,
             dec_width: 6,
+            context_prior: false,
         },
         MatchConfig {
             enc_width: 12,
@@ -173,6 +175,7 @@ fn match_configs() -> Vec<MatchConfig> {
             heads: 1,
             token_layers: 1,
             dec_width: 10,
+            context_prior: false,
         },
     ]
 }
@@ -352,6 +355,7 @@ fn bad_inputs_and_weights_are_errors() {
         heads: 2,
         token_layers: 1,
         dec_width: 4,
+        context_prior: false,
     });
     let dir = tempfile::tempdir().unwrap();
     random_model(&cfg, dir.path(), 5);

@@ -4,7 +4,7 @@
 use burn::prelude::*;
 use pacer_data::Example;
 use pacer_model::input::{RawInput, Sample};
-use pacer_model::ModelInput;
+use pacer_model::{cost_levels, ModelInput};
 
 use crate::error::Result;
 
@@ -61,4 +61,41 @@ impl RawBatch {
         let input = ModelInput::from_raw(self.input, device)?;
         Ok(Batch { input, target })
     }
+}
+
+/// The cost levels of each example for [`pacer_model::level_rank_hinge`]: `[B, L, H, W]` level
+/// masks and `[B, L]` level costs, `L` the most levels of any example (at least 1).
+pub fn level_tensors(examples: &[Example], device: &Device) -> Result<(Tensor<4>, Tensor<2>)> {
+    let per: Vec<_> = examples
+        .iter()
+        .map(|ex| cost_levels(&ex.target, &ex.valid))
+        .collect();
+    let l = per.iter().map(|(c, _)| c.len()).max().unwrap_or(0).max(1);
+    let b = examples.len();
+    let [h, w] = examples.first().map_or([0, 0], |ex| {
+        [ex.bev.height() as usize, ex.bev.width() as usize]
+    });
+    let hw = h * w;
+    if let Some(ex) = examples.iter().find(|ex| ex.target.len() != hw) {
+        return Err(pacer_data::DataError::Invalid(format!(
+            "example {}: {} target pixels in a batch of {h} x {w} views",
+            ex.index,
+            ex.target.len()
+        ))
+        .into());
+    }
+    let mut masks = vec![0.0f32; b * l * hw];
+    let mut costs = vec![0.0f32; b * l];
+    for (s, (levels, index)) in per.iter().enumerate() {
+        costs[s * l..][..levels.len()].copy_from_slice(levels);
+        for (px, i) in index.iter().enumerate() {
+            if let Some(i) = i {
+                masks[(s * l + i) * hw + px] = 1.0;
+            }
+        }
+    }
+    Ok((
+        Tensor::from_data(TensorData::new(masks, [b, l, h, w]), device),
+        Tensor::from_data(TensorData::new(costs, [b, l]), device),
+    ))
 }

@@ -45,6 +45,14 @@ impl Default for OptimConfig {
     }
 }
 
+/// Terms of the training loss beside the soft-target BCE.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LossConfig {
+    /// Weight of [`pacer_model::level_rank_hinge`] (0: BCE alone, as every shipped model).
+    pub rank_weight: f64,
+}
+
 /// One training phase.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -130,6 +138,9 @@ pub struct TrainConfig {
     /// Optimiser.
     #[serde(default)]
     pub optim: OptimConfig,
+    /// Loss terms beside BCE.
+    #[serde(default)]
+    pub loss: LossConfig,
     /// The phases, run in order.
     pub phases: Vec<PhaseConfig>,
     /// Validate every this many steps (and at each phase end).
@@ -162,6 +173,7 @@ impl TrainConfig {
             pairs: 3,
             min_pairs: 1,
             optim: OptimConfig::default(),
+            loss: LossConfig::default(),
             phases: vec![
                 PhaseConfig {
                     phase: 1,
@@ -263,6 +275,7 @@ impl TrainConfig {
                 warmup_steps: 5,
                 ..OptimConfig::default()
             },
+            loss: LossConfig::default(),
             phases: vec![
                 PhaseConfig {
                     phase: 1,

@@ -11,10 +11,10 @@ use pacer_core::{Progress, ProgressFn};
 use pacer_data::dataset::{ExampleEngine, ExampleStream};
 use pacer_data::source::derive_rng;
 use pacer_data::Example;
-use pacer_model::{save_model, soft_bce_with_logits, ModelConfig, PacerModel};
+use pacer_model::{level_rank_hinge, save_model, soft_bce_with_logits, ModelConfig, PacerModel};
 use rand::Rng;
 
-use crate::batcher::raw_batch;
+use crate::batcher::{level_tensors, raw_batch};
 use crate::checkpoint::{self, CheckpointMeta};
 use crate::config::TrainConfig;
 use crate::error::{Result, TrainError};
@@ -123,14 +123,27 @@ fn check_run_dir(run: &Path, cfg: &TrainConfig, resume: bool) -> Result<()> {
 /// Loads the weights of `init` into `model` (fine-tuning); its config must be `expected`.
 fn warm_start(model: &mut PacerModel, init: &Path, expected: &ModelConfig) -> Result<()> {
     let found = pacer_model::load_config(init)?;
-    if &found != expected {
+    // A match network may add the context modulation of its prior to saved weights without
+    // it: those tensors start at their (identity) initialisation.
+    let extends = match (&found, expected) {
+        (ModelConfig::Match(f), ModelConfig::Match(e)) => {
+            !f.context_prior
+                && e.context_prior
+                && pacer_model::MatchConfig {
+                    context_prior: false,
+                    ..e.clone()
+                } == *f
+        }
+        _ => false,
+    };
+    if &found != expected && !extends {
         return Err(TrainError::Config {
             path: init.into(),
             problem: "the initial weights are of another network config than `model`".into(),
         });
     }
     let (weights, _) = pacer_model::model_paths(init);
-    pacer_model::load_weights(model, &weights)?;
+    pacer_model::load_weights_but(model, &weights, |p| extends && p.contains("prior_film"))?;
     tracing::info!("initialised from {}", init.display());
     Ok(())
 }
@@ -235,7 +248,12 @@ pub fn train(
         let keep = pair_counts(cfg, step, examples.len());
         let batch = raw_batch(&examples, keep.as_deref())?.into_device(&dev)?;
         let out = model.forward(&batch.input);
-        let loss = soft_bce_with_logits(out, batch.target, batch.input.mask.clone());
+        let mut loss = soft_bce_with_logits(out.clone(), batch.target, batch.input.mask.clone());
+        if cfg.loss.rank_weight > 0.0 {
+            let (levels, level_cost) = level_tensors(&examples, &dev)?;
+            loss =
+                loss + level_rank_hinge(out, levels, level_cost).mul_scalar(cfg.loss.rank_weight);
+        }
         let loss_value = f64::from(loss.clone().into_scalar::<f32>());
         if !loss_value.is_finite() {
             return Err(TrainError::Diverged {
@@ -341,6 +359,25 @@ mod tests {
         std::fs::read(dir.join("model.safetensors")).unwrap()
     }
 
+    /// Largest absolute difference between two safetensors files' f32 values, tensor by tensor.
+    fn max_weight_diff(a: &[u8], b: &[u8]) -> f32 {
+        let ta = safetensors::SafeTensors::deserialize(a).unwrap();
+        let tb = safetensors::SafeTensors::deserialize(b).unwrap();
+        let floats = |v: &[u8]| -> Vec<f32> {
+            v.chunks(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect()
+        };
+        let mut d = 0.0f32;
+        for (name, va) in ta.tensors() {
+            let vb = tb.tensor(&name).unwrap();
+            for (x, y) in floats(va.data()).iter().zip(&floats(vb.data())) {
+                d = d.max((x - y).abs());
+            }
+        }
+        d
+    }
+
     #[test]
     fn smoke_training_lowers_validation_loss() {
         let _guard = model_lock();
@@ -419,6 +456,116 @@ mod tests {
         let c = tempfile::tempdir().unwrap();
         let err = train(
             &other,
+            engine,
+            &val,
+            &opts(c.path(), false, None),
+            &mut no_progress,
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("another network config"), "{err}");
+    }
+
+    #[test]
+    fn rank_term_is_deterministic_and_changes_the_weights() {
+        let _guard = model_lock();
+        let engine = frame_engine(3, 1);
+        let val = val_set(&engine);
+        // The level tensors of a batch: one mask per level, together covering the valid pixels.
+        let examples: Vec<_> = (0..2)
+            .map(|i| engine.example(5, i, &[DatasetKind::Real]).unwrap())
+            .collect();
+        let (levels, costs) = crate::batcher::level_tensors(&examples, &Device::flex()).unwrap();
+        let [b, l, h, w] = levels.dims();
+        assert_eq!((b, costs.dims()), (2, [2, l]));
+        assert_eq!(h * w, examples[0].target.len());
+        let covered: f32 = levels.sum().into_scalar();
+        let valid = examples
+            .iter()
+            .flat_map(|e| &e.valid)
+            .filter(|&&v| v)
+            .count();
+        assert_eq!(covered as usize, valid);
+
+        let mut cfg = TrainConfig::smoke_preset();
+        cfg.phases.truncate(1);
+        cfg.phases[0].steps = 2;
+        let run = |rank: f64| {
+            let mut c = cfg.clone();
+            c.loss.rank_weight = rank;
+            let dir = tempfile::tempdir().unwrap();
+            train(
+                &c,
+                engine.clone(),
+                &val,
+                &opts(dir.path(), false, None),
+                &mut no_progress,
+            )
+            .unwrap();
+            weights(&final_dir(dir.path()))
+        };
+        let (plain, ranked, again) = (run(0.0), run(1.0), run(1.0));
+        let same = max_weight_diff(&ranked, &again);
+        assert!(same <= 1e-6, "same seed, weights differ by {same}");
+        let moved = max_weight_diff(&plain, &ranked);
+        assert!(
+            moved > 1e-5,
+            "the rank term changed the weights by only {moved}"
+        );
+    }
+
+    #[test]
+    fn a_match_network_warm_starts_into_its_context_prior_variant() {
+        let _guard = model_lock();
+        let engine = frame_engine(3, 1);
+        let val = val_set(&engine);
+        let small = pacer_model::MatchConfig {
+            enc_width: 4,
+            embed_dim: 8,
+            heads: 2,
+            token_layers: 1,
+            dec_width: 4,
+            context_prior: false,
+        };
+        let mut cfg = TrainConfig::smoke_preset();
+        cfg.model = ModelConfig::Match(small.clone());
+        cfg.phases.truncate(1);
+        cfg.phases[0].steps = 2;
+        let a = tempfile::tempdir().unwrap();
+        let first = train(
+            &cfg,
+            engine.clone(),
+            &val,
+            &opts(a.path(), false, None),
+            &mut no_progress,
+        )
+        .unwrap();
+        let ended = first.rows.last().unwrap().val_bce;
+
+        let mut wider = cfg.clone();
+        wider.model = ModelConfig::Match(pacer_model::MatchConfig {
+            context_prior: true,
+            ..small
+        });
+        wider.init = Some(final_dir(a.path()));
+        let b = tempfile::tempdir().unwrap();
+        let second = train(
+            &wider,
+            engine.clone(),
+            &val,
+            &opts(b.path(), false, None),
+            &mut no_progress,
+        )
+        .unwrap();
+        // The added modulation starts at identity: the first row scores the loaded network.
+        let start = second.rows.first().unwrap().val_bce;
+        assert!((start - ended).abs() < 1e-6, "{start} vs {ended}");
+
+        // The other way round (dropping saved tensors) is still refused.
+        let mut narrower = cfg.clone();
+        narrower.init = Some(final_dir(b.path()));
+        let c = tempfile::tempdir().unwrap();
+        let err = train(
+            &narrower,
             engine,
             &val,
             &opts(c.path(), false, None),
@@ -555,30 +702,9 @@ mod tests {
         assert_eq!(resumed.steps, full.steps);
 
         let (wa, wb) = (weights(&final_dir(a.path())), weights(&final_dir(b.path())));
-        if wa != wb {
-            // Not bit-identical: compare values to 1e-6.
-            let ta = safetensors::SafeTensors::deserialize(&wa).unwrap();
-            let tb = safetensors::SafeTensors::deserialize(&wb).unwrap();
-            for (name, va) in ta.tensors() {
-                let vb = tb.tensor(&name).unwrap();
-                let fa: Vec<f32> = va
-                    .data()
-                    .chunks(4)
-                    .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                    .collect();
-                let fb: Vec<f32> = vb
-                    .data()
-                    .chunks(4)
-                    .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                    .collect();
-                let d = fa
-                    .iter()
-                    .zip(&fb)
-                    .map(|(x, y)| (x - y).abs())
-                    .fold(0.0f32, f32::max);
-                assert!(d <= 1e-6, "{name}: max diff {d}");
-            }
-        }
+        // Not always bit-identical: compare values to 1e-6.
+        let d = max_weight_diff(&wa, &wb);
+        assert!(d <= 1e-6, "max weight diff {d}");
         // The metrics log of the resumed run equals the uninterrupted one's, step by step.
         let steps = |r: &[MetricsRow]| r.iter().map(|x| x.step).collect::<Vec<_>>();
         assert_eq!(steps(&resumed.rows), steps(&full.rows));

@@ -8,7 +8,7 @@ use super::conv::{
     epilogue, gemm_rows, linear, matmul, norm_relu, normalise, Conv, Pool, Post, UpConv,
 };
 use super::Source;
-use crate::error::Result;
+use crate::error::{ModelError, Result};
 use crate::matchnet::MatchConfig;
 
 /// Conv + channel norm + ReLU.
@@ -249,6 +249,13 @@ pub(crate) struct FastMatch {
 
 impl FastMatch {
     pub fn new(cfg: &MatchConfig, src: &mut dyn Source) -> Result<Self> {
+        if cfg.context_prior {
+            return Err(ModelError::Config(
+                "match: the fast inference path does not implement context_prior yet; use \
+                 `--inference burn`"
+                    .into(),
+            ));
+        }
         cfg.validate()?;
         let (c, d, dw, heads) = (cfg.enc_width, cfg.embed_dim, cfg.dec_width, cfg.heads);
         let enc = Encoder {
