@@ -55,6 +55,10 @@
 //!    `a0 * prior + (1 - a0) * matched`: where no context patch matches (the paper's
 //!    uninformative-context case) attention falls on the null token and the output is the
 //!    learned realistic prior.
+//!    With `context_prior` the prior's features are first scaled and shifted per channel by
+//!    a linear map of the mean preferred and mean less-preferred token (zero-initialised):
+//!    without it a terrain no patch matches keeps its realistic cost under an inverted
+//!    context, which is where the benchmark's inverted rows lose most.
 //! 5. **Decoder**: `UpConv 2x2 (d -> c_dec)`, concat `S1`, unit `-> c_dec` at 1/2 resolution;
 //!    `UpConv 2x2 (c_dec -> c_dec/2)`, concat the RGB BEV itself (sharp terrain boundaries),
 //!    a pointwise (1x1) unit `-> c_dec/2` at full resolution (a 3x3 one there cost as much as

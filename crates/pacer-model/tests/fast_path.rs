@@ -167,7 +167,7 @@ fn match_configs() -> Vec<MatchConfig> {
             heads: 3,
             token_layers: 2,
             dec_width: 6,
-            context_prior: false,
+            context_prior: true,
         },
         MatchConfig {
             enc_width: 12,

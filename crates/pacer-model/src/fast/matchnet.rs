@@ -8,7 +8,7 @@ use super::conv::{
     epilogue, gemm_rows, linear, matmul, norm_relu, normalise, Conv, Pool, Post, UpConv,
 };
 use super::Source;
-use crate::error::{ModelError, Result};
+use crate::error::Result;
 use crate::matchnet::MatchConfig;
 
 /// Conv + channel norm + ReLU.
@@ -213,6 +213,9 @@ pub(crate) struct MatchContext {
     w_matched: Vec<f32>,
     /// `[d]`: the `matched` unit's bias plus the output projection's bias through it.
     b_matched: Vec<f32>,
+    /// The context's modulation of the prior (`context_prior`): per-channel gain
+    /// (`1 + scale`) and shift.
+    prior_film: Option<(Vec<f32>, Vec<f32>)>,
 }
 
 /// The fast match network.
@@ -232,6 +235,8 @@ pub(crate) struct FastMatch {
     null_key: Vec<f32>,
     null_value: Vec<f32>,
     prior: Cna,
+    /// `prior_film` (`[2d, 2d]`), if the network has it.
+    prior_film: Option<Linear>,
     /// The `matched` unit's 1x1 weights `[2d + heads, d]`, bias and norm.
     matched: Cna,
     temperature: Vec<f32>,
@@ -249,13 +254,6 @@ pub(crate) struct FastMatch {
 
 impl FastMatch {
     pub fn new(cfg: &MatchConfig, src: &mut dyn Source) -> Result<Self> {
-        if cfg.context_prior {
-            return Err(ModelError::Config(
-                "match: the fast inference path does not implement context_prior yet; use \
-                 `--inference burn`"
-                    .into(),
-            ));
-        }
         cfg.validate()?;
         let (c, d, dw, heads) = (cfg.enc_width, cfg.embed_dim, cfg.dec_width, cfg.heads);
         let enc = Encoder {
@@ -296,6 +294,10 @@ impl FastMatch {
         let null_key = src.get("null_key", &[d])?;
         let null_value = src.get("null_value", &[d])?;
         let prior = Cna::load(src, "prior", d, d, 3, 1)?;
+        let prior_film = cfg
+            .context_prior
+            .then(|| Linear::load(src, "prior_film", 2 * d, 2 * d))
+            .transpose()?;
         let matched = Cna::load(src, "matched", 2 * d + heads, d, 1, 1)?;
         let temperature = src
             .get("log_temperature", &[heads])?
@@ -354,6 +356,7 @@ impl FastMatch {
             null_key,
             null_value,
             prior,
+            prior_film,
             matched,
             temperature,
             colour_scale,
@@ -458,6 +461,20 @@ impl FastMatch {
             }
         }
 
+        // The prior's modulation from the mean preferred and mean other token.
+        let prior_film = self.prior_film.as_ref().map(|film| {
+            let mut sides = vec![0.0f32; 2 * d];
+            for (j, tv) in tok.iter().enumerate() {
+                for (sv, v) in sides[(j % 2) * d..][..d].iter_mut().zip(tv) {
+                    *sv += v;
+                }
+            }
+            let count = (n_tok / 2).max(1) as f32;
+            sides.iter_mut().for_each(|v| *v /= count);
+            let v = film.apply(&sides);
+            (v[..d].iter().map(|s| 1.0 + s).collect(), v[d..].to_vec())
+        });
+
         let t = n_tok + 1;
         let mut keys = Vec::with_capacity(t * d);
         for e in &emb {
@@ -514,6 +531,7 @@ impl FastMatch {
             stats,
             w_matched,
             b_matched,
+            prior_film,
         }
     }
 
@@ -619,8 +637,17 @@ impl FastMatch {
                 for (r, px) in mix.chunks_exact_mut(d).enumerate() {
                     let nw = null_w[r];
                     let pr = &prior[(p0 + r) * d..(p0 + r + 1) * d];
-                    for (v, pv) in px.iter_mut().zip(pr) {
-                        *v = pv * nw + *v * (1.0 - nw);
+                    match &ctx.prior_film {
+                        None => {
+                            for (v, pv) in px.iter_mut().zip(pr) {
+                                *v = pv * nw + *v * (1.0 - nw);
+                            }
+                        }
+                        Some((gain, shift)) => {
+                            for (((v, pv), g), b) in px.iter_mut().zip(pr).zip(gain).zip(shift) {
+                                *v = (pv * g + b) * nw + *v * (1.0 - nw);
+                            }
+                        }
                     }
                 }
             };
