@@ -411,10 +411,12 @@ enum Perception<'a> {
     /// One plan per pair on the method's tiled map of the world (full mode), shared by the
     /// method's runs of the world.
     Tiled(Arc<Costmap>),
-    /// Perfect perception of the true costs (the oracle rows, receding mode).
-    Oracle(OracleFn),
-    /// Perfect recognition, each terrain costing what the map gives it (the context oracle).
-    Costs(Arc<TierMap>),
+    /// Perfect perception (the oracle rows, receding mode): the true costs, or with `tiers`
+    /// each terrain costing what that map gives it (the context oracle).
+    Oracle {
+        costs: OracleFn,
+        tiers: Option<Arc<TierMap>>,
+    },
 }
 
 /// One simulated run: pair `pair` of a world through `perception`, recorded under `key`.
@@ -446,21 +448,9 @@ fn simulate(
                 .plan(&mut planners.robot, map, s, g)?;
             RunResult::planned(plan.path)
         }
-        Perception::Oracle(oracle) => {
-            let tiers = truth.tiers;
-            let mut local = |v: &pacer_data::BevView| oracle(v, tiers, renderer);
-            receding_horizon_with(
-                world,
-                renderer,
-                &mut local,
-                s,
-                g,
-                &job.sim,
-                &mut planners.robot,
-            )?
-        }
-        Perception::Costs(map) => {
-            let mut local = |v: &pacer_data::BevView| oracle_costmap(v, map, renderer);
+        Perception::Oracle { costs, tiers } => {
+            let tiers = tiers.as_deref().unwrap_or(truth.tiers);
+            let mut local = |v: &pacer_data::BevView| costs(v, tiers, renderer);
             receding_horizon_with(
                 world,
                 renderer,
@@ -534,9 +524,7 @@ impl Recorder<'_, '_> {
         for (job, (run, score)) in jobs.into_iter().zip(results) {
             let (env, pref, ctx, name) = &job.key;
             let what = match job.perception {
-                Perception::Oracle(_) | Perception::Costs(_) => {
-                    format!("{} world {} {name}", env.name(), w.index)
-                }
+                Perception::Oracle { .. } => format!("{} world {} {name}", env.name(), w.index),
                 _ => format!(
                     "{} world {} {} {} {name}",
                     env.name(),
@@ -630,7 +618,10 @@ fn oracle_jobs(cfg: &SuiteConfig, w: &EvalWorld, pref: PreferenceKind) -> Vec<Jo
                 key: (w.env, pref, ContextKind::Informative, name.to_owned()),
                 pair,
                 sim: cfg.sim,
-                perception: Perception::Oracle(oracle),
+                perception: Perception::Oracle {
+                    costs: oracle,
+                    tiers: None,
+                },
             });
         }
     }
@@ -695,7 +686,10 @@ fn context_oracle_jobs(
             ),
             pair,
             sim: cfg.sim,
-            perception: Perception::Costs(Arc::clone(&map)),
+            perception: Perception::Oracle {
+                costs: oracle_costmap,
+                tiers: Some(Arc::clone(&map)),
+            },
         })
         .collect())
 }

@@ -134,6 +134,18 @@ fn linear(a: usize, b: usize) -> usize {
 }
 
 impl MatchConfig {
+    /// The narrowest widths that exercise every part (tests, examples).
+    pub fn tiny() -> Self {
+        MatchConfig {
+            enc_width: 4,
+            embed_dim: 8,
+            heads: 2,
+            token_layers: 1,
+            dec_width: 4,
+            context_prior: false,
+        }
+    }
+
     /// Checks that every width is usable.
     pub fn validate(&self) -> Result<()> {
         for (name, v) in [
@@ -599,14 +611,7 @@ mod tests {
     fn context_prior_starts_as_identity_and_reads_only_real_pairs_in_any_order() {
         let dev = Device::flex();
         dev.seed(7);
-        let cfg = MatchConfig {
-            enc_width: 4,
-            embed_dim: 8,
-            heads: 2,
-            token_layers: 1,
-            dec_width: 4,
-            context_prior: false,
-        };
+        let cfg = MatchConfig::tiny();
         let plain = cfg.init(&dev).unwrap();
         let (bev, mask) = (
             rand([1, 3, 32, 32], &dev),

@@ -594,14 +594,7 @@ mod tests {
                 n_pairs: 3,
                 ..UnetConfig::default()
             }),
-            ModelConfig::Match(MatchConfig {
-                enc_width: 4,
-                embed_dim: 8,
-                heads: 2,
-                token_layers: 1,
-                dec_width: 4,
-                context_prior: false,
-            }),
+            ModelConfig::Match(MatchConfig::tiny()),
         ]
     }
 

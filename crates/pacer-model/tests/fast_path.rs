@@ -349,14 +349,7 @@ fn cached_context_costmaps_match_the_burn_generator() {
 
 #[test]
 fn bad_inputs_and_weights_are_errors() {
-    let cfg = ModelConfig::Match(MatchConfig {
-        enc_width: 4,
-        embed_dim: 8,
-        heads: 2,
-        token_layers: 1,
-        dec_width: 4,
-        context_prior: false,
-    });
+    let cfg = ModelConfig::Match(MatchConfig::tiny());
     let dir = tempfile::tempdir().unwrap();
     random_model(&cfg, dir.path(), 5);
     let fast = FastGenerator::load(dir.path()).unwrap();

@@ -518,14 +518,7 @@ mod tests {
         let _guard = model_lock();
         let engine = frame_engine(3, 1);
         let val = val_set(&engine);
-        let small = pacer_model::MatchConfig {
-            enc_width: 4,
-            embed_dim: 8,
-            heads: 2,
-            token_layers: 1,
-            dec_width: 4,
-            context_prior: false,
-        };
+        let small = pacer_model::MatchConfig::tiny();
         let mut cfg = TrainConfig::smoke_preset();
         cfg.model = ModelConfig::Match(small.clone());
         cfg.phases.truncate(1);
