@@ -10,9 +10,9 @@
 //! its inversion, as D_real and D_shuffled draw them) with a *uniform* weight spread over every
 //! strict ordering of the terrains (the random permutations of D_shuffled and D_synthetic).
 //! Costs are `H = (l-1)/(L-1)` over the world's terrains, as the ground truth's are. The
-//! context's `k` pairs are taken as drawn uniformly without replacement from the strict pairs of
-//! the true ordering, so an ordering with `P` strict pairs that agrees with all of them has
-//! likelihood `1 / C(P, k)` and any other has 0.
+//! context's `k` distinct pairs are taken as drawn uniformly without replacement from the strict
+//! pairs of the true ordering, so an ordering with `P` strict pairs that agrees with all of them
+//! has likelihood `1 / C(P, k)` and any other has 0.
 //!
 //! The uniform part is exact without listing the `n!` orderings: the orderings that agree with
 //! the pairs are the linear extensions of a partial order, counted per (terrain, position) by a
@@ -55,10 +55,14 @@ pub fn posterior_costs(
         return Err(EvalError::Scenario("a terrain listed twice".into()));
     }
     let index = |t: &str| terrains.iter().position(|x| x == t);
-    let pairs: Vec<(usize, usize)> = pairs
+    // A pair named twice says nothing new (a world of two terrains has one pair, which a
+    // context of three repeats); counted twice it would make every ordering impossible.
+    let mut pairs: Vec<(usize, usize)> = pairs
         .iter()
         .filter_map(|(a, b)| Some((index(a)?, index(b)?)))
         .collect();
+    pairs.sort_unstable();
+    pairs.dedup();
     let k = pairs.len();
     let mut weight_sum = 0.0;
     let mut cost_sum = vec![0.0; n];
@@ -263,6 +267,26 @@ mod tests {
             let want = (2.0 * real[i] + uni[i]) / 3.0;
             assert!((got[i] - want).abs() < 1e-12, "{got:?}");
         }
+    }
+
+    #[test]
+    fn a_repeated_pair_counts_once() {
+        // Two terrains have one strict pair; a context of three repeats it.
+        let realistic = Ordering::strict(["a", "b"]).unwrap();
+        let prior = OrderingPrior {
+            families: vec![
+                (1.0 / 3.0, realistic.clone()),
+                (1.0 / 6.0, realistic.inverted()),
+            ],
+            uniform: 0.5,
+        };
+        let world = names(&["a", "b"]);
+        let once = posterior_costs(&world, &[pair("b", "a")], &prior).unwrap();
+        let thrice = posterior_costs(&world, &vec![pair("b", "a"); 3], &prior).unwrap();
+        assert_eq!(once, thrice);
+        // Inverted (1/6) and the uniform orderings that agree (1/2 x 1/2) share the posterior:
+        // b costs 0 under both, so 0 overall.
+        assert_eq!(once, vec![1.0, 0.0]);
     }
 
     #[test]
