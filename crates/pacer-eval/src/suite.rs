@@ -14,8 +14,12 @@
 //! hidden ordering; no BEV). It is the reference of every row's regret, so it is reported
 //! under both contexts. In receding mode a perfect-perception row (`local_oracle`, informative
 //! context) runs the simulator on the true local costs: the part of every method's regret that
-//! comes from seeing only 6.8 m ahead rather than from its costmaps. Methods that do not read the context
-//! ([`CostmapMethod::uses_context`]) are reported under the informative context only.
+//! comes from seeing only 6.8 m ahead rather than from its costmaps. Two more oracle rows
+//! (informative context, receding mode) take the same true terrains with other costs: the
+//! per-view ranks training targets once were (`local_oracle_in_view`), and what the context's
+//! pairs imply under the training prior (`context_oracle`, [`crate::posterior`]). Methods that
+//! do not read the context ([`CostmapMethod::uses_context`]) are reported under the
+//! informative context only.
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering as AtomicOrdering};
