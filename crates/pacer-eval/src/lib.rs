@@ -9,7 +9,7 @@
 //!   - [`method`]: the [`CostmapMethod`] trait every method implements, [`PacerMethod`];
 //!   - [`baselines`]: the semantic classifier and STERLING as methods;
 //!   - [`sim`]: the receding-horizon simulator (and the whole-map variant) and run scores;
-//!   - [`mre`]: margin ranking error and NC1 per model and held-out dataset;
+//!   - `mre`: margin ranking error and NC1 per model and held-out dataset;
 //!   - [`posterior`]: what a context alone implies about the costs (the context oracle row);
 //!   - [`suite`]: suite sizes, the benchmark loop, the JSON rows;
 //!   - [`report`]: the Markdown report (the paper's Tables I-V);

@@ -483,7 +483,7 @@ pub fn oracle_costmap(view: &BevView, tiers: &TierMap, renderer: &BevRenderer) -
 }
 
 /// [`oracle_costmap`] re-scaled the way training targets are made
-/// ([`pacer_data::TargetRule::InView`]): each terrain in the view costs its rank among the
+/// ([`pacer_data::dataset::TargetRule::InView`]): each terrain in the view costs its rank among the
 /// distinct true costs of the view's terrains, spread over `[0, 1]` (cheapest 0, costliest 1;
 /// a single cost level gives 0). This is the best a network can do that has learnt those
 /// targets perfectly; its gap to [`oracle_costmap`] is what the per-view target costs
