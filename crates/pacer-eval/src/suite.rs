@@ -643,8 +643,7 @@ pub fn context_oracle_tiers(
     truth: &TierMap,
     pairs: &[(String, String)],
 ) -> Result<TierMap> {
-    let names: Vec<String> = truth.labels.values().map(|(n, _, _)| n.clone()).collect();
-    let mut terrains = names.clone();
+    let mut terrains: Vec<String> = truth.labels.values().map(|(n, _, _)| n.clone()).collect();
     terrains.sort();
     terrains.dedup();
     let realistic = &w.realistic.ordering;

@@ -65,5 +65,7 @@ pub use input::{
 pub use loss::{cost_levels, level_rank_hinge, soft_bce_with_logits};
 pub use matchnet::{MatchConfig, MatchOutput, PrefMatchNet};
 pub use model::{ModelConfig, PacerModel};
-pub use store::{load_config, load_model, load_weights, load_weights_but, model_paths, save_model};
+pub use store::{
+    load_config, load_model, load_weights, load_weights_from, model_paths, save_model,
+};
 pub use unet::{CtxPool, Fusion, PacerUnet, UnetConfig};

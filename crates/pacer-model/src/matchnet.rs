@@ -89,6 +89,10 @@ const MASKED: f32 = -1e9;
 /// difference of 0.1 on every channel (distance^2 0.03) then costs about one unit of score.
 const COLOUR_SCALE_INIT: f32 = 30.0;
 
+/// Name of the module that `context_prior` adds (its tensors are what a warm start from a
+/// network without it may lack).
+pub(crate) const CONTEXT_PRIOR_TENSORS: &str = "prior_film";
+
 /// Hyper-parameters of [`PrefMatchNet`].
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]

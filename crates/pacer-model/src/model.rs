@@ -98,6 +98,29 @@ impl ModelConfig {
         }
     }
 
+    /// Whether weights saved for `saved` can start this network ([`crate::load_weights_from`]):
+    /// the same config, or a match network that only adds the zero-initialised modulation of
+    /// its prior (`context_prior`) to it.
+    pub fn can_start_from(&self, saved: &ModelConfig) -> bool {
+        self == saved || self.added_tensors(saved).is_some()
+    }
+
+    /// Path fragment of the tensors this network has and a `saved` one it extends lacks, if it
+    /// extends it.
+    pub(crate) fn added_tensors(&self, saved: &ModelConfig) -> Option<&'static str> {
+        match (self, saved) {
+            (ModelConfig::Match(a), ModelConfig::Match(s)) => {
+                let without = MatchConfig {
+                    context_prior: false,
+                    ..a.clone()
+                };
+                (a.context_prior && !s.context_prior && without == *s)
+                    .then_some(crate::matchnet::CONTEXT_PRIOR_TENSORS)
+            }
+            _ => None,
+        }
+    }
+
     /// Builds the network on `device` with freshly initialised weights (seed the device first
     /// for reproducible weights: `device.seed(s)`).
     pub fn init(&self, device: &Device) -> Result<PacerModel> {

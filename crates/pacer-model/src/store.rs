@@ -482,14 +482,23 @@ pub fn load_module_weights<M: Module>(module: &mut M, weights: &Path) -> Result<
     load_module_weights_but(module, weights, |_| false)
 }
 
-/// [`load_weights`] for a warm start of a network that extends the saved one: tensors whose
-/// path `new` accepts may be missing from the file and keep their initial values.
-pub fn load_weights_but(
+/// [`load_weights`] for a warm start from weights saved for `saved`, a config `wanted` (the
+/// model's) can start from ([`ModelConfig::can_start_from`]): the tensors `wanted` adds may be
+/// missing from the file and keep their initial values. Any other config is an error.
+pub fn load_weights_from(
     model: &mut PacerModel,
     weights: &Path,
-    new: impl Fn(&str) -> bool,
+    saved: &ModelConfig,
+    wanted: &ModelConfig,
 ) -> Result<()> {
-    load_module_weights_but(model, weights, new)
+    if !wanted.can_start_from(saved) {
+        return Err(ModelError::Weights {
+            path: weights.to_path_buf(),
+            problem: "the weights are of another network config".into(),
+        });
+    }
+    let added = wanted.added_tensors(saved);
+    load_module_weights_but(model, weights, |p| added.is_some_and(|a| p.contains(a)))
 }
 
 fn load_module_weights_but<M: Module>(

@@ -123,27 +123,14 @@ fn check_run_dir(run: &Path, cfg: &TrainConfig, resume: bool) -> Result<()> {
 /// Loads the weights of `init` into `model` (fine-tuning); its config must be `expected`.
 fn warm_start(model: &mut PacerModel, init: &Path, expected: &ModelConfig) -> Result<()> {
     let found = pacer_model::load_config(init)?;
-    // A match network may add the context modulation of its prior to saved weights without
-    // it: those tensors start at their (identity) initialisation.
-    let extends = match (&found, expected) {
-        (ModelConfig::Match(f), ModelConfig::Match(e)) => {
-            !f.context_prior
-                && e.context_prior
-                && pacer_model::MatchConfig {
-                    context_prior: false,
-                    ..e.clone()
-                } == *f
-        }
-        _ => false,
-    };
-    if &found != expected && !extends {
+    if !expected.can_start_from(&found) {
         return Err(TrainError::Config {
             path: init.into(),
             problem: "the initial weights are of another network config than `model`".into(),
         });
     }
     let (weights, _) = pacer_model::model_paths(init);
-    pacer_model::load_weights_but(model, &weights, |p| extends && p.contains("prior_film"))?;
+    pacer_model::load_weights_from(model, &weights, &found, expected)?;
     tracing::info!("initialised from {}", init.display());
     Ok(())
 }
@@ -355,6 +342,23 @@ mod tests {
         }
     }
 
+    /// A run of `cfg` to its end in a fresh temporary directory (kept alive by the caller).
+    fn fresh_run(
+        cfg: &TrainConfig,
+        engine: &Arc<ExampleEngine>,
+        val: &[Example],
+    ) -> (tempfile::TempDir, Result<TrainSummary>) {
+        let dir = tempfile::tempdir().unwrap();
+        let out = train(
+            cfg,
+            engine.clone(),
+            val,
+            &opts(dir.path(), false, None),
+            &mut no_progress,
+        );
+        (dir, out)
+    }
+
     fn weights(dir: &Path) -> Vec<u8> {
         std::fs::read(dir.join("model.safetensors")).unwrap()
     }
@@ -416,29 +420,15 @@ mod tests {
         for p in &mut cfg.phases {
             p.steps = 2;
         }
-        let a = tempfile::tempdir().unwrap();
-        let first = train(
-            &cfg,
-            engine.clone(),
-            &val,
-            &opts(a.path(), false, None),
-            &mut no_progress,
-        )
-        .unwrap();
+        let (a, first) = fresh_run(&cfg, &engine, &val);
+        let first = first.unwrap();
         let ended = first.rows.last().unwrap().val_bce;
 
         let mut tuned = cfg.clone();
         tuned.init = Some(final_dir(a.path()));
         tuned.phases.truncate(1);
-        let b = tempfile::tempdir().unwrap();
-        let second = train(
-            &tuned,
-            engine.clone(),
-            &val,
-            &opts(b.path(), false, None),
-            &mut no_progress,
-        )
-        .unwrap();
+        let (_b, second) = fresh_run(&tuned, &engine, &val);
+        let second = second.unwrap();
         // The row before any step scores the loaded weights: the first run's final ones.
         let start = second.rows.first().unwrap();
         assert_eq!(start.step, 0);
@@ -453,15 +443,8 @@ mod tests {
         if let ModelConfig::Unet(u) = &mut other.model {
             u.base_width = 8;
         }
-        let c = tempfile::tempdir().unwrap();
-        let err = train(
-            &other,
-            engine,
-            &val,
-            &opts(c.path(), false, None),
-            &mut no_progress,
-        )
-        .unwrap_err();
+        let (_c, err) = fresh_run(&other, &engine, &val);
+        let err = err.unwrap_err();
         assert!(err.to_string().contains("another network config"), "{err}");
     }
 
@@ -492,15 +475,8 @@ mod tests {
         let run = |rank: f64| {
             let mut c = cfg.clone();
             c.loss.rank_weight = rank;
-            let dir = tempfile::tempdir().unwrap();
-            train(
-                &c,
-                engine.clone(),
-                &val,
-                &opts(dir.path(), false, None),
-                &mut no_progress,
-            )
-            .unwrap();
+            let (dir, run) = fresh_run(&c, &engine, &val);
+            run.unwrap();
             weights(&final_dir(dir.path()))
         };
         let (plain, ranked, again) = (run(0.0), run(1.0), run(1.0));
@@ -523,15 +499,8 @@ mod tests {
         cfg.model = ModelConfig::Match(small.clone());
         cfg.phases.truncate(1);
         cfg.phases[0].steps = 2;
-        let a = tempfile::tempdir().unwrap();
-        let first = train(
-            &cfg,
-            engine.clone(),
-            &val,
-            &opts(a.path(), false, None),
-            &mut no_progress,
-        )
-        .unwrap();
+        let (a, first) = fresh_run(&cfg, &engine, &val);
+        let first = first.unwrap();
         let ended = first.rows.last().unwrap().val_bce;
 
         let mut wider = cfg.clone();
@@ -540,15 +509,8 @@ mod tests {
             ..small
         });
         wider.init = Some(final_dir(a.path()));
-        let b = tempfile::tempdir().unwrap();
-        let second = train(
-            &wider,
-            engine.clone(),
-            &val,
-            &opts(b.path(), false, None),
-            &mut no_progress,
-        )
-        .unwrap();
+        let (b, second) = fresh_run(&wider, &engine, &val);
+        let second = second.unwrap();
         // The added modulation starts at identity: the first row scores the loaded network.
         let start = second.rows.first().unwrap().val_bce;
         assert!((start - ended).abs() < 1e-6, "{start} vs {ended}");
@@ -556,15 +518,8 @@ mod tests {
         // The other way round (dropping saved tensors) is still refused.
         let mut narrower = cfg.clone();
         narrower.init = Some(final_dir(b.path()));
-        let c = tempfile::tempdir().unwrap();
-        let err = train(
-            &narrower,
-            engine,
-            &val,
-            &opts(c.path(), false, None),
-            &mut no_progress,
-        )
-        .unwrap_err();
+        let (_c, err) = fresh_run(&narrower, &engine, &val);
+        let err = err.unwrap_err();
         assert!(err.to_string().contains("another network config"), "{err}");
     }
 
@@ -646,15 +601,8 @@ mod tests {
         cfg.checkpoint_every = 4;
         cfg.val_every = 5;
 
-        let a = tempfile::tempdir().unwrap();
-        let full = train(
-            &cfg,
-            engine.clone(),
-            &val,
-            &opts(a.path(), false, None),
-            &mut no_progress,
-        )
-        .unwrap();
+        let (a, full) = fresh_run(&cfg, &engine, &val);
+        let full = full.unwrap();
         assert!(full.finished);
 
         let b = tempfile::tempdir().unwrap();

@@ -433,20 +433,21 @@ pub fn implied_costs(
             }
         }
     }
+    let edges: Vec<(usize, usize)> = pairs
+        .iter()
+        .filter_map(|(a, b)| {
+            let at = |t: &String| named.iter().position(|n| n == t);
+            Some((at(a)?, at(b)?))
+        })
+        .collect();
     // Longest-chain levels by relaxation: at most `named.len()` rounds on an acyclic context.
     let mut level = vec![0usize; named.len()];
     for _ in 0..named.len() {
         let mut changed = false;
-        for (a, b) in pairs {
-            let (ia, ib) = (
-                named.iter().position(|n| n == a),
-                named.iter().position(|n| n == b),
-            );
-            if let (Some(ia), Some(ib)) = (ia, ib) {
-                if level[ib] < level[ia] + 1 {
-                    level[ib] = level[ia] + 1;
-                    changed = true;
-                }
+        for &(ia, ib) in &edges {
+            if level[ib] < level[ia] + 1 {
+                level[ib] = level[ia] + 1;
+                changed = true;
             }
         }
         if !changed {
