@@ -7,11 +7,14 @@ that its logits match the ones `pacer bench --dump DIR` wrote (max abs diff <= 1
 times, with torch.set_num_threads equal to ours:
   - costmap inference of the dumped frame (batch 1), the context encoded every call
     ("uncached") and encoded once ("cached", the BEV side only), on 1 and 2 threads;
+  - the same inference with the two strongest CPU peers of eager PyTorch: torch.compile
+    (inductor, compiled once per thread count) and ONNX Runtime (the graph exported by
+    torch.onnx.export), each checked against our logits before it is timed;
   - a training step (forward, backward, AdamW) on a batch of 16 copies of the frame with
     the same loss as ours (soft-target BCE on valid pixels);
-and prints ours / PyTorch for each item it finds in DIR/ours.json (`pacer bench --json`).
+and prints ours / peer for each item it finds in DIR/ours.json (`pacer bench --json`).
 
-Usage: python torch_reference.py DIR [--samples N]
+Usage: python torch_reference.py DIR [--samples N] [--no-peers]
 """
 
 import argparse
@@ -239,10 +242,73 @@ def median_ms(fn, samples, warmup=3):
     return statistics.median(t)
 
 
+def check(name, got, want):
+    """Refuses to time a peer whose costs differ from ours (sigmoid of our logits)."""
+    diff = (torch.as_tensor(got) - want).abs().max().item()
+    print(f"check: max |{name} - ours| = {diff:.3e} (costs)")
+    if diff > 1e-4:
+        raise SystemExit(f"MISMATCH: {name} does not compute what ours does")
+
+
+def compile_peer(full, cached, inputs, ctx, want, samples):
+    """torch.compile (inductor) timings, recompiled for each thread count."""
+    out = {}
+    for n in (1, 2):
+        torch.set_num_threads(n)
+        torch._dynamo.reset()
+        f_full, f_cached = torch.compile(full), torch.compile(cached)
+        with torch.inference_mode():
+            check(f"torch.compile {n}t", f_full(*inputs), want)
+            check(f"torch.compile {n}t cached", f_cached(inputs[0], inputs[1], ctx), want)
+            out[f"infer/{n}t/uncached"] = median_ms(lambda: f_full(*inputs), samples)
+            out[f"infer/{n}t/cached"] = median_ms(lambda: f_cached(inputs[0], inputs[1], ctx), samples)
+    return out
+
+
+def onnx_peer(dirname, full, cached, inputs, ctx, want, samples):
+    """ONNX Runtime timings of the graphs torch.onnx.export makes of the same functions."""
+    import onnxruntime as ort
+
+    class Wrap(torch.nn.Module):
+        def __init__(self, fn):
+            super().__init__()
+            self.fn = fn
+
+        def forward(self, *xs):
+            return self.fn(*xs)
+
+    ctx_names = [f"ctx{i}" for i in range(len(ctx))]
+    graphs = {
+        "uncached": (full, tuple(inputs), ["bev", "mask", "context", "pair_mask"]),
+        "cached": (lambda b, m, *e: cached(b, m, e), (inputs[0], inputs[1], *ctx), ["bev", "mask", *ctx_names]),
+    }
+    out = {}
+    for which, (fn, args, names) in graphs.items():
+        path = os.path.join(dirname, f"model-{which}.onnx")
+        try:
+            torch.onnx.export(Wrap(fn), args, path, input_names=names, output_names=["cost"],
+                              opset_version=17, dynamo=False)
+        except Exception as e:  # newer torch: only the dynamo exporter
+            print(f"onnx: TorchScript export failed ({type(e).__name__}); using dynamo=True")
+            torch.onnx.export(Wrap(fn), args, path, input_names=names, output_names=["cost"], dynamo=True)
+        feed = {k: v.numpy() for k, v in zip(names, args)}
+        for n in (1, 2):
+            so = ort.SessionOptions()
+            so.intra_op_num_threads = n
+            so.inter_op_num_threads = 1
+            so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+            sess = ort.InferenceSession(path, so, providers=["CPUExecutionProvider"])
+            check(f"onnxruntime {n}t {which}", sess.run(None, feed)[0], want)
+            out[f"infer/{n}t/{which}"] = median_ms(lambda: sess.run(None, feed), samples)
+    out["version"] = ort.__version__
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("dir")
     ap.add_argument("--samples", type=int, default=30)
+    ap.add_argument("--no-peers", action="store_true", help="eager PyTorch only (no torch.compile, ONNX Runtime)")
     args = ap.parse_args()
     cfg, p = load(args.dir)
     io = {k: torch.from_numpy(v.copy()) for k, v in load_file(os.path.join(args.dir, "io.safetensors")).items()}
@@ -271,6 +337,22 @@ def main():
             torch_ms[f"infer/{n}t/uncached"] = median_ms(lambda: torch.sigmoid(dec(bev, mask, enc())), args.samples)
             e = enc()
             torch_ms[f"infer/{n}t/cached"] = median_ms(lambda: torch.sigmoid(dec(bev, mask, e)), args.samples)
+
+    peers = {}
+    if not args.no_peers:
+        want = torch.sigmoid(io["logits_fast"])
+        inputs = (bev, mask, context, pair_mask)
+        with torch.inference_mode():
+            ctx = tuple(enc())
+
+        def full(b, m, c, pm):
+            return torch.sigmoid(dec(b, m, enc(c, pm)))
+
+        def cached(b, m, e):
+            return torch.sigmoid(dec(b, m, e))
+
+        peers["torch.compile"] = compile_peer(full, cached, inputs, ctx, want, args.samples)
+        peers["onnxruntime"] = onnx_peer(args.dir, full, cached, inputs, ctx, want, args.samples)
 
     # Training step: batch 16 copies of the frame, target = the red channel (as ours).
     torch.set_num_threads(2)
@@ -305,6 +387,12 @@ def main():
         print(f"ours: load before {rep['load_before']}, after {rep['load_after']}, "
               f"training running: {rep['training_running']}")
     print(f"torch {torch.__version__}, load now {os.getloadavg()}")
+    for name, ms in peers.items():
+        print(f"{name}: " + ", ".join(f"{k} {v:.2f} ms" if isinstance(v, float) else f"{k} {v}" for k, v in ms.items()))
+        for k, v in ms.items():
+            o = ours.get(k.replace("infer/", "infer/fast/"))
+            if isinstance(v, float) and o is not None:
+                print(f"  ours (fast) / {name} {k}: {o:.2f} / {v:.2f} = {o / v:.2f}")
     print(f"{'item':28} {'ours ms':>10} {'torch ms':>10} {'ours/torch':>11}")
     pairs = []
     for n in (1, 2):
@@ -319,7 +407,7 @@ def main():
         ostr = f"{o:10.2f}" if o is not None else f"{'-':>10}"
         print(f"{label:28} {ostr} {t:10.2f} {ratio}")
     with open(os.path.join(args.dir, "torch.json"), "w") as fh:
-        json.dump(torch_ms, fh, indent=2)
+        json.dump({"eager": torch_ms, **peers, "torch": torch.__version__, "load": os.getloadavg()}, fh, indent=2)
     return 0
 
 

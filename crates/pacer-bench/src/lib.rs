@@ -183,15 +183,24 @@ fn blob_image(rng: &mut ChaCha8Rng, w: u32, h: u32, regions: usize) -> RgbImage 
 impl Frame {
     /// The benchmark frame with `pairs` pairs, from `seed`.
     pub fn new(pairs: usize, seed: u64) -> Result<Self> {
+        Self::sized(pairs, seed, BEV_HEIGHT, BEV_WIDTH)
+    }
+
+    /// [`Frame::new`] with a `height x width` BEV (multiples of 8); the mask's trapezoid is
+    /// scaled with it, so a larger frame has the same share of valid pixels.
+    pub fn sized(pairs: usize, seed: u64, height: usize, width: usize) -> Result<Self> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let (w, h) = (BEV_WIDTH as u32, BEV_HEIGHT as u32);
-        let bev = blob_image(&mut rng, w, h, 12);
+        let bev = blob_image(&mut rng, width as u32, height as u32, 12);
+        let (sy, sx) = (
+            BEV_HEIGHT as f32 / height as f32,
+            width as f32 / BEV_WIDTH as f32,
+        );
         // Valid where a forward camera sees: a trapezoid widening towards the far (top) edge.
-        let valid = (0..BEV_HEIGHT * BEV_WIDTH)
+        let valid = (0..height * width)
             .map(|q| {
-                let (r, c) = ((q / BEV_WIDTH) as f32, (q % BEV_WIDTH) as f32);
-                let half = 40.0 + (BEV_HEIGHT as f32 - r) * 0.7;
-                (c - BEV_WIDTH as f32 / 2.0).abs() <= half
+                let (r, c) = ((q / width) as f32, (q % width) as f32);
+                let half = (40.0 + (height as f32 - r) * sy * 0.7) * sx;
+                (c - width as f32 / 2.0).abs() <= half
             })
             .collect();
         let p = PATCH_SIZE as u32;
@@ -291,6 +300,36 @@ pub fn inference(
         })?;
         let f = Figure::new(format!("infer/fast/{n}t/cached"), &times).per_call(1.0, "costmaps/s");
         let note = format!("{:.1} GFLOP/s", gflops(f.median_ms, macs.bev));
+        out.push(f.with_note(note));
+    }
+    Ok(out)
+}
+
+/// The fast path, context encoded each call, on a frame of `scale x scale` times the pixels of
+/// the paper-sized one (same context): whether the cost grows linearly with the pixels.
+pub fn inference_scaled(
+    dir: &Path,
+    scale: usize,
+    threads: &[usize],
+    samples: usize,
+) -> Result<Vec<Figure>> {
+    let (h, w) = (BEV_HEIGHT * scale, BEV_WIDTH * scale);
+    let frame = Frame::sized(3, 1, h, w)?;
+    let cfg = pacer_model::load_config(dir)?;
+    let macs = flops::macs(&cfg, h, w, frame.context.len(), [PATCH_SIZE, PATCH_SIZE]);
+    let mut out = Vec::new();
+    for &n in threads {
+        let fast = FastGenerator::load_with_threads(dir, n)?;
+        let times = time_ms(3, samples, || {
+            fast.costmaps(&frame.bev, &frame.valid, &[&frame.context])?;
+            Ok(())
+        })?;
+        let f = Figure::new(format!("infer/fast/{n}t/uncached/{h}x{w}"), &times)
+            .per_call(1.0, "costmaps/s");
+        let note = format!(
+            "{:.1} GFLOP/s",
+            2.0 * macs.total() / (f.median_ms * 1e-3) / 1e9
+        );
         out.push(f.with_note(note));
     }
     Ok(out)

@@ -7,10 +7,14 @@
 //! diagonally sweeps over those corners, so squeezing between two impassable cells, or clipping
 //! the corner of one, would drive it over terrain the planner was told to avoid.
 //!
-//! Heuristic: octile distance x `(1 + 2 x min half factor)`, where the minimum runs over the
-//! passable cells of the map. Every step costs at least its length times that factor, so the
-//! heuristic is admissible and consistent; on a map whose costs are all above 0 it is tighter
-//! than the plain octile distance and prunes more. It is stored as `f32`, whose rounding can
+//! Heuristic: the larger of two consistent lower bounds of the cost to the goal (their maximum
+//! is consistent too): the octile distance x `(1 + 2 x min half factor)`, where the minimum
+//! runs over the passable cells of the map (every step costs at least its length times that
+//! factor), and the map-aware [`crate::coarse::CoarseBound`], a shortest path over the least
+//! costs of 8 x 8 blocks. The first is the plain path length wherever some cell costs 0; the
+//! second sees the terrain cost a path cannot avoid: in the benchmark's receding-horizon step
+//! it is within 2-3 % of the optimal cost at the start and the search reaches about a fifth of
+//! the nodes it reached with the octile bound alone. It is stored as `f32`, whose rounding can
 //! overestimate by a relative 6e-8, so the returned cost is optimal to within about 1e-7
 //! relative: far below the `f32` precision of the costs themselves.
 //!
@@ -18,8 +22,10 @@
 //! - the map is copied into a padded grid (one ring of impassable cells around it), so a node's
 //!   8 neighbours are fixed index offsets and need no bounds checks;
 //! - per-cell state is one 16-byte struct (g, half factor, heuristic), so relaxing an edge
-//!   touches one cache line instead of several arrays; the heuristic is computed for every cell
-//!   in the sequential loading pass rather than per push from coordinates;
+//!   touches one cache line instead of several arrays; the heuristic is written one block of
+//!   the coarse lattice at a time when the search first reaches a cell of it (`NaN` marks the
+//!   rest), so a search that reaches a small part of the window never pays for the others and
+//!   a node costs no coordinate arithmetic;
 //! - parents are stored as a direction (0..8) in a byte array that is only written on
 //!   improvement and only read along the final path, so it is never reset;
 //! - the 8 neighbours are relaxed without branches into a bit mask of the moves that improve
@@ -32,17 +38,19 @@
 //! - no hashing at all: a generic planner like `pathfinding`'s pays for a hash map lookup per
 //!   edge, which dominates on grids.
 //!
-//! A first call (or one with another region size or goal) loads the grid in one sequential pass.
-//! A receding-horizon caller replans towards one goal over one window whose costs change only
-//! where the robot just looked, so a later call with the same region size and goal compares the
-//! new half factors with a compact copy of the old ones and rewrites only the changed cells, and
-//! resets only the nodes the last search reached (a list kept while searching). The grid it
-//! leaves is exactly the one a full load makes, so the plan is too ([`Planner::plan_region`]
-//! also plans on a window of a larger map without copying it out).
+//! A first call (or one with another region size) loads the grid in one sequential pass.
+//! A receding-horizon caller replans over one window whose costs change only where the robot
+//! just looked, so a later call with the same region size compares the new half factors with a
+//! compact copy of the old ones and rewrites only the changed cells (and the coarse bound's
+//! blocks around them), and resets only the nodes and heuristic blocks the last search reached
+//! (lists kept while searching). The grid it leaves is exactly the one a full load makes, so
+//! the plan is too ([`Planner::plan_region`] also plans on a window of a larger map without
+//! copying it out).
 
 use pacer_core::{Cell, Costmap};
 use serde::{Deserialize, Serialize};
 
+use crate::coarse::{CoarseBound, BLOCK_SHIFT};
 use crate::error::{Endpoint, PlanError};
 use crate::objective::{half_factor, step_cost, PlannerConfig, DIAGONAL};
 use crate::queue::BucketQueue;
@@ -65,14 +73,14 @@ struct Node {
     g: f64,
     /// `lambda x cost / 2`, `+inf` if impassable (including the padding ring).
     half: f32,
-    /// Heuristic (lower bound of the cost to the goal).
+    /// Heuristic (lower bound of the cost to the goal); `NaN` until the search writes it.
     h: f32,
 }
 
 const UNREACHED: Node = Node {
     g: f64::INFINITY,
     half: f32::INFINITY,
-    h: 0.0,
+    h: f32::NAN,
 };
 
 /// Parent marker of the start cell.
@@ -116,8 +124,15 @@ pub struct Planner {
     halves: Vec<f32>,
     /// Padded indices of the nodes whose `g` the last search set: the only ones to reset.
     touched: Vec<u32>,
+    /// Squares of the coarse lattice whose cells' heuristic the last search wrote (`NaN`
+    /// elsewhere): the only ones to reset.
+    filled: Vec<u32>,
     /// What the node grid was loaded for; `None` when it must be rebuilt.
     loaded: Option<Loaded>,
+    /// The map-aware part of the heuristic.
+    bound: CoarseBound,
+    /// One row of the coarse bound (scratch).
+    row: Vec<f32>,
 }
 
 /// The shape of a loaded node grid: a call with the same shape only rewrites changed cells.
@@ -125,9 +140,48 @@ pub struct Planner {
 struct Loaded {
     height: usize,
     width: usize,
+}
+
+/// The heuristic of one search: the larger of the octile distance times the cheapest step
+/// factor and the coarse bound. It is written a square of the coarse lattice at a time, when
+/// the search first reaches a cell of the square: most of a receding horizon's window is never
+/// reached, so no pass over the grid writes it, and a cell's bound costs no division per node.
+#[derive(Debug, Clone, Copy)]
+struct Heuristic {
+    /// Region size.
+    height: usize,
+    width: usize,
+    /// Goal, region cells.
     goal: Cell,
-    /// Bits of the heuristic's straight and diagonal coefficients.
-    h_coeffs: (u32, u32),
+    /// Octile coefficients ([`octile`]).
+    straight: f32,
+    diagonal: f32,
+}
+
+impl Heuristic {
+    /// Padded row length.
+    fn pw(&self) -> usize {
+        self.width + 2
+    }
+
+    /// Writes the heuristic of every cell of the square that holds padded index `q` and
+    /// returns the square's number ([`CoarseBound::square_cells`]).
+    fn fill(&self, bound: &CoarseBound, nodes: &mut [Node], q: usize) -> u32 {
+        let pw = self.pw();
+        let s = bound.square_of(q / pw - 1, q % pw - 1);
+        self.fill_square(bound, nodes, s);
+        s
+    }
+
+    fn fill_square(&self, bound: &CoarseBound, nodes: &mut [Node], s: u32) {
+        let pw = self.pw();
+        let (rows, cols) = bound.square_cells(s, self.height, self.width);
+        let (goal, straight, diagonal) = (self.goal, self.straight, self.diagonal);
+        bound.fill(s, rows, cols, |r, c, coarse| {
+            let (dr, dc) = (r.abs_diff(goal.0) as f32, c.abs_diff(goal.1) as f32);
+            nodes[(r + 1) * pw + c + 1].h = octile(straight, diagonal, dr, dc).max(coarse);
+        });
+    }
 }
 
 /// A rectangle of a map's cells that a plan may use ([`Planner::plan_region`]).
@@ -175,7 +229,10 @@ impl Planner {
             queue: BucketQueue::default(),
             halves: Vec::new(),
             touched: Vec::new(),
+            filled: Vec::new(),
             loaded: None,
+            bound: CoarseBound::default(),
+            row: Vec::new(),
         })
     }
 
@@ -197,9 +254,9 @@ impl Planner {
     /// rectangle, without making the copy. `start`, `goal` and the returned path are in `map`'s
     /// cells.
     ///
-    /// Replanning towards the same goal on a region of the same size (a receding-horizon loop)
-    /// only rewrites the cells whose cost changed since the last call; the plan is the same as
-    /// a fresh planner's, bit for bit.
+    /// Replanning on a region of the same size (a receding-horizon loop) only rewrites the
+    /// cells whose cost changed since the last call; the plan is the same as a fresh planner's,
+    /// bit for bit.
     pub fn plan_region(
         &mut self,
         map: &Costmap,
@@ -214,13 +271,13 @@ impl Planner {
         let pw = w + 2;
         let pidx = |(r, c): Cell| (r + 1) * pw + (c + 1);
         let (s, g) = (pidx(lstart), pidx(lgoal));
-        let span = self.load(map, region, lgoal);
+        let (heuristic, span) = self.load(map, region, lgoal);
         for (which, cell, i) in [(Endpoint::Start, start, s), (Endpoint::Goal, goal, g)] {
             if self.nodes[i].half == f32::INFINITY {
                 return Err(PlanError::Impassable { which, cell });
             }
         }
-        if !self.search(pw, s, g, span) {
+        if !self.search(&heuristic, s, g, span) {
             return Err(PlanError::Unreachable { start, goal });
         }
         let mut plan = self.reconstruct(pw, lstart, lgoal);
@@ -230,140 +287,101 @@ impl Planner {
         Ok(plan)
     }
 
-    /// Brings the padded node grid up to `region` of `map` with every `g` unreached and the
-    /// heuristic towards `goal` (region cells). Returns the largest amount by which a step can
-    /// raise `f` (the open list's span).
+    /// Brings the padded node grid up to `region` of `map` with every `g` unreached, and the
+    /// heuristic up to `goal` (region cells). Returns the heuristic and the largest amount by
+    /// which a step can raise `f` (the open list's span).
     ///
-    /// When the grid already holds a region of this size loaded for this goal, only the cells
-    /// whose half factor changed are rewritten, and only the nodes the last search reached are
-    /// reset; the heuristic is rewritten only if its scale changed. The result is the same grid
-    /// a full load makes: a receding-horizon caller changes a few thousand cells of a window of
-    /// most of a million between calls, and the full load was a third of its planning time.
-    fn load(&mut self, map: &Costmap, region: Region, goal: Cell) -> f64 {
+    /// When the grid already holds a region of this size, only the cells whose half factor
+    /// changed are rewritten (and the coarse bound's squares around them recomputed), and only
+    /// the nodes the last search reached are reset. The result is the same grid a full load
+    /// makes: a receding-horizon caller changes a few thousand cells of a window of most of a
+    /// million between calls, and the full load was a third of its planning time.
+    fn load(&mut self, map: &Costmap, region: Region, goal: Cell) -> (Heuristic, f64) {
         let (h, w) = (region.height, region.width);
         let pw = w + 2;
-        let cfg = self.cfg;
         let mw = map.width();
-        let rows = |r: usize| {
-            let i = (region.row0 + r) * mw + region.col0;
-            (&map.costs()[i..i + w], &map.mask()[i..i + w])
-        };
-        // The heuristic scale and the open list's span need the extreme half factors before
-        // any node is written. half_factor is monotone in the cost (lambda >= 0), so they follow
-        // from the extreme valid costs, found with a vectorisable reduction (min and max are
-        // exact, so row by row gives the same extremes as the whole array at once).
-        let (mut min_cost, mut max_cost, mut any_invalid) =
-            (f32::INFINITY, f32::NEG_INFINITY, false);
-        if w == mw {
-            let i = region.row0 * mw;
-            (min_cost, max_cost, any_invalid) =
-                valid_cost_range(&map.costs()[i..i + h * w], &map.mask()[i..i + h * w]);
+        let reuse = matches!(self.loaded, Some(old)
+            if old.height == h && old.width == w && self.nodes.len() == (h + 2) * pw);
+        if reuse {
+            for &i in &self.touched {
+                self.nodes[i as usize].g = f64::INFINITY;
+            }
+            let pw = w + 2;
+            for &s in &self.filled {
+                let (rows, cols) = self.bound.square_cells(s, h, w);
+                for r in rows {
+                    let base = (r + 1) * pw + 1;
+                    for node in &mut self.nodes[base + cols.start..base + cols.end] {
+                        node.h = f32::NAN;
+                    }
+                }
+            }
         } else {
-            for r in 0..h {
-                let (costs, mask) = rows(r);
-                let (lo, hi, inv) = valid_cost_range(costs, mask);
-                min_cost = min_cost.min(lo);
-                max_cost = max_cost.max(hi);
-                any_invalid |= inv;
+            self.nodes.clear();
+            self.nodes.resize((h + 2) * pw, UNREACHED);
+            self.parents.resize((h + 2) * pw, NO_PARENT);
+            self.halves.resize(h * w, 0.0);
+            self.bound.reset(BLOCK_SHIFT, h, w);
+        }
+        self.touched.clear();
+        self.filled.clear();
+        // The same expression as `half_factor`, hoisted so that the row loop vectorises.
+        let scale = 0.5 * f64::from(self.cfg.lambda);
+        let unknown = half_factor(&self.cfg, false, 0.0);
+        let mut row = std::mem::take(&mut self.row);
+        row.resize(w, 0.0);
+        for r in 0..h {
+            let i = (region.row0 + r) * mw + region.col0;
+            let (costs, mask) = (&map.costs()[i..i + w], &map.mask()[i..i + w]);
+            for ((x, &cost), &valid) in row.iter_mut().zip(costs).zip(mask) {
+                let known = (scale * f64::from(cost)) as f32;
+                *x = if valid { known } else { unknown };
+            }
+            let halves = &mut self.halves[r * w..(r + 1) * w];
+            let base = (r + 1) * pw + 1;
+            if reuse {
+                for (c, (old, &new)) in halves.iter_mut().zip(&row).enumerate() {
+                    if old.to_bits() != new.to_bits() {
+                        *old = new;
+                        self.nodes[base + c].half = new;
+                        self.bound.mark(r, c);
+                    }
+                }
+            } else {
+                // Every square is marked already.
+                halves.copy_from_slice(&row);
+                for (node, &new) in self.nodes[base..base + w].iter_mut().zip(&row) {
+                    node.half = new;
+                }
             }
         }
-        let valid = (min_cost <= max_cost).then(|| {
-            (
-                half_factor(&cfg, true, min_cost),
-                half_factor(&cfg, true, max_cost),
-            )
+        self.row = row;
+        let (min_half, max_half) = self.bound.update(&self.halves, w, goal);
+        self.loaded = Some(Loaded {
+            height: h,
+            width: w,
         });
-        let unknown = any_invalid
-            .then(|| half_factor(&cfg, false, 0.0))
-            .filter(|x| x.is_finite());
-        let candidates = [valid.map(|v| v.0), valid.map(|v| v.1), unknown];
-        let min_half = candidates
-            .iter()
-            .flatten()
-            .fold(f32::INFINITY, |a, &b| a.min(b));
-        let max_half = candidates.iter().flatten().fold(0.0f32, |a, &b| a.max(b));
         // Every step costs at least its length x (1 + 2 min_half), so octile distance times
-        // that is admissible and consistent.
+        // that is admissible and consistent; the coarse bound is too, and so is their maximum.
         let h_scale = 1.0 + 2.0 * f64::from(if min_half.is_finite() { min_half } else { 0.0 });
-        let (straight, diagonal) = (h_scale as f32, (h_scale * (DIAGONAL - 1.0)) as f32);
-        let shape = Loaded {
+        let heuristic = Heuristic {
             height: h,
             width: w,
             goal,
-            h_coeffs: (straight.to_bits(), diagonal.to_bits()),
+            straight: h_scale as f32,
+            diagonal: (h_scale * (DIAGONAL - 1.0)) as f32,
         };
-
-        match self.loaded {
-            Some(old)
-                if old.height == h
-                    && old.width == w
-                    && old.goal == goal
-                    && self.nodes.len() == (h + 2) * pw =>
-            {
-                for &i in &self.touched {
-                    self.nodes[i as usize].g = f64::INFINITY;
-                }
-                let rewrite_h = old.h_coeffs != shape.h_coeffs;
-                for r in 0..h {
-                    let (costs, mask) = rows(r);
-                    let dr = r.abs_diff(goal.0) as f32;
-                    let base = (r + 1) * pw + 1;
-                    let nodes = &mut self.nodes[base..base + w];
-                    let halves = &mut self.halves[r * w..(r + 1) * w];
-                    if rewrite_h {
-                        for (c, node) in nodes.iter_mut().enumerate() {
-                            node.h = octile(straight, diagonal, dr, c.abs_diff(goal.1) as f32);
-                        }
-                    }
-                    for (c, ((&cost, &valid), old)) in
-                        costs.iter().zip(mask).zip(halves.iter_mut()).enumerate()
-                    {
-                        let half = half_factor(&cfg, valid, cost);
-                        if half.to_bits() != old.to_bits() {
-                            *old = half;
-                            nodes[c].half = half;
-                        }
-                    }
-                }
-            }
-            _ => {
-                // One sequential pass writes every node exactly once (no fill-then-overwrite).
-                self.nodes.clear();
-                self.nodes.reserve((h + 2) * pw);
-                self.nodes.extend(std::iter::repeat_n(UNREACHED, pw));
-                for r in 0..h {
-                    let (costs, mask) = rows(r);
-                    let dr = r.abs_diff(goal.0) as f32;
-                    self.nodes.push(UNREACHED);
-                    self.nodes.extend(costs.iter().zip(mask).enumerate().map(
-                        |(c, (&cost, &valid))| Node {
-                            g: f64::INFINITY,
-                            half: half_factor(&cfg, valid, cost),
-                            h: octile(straight, diagonal, dr, c.abs_diff(goal.1) as f32),
-                        },
-                    ));
-                    self.nodes.push(UNREACHED);
-                }
-                self.nodes.extend(std::iter::repeat_n(UNREACHED, pw));
-                self.halves.clear();
-                self.halves.reserve(h * w);
-                for r in 0..h {
-                    let base = (r + 1) * pw + 1;
-                    self.halves
-                        .extend(self.nodes[base..base + w].iter().map(|n| n.half));
-                }
-                self.parents.resize((h + 2) * pw, NO_PARENT);
-            }
-        }
-        self.touched.clear();
-        self.loaded = Some(shape);
-        // f rises along a step by at most the step cost plus the heuristic's drop, each at most
-        // sqrt 2 x their factor; the small relative slack covers f32 rounding of h.
-        DIAGONAL * (1.0 + 2.0 * f64::from(max_half) + h_scale) * (1.0 + 1e-5) + 1e-3
+        // A consistent heuristic drops along a step by at most the step's cost, so f rises by
+        // at most twice the largest step cost; the small relative slack covers f32 rounding.
+        let span = 2.0 * DIAGONAL * (1.0 + 2.0 * f64::from(max_half)) * (1.0 + 1e-5) + 1e-3;
+        (heuristic, span)
     }
 
     /// Runs A* on the loaded grid between padded indices; `true` if the goal was reached.
-    fn search(&mut self, pw: usize, start: usize, goal: usize, span: f64) -> bool {
+    fn search(&mut self, heuristic: &Heuristic, start: usize, goal: usize, span: f64) -> bool {
+        let pw = heuristic.pw();
+        let bound = &self.bound;
+        let filled = &mut self.filled;
         let nodes = &mut self.nodes[..];
         let parents = &mut self.parents[..];
         let queue = &mut self.queue;
@@ -373,10 +391,16 @@ impl Planner {
             MOVES.map(|(dr, dc)| (dr as isize * pw as isize + dc as isize) as usize);
         const LEN: [f64; 8] = [1.0, 1.0, 1.0, 1.0, DIAGONAL, DIAGONAL, DIAGONAL, DIAGONAL];
 
+        filled.push(heuristic.fill(bound, nodes, start));
+        let h0 = nodes[start].h;
+        // An infinite bound means that no lattice path, hence no grid path, joins them.
+        if h0 == f32::INFINITY {
+            return false;
+        }
         nodes[start].g = 0.0;
         touched.push(start as u32);
         parents[start] = NO_PARENT;
-        let f0 = f64::from(nodes[start].h);
+        let f0 = f64::from(h0);
         queue.reset(f0, span);
         queue.push(f0, start as u32);
 
@@ -421,10 +445,14 @@ impl Planner {
                 let d = better.trailing_zeros() as usize;
                 better &= better - 1;
                 let q = p.wrapping_add(offsets[d]);
-                let node = &mut nodes[q];
-                if node.g == f64::INFINITY {
+                if nodes[q].g == f64::INFINITY {
                     touched.push(q as u32);
+                    if nodes[q].h.is_nan() {
+                        // The first cell of its square that this search reaches.
+                        filled.push(heuristic.fill(bound, nodes, q));
+                    }
                 }
+                let node = &mut nodes[q];
                 node.g = ng[d];
                 parents[q] = d as u8;
                 queue.push(ng[d] + f64::from(node.h), q as u32);
@@ -528,36 +556,6 @@ pub(crate) fn check_request(
 #[inline(always)]
 fn octile(straight: f32, diagonal: f32, dr: f32, dc: f32) -> f32 {
     straight * dr.max(dc) + diagonal * dr.min(dc)
-}
-
-/// `(min, max, any invalid)` of the valid costs; `min > max` when no cell is valid.
-fn valid_cost_range(costs: &[f32], mask: &[bool]) -> (f32, f32, bool) {
-    const LANES: usize = 16;
-    let (mut lo, mut hi) = ([f32::INFINITY; LANES], [f32::NEG_INFINITY; LANES]);
-    let mut valid = [true; LANES];
-    let mut fold = |c: &[f32], m: &[bool]| {
-        for i in 0..c.len() {
-            // Selects rather than f32::min/max: no NaN handling (costs are never NaN), so the
-            // loop vectorises.
-            let (l, h) = if m[i] {
-                (c[i], c[i])
-            } else {
-                (f32::INFINITY, f32::NEG_INFINITY)
-            };
-            lo[i] = if l < lo[i] { l } else { lo[i] };
-            hi[i] = if h > hi[i] { h } else { hi[i] };
-            valid[i] &= m[i];
-        }
-    };
-    let (cs, ms) = (costs.chunks_exact(LANES), mask.chunks_exact(LANES));
-    let (c_rest, m_rest) = (cs.remainder(), ms.remainder());
-    for (c, m) in cs.zip(ms) {
-        fold(c, m);
-    }
-    fold(c_rest, m_rest);
-    let min = lo.iter().copied().fold(f32::INFINITY, f32::min);
-    let max = hi.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-    (min, max, valid.contains(&false))
 }
 
 /// Plans once with a fresh [`Planner`]; prefer a kept [`Planner`] when planning repeatedly.

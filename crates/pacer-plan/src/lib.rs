@@ -14,6 +14,7 @@
 //! predicted, so it plans equally on predicted, ground-truth or hand-made maps.
 
 mod astar;
+mod coarse;
 mod draw;
 pub mod error;
 mod incremental;

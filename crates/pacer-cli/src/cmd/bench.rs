@@ -201,6 +201,9 @@ pub fn run(args: Args) -> Result<()> {
         for f in pacer_bench::inference(&model, &frame, &[1, 2], s, &dev)? {
             emit(f, &mut figures)?;
         }
+        for f in pacer_bench::inference_scaled(&model, 2, &[1, 2], (s / 2).max(3))? {
+            emit(f, &mut figures)?;
+        }
     }
     if want(Group::Train) {
         let f = pacer_bench::training_step(&cfg, 16, (s / 3).max(3), &dev)?;
