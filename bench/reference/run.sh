@@ -15,3 +15,7 @@ cargo build --release -p pacer-cli
 mkdir -p "$OUT"
 ./target/release/pacer bench --only infer,train --samples "$SAMPLES" --dump "$OUT" --json "$OUT/ours.json"
 "$PYTHON" bench/reference/torch_reference.py "$OUT" --samples "$SAMPLES"
+# Ours again after the peers: on a shared machine the two runs of ours bracket the peers' run,
+# and the report gives the ratios against both.
+./target/release/pacer bench --only infer --samples "$SAMPLES" --json "$OUT/ours-after.json"
+"$PYTHON" bench/reference/torch_reference.py "$OUT" --report

@@ -15,6 +15,7 @@ times, with torch.set_num_threads equal to ours:
 and prints ours / peer for each item it finds in DIR/ours.json (`pacer bench --json`).
 
 Usage: python torch_reference.py DIR [--samples N] [--no-peers]
+       python torch_reference.py DIR --report   (ratios from DIR's ours*.json and torch.json)
 """
 
 import argparse
@@ -309,7 +310,10 @@ def main():
     ap.add_argument("dir")
     ap.add_argument("--samples", type=int, default=30)
     ap.add_argument("--no-peers", action="store_true", help="eager PyTorch only (no torch.compile, ONNX Runtime)")
+    ap.add_argument("--report", action="store_true", help="only print the ratios of DIR's JSON files")
     args = ap.parse_args()
+    if args.report:
+        return report(args.dir)
     cfg, p = load(args.dir)
     io = {k: torch.from_numpy(v.copy()) for k, v in load_file(os.path.join(args.dir, "io.safetensors")).items()}
     bev, mask, context, pair_mask = io["bev"], io["mask"], io["context"], io["pair_mask"]
@@ -377,37 +381,46 @@ def main():
 
     torch_ms["train/b16"] = median_ms(step, max(args.samples // 3, 3), warmup=2)
 
-    ours_path = os.path.join(args.dir, "ours.json")
-    ours = {}
-    if os.path.exists(ours_path):
-        with open(ours_path) as fh:
-            rep = json.load(fh)
-        for f in rep["figures"]:
-            ours[f["name"]] = f["median_ms"]
-        print(f"ours: load before {rep['load_before']}, after {rep['load_after']}, "
-              f"training running: {rep['training_running']}")
-    print(f"torch {torch.__version__}, load now {os.getloadavg()}")
-    for name, ms in peers.items():
-        print(f"{name}: " + ", ".join(f"{k} {v:.2f} ms" if isinstance(v, float) else f"{k} {v}" for k, v in ms.items()))
-        for k, v in ms.items():
-            o = ours.get(k.replace("infer/", "infer/fast/"))
-            if isinstance(v, float) and o is not None:
-                print(f"  ours (fast) / {name} {k}: {o:.2f} / {v:.2f} = {o / v:.2f}")
-    print(f"{'item':28} {'ours ms':>10} {'torch ms':>10} {'ours/torch':>11}")
-    pairs = []
-    for n in (1, 2):
-        for c in ("uncached", "cached"):
-            pairs.append((f"infer/{n}t/{c} (fast)", f"infer/fast/{n}t/{c}", f"infer/{n}t/{c}"))
-        pairs.append((f"infer/{n}t/uncached (burn)", f"infer/burn/{n}t/uncached", f"infer/{n}t/uncached"))
-    pairs.append(("train/b16 (burn)", f"train/{kind}/b16", "train/b16"))
-    for label, ok, tk in pairs:
-        o = ours.get(ok)
-        t = torch_ms[tk]
-        ratio = f"{o / t:11.2f}" if o is not None else f"{'-':>11}"
-        ostr = f"{o:10.2f}" if o is not None else f"{'-':>10}"
-        print(f"{label:28} {ostr} {t:10.2f} {ratio}")
     with open(os.path.join(args.dir, "torch.json"), "w") as fh:
         json.dump({"eager": torch_ms, **peers, "torch": torch.__version__, "load": os.getloadavg()}, fh, indent=2)
+    return report(args.dir)
+
+
+def report(dirname):
+    """Ours / peer for every item, against each run of ours in DIR (ours.json, ours-after.json)."""
+    with open(os.path.join(dirname, "torch.json")) as fh:
+        peers = json.load(fh)
+    kind = json.load(open(os.path.join(dirname, "config.json")))["kind"]
+    print(f"torch {peers['torch']}, onnxruntime {peers.get('onnxruntime', {}).get('version', '-')}, "
+          f"load after the peers {peers['load']}")
+    for name in ("ours.json", "ours-after.json"):
+        path = os.path.join(dirname, name)
+        if not os.path.exists(path):
+            continue
+        with open(path) as fh:
+            rep = json.load(fh)
+        ours = {f["name"]: f["median_ms"] for f in rep["figures"]}
+        print(f"\n{name}: load before {rep['load_before']}, after {rep['load_after']}, "
+              f"training running: {rep['training_running']}")
+        print(f"{'item':30} {'ours ms':>9} " + " ".join(f"{p:>22}" for p in ("eager", "torch.compile", "onnxruntime")))
+        rows = []
+        for n in (1, 2):
+            for c in ("uncached", "cached"):
+                rows.append((f"infer/{n}t/{c} (fast)", f"infer/fast/{n}t/{c}", f"infer/{n}t/{c}"))
+            rows.append((f"infer/{n}t/uncached (burn)", f"infer/burn/{n}t/uncached", f"infer/{n}t/uncached"))
+        rows.append(("train/b16 (burn)", f"train/{kind}/b16", "train/b16"))
+        for label, ok, tk in rows:
+            o = ours.get(ok)
+            if o is None:
+                continue
+            cells = []
+            for peer in ("eager", "torch.compile", "onnxruntime"):
+                t = peers.get(peer, {}).get(tk)
+                cells.append(f"{t:9.2f} ms = {o / t:5.2f}x" if isinstance(t, float) else f"{'-':>22}")
+            print(f"{label:30} {o:9.2f} " + " ".join(f"{c:>22}" for c in cells))
+        for k, v in ours.items():
+            if "x" in k.rsplit("/", 1)[-1]:
+                print(f"{k:30} {v:9.2f}")
     return 0
 
 
