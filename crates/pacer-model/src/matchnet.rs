@@ -615,7 +615,14 @@ mod tests {
     fn context_prior_starts_as_identity_and_reads_only_real_pairs_in_any_order() {
         let dev = Device::flex();
         dev.seed(7);
-        let cfg = MatchConfig::tiny();
+        // Not `tiny`'s 2 full-resolution channels: a channel norm over two channels maps every
+        // pixel to +-1, which hides most of what the prior path does from the logits, and with
+        // some weight draws (the device's random stream is shared with the tests beside this
+        // one) the modulation then moved them by only 1e-5.
+        let cfg = MatchConfig {
+            dec_width: 8,
+            ..MatchConfig::tiny()
+        };
         let plain = cfg.init(&dev).unwrap();
         let (bev, mask) = (
             rand([1, 3, 32, 32], &dev),
@@ -651,7 +658,13 @@ mod tests {
                 .map(|(x, y)| (x - y).abs())
                 .fold(0.0f32, f32::max)
         };
-        assert!(diff(&moved, &base) > 1e-4);
+        let scale = base.iter().fold(0.0f32, |m, x| m.max(x.abs()));
+        assert!(
+            diff(&moved, &base) > 1e-4,
+            "moved {} base max {}",
+            diff(&moved, &base),
+            scale
+        );
         let padded = Tensor::cat(
             vec![
                 context.clone().narrow(1, 0, 2),

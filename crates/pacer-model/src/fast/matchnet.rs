@@ -4,10 +4,9 @@
 use gemm::Parallelism;
 use rayon::prelude::*;
 
-use super::conv::{
-    epilogue, gemm_rows, linear, matmul, norm_relu, normalise, Conv, Pool, Post, UpConv,
-};
+use super::conv::{epilogue, gemm_rows, linear, matmul, normalise, Conv, Pool, Post, UpConv};
 use super::Source;
+use crate::blocks::NORM_EPS;
 use crate::error::Result;
 use crate::matchnet::MatchConfig;
 
@@ -701,7 +700,12 @@ impl FastMatch {
                 false,
                 Parallelism::None,
             );
-            let mut pre = vec![0.0f32; dh];
+            // Channel-major over the row's pixels, so that every step below is a loop over
+            // pixels that vectorises; per pixel the arithmetic (and its order) is exactly
+            // `norm_relu` and the head's dot product, so the logits are the same bits.
+            let mut pre = vec![0.0f32; dh * w];
+            let (mut mean, mut inv, mut acc) = (vec![0.0f32; w], vec![0.0f32; w], vec![0.0f32; w]);
+            let inv_n = 1.0 / dh as f32;
             for u in 0..2 {
                 let y = 2 * i + u;
                 for xx in 0..w {
@@ -709,20 +713,43 @@ impl FastMatch {
                     let zr = &z[(j * 4 + u * 2 + v) * dh..][..dh];
                     let px = &rgb[(y * w + xx) * 3..][..3];
                     for co in 0..dh {
-                        pre[co] = zr[co]
+                        pre[co * w + xx] = zr[co]
                             + self.dec0_b[co]
                             + px[0] * self.dec0_rgb[co]
                             + px[1] * self.dec0_rgb[dh + co]
                             + px[2] * self.dec0_rgb[2 * dh + co];
                     }
-                    norm_relu(&mut pre, &self.dec0_norm.gamma, &self.dec0_norm.beta);
-                    let logit = pre
-                        .iter()
-                        .zip(&self.head_w)
-                        .map(|(a, b)| a * b)
-                        .sum::<f32>()
-                        + self.head_b;
-                    rows[u * w + xx] = logit * mask[y * w + xx];
+                }
+                let rows_of = |co: usize| &pre[co * w..(co + 1) * w];
+                mean.fill(-0.0);
+                for co in 0..dh {
+                    mean.iter_mut().zip(rows_of(co)).for_each(|(m, &x)| *m += x);
+                }
+                mean.iter_mut().for_each(|m| *m *= inv_n);
+                inv.fill(-0.0);
+                for co in 0..dh {
+                    for ((s, &x), &m) in inv.iter_mut().zip(rows_of(co)).zip(&mean) {
+                        *s += (x - m) * (x - m);
+                    }
+                }
+                let eps = NORM_EPS as f32;
+                inv.iter_mut()
+                    .for_each(|s| *s = 1.0 / (*s * inv_n + eps).sqrt());
+                acc.fill(-0.0);
+                for co in 0..dh {
+                    let (g, b, hw) = (
+                        self.dec0_norm.gamma[co],
+                        self.dec0_norm.beta[co],
+                        self.head_w[co],
+                    );
+                    for (((a, &x), &m), &k) in acc.iter_mut().zip(rows_of(co)).zip(&mean).zip(&inv)
+                    {
+                        *a += ((x - m) * k * g + b).max(0.0) * hw;
+                    }
+                }
+                let out = &mut rows[u * w..(u + 1) * w];
+                for ((o, &a), &mk) in out.iter_mut().zip(&acc).zip(&mask[y * w..]) {
+                    *o = (a + self.head_b) * mk;
                 }
             }
         };
