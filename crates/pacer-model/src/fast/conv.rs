@@ -96,6 +96,10 @@ pub(crate) enum Post<'a> {
 
 /// Bias + epilogue on `rows` consecutive output pixels of `co` channels (row stride `co`).
 pub(crate) fn epilogue(out: &mut [f32], co: usize, bias: &[f32], post: Post<'_>) {
+    let out = match post {
+        Post::NormRelu(gamma, beta) => norm_relu_lanes(out, co, bias, gamma, beta),
+        _ => out,
+    };
     for px in out.chunks_exact_mut(co) {
         for (v, b) in px.iter_mut().zip(bias) {
             *v += b;
@@ -106,6 +110,60 @@ pub(crate) fn epilogue(out: &mut [f32], co: usize, bias: &[f32], post: Post<'_>)
             Post::NormRelu(gamma, beta) => norm_relu(px, gamma, beta),
         }
     }
+}
+
+/// Pixels per block of [`norm_relu_lanes`]: one AVX2 register of f32.
+const LANES: usize = 8;
+
+/// Bias + [`norm_relu`] on whole blocks of [`LANES`] pixels; returns the pixels left over.
+///
+/// A pixel's channel sums are sequential f32 additions, which the compiler may not reorder, so
+/// per pixel they cannot be vectorised. Transposed to channel-major, a block computes its
+/// pixels' sums side by side, one lane each, in the same order: the same bits as `norm_relu`
+/// per pixel, several times faster (this epilogue was about a tenth of inference).
+fn norm_relu_lanes<'a>(
+    out: &'a mut [f32],
+    co: usize,
+    bias: &[f32],
+    gamma: &[f32],
+    beta: &[f32],
+) -> &'a mut [f32] {
+    let whole = out.len() / (co * LANES) * co * LANES;
+    let (blocks, rest) = out.split_at_mut(whole);
+    let inv_n = 1.0 / co as f32;
+    let eps = NORM_EPS as f32;
+    let mut t = vec![0.0f32; co * LANES];
+    for blk in blocks.chunks_exact_mut(co * LANES) {
+        for (l, px) in blk.chunks_exact(co).enumerate() {
+            for (c, (&v, &b)) in px.iter().zip(bias).enumerate() {
+                t[c * LANES + l] = v + b;
+            }
+        }
+        let lanes = |c: usize| -> &[f32; LANES] {
+            t[c * LANES..(c + 1) * LANES]
+                .try_into()
+                .expect("LANES values")
+        };
+        let mut mean = [-0.0f32; LANES];
+        for c in 0..co {
+            let x = lanes(c);
+            (0..LANES).for_each(|l| mean[l] += x[l]);
+        }
+        mean.iter_mut().for_each(|m| *m *= inv_n);
+        let mut inv = [-0.0f32; LANES];
+        for c in 0..co {
+            let x = lanes(c);
+            (0..LANES).for_each(|l| inv[l] += (x[l] - mean[l]) * (x[l] - mean[l]));
+        }
+        inv.iter_mut()
+            .for_each(|s| *s = 1.0 / (*s * inv_n + eps).sqrt());
+        for (l, px) in blk.chunks_exact_mut(co).enumerate() {
+            for (c, ((v, &g), &b)) in px.iter_mut().zip(gamma).zip(beta).enumerate() {
+                *v = ((t[c * LANES + l] - mean[l]) * inv[l] * g + b).max(0.0);
+            }
+        }
+    }
+    rest
 }
 
 /// Channel norm of one pixel (two-pass variance, as burn computes it), affine, then ReLU.
@@ -517,5 +575,40 @@ impl Pool {
     /// Returns buffers for reuse.
     pub fn give(&mut self, bufs: impl IntoIterator<Item = Vec<f32>>) {
         self.free.extend(bufs);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The blocked epilogue gives the per-pixel `norm_relu` bit for bit, on whole blocks and on
+    /// the pixels left over, for narrow and wide channel counts.
+    #[test]
+    fn blocked_norm_relu_is_the_per_pixel_one() {
+        let mut state = 0x2545_f491_u32;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 17;
+            state ^= state << 5;
+            (state as f32 / u32::MAX as f32) * 4.0 - 2.0
+        };
+        for co in [1, 3, 16, 33] {
+            for pixels in [1, 7, 8, 19, 64] {
+                let data: Vec<f32> = (0..co * pixels).map(|_| next()).collect();
+                let bias: Vec<f32> = (0..co).map(|_| next()).collect();
+                let gamma: Vec<f32> = (0..co).map(|_| next()).collect();
+                let beta: Vec<f32> = (0..co).map(|_| next()).collect();
+                let mut want = data.clone();
+                for px in want.chunks_exact_mut(co) {
+                    px.iter_mut().zip(&bias).for_each(|(v, b)| *v += b);
+                    norm_relu(px, &gamma, &beta);
+                }
+                let mut got = data;
+                epilogue(&mut got, co, &bias, Post::NormRelu(&gamma, &beta));
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&got), bits(&want), "co {co}, {pixels} pixels");
+            }
+        }
     }
 }
