@@ -317,8 +317,11 @@ impl Planner {
                 }
             }
         } else {
+            // Written below in one sequential pass (padding rows and columns included), not
+            // filled first and overwritten: on a million cells the second pass over 16 MB shows.
             self.nodes.clear();
-            self.nodes.resize((h + 2) * pw, UNREACHED);
+            self.nodes.reserve((h + 2) * pw);
+            self.nodes.extend(std::iter::repeat_n(UNREACHED, pw));
             self.parents.resize((h + 2) * pw, NO_PARENT);
             self.halves.resize(h * w, 0.0);
             self.bound.reset(BLOCK_SHIFT, h, w);
@@ -350,10 +353,14 @@ impl Planner {
             } else {
                 // Every square is marked already.
                 halves.copy_from_slice(&row);
-                for (node, &new) in self.nodes[base..base + w].iter_mut().zip(&row) {
-                    node.half = new;
-                }
+                self.nodes.push(UNREACHED);
+                self.nodes
+                    .extend(row.iter().map(|&half| Node { half, ..UNREACHED }));
+                self.nodes.push(UNREACHED);
             }
+        }
+        if !reuse {
+            self.nodes.extend(std::iter::repeat_n(UNREACHED, pw));
         }
         self.row = row;
         let (min_half, max_half) = self.bound.update(&self.halves, w, goal);
