@@ -131,7 +131,7 @@ pub struct Planner {
     loaded: Option<Loaded>,
     /// The map-aware part of the heuristic.
     bound: CoarseBound,
-    /// One row of the coarse bound (scratch).
+    /// One row of half factors (scratch of `load`).
     row: Vec<f32>,
 }
 

@@ -39,9 +39,9 @@ use std::collections::BinaryHeap;
 
 use crate::objective::DIAGONAL;
 
-/// Cells per lattice step, as a power of two. Small enough that a block's least cost is close
-/// to its typical one on terrain-like maps; large enough that the lattice search is a few
-/// percent of the grid's.
+/// Log2 of the cells per lattice step (8). Small enough that a block's least cost is close to
+/// its typical one on terrain-like maps; large enough that the lattice search stays a small part
+/// of a plan (at 4 cells it cost more in the eval step than the tighter bound saved).
 pub(crate) const BLOCK_SHIFT: u32 = 3;
 
 /// The coarse lower bound of one region and goal, kept between calls: only the squares around
