@@ -254,6 +254,11 @@ pub fn default_model(scratch: &Path, dev: &Device) -> Result<(PathBuf, bool)> {
     Ok((scratch.to_path_buf(), false))
 }
 
+/// Throughput of `macs` multiply-adds done in `ms` milliseconds.
+fn gflops(ms: f64, macs: f64) -> f64 {
+    2.0 * macs / (ms * 1e-3) / 1e9
+}
+
 /// Costmap inference of the model in `dir` on `frame`, batch 1: burn (context encoded every
 /// call, as `CostmapGenerator` does, on `dev`) and the fast path, cached and not, on each
 /// thread count.
@@ -268,7 +273,6 @@ pub fn inference(
     let cfg = pacer_model::load_config(dir)?;
     let (h, w) = (frame.bev.height() as usize, frame.bev.width() as usize);
     let macs = flops::macs(&cfg, h, w, frame.context.len(), [PATCH_SIZE, PATCH_SIZE]);
-    let gflops = |ms: f64, m: f64| 2.0 * m / (ms * 1e-3) / 1e9;
     for &n in threads {
         let p = pool(n)?;
         let burn = CostmapGenerator::load(dir, dev)?;
@@ -326,10 +330,7 @@ pub fn inference_scaled(
         })?;
         let f = Figure::new(format!("infer/fast/{n}t/uncached/{h}x{w}"), &times)
             .per_call(1.0, "costmaps/s");
-        let note = format!(
-            "{:.1} GFLOP/s",
-            2.0 * macs.total() / (f.median_ms * 1e-3) / 1e9
-        );
+        let note = format!("{:.1} GFLOP/s", gflops(f.median_ms, macs.total()));
         out.push(f.with_note(note));
     }
     Ok(out)

@@ -52,7 +52,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::coarse::{CoarseBound, BLOCK_SHIFT};
 use crate::error::{Endpoint, PlanError};
-use crate::objective::{half_factor, step_cost, PlannerConfig, DIAGONAL};
+use crate::objective::{step_cost, HalfFactors, PlannerConfig, DIAGONAL};
 use crate::queue::BucketQueue;
 
 /// An optimal path and its cost.
@@ -169,18 +169,13 @@ impl Heuristic {
     fn fill(&self, bound: &CoarseBound, nodes: &mut [Node], q: usize) -> u32 {
         let pw = self.pw();
         let s = bound.square_of(q / pw - 1, q % pw - 1);
-        self.fill_square(bound, nodes, s);
-        s
-    }
-
-    fn fill_square(&self, bound: &CoarseBound, nodes: &mut [Node], s: u32) {
-        let pw = self.pw();
         let (rows, cols) = bound.square_cells(s, self.height, self.width);
         let (goal, straight, diagonal) = (self.goal, self.straight, self.diagonal);
         bound.fill(s, rows, cols, |r, c, coarse| {
             let (dr, dc) = (r.abs_diff(goal.0) as f32, c.abs_diff(goal.1) as f32);
             nodes[(r + 1) * pw + c + 1].h = octile(straight, diagonal, dr, dc).max(coarse);
         });
+        s
     }
 }
 
@@ -306,7 +301,6 @@ impl Planner {
             for &i in &self.touched {
                 self.nodes[i as usize].g = f64::INFINITY;
             }
-            let pw = w + 2;
             for &s in &self.filled {
                 let (rows, cols) = self.bound.square_cells(s, h, w);
                 for r in rows {
@@ -328,17 +322,14 @@ impl Planner {
         }
         self.touched.clear();
         self.filled.clear();
-        // The same expression as `half_factor`, hoisted so that the row loop vectorises.
-        let scale = 0.5 * f64::from(self.cfg.lambda);
-        let unknown = half_factor(&self.cfg, false, 0.0);
+        let halves_of = HalfFactors::new(&self.cfg);
         let mut row = std::mem::take(&mut self.row);
         row.resize(w, 0.0);
         for r in 0..h {
             let i = (region.row0 + r) * mw + region.col0;
             let (costs, mask) = (&map.costs()[i..i + w], &map.mask()[i..i + w]);
             for ((x, &cost), &valid) in row.iter_mut().zip(costs).zip(mask) {
-                let known = (scale * f64::from(cost)) as f32;
-                *x = if valid { known } else { unknown };
+                *x = halves_of.of(valid, cost);
             }
             let halves = &mut self.halves[r * w..(r + 1) * w];
             let base = (r + 1) * pw + 1;

@@ -92,15 +92,39 @@ impl PlannerConfig {
 /// arithmetic as an infinite step cost.
 #[inline]
 pub(crate) fn half_factor(cfg: &PlannerConfig, valid: bool, cost: f32) -> f32 {
-    let c = if valid {
-        cost
-    } else {
-        match cfg.unknown {
-            Unknown::Impassable => return f32::INFINITY,
-            Unknown::Cost(c) => c,
+    HalfFactors::new(cfg).of(valid, cost)
+}
+
+/// [`half_factor`] with the configuration's part worked out once, for loops over many cells
+/// (its select vectorises where `half_factor`'s match on the unknown rule does not).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct HalfFactors {
+    /// `lambda / 2`.
+    scale: f64,
+    /// The half factor of an unknown cell.
+    unknown: f32,
+}
+
+impl HalfFactors {
+    pub fn new(cfg: &PlannerConfig) -> Self {
+        let scale = 0.5 * f64::from(cfg.lambda);
+        let unknown = match cfg.unknown {
+            Unknown::Impassable => f32::INFINITY,
+            Unknown::Cost(c) => (scale * f64::from(c)) as f32,
+        };
+        HalfFactors { scale, unknown }
+    }
+
+    /// The half factor of a cell of `cost`, or of an unknown cell when not `valid`.
+    #[inline(always)]
+    pub fn of(&self, valid: bool, cost: f32) -> f32 {
+        let known = (self.scale * f64::from(cost)) as f32;
+        if valid {
+            known
+        } else {
+            self.unknown
         }
-    };
-    (0.5 * f64::from(cfg.lambda) * f64::from(c)) as f32
+    }
 }
 
 /// Length of a diagonal step, in cells.

@@ -130,8 +130,6 @@ fn norm_relu_lanes<'a>(
 ) -> &'a mut [f32] {
     let whole = out.len() / (co * LANES) * co * LANES;
     let (blocks, rest) = out.split_at_mut(whole);
-    let inv_n = 1.0 / co as f32;
-    let eps = NORM_EPS as f32;
     let mut t = vec![0.0f32; co * LANES];
     for blk in blocks.chunks_exact_mut(co * LANES) {
         for (l, px) in blk.chunks_exact(co).enumerate() {
@@ -139,24 +137,8 @@ fn norm_relu_lanes<'a>(
                 t[c * LANES + l] = v + b;
             }
         }
-        let lanes = |c: usize| -> &[f32; LANES] {
-            t[c * LANES..(c + 1) * LANES]
-                .try_into()
-                .expect("LANES values")
-        };
-        let mut mean = [-0.0f32; LANES];
-        for c in 0..co {
-            let x = lanes(c);
-            (0..LANES).for_each(|l| mean[l] += x[l]);
-        }
-        mean.iter_mut().for_each(|m| *m *= inv_n);
-        let mut inv = [-0.0f32; LANES];
-        for c in 0..co {
-            let x = lanes(c);
-            (0..LANES).for_each(|l| inv[l] += (x[l] - mean[l]) * (x[l] - mean[l]));
-        }
-        inv.iter_mut()
-            .for_each(|s| *s = 1.0 / (*s * inv_n + eps).sqrt());
+        let (mut mean, mut inv) = ([0.0f32; LANES], [0.0f32; LANES]);
+        lane_stats(&t, co, &mut mean, &mut inv);
         for (l, px) in blk.chunks_exact_mut(co).enumerate() {
             for (c, ((v, &g), &b)) in px.iter_mut().zip(gamma).zip(beta).enumerate() {
                 *v = ((t[c * LANES + l] - mean[l]) * inv[l] * g + b).max(0.0);
@@ -164,6 +146,29 @@ fn norm_relu_lanes<'a>(
         }
     }
     rest
+}
+
+/// Channel-norm statistics of `mean.len()` pixels stored channel-major (`t[c * lanes + l]`,
+/// `co` channels): each pixel's mean and `1 / sqrt(var + eps)`, with [`norm_relu`]'s arithmetic
+/// in its order, one pixel per lane, so the loops vectorise across pixels.
+pub(crate) fn lane_stats(t: &[f32], co: usize, mean: &mut [f32], inv: &mut [f32]) {
+    let lanes = mean.len();
+    let inv_n = 1.0 / co as f32;
+    let rows = || t.chunks_exact(lanes).take(co);
+    mean.fill(-0.0);
+    for x in rows() {
+        mean.iter_mut().zip(x).for_each(|(m, &x)| *m += x);
+    }
+    mean.iter_mut().for_each(|m| *m *= inv_n);
+    inv.fill(-0.0);
+    for x in rows() {
+        for ((s, &x), &m) in inv.iter_mut().zip(x).zip(mean.iter()) {
+            *s += (x - m) * (x - m);
+        }
+    }
+    let eps = NORM_EPS as f32;
+    inv.iter_mut()
+        .for_each(|s| *s = 1.0 / (*s * inv_n + eps).sqrt());
 }
 
 /// Channel norm of one pixel (two-pass variance, as burn computes it), affine, then ReLU.

@@ -4,9 +4,10 @@
 use gemm::Parallelism;
 use rayon::prelude::*;
 
-use super::conv::{epilogue, gemm_rows, linear, matmul, normalise, Conv, Pool, Post, UpConv};
+use super::conv::{
+    epilogue, gemm_rows, lane_stats, linear, matmul, normalise, Conv, Pool, Post, UpConv,
+};
 use super::Source;
-use crate::blocks::NORM_EPS;
 use crate::error::Result;
 use crate::matchnet::MatchConfig;
 
@@ -705,7 +706,6 @@ impl FastMatch {
             // `norm_relu` and the head's dot product, so the logits are the same bits.
             let mut pre = vec![0.0f32; dh * w];
             let (mut mean, mut inv, mut acc) = (vec![0.0f32; w], vec![0.0f32; w], vec![0.0f32; w]);
-            let inv_n = 1.0 / dh as f32;
             for u in 0..2 {
                 let y = 2 * i + u;
                 for xx in 0..w {
@@ -720,21 +720,8 @@ impl FastMatch {
                             + px[2] * self.dec0_rgb[2 * dh + co];
                     }
                 }
+                lane_stats(&pre, dh, &mut mean, &mut inv);
                 let rows_of = |co: usize| &pre[co * w..(co + 1) * w];
-                mean.fill(-0.0);
-                for co in 0..dh {
-                    mean.iter_mut().zip(rows_of(co)).for_each(|(m, &x)| *m += x);
-                }
-                mean.iter_mut().for_each(|m| *m *= inv_n);
-                inv.fill(-0.0);
-                for co in 0..dh {
-                    for ((s, &x), &m) in inv.iter_mut().zip(rows_of(co)).zip(&mean) {
-                        *s += (x - m) * (x - m);
-                    }
-                }
-                let eps = NORM_EPS as f32;
-                inv.iter_mut()
-                    .for_each(|s| *s = 1.0 / (*s * inv_n + eps).sqrt());
                 acc.fill(-0.0);
                 for co in 0..dh {
                     let (g, b, hw) = (
