@@ -413,11 +413,27 @@ pub fn terrain(size: usize, seed: u64) -> Result<Costmap> {
 pub fn astar(size: usize, samples: usize) -> Result<Figure> {
     let map = terrain(size, 42)?;
     let (start, goal) = ((8, 8), (size - 9, size - 9));
+    let mut last = None;
     let times = time_ms(1, samples, || {
-        pacer_plan::plan(&map, start, goal, &pacer_plan::PlannerConfig::default())?;
+        let mut planner = pacer_plan::Planner::new(pacer_plan::PlannerConfig::default())?;
+        let plan = planner.plan(&map, start, goal)?;
+        last = Some((planner.stats(), plan.cost));
         Ok(())
     })?;
-    Ok(Figure::new(format!("astar/{size}"), &times))
+    let fig = Figure::new(format!("astar/{size}"), &times);
+    Ok(match last {
+        Some((stats, cost)) => fig.with_note(search_note(&stats, cost, size * size)),
+        None => fig,
+    })
+}
+
+/// How much of the grid a search reached and how tight its bound was at the start.
+fn search_note(stats: &pacer_plan::SearchStats, cost: f64, cells: usize) -> String {
+    format!(
+        "reached {:.0} % of cells, h(start) {:.0} % of cost",
+        100.0 * stats.reached as f64 / cells as f64,
+        100.0 * stats.start_bound / cost.max(f64::MIN_POSITIVE)
+    )
 }
 
 /// [`astar`] replanned by one kept planner on the unchanged map: what a receding-horizon caller
@@ -494,7 +510,7 @@ pub fn eval_step(
         replanning,
         ..SimConfig::default()
     };
-    let mut planner = pacer_plan::Planner::new(sim.robot_planner())?;
+    let mut planner = sim.robot()?;
     // About 35 m corner to corner, the full suite's longest start/goal distance.
     let (start, goal) = ((200, 200), (700, 700));
     let mut steps = 0usize;
@@ -534,11 +550,12 @@ pub fn eval_breakdown(model_dir: &Path, frame: &Frame, runs: usize) -> Result<Ve
     let generator = FastGenerator::load(model_dir)?;
     let ctx = generator.encode_context(&frame.context)?;
     let sim = SimConfig::default();
-    let mut planner = pacer_plan::Planner::new(sim.robot_planner())?;
+    let mut planner = sim.robot()?;
     let (start, goal) = ((200, 200), (700, 700));
     let window = sim.window(&world, start, goal);
     let res = world.resolution();
     let mut t: [Vec<f64>; 4] = Default::default();
+    let mut searches = Vec::new();
     let ms = |t0: Instant| t0.elapsed().as_secs_f64() * 1e3;
     for _ in 0..runs {
         let mut global = GlobalMap::new(&world)?.with_fusion(sim.fusion);
@@ -560,6 +577,7 @@ pub fn eval_breakdown(model_dir: &Path, frame: &Frame, runs: usize) -> Result<Ve
             let t0 = Instant::now();
             let plan = window.plan(&mut planner, &global.map, cell, goal)?;
             t[3].push(ms(t0));
+            searches.push((planner.stats(), plan.cost));
             let stop = advance_index(&plan.path, 0, sim.advance_m / res);
             cell = plan.path[stop];
             let look = advance_index(&plan.path, stop, sim.lookahead_m / res);
@@ -568,11 +586,17 @@ pub fn eval_breakdown(model_dir: &Path, frame: &Frame, runs: usize) -> Result<Ve
             }
         }
     }
-    Ok(["render", "costmap", "observe", "plan"]
+    let mut figures: Vec<Figure> = ["render", "costmap", "observe", "plan"]
         .iter()
         .zip(&t)
         .map(|(name, times)| Figure::new(format!("eval/step-{name}"), times))
-        .collect())
+        .collect();
+    // The first replan of a run searches the emptiest map: the one the bound helps least.
+    if let (Some(plan), Some((stats, cost))) = (figures.last_mut(), searches.first()) {
+        let note = search_note(stats, *cost, window.height * window.width);
+        *plan = plan.clone().with_note(format!("first replan {note}"));
+    }
+    Ok(figures)
 }
 
 /// Rendering one BEV view (camera homography, footprint blur) from a 1024 x 1024 world.

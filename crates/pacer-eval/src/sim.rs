@@ -162,7 +162,20 @@ impl Default for SimConfig {
     }
 }
 
+/// Cells per lattice step of the robot's A* bound ([`Planner::with_bound_block`]). The receding
+/// horizon replans over a window that is mostly unknown (one prior cost), where 8-cell blocks
+/// are as tight as 4-cell ones (h(start) 98 % of the optimal cost at the first replan of the
+/// benchmark's eval step), and the lattice search, redone at every step, has a quarter of the
+/// points.
+pub const ROBOT_BOUND_BLOCK: usize = 8;
+
 impl SimConfig {
+    /// The simulated robot's planner: [`SimConfig::robot_planner`]'s objective with the bound
+    /// sized for replanning ([`ROBOT_BOUND_BLOCK`]).
+    pub fn robot(&self) -> Result<Planner> {
+        Ok(Planner::new(self.robot_planner())?.with_bound_block(ROBOT_BOUND_BLOCK)?)
+    }
+
     /// Planner of the simulated robot (unobserved cells at the prior cost).
     pub fn robot_planner(&self) -> PlannerConfig {
         PlannerConfig {

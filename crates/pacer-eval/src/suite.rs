@@ -359,7 +359,7 @@ struct Planners {
 impl Planners {
     fn new(sim: &SimConfig) -> Result<Self> {
         Ok(Planners {
-            robot: Planner::new(sim.robot_planner())?,
+            robot: sim.robot()?,
             truth: Planner::new(sim.truth_planner())?,
         })
     }

@@ -11,10 +11,11 @@
 //! is consistent too): the octile distance x `(1 + 2 x min half factor)`, where the minimum
 //! runs over the passable cells of the map (every step costs at least its length times that
 //! factor), and the map-aware [`crate::coarse::CoarseBound`], a shortest path over the least
-//! costs of 8 x 8 blocks. The first is the plain path length wherever some cell costs 0; the
-//! second sees the terrain cost a path cannot avoid: in the benchmark's receding-horizon step
-//! it is within 2-3 % of the optimal cost at the start and the search reaches about a fifth of
-//! the nodes it reached with the octile bound alone. It is stored as `f32`, whose rounding can
+//! costs of 4 x 4 blocks ([`Planner::with_bound_block`] picks another size). The first is the
+//! plain path length wherever some cell costs 0; the second sees the terrain cost a path
+//! cannot avoid: on the benchmark's 1024 x 1024 value-noise map it is 93 % of the optimal cost
+//! at the start (the octile bound: 19 %) and the search reaches a third of the cells, and in
+//! the receding-horizon step (8 x 8 blocks) 98 %, with 2 % of the window reached. It is stored as `f32`, whose rounding can
 //! overestimate by a relative 6e-8, so the returned cost is optimal to within about 1e-7
 //! relative: far below the `f32` precision of the costs themselves.
 //!
@@ -26,6 +27,9 @@
 //!   the coarse lattice at a time when the search first reaches a cell of it (`NaN` marks the
 //!   rest), so a search that reaches a small part of the window never pays for the others and
 //!   a node costs no coordinate arithmetic;
+//! - the next node to pop is prefetched while the current one is relaxed: nodes are popped in
+//!   key order, which jumps around the grid, and each popped node's load was the search's
+//!   largest stall;
 //! - parents are stored as a direction (0..8) in a byte array that is only written on
 //!   improvement and only read along the final path, so it is never reset;
 //! - the 8 neighbours are relaxed without branches into a bit mask of the moves that improve
@@ -50,7 +54,7 @@
 use pacer_core::{Cell, Costmap};
 use serde::{Deserialize, Serialize};
 
-use crate::coarse::{CoarseBound, BLOCK_SHIFT};
+use crate::coarse::{CoarseBound, BLOCK_SHIFT, MAX_BLOCK_SHIFT};
 use crate::error::{Endpoint, PlanError};
 use crate::objective::{step_cost, HalfFactors, PlannerConfig, DIAGONAL};
 use crate::queue::BucketQueue;
@@ -64,6 +68,16 @@ pub struct Plan {
     pub length_cells: f64,
     /// Cells from start to goal, both included; consecutive cells are 8-neighbours.
     pub path: Vec<Cell>,
+}
+
+/// What the last search of a [`Planner`] did: how much of the grid it reached and how tight
+/// its heuristic was at the start (for benchmarks and profiling).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct SearchStats {
+    /// Cells whose cost from the start the search set (pushed at least once).
+    pub reached: usize,
+    /// The heuristic at the start: divided by the plan's cost, how tight the bound was.
+    pub start_bound: f64,
 }
 
 /// Per-cell search state, kept together so one edge relaxation reads one cache line.
@@ -133,6 +147,10 @@ pub struct Planner {
     bound: CoarseBound,
     /// One row of half factors (scratch of `load`).
     row: Vec<f32>,
+    /// The heuristic at the start of the last search.
+    start_bound: f64,
+    /// Log2 of the cells per step of the coarse bound's lattice.
+    block_shift: u32,
 }
 
 /// The shape of a loaded node grid: a call with the same shape only rewrites changed cells.
@@ -228,12 +246,44 @@ impl Planner {
             loaded: None,
             bound: CoarseBound::default(),
             row: Vec::new(),
+            start_bound: 0.0,
+            block_shift: BLOCK_SHIFT,
         })
+    }
+
+    /// The same planner with `cells` cells per step of the coarse bound's lattice (a power of
+    /// two from 2 to 64; the default is 4).
+    ///
+    /// Smaller blocks make the bound tighter where costs vary from cell to cell, so the search
+    /// reaches fewer cells, but the lattice search grows with the number of blocks and is
+    /// redone at every call. A caller that replans over a window that is mostly unknown (one
+    /// prior cost, where 8-cell blocks lose nothing) is faster with 8; a plan on a fully known
+    /// map is faster with 4. The plans' costs are the same either way (both bounds are
+    /// consistent); among several optimal paths the one returned may differ.
+    pub fn with_bound_block(mut self, cells: usize) -> Result<Self, PlanError> {
+        let shift = cells.trailing_zeros();
+        if !cells.is_power_of_two() || shift == 0 || shift > MAX_BLOCK_SHIFT {
+            return Err(PlanError::InvalidConfig(format!(
+                "bound block must be a power of two from 2 to {}, got {cells}",
+                1usize << MAX_BLOCK_SHIFT
+            )));
+        }
+        self.block_shift = shift;
+        self.loaded = None;
+        Ok(self)
     }
 
     /// The configuration this planner plans with.
     pub fn config(&self) -> &PlannerConfig {
         &self.cfg
+    }
+
+    /// What the last search did (zeros before the first).
+    pub fn stats(&self) -> SearchStats {
+        SearchStats {
+            reached: self.touched.len(),
+            start_bound: self.start_bound,
+        }
     }
 
     /// Finds a path from `start` to `goal` minimising the objective of the planner's
@@ -318,7 +368,7 @@ impl Planner {
             self.nodes.extend(std::iter::repeat_n(UNREACHED, pw));
             self.parents.resize((h + 2) * pw, NO_PARENT);
             self.halves.resize(h * w, 0.0);
-            self.bound.reset(BLOCK_SHIFT, h, w);
+            self.bound.reset(self.block_shift, h, w);
         }
         self.touched.clear();
         self.filled.clear();
@@ -334,11 +384,25 @@ impl Planner {
             let halves = &mut self.halves[r * w..(r + 1) * w];
             let base = (r + 1) * pw + 1;
             if reuse {
-                for (c, (old, &new)) in halves.iter_mut().zip(&row).enumerate() {
-                    if old.to_bits() != new.to_bits() {
-                        *old = new;
-                        self.nodes[base + c].half = new;
-                        self.bound.mark(r, c);
+                // Most chunks are unchanged: an or of xors over a chunk vectorises, and only a
+                // chunk where it is non-zero is walked cell by cell.
+                const CHUNK: usize = 32;
+                for (k, (olds, news)) in halves.chunks_mut(CHUNK).zip(row.chunks(CHUNK)).enumerate()
+                {
+                    let differs = olds
+                        .iter()
+                        .zip(news)
+                        .fold(0u32, |acc, (a, b)| acc | (a.to_bits() ^ b.to_bits()));
+                    if differs == 0 {
+                        continue;
+                    }
+                    for (i, (old, &new)) in olds.iter_mut().zip(news).enumerate() {
+                        if old.to_bits() != new.to_bits() {
+                            let c = k * CHUNK + i;
+                            *old = new;
+                            self.nodes[base + c].half = new;
+                            self.bound.mark(r, c);
+                        }
                     }
                 }
             } else {
@@ -391,6 +455,7 @@ impl Planner {
 
         filled.push(heuristic.fill(bound, nodes, start));
         let h0 = nodes[start].h;
+        self.start_bound = f64::from(h0);
         // An infinite bound means that no lattice path, hence no grid path, joins them.
         if h0 == f32::INFINITY {
             return false;
@@ -410,6 +475,9 @@ impl Planner {
             }
             if p == goal {
                 return true;
+            }
+            if let Some(next) = queue.peek() {
+                prefetch_around(nodes, next.node as usize, pw);
             }
             // Popped nodes are passable, hence interior: the three rows around p exist. Three
             // bounds checks (one per row) instead of eight.
@@ -490,6 +558,27 @@ impl Planner {
             path,
         }
     }
+}
+
+/// Asks the cache for the three rows of nodes around padded index `p` (which the search
+/// relaxes next): the search pops nodes in key order, which jumps around a grid of 16 MB per
+/// million cells, and the load of each popped node's rows was its largest stall. A hint only:
+/// it changes no result.
+#[inline(always)]
+fn prefetch_around(nodes: &[Node], p: usize, pw: usize) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        for q in [p.wrapping_sub(pw), p, p + pw] {
+            if let Some(node) = nodes.get(q) {
+                // SAFETY: SSE is part of the x86-64 baseline, and a prefetch only hints the
+                // cache: it reads nothing and cannot fault (the address is a live node anyway).
+                unsafe { _mm_prefetch::<_MM_HINT_T0>(std::ptr::from_ref(node).cast::<i8>()) };
+            }
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (nodes, p, pw);
 }
 
 /// The checks every planning request passes before any search: the region inside the map and

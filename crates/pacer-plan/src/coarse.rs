@@ -14,35 +14,50 @@
 //! step inside it (a step costs `len x (1 + half_a + half_b)`), and every step of the grid lies
 //! inside one closed square.
 //!
-//! `phi` is the shortest-path distance on the 4-connected lattice from the goal's square's four
-//! corners, where the lattice edge between two points costs `block x F / sqrt 2` with `F` the
-//! smaller factor of the (one or two) squares beside it. The bound `H` at a cell interpolates
-//! `phi` linearly on the two triangles of its square (split along the main diagonal).
+//! `phi` is the shortest-path distance on the 8-connected lattice from the goal's square's four
+//! corners: a lattice edge along a square's side costs `block x F` with `F` the smaller factor
+//! of the (one or two) squares beside it, one along a square's diagonal `sqrt 2 x block x F_S`.
+//! The bound `H` is piecewise linear on the four triangles between each square's sides and its
+//! centre: `phi` at the corners, and at the centre the largest value that keeps `H` consistent
+//! (below; 0 on the goal's own square).
 //!
 //! # Why it is consistent (and so admissible and usable with the bucket queue)
 //!
-//! On a triangle, `H` is linear with gradient `(gx, gy)`, and `gx`, `gy` are differences of
-//! `phi` along the triangle's two axis-aligned legs divided by `block`. A shortest-path distance
-//! changes along an edge by at most the edge's cost, so `|gx|, |gy| <= F_S / sqrt 2`. A straight
-//! step then changes `H` by at most `F_S / sqrt 2 <= F_S`, a diagonal one by at most
-//! `|gx| + |gy| <= sqrt 2 F_S`: never more than the step's cost (`H` is continuous, so a step
-//! crossing the diagonal splits into two pieces with the same bounds). `H` is 0 on the goal's
-//! square, so `H(goal) = 0`, and a consistent heuristic that is 0 at the goal is admissible.
-//! The `1 / sqrt 2` is the price of the diagonal steps; along the lattice's diagonal the 4-way
-//! distance is twice the leg, so a diagonal run still gets its full `sqrt 2 F` per cell.
+//! A linear function with gradient `g` changes along a step by at most the step's length times
+//! `max(|gx|, |gy|, (|gx| + |gy|) / sqrt 2)` (the straight and the diagonal steps), so `H` is
+//! consistent where, on every triangle of square `S`, `|gx|, |gy| <= F_S` and
+//! `|gx| + |gy| <= sqrt 2 F_S`: every step lies in one closed square and costs at least its
+//! length times `F_S`, and `H` is continuous, so a step that crosses triangles splits into
+//! pieces with the same bound. On the triangle over a side, `g` has the component
+//! `s = (phi(b) - phi(a)) / block` along the side, at most `F_S` because a shortest-path
+//! distance changes along an edge by at most the edge's cost, and one across the side set by
+//! the centre value `m`: `(2 m - phi(a) - phi(b)) / block`. So `m` must lie within
+//! `block x min(F_S, sqrt 2 F_S - |s|) / 2` of the side's mean, for all four sides at once;
+//! the lattice's diagonal edges (`|phi(c) - phi(a)| <= sqrt 2 block F_S` across the square)
+//! keep the four intervals overlapping, and the largest common value is the tightest bound
+//! (`centre_value`). `H` is 0 on the goal's square, so `H(goal) = 0`, and a consistent
+//! heuristic that is 0 at the goal is admissible.
+//!
+//! The 4-connected lattice this replaced could not let `H` rise at `F_S` per cell along an axis
+//! and at `sqrt 2 F_S` along a diagonal at the same time, so its edges cost `block x F / sqrt 2`:
+//! 71 % of the cost of a straight run. On the benchmark's 1024 x 1024 value-noise map,
+//! h(start) rose from 70 % to 86 % of the optimal cost with 8-cell blocks (93 % with 4).
 //!
 //! A cell whose `phi` corners are unreachable on the lattice cannot reach the goal on the grid
 //! (every grid path maps onto lattice edges of finite cost), so `H` is `+inf` there.
 
-use std::cmp::Reverse;
-use std::collections::BinaryHeap;
-
 use crate::objective::DIAGONAL;
+use crate::queue::{BucketQueue, Entry};
 
-/// Log2 of the cells per lattice step (8). Small enough that a block's least cost is close to
-/// its typical one on terrain-like maps; large enough that the lattice search stays a small part
-/// of a plan (at 4 cells it cost more in the eval step than the tighter bound saved).
-pub(crate) const BLOCK_SHIFT: u32 = 3;
+/// Log2 of the cells per lattice step of a [`crate::Planner`] unless it is told otherwise (4):
+/// on a fully known terrain-like map a block's least cost is then close to its typical one
+/// (the benchmark's 1024 x 1024 value-noise map: h(start) 93 % of the optimal cost, against
+/// 86 % with 8-cell blocks, and a third of the cells reached instead of two thirds), and the
+/// lattice search (a sixteenth of the cells) still costs less than it saves.
+pub(crate) const BLOCK_SHIFT: u32 = 2;
+
+/// The largest accepted log2 of the cells per lattice step (64 cells).
+pub(crate) const MAX_BLOCK_SHIFT: u32 = 6;
 
 /// The coarse lower bound of one region and goal, kept between calls: only the squares around
 /// cells whose half factor changed are recomputed.
@@ -59,9 +74,16 @@ pub(crate) struct CoarseBound {
     /// Whether each square must be recomputed, and the list of those that must.
     dirty: Vec<bool>,
     dirty_list: Vec<u32>,
-    /// Distances at the `(sq_rows + 1) x (sq_cols + 1)` lattice points, row-major.
+    /// Distances at the `(sq_rows + 1) x (sq_cols + 1)` lattice points, row-major, padded by a
+    /// ring of unreachable points ([`CoarseBound::search`]).
     phi: Vec<f64>,
-    heap: BinaryHeap<Reverse<(u64, u32)>>,
+    /// `F = 1 + 2 x` least half factor per square, padded by a ring of `+inf` (scratch of the
+    /// lattice search).
+    factors: Vec<f64>,
+    /// The square that holds the goal (its corners are the search's sources).
+    goal_square: usize,
+    /// The lattice search's open list (the same exact bucket queue as the grid search's).
+    queue: BucketQueue,
 }
 
 impl CoarseBound {
@@ -130,59 +152,89 @@ impl CoarseBound {
         (lo, hi)
     }
 
-    /// `F = 1 + 2 x` least half factor of square `(i, j)`; `+inf` outside the squares.
-    fn factor(&self, i: Option<usize>, j: Option<usize>) -> f64 {
-        match (i, j) {
-            (Some(i), Some(j)) if i < self.sq_rows && j < self.sq_cols => {
-                1.0 + 2.0 * f64::from(self.least[i * self.sq_cols + j])
-            }
-            _ => f64::INFINITY,
-        }
-    }
-
     /// Multi-source Dijkstra on the lattice from the goal square's corners.
+    ///
+    /// Both grids are padded so that an edge needs no bounds check: the factors by a ring of
+    /// `+inf` squares, the distances by a ring of points that only such squares touch (so no
+    /// edge into the ring has a finite cost and none is ever pushed).
     fn search(&mut self, goal: (usize, usize)) {
-        let (sr, lc) = (self.sq_rows, self.sq_cols + 1);
-        let mut phi = std::mem::take(&mut self.phi);
-        let mut heap = std::mem::take(&mut self.heap);
-        phi.clear();
-        phi.resize((sr + 1) * lc, f64::INFINITY);
-        heap.clear();
-        let (gi, gj) = (goal.0 >> self.shift, goal.1 >> self.shift);
-        for (i, j) in [(gi, gj), (gi, gj + 1), (gi + 1, gj), (gi + 1, gj + 1)] {
-            phi[i * lc + j] = 0.0;
-            heap.push(Reverse((0, (i * lc + j) as u32)));
+        let (sr, sc) = (self.sq_rows, self.sq_cols);
+        // The factors' rows are as long as the distances' (one more `+inf` column than the
+        // ring needs), so a point's north-west square is at a fixed offset from it.
+        let pl = self.phi_width();
+        let fw = pl;
+        let mut factors = std::mem::take(&mut self.factors);
+        factors.clear();
+        factors.resize((sr + 2) * fw, f64::INFINITY);
+        for (row, least) in self.least.chunks_exact(sc).enumerate() {
+            let out = &mut factors[(row + 1) * fw + 1..(row + 1) * fw + 1 + sc];
+            for (f, &x) in out.iter_mut().zip(least) {
+                *f = 1.0 + 2.0 * f64::from(x);
+            }
         }
-        let scale = (1usize << self.shift) as f64 / DIAGONAL;
-        while let Some(Reverse((key, p))) = heap.pop() {
-            let p = p as usize;
+        let mut phi = std::mem::take(&mut self.phi);
+        let mut queue = std::mem::take(&mut self.queue);
+        phi.clear();
+        phi.resize((sr + 3) * pl, f64::INFINITY);
+        let straight = (1usize << self.shift) as f64;
+        let diagonal = straight * DIAGONAL;
+        // The longest edge is a diagonal through the costliest square: no push is further than
+        // that above the last pop.
+        let most = self
+            .least
+            .iter()
+            .copied()
+            .filter(|x| x.is_finite())
+            .fold(0.0, f32::max);
+        queue.reset(
+            0.0,
+            diagonal * (1.0 + 2.0 * f64::from(most)) * (1.0 + 1e-9) + 1e-9,
+        );
+        let (gi, gj) = (goal.0 >> self.shift, goal.1 >> self.shift);
+        self.goal_square = gi * sc + gj;
+        for (i, j) in [(gi, gj), (gi, gj + 1), (gi + 1, gj), (gi + 1, gj + 1)] {
+            let p = (i + 1) * pl + j + 1;
+            phi[p] = 0.0;
+            queue.push(0.0, p as u32);
+        }
+        // Point (i, j) at padded index p = (i + 1) pl + j + 1 has the squares (i - 1 .. i,
+        // j - 1 .. j) around it, at padded factor index i pl + j = p - pl - 1 (north-west),
+        // the one after it and the two a row below. A horizontal edge borders the squares above and below it, a vertical one
+        // those left and right of it; a diagonal one lies in one square.
+        let steps: [(isize, [usize; 2], f64); 8] = [
+            (1, [1, fw + 1], straight),
+            (-1, [0, fw], straight),
+            (pl as isize, [fw, fw + 1], straight),
+            (-(pl as isize), [0, 1], straight),
+            (pl as isize + 1, [fw + 1; 2], diagonal),
+            (pl as isize - 1, [fw; 2], diagonal),
+            (1 - pl as isize, [1; 2], diagonal),
+            (-1 - pl as isize, [0; 2], diagonal),
+        ];
+        while let Some(Entry { key, node }) = queue.pop() {
+            let p = node as usize;
             if key != phi[p].to_bits() {
                 continue;
             }
             let d = f64::from_bits(key);
-            let (i, j) = (p / lc, p % lc);
-            let (up, left) = (i.checked_sub(1), j.checked_sub(1));
-            // A horizontal edge (i, j)-(i, j+1) borders squares (i-1, j) and (i, j); a vertical
-            // one (i, j)-(i+1, j) borders (i, j-1) and (i, j).
-            let side = |a: (Option<usize>, Option<usize>), b: (Option<usize>, Option<usize>)| {
-                self.factor(a.0, a.1).min(self.factor(b.0, b.1))
-            };
-            let next = [
-                (j + 1 < lc).then(|| (p + 1, side((up, Some(j)), (Some(i), Some(j))))),
-                left.map(|l| (p - 1, side((up, Some(l)), (Some(i), Some(l))))),
-                (i < sr).then(|| (p + lc, side((Some(i), left), (Some(i), Some(j))))),
-                up.map(|u| (p - lc, side((Some(u), left), (Some(u), Some(j))))),
-            ];
-            for (q, f) in next.into_iter().flatten() {
-                let nd = d + scale * f;
+            let nw = p - pl - 1;
+            for &(offset, [a, b], len) in &steps {
+                let q = p.wrapping_add_signed(offset);
+                let nd = d + len * factors[nw + a].min(factors[nw + b]);
                 if nd < phi[q] {
                     phi[q] = nd;
-                    heap.push(Reverse((nd.to_bits(), q as u32)));
+                    queue.push(nd, q as u32);
                 }
             }
         }
+        self.factors = factors;
         self.phi = phi;
-        self.heap = heap;
+        self.queue = queue;
+    }
+
+    /// Row length of the padded lattice distances.
+    fn phi_width(&self) -> usize {
+        self.sq_cols + 3
     }
 
     /// The number of the square that region cell `(r, c)` is assigned to (for writing the
@@ -229,13 +281,13 @@ impl CoarseBound {
     ) {
         let s = s as usize;
         let (i, j) = (s / self.sq_cols, s % self.sq_cols);
-        let lc = self.sq_cols + 1;
-        let p = i * lc + j;
+        let pl = self.phi_width();
+        let p = (i + 1) * pl + j + 1;
         let (p00, p01, p10, p11) = (
             self.phi[p],
             self.phi[p + 1],
-            self.phi[p + lc],
-            self.phi[p + lc + 1],
+            self.phi[p + pl],
+            self.phi[p + pl + 1],
         );
         if !(p00.is_finite() && p01.is_finite() && p10.is_finite() && p11.is_finite()) {
             // A corner off the lattice's goal component: no cell here reaches the goal (the
@@ -247,22 +299,67 @@ impl CoarseBound {
             }
             return;
         }
-        let inv = 1.0 / (1usize << self.shift) as f64;
+        let b = (1usize << self.shift) as f64;
+        let centre = if s == self.goal_square {
+            // The goal's square is 0 at its corners; 0 at the centre too makes it 0 at the goal.
+            0.0
+        } else {
+            centre_value(
+                1.0 + 2.0 * f64::from(self.least[s]),
+                b,
+                [p00, p01, p11, p10],
+            )
+        };
+        let inv = 1.0 / b;
         let (r0, c0) = (i << self.shift, j << self.shift);
         for r in rows {
             let u = (r - r0) as f64 * inv;
             for c in cols.clone() {
                 let v = (c - c0) as f64 * inv;
-                // Upper triangle (v >= u): corners 00, 01, 11; lower: 00, 10, 11.
-                let h = if v >= u {
-                    p00 + (p01 - p00) * v + (p11 - p01) * u
+                // The four triangles between the square's sides and its centre.
+                let h = if u <= v && u <= 1.0 - v {
+                    p00 + (p01 - p00) * v + (2.0 * centre - p00 - p01) * u
+                } else if u >= v && u >= 1.0 - v {
+                    p10 + (p11 - p10) * v + (2.0 * centre - p10 - p11) * (1.0 - u)
+                } else if v <= u {
+                    p00 + (p10 - p00) * u + (2.0 * centre - p00 - p10) * v
                 } else {
-                    p00 + (p10 - p00) * u + (p11 - p10) * v
+                    p01 + (p11 - p01) * u + (2.0 * centre - p01 - p11) * (1.0 - v)
                 };
                 write(r, c, h as f32);
             }
         }
     }
+}
+
+/// The largest value at a square's centre that keeps the bound consistent on the four
+/// triangles between the centre and the square's sides (module doc), for a square of side `b`
+/// cells and least step factor `f` with lattice values `corners` in cyclic order.
+///
+/// On the triangle over a side whose values are `x` and `y`, the bound's gradient has the
+/// component `s = (y - x) / b` along the side and `(2 m - x - y) / b` across it, with `m` the
+/// centre value. A step of the grid changes the bound by at most its cost when both components
+/// are at most `f` and their sum at most `sqrt 2 f`, i.e. the one across at most
+/// `l = min(f, sqrt 2 f - |s|)`: `m` within `b l / 2` of the side's mean. Lattice distances
+/// change by at most `b f` along a side and `sqrt 2 b f` along a diagonal of the square, which
+/// keeps the four intervals overlapping; the largest common value is the tightest bound.
+fn centre_value(f: f64, b: f64, corners: [f64; 4]) -> f64 {
+    let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+    for k in 0..4 {
+        let (x, y) = (corners[k], corners[(k + 1) % 4]);
+        let along = (y - x).abs() / b;
+        let across = f.min(DIAGONAL * f - along).max(0.0);
+        let mean = 0.5 * (x + y);
+        lo = lo.max(mean - 0.5 * b * across);
+        hi = hi.min(mean + 0.5 * b * across);
+    }
+    // The intervals always overlap in exact arithmetic; where rounding leaves `hi` a few ulps
+    // below `lo`, `hi` is as good as any (the consistency test allows for rounding).
+    debug_assert!(
+        hi >= lo - 1e-9 * (1.0 + lo.abs()),
+        "centre interval [{lo}, {hi}]"
+    );
+    hi
 }
 
 #[cfg(test)]
@@ -412,20 +509,28 @@ mod tests {
     #[test]
     fn sees_the_cost_that_the_octile_bound_misses() {
         // A uniform map of step factor 5 (half 2), with one free cell far from the path: the
-        // octile distance times the least factor (1) would be 1/5 of the exact cost.
+        // octile distance times the least factor (1) would be 1/5 of the exact cost. On a
+        // uniform map the 8-connected lattice is exact along straight and diagonal runs alike
+        // (the 4-connected one with `1 / sqrt 2` edges gave 71 % along straight ones), but for
+        // the goal's own square.
         let (h, w) = (64, 64);
         let mut halves = vec![2.0f32; h * w];
         halves[63] = 0.0;
         let goal = (60, 60);
-        let hv = bound(BLOCK_SHIFT, &halves, h, w, goal);
-        let exact = cost_to_goal(&halves, h, w, goal);
-        let at = |r: usize, c: usize| (f64::from(hv[r * w + c]), exact[r * w + c]);
-        let (diag, diag_exact) = at(4, 4);
-        assert!(diag > 0.8 * diag_exact, "diagonal: {diag} vs {diag_exact}");
-        let (straight, straight_exact) = at(60, 4);
-        assert!(
-            straight > 0.6 * straight_exact,
-            "straight: {straight} vs {straight_exact}"
-        );
+        for shift in [BLOCK_SHIFT, 3] {
+            let hv = bound(shift, &halves, h, w, goal);
+            let exact = cost_to_goal(&halves, h, w, goal);
+            // The bound is 0 on the whole of the goal's square, so it may miss the cost of
+            // crossing one square diagonally, and no more.
+            let slack = DIAGONAL * f64::from(1u32 << shift) * 5.0 + 1e-3;
+            for (r, c) in [(4, 4), (60, 4), (4, 60), (33, 9)] {
+                let (got, want) = (f64::from(hv[r * w + c]), exact[r * w + c]);
+                assert!(
+                    got >= want - slack,
+                    "shift {shift}, {:?}: {got} vs {want}",
+                    (r, c)
+                );
+            }
+        }
     }
 }

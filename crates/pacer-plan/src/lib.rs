@@ -21,7 +21,7 @@ mod incremental;
 mod objective;
 mod queue;
 
-pub use astar::{plan, Plan, Planner, Region};
+pub use astar::{plan, Plan, Planner, Region, SearchStats};
 pub use draw::{draw_path, PathStyle};
 pub use error::{Endpoint, PlanError};
 pub use incremental::IncrementalPlanner;

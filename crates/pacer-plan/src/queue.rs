@@ -88,6 +88,12 @@ impl BucketQueue {
         }
     }
 
+    /// The entry the next [`BucketQueue::pop`] returns, if it is in the current bucket.
+    #[inline]
+    pub fn peek(&self) -> Option<&Entry> {
+        self.current.last()
+    }
+
     #[inline]
     pub fn pop(&mut self) -> Option<Entry> {
         loop {

@@ -165,9 +165,12 @@ proptest! {
     #![proptest_config(ProptestConfig::with_cases(600))]
 
     #[test]
-    fn matches_brute_force_dijkstra((map, cfg, start, goal) in scenario()) {
+    fn matches_brute_force_dijkstra((map, cfg, start, goal) in scenario(), shift in 1u32..=4) {
         let reference = reference_cost(&map, &cfg, start, goal);
-        let got = plan(&map, start, goal, &cfg);
+        // Every size of the bound's lattice blocks gives an optimal plan.
+        let got = Planner::new(cfg)
+            .and_then(|p| p.with_bound_block(1 << shift))
+            .and_then(|mut p| p.plan(&map, start, goal));
         match (reference, got) {
             (Some(best), Ok(p)) => {
                 check_plan(&map, &cfg, start, goal, &p);
@@ -436,6 +439,22 @@ fn largest_weights_still_plan_exactly() {
 }
 
 #[test]
+fn bound_blocks_that_are_not_a_power_of_two_from_2_to_64_are_rejected() {
+    for cells in [0, 1, 3, 6, 12, 128, usize::MAX] {
+        let got = Planner::new(PlannerConfig::default()).and_then(|p| p.with_bound_block(cells));
+        assert!(
+            matches!(got, Err(PlanError::InvalidConfig(_))),
+            "{cells}: {got:?}"
+        );
+    }
+    for cells in [2, 4, 8, 16, 32, 64] {
+        assert!(Planner::new(PlannerConfig::default())
+            .and_then(|p| p.with_bound_block(cells))
+            .is_ok());
+    }
+}
+
+#[test]
 fn invalid_configurations_are_rejected() {
     let map = Costmap::filled(3, 3, 0.0);
     for bad in [
@@ -599,12 +618,16 @@ proptest! {
     /// A planner replanning on a changing map (its grid updated in place) returns exactly what
     /// a fresh planner returns on a copy of the region: same cost bits, same path.
     #[test]
-    fn incremental_reload_matches_a_fresh_planner((mut map, cfg, steps) in replanning()) {
-        let mut reused = Planner::new(cfg).unwrap();
+    fn incremental_reload_matches_a_fresh_planner(
+        (mut map, cfg, steps) in replanning(),
+        shift in 1u32..=3,
+    ) {
+        let planner = || Planner::new(cfg).unwrap().with_bound_block(1 << shift).unwrap();
+        let mut reused = planner();
         for (region, start, goal, edit, v, invalidate) in steps {
             apply_edit(&mut map, edit, v, invalidate);
             let local = |c: Cell| (c.0 - region.row0, c.1 - region.col0);
-            let fresh = plan(&crop(&map, region), local(start), local(goal), &cfg);
+            let fresh = planner().plan(&crop(&map, region), local(start), local(goal));
             let got = reused.plan_region(&map, region, start, goal);
             match (fresh, got) {
                 (Ok(f), Ok(g)) => {

@@ -245,8 +245,7 @@ pub fn run(
     .map_err(internal)?;
     let renderer =
         BevRenderer::new(&BevCamera::default()).map_err(|e| ApiError::Internal(e.to_string()))?;
-    let mut planner =
-        Planner::new(cfg.robot_planner()).map_err(|e| ApiError::Internal(e.to_string()))?;
+    let mut planner = cfg.robot().map_err(|e| ApiError::Internal(e.to_string()))?;
     let mut local = |v: &pacer_data::BevView| {
         job.steps.fetch_add(1, AtomicOrdering::Relaxed);
         model
