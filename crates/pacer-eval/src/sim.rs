@@ -353,6 +353,11 @@ impl GlobalMap {
         let far = cam.near_m + bh as f64 * cam.cell_m;
         let half = bw as f64 * 0.5 * cam.cell_m;
         let mut written = 0;
+        let (lcost, lmask) = (local.costs(), local.mask());
+        // BEV cell (row-major index) of each pixel of a row; OUTSIDE where the pixel's centre
+        // is outside the view (or the clip).
+        const OUTSIDE: u32 = u32::MAX;
+        let mut cells: Vec<u32> = Vec::new();
         // Per row, the BEV rectangle covers one interval of columns: fwd and left are affine in
         // x there. Only that interval, grown by a pixel and a BEV cell of slack, is visited; the
         // per-pixel test below is the exact one, so the slack only costs a few pixels. (The
@@ -384,14 +389,18 @@ impl GlobalMap {
             if first >= last {
                 continue;
             }
-            for col in first as usize..last as usize {
+            // Two passes: the projection of the row's pixels into BEV cells (arithmetic only,
+            // the same expressions as before, so the same cells), then the writes. Interleaved,
+            // the loop's codegen spilled its vector registers and ran 2-3x slower.
+            cells.clear();
+            cells.extend((first as usize..last as usize).map(|col| {
                 let x = (col as f64 + 0.5) * res;
                 let (dx, dy) = (x - pose.x, y - pose.y);
                 let fwd = dx * c + dy * s;
                 let left = -dx * s + dy * c;
                 if let Some((f0, f1, l0, l1)) = clip {
                     if fwd < f0 || fwd >= f1 || left < l0 || left >= l1 {
-                        continue;
+                        return OUTSIDE;
                     }
                 }
                 // floor(t) < 0 iff t < 0, floor(t) >= n iff t >= n for whole n, and for t >= 0
@@ -400,11 +409,14 @@ impl GlobalMap {
                 let bc = bw as f64 * 0.5 - left / cam.cell_m;
                 let up = (fwd - cam.near_m) / cam.cell_m;
                 if !(bc >= 0.0 && up >= 0.0 && bc < bw as f64 && up < bh as f64) {
-                    continue;
+                    return OUTSIDE;
                 }
-                let cell = (bh - 1 - up as usize, bc as usize);
-                if let Some(v) = local.get(cell) {
-                    self.write((row, col), v);
+                ((bh - 1 - up as usize) * bw + bc as usize) as u32
+            }));
+            for (col, &at) in (first as usize..).zip(&cells) {
+                let at = at as usize;
+                if at != OUTSIDE as usize && lmask[at] {
+                    self.write((row, col), lcost[at]);
                     written += 1;
                 }
             }
