@@ -15,9 +15,9 @@
 //! plain path length wherever some cell costs 0; the second sees the terrain cost a path
 //! cannot avoid: on the benchmark's 1024 x 1024 value-noise map it is 93 % of the optimal cost
 //! at the start (the octile bound: 19 %) and the search reaches a third of the cells, and in
-//! the receding-horizon step (8 x 8 blocks) 98 %, with 2 % of the window reached. It is stored as `f32`, whose rounding can
-//! overestimate by a relative 6e-8, so the returned cost is optimal to within about 1e-7
-//! relative: far below the `f32` precision of the costs themselves.
+//! the receding-horizon step (8 x 8 blocks) 98 %, with 2 % of the window reached. It is stored
+//! as `f32`, whose rounding can overestimate by a relative 6e-8, so the returned cost is
+//! optimal to within about 1e-7 relative: far below the `f32` precision of the costs themselves.
 //!
 //! Implementation choices, for speed on maps of a million cells replanned hundreds of times:
 //! - the map is copied into a padded grid (one ring of impassable cells around it), so a node's

@@ -199,8 +199,9 @@ impl CoarseBound {
         }
         // Point (i, j) at padded index p = (i + 1) pl + j + 1 has the squares (i - 1 .. i,
         // j - 1 .. j) around it, at padded factor index i pl + j = p - pl - 1 (north-west),
-        // the one after it and the two a row below. A horizontal edge borders the squares above and below it, a vertical one
-        // those left and right of it; a diagonal one lies in one square.
+        // the one after it and the two a row below. A horizontal edge borders the squares
+        // above and below it, a vertical one those left and right of it; a diagonal one lies
+        // in one square.
         let steps: [(isize, [usize; 2], f64); 8] = [
             (1, [1, fw + 1], straight),
             (-1, [0, fw], straight),
