@@ -272,6 +272,20 @@ impl Window {
         // towards one goal over one window only reloads the cells that changed.
         Ok(planner.plan_region(map, self.region(), start, goal)?)
     }
+
+    /// [`Window::plan`] for a planner whose last call planned on this window of `map`, which
+    /// has changed since only inside `changed` ([`GlobalMap::take_changed`]): only those cells
+    /// are compared with the planner's grid ([`Planner::replan_region`]); the same plan.
+    pub fn replan(
+        &self,
+        planner: &mut Planner,
+        map: &Costmap,
+        start: Cell,
+        goal: Cell,
+        changed: Option<Region>,
+    ) -> Result<Plan> {
+        Ok(planner.replan_region(map, self.region(), start, goal, changed)?)
+    }
 }
 
 /// A world-sized costmap filled from local observations.
@@ -283,6 +297,9 @@ pub struct GlobalMap {
     counts: Vec<u32>,
     /// How observations combine.
     fusion: Fusion,
+    /// Rows and columns `[row0, row1) x [col0, col1)` that `observe` or `clear` wrote since
+    /// the last [`GlobalMap::take_changed`]; `None` if none.
+    changed: Option<[usize; 4]>,
 }
 
 /// A rectangle in the robot frame: `(fwd_min, fwd_max, left_min, left_max)`, metres.
@@ -298,6 +315,7 @@ impl GlobalMap {
             map,
             counts: vec![0; h * w],
             fusion: Fusion::Latest,
+            changed: None,
         })
     }
 
@@ -307,8 +325,33 @@ impl GlobalMap {
         self
     }
 
+    /// The rectangle of cells that [`GlobalMap::observe`] and [`GlobalMap::clear`] wrote since
+    /// the last call (`None` if none), for [`Window::replan`]; changes made through the public
+    /// `map` field are not tracked.
+    pub fn take_changed(&mut self) -> Option<Region> {
+        self.changed.take().map(|[row0, row1, col0, col1]| Region {
+            row0,
+            col0,
+            height: row1 - row0,
+            width: col1 - col0,
+        })
+    }
+
+    /// Grows the changed rectangle by `rows x cols` (non-empty).
+    fn mark_changed(&mut self, rows: std::ops::Range<usize>, cols: std::ops::Range<usize>) {
+        let [r0, r1, c0, c1] = self.changed.unwrap_or([usize::MAX, 0, usize::MAX, 0]);
+        self.changed = Some([
+            r0.min(rows.start),
+            r1.max(rows.end),
+            c0.min(cols.start),
+            c1.max(cols.end),
+        ]);
+    }
+
     /// Forgets every observation.
     pub fn clear(&mut self) {
+        let (h, w) = (self.map.height(), self.map.width());
+        self.mark_changed(0..h, 0..w);
         for (i, n) in self.counts.iter_mut().enumerate() {
             if *n > 0 {
                 let w = self.map.width();
@@ -413,12 +456,17 @@ impl GlobalMap {
                 }
                 ((bh - 1 - up as usize) * bw + bc as usize) as u32
             }));
+            let (mut lo, mut hi) = (usize::MAX, 0);
             for (col, &at) in (first as usize..).zip(&cells) {
                 let at = at as usize;
                 if at != OUTSIDE as usize && lmask[at] {
                     self.write((row, col), lcost[at]);
                     written += 1;
+                    (lo, hi) = (lo.min(col), col + 1);
                 }
+            }
+            if lo < hi {
+                self.mark_changed(row..row + 1, lo..hi);
             }
         }
         written
@@ -567,6 +615,9 @@ pub fn receding_horizon_with(
     let mut yaw = heading(start, goal);
     let mut path = vec![start];
     let (mut steps, mut blind) = (0, 0);
+    // The planner's grid holds this run's map only once it has planned on it (a planner is
+    // reused across runs), so the first plan compares the whole window.
+    let mut planned = false;
     while cell != goal && steps < cfg.max_steps {
         steps += 1;
         let pose = pose_of(world, cell, yaw);
@@ -580,10 +631,13 @@ pub fn receding_horizon_with(
         } else {
             blind += 1;
         }
+        let changed = global.take_changed();
         let plan = match &mut incremental {
             Some(p) => p.plan_region(&global.map, window.region(), cell, goal)?,
+            None if planned => window.replan(planner, &global.map, cell, goal, changed)?,
             None => window.plan(planner, &global.map, cell, goal)?,
         };
+        planned = true;
         let stop = advance_index(&plan.path, 0, cfg.advance_m / res);
         path.extend_from_slice(&plan.path[1..=stop]);
         cell = plan.path[stop];
@@ -819,6 +873,33 @@ mod tests {
                         assert_eq!(a.map.costs(), b.map.costs());
                         assert_eq!(a.map.mask(), b.map.mask());
                         assert_eq!(a.counts, b.counts);
+                        // The changed rectangle is the bounding box of the written cells.
+                        let written: Vec<Cell> = (0..side * side)
+                            .filter(|&i| b.map.mask()[i])
+                            .map(|i| (i / side, i % side))
+                            .collect();
+                        let bbox = (!written.is_empty()).then(|| {
+                            let r0 = written.iter().map(|c| c.0).min().unwrap();
+                            let r1 = written.iter().map(|c| c.0).max().unwrap() + 1;
+                            let c0 = written.iter().map(|c| c.1).min().unwrap();
+                            let c1 = written.iter().map(|c| c.1).max().unwrap() + 1;
+                            Region {
+                                row0: r0,
+                                col0: c0,
+                                height: r1 - r0,
+                                width: c1 - c0,
+                            }
+                        });
+                        assert_eq!(a.take_changed(), bbox, "res {res} yaw {yaw} at {cell:?}");
+                        assert_eq!(a.take_changed(), None);
+                        a.clear();
+                        let whole = Region {
+                            row0: 0,
+                            col0: 0,
+                            height: side,
+                            width: side,
+                        };
+                        assert_eq!(a.take_changed(), Some(whole));
                     }
                 }
             }

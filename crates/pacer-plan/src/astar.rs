@@ -158,6 +158,9 @@ pub struct Planner {
 struct Loaded {
     height: usize,
     width: usize,
+    /// Where the region lay in the map: a change hint is only about the same cells.
+    row0: usize,
+    col0: usize,
 }
 
 /// The heuristic of one search: the larger of the octile distance times the cheapest step
@@ -309,6 +312,37 @@ impl Planner {
         start: Cell,
         goal: Cell,
     ) -> Result<Plan, PlanError> {
+        self.plan_changed(map, region, start, goal, Changes::Anywhere)
+    }
+
+    /// [`Planner::plan_region`] for a caller that knows where the map changed since its last
+    /// call on this planner: only the cells of `changed` (map cells; `None` when nothing
+    /// changed) are compared with the grid that call loaded, instead of the whole region.
+    ///
+    /// The plan is `plan_region`'s, bit for bit, provided that no cell of `region` outside
+    /// `changed` changed since the last call. A receding-horizon loop that writes one view
+    /// into its map per step knows the rectangle it wrote; comparing a 900 x 900 window cell by
+    /// cell was a third of its planning time. A first call, or one whose region differs in
+    /// size or position from the last one, loads the region as `plan_region` does.
+    pub fn replan_region(
+        &mut self,
+        map: &Costmap,
+        region: Region,
+        start: Cell,
+        goal: Cell,
+        changed: Option<Region>,
+    ) -> Result<Plan, PlanError> {
+        self.plan_changed(map, region, start, goal, Changes::Within(changed))
+    }
+
+    fn plan_changed(
+        &mut self,
+        map: &Costmap,
+        region: Region,
+        start: Cell,
+        goal: Cell,
+        changes: Changes,
+    ) -> Result<Plan, PlanError> {
         check_request(map, region, start, goal)?;
         let w = region.width;
         let local = |c: Cell| (c.0 - region.row0, c.1 - region.col0);
@@ -316,7 +350,7 @@ impl Planner {
         let pw = w + 2;
         let pidx = |(r, c): Cell| (r + 1) * pw + (c + 1);
         let (s, g) = (pidx(lstart), pidx(lgoal));
-        let (heuristic, span) = self.load(map, region, lgoal);
+        let (heuristic, span) = self.load(map, region, lgoal, changes);
         for (which, cell, i) in [(Endpoint::Start, start, s), (Endpoint::Goal, goal, g)] {
             if self.nodes[i].half == f32::INFINITY {
                 return Err(PlanError::Impassable { which, cell });
@@ -341,7 +375,13 @@ impl Planner {
     /// the nodes the last search reached are reset. The result is the same grid a full load
     /// makes: a receding-horizon caller changes a few thousand cells of a window of most of a
     /// million between calls, and the full load was a third of its planning time.
-    fn load(&mut self, map: &Costmap, region: Region, goal: Cell) -> (Heuristic, f64) {
+    fn load(
+        &mut self,
+        map: &Costmap,
+        region: Region,
+        goal: Cell,
+        changes: Changes,
+    ) -> (Heuristic, f64) {
         let (h, w) = (region.height, region.width);
         let pw = w + 2;
         let mw = map.width();
@@ -375,10 +415,25 @@ impl Planner {
         let halves_of = HalfFactors::new(&self.cfg);
         let mut row = std::mem::take(&mut self.row);
         row.resize(w, 0.0);
-        for r in 0..h {
+        // The region-local rows and columns that may differ from the loaded grid.
+        let (rows, cols) = match (changes, self.loaded) {
+            (Changes::Within(hint), Some(old))
+                if reuse && (old.row0, old.col0) == (region.row0, region.col0) =>
+            {
+                local_part(hint, region)
+            }
+            _ => (0..h, 0..w),
+        };
+        let rows = if reuse { rows } else { 0..h };
+        for r in rows {
             let i = (region.row0 + r) * mw + region.col0;
             let (costs, mask) = (&map.costs()[i..i + w], &map.mask()[i..i + w]);
-            for ((x, &cost), &valid) in row.iter_mut().zip(costs).zip(mask) {
+            let part = if reuse { cols.clone() } else { 0..w };
+            for ((x, &cost), &valid) in row[part.clone()]
+                .iter_mut()
+                .zip(&costs[part.clone()])
+                .zip(&mask[part.clone()])
+            {
                 *x = halves_of.of(valid, cost);
             }
             let halves = &mut self.halves[r * w..(r + 1) * w];
@@ -387,7 +442,8 @@ impl Planner {
                 // Most chunks are unchanged: an or of xors over a chunk vectorises, and only a
                 // chunk where it is non-zero is walked cell by cell.
                 const CHUNK: usize = 32;
-                for (k, (olds, news)) in halves.chunks_mut(CHUNK).zip(row.chunks(CHUNK)).enumerate()
+                let (olds, news) = (&mut halves[part.clone()], &row[part.clone()]);
+                for (k, (olds, news)) in olds.chunks_mut(CHUNK).zip(news.chunks(CHUNK)).enumerate()
                 {
                     let differs = olds
                         .iter()
@@ -398,7 +454,7 @@ impl Planner {
                     }
                     for (i, (old, &new)) in olds.iter_mut().zip(news).enumerate() {
                         if old.to_bits() != new.to_bits() {
-                            let c = k * CHUNK + i;
+                            let c = part.start + k * CHUNK + i;
                             *old = new;
                             self.nodes[base + c].half = new;
                             self.bound.mark(r, c);
@@ -422,6 +478,8 @@ impl Planner {
         self.loaded = Some(Loaded {
             height: h,
             width: w,
+            row0: region.row0,
+            col0: region.col0,
         });
         // Every step costs at least its length x (1 + 2 min_half), so octile distance times
         // that is admissible and consistent; the coarse bound is too, and so is their maximum.
@@ -557,6 +615,42 @@ impl Planner {
             length_cells: straight as f64 + DIAGONAL * diagonal as f64,
             path,
         }
+    }
+}
+
+/// Where the map may have changed since a planner's last call.
+#[derive(Debug, Clone, Copy)]
+enum Changes {
+    /// Anywhere: compare every cell of the region.
+    Anywhere,
+    /// Only inside this rectangle of map cells (`None`: nowhere).
+    Within(Option<Region>),
+}
+
+/// The region-local rows and columns of `region` that `hint` (map cells) covers; empty ranges
+/// when it covers none.
+fn local_part(
+    hint: Option<Region>,
+    region: Region,
+) -> (std::ops::Range<usize>, std::ops::Range<usize>) {
+    let Some(hint) = hint else {
+        return (0..0, 0..0);
+    };
+    let clip = |a0: usize, alen: usize, b0: usize, blen: usize| {
+        let lo = a0.max(b0);
+        let hi = a0.saturating_add(alen).min(b0 + blen);
+        if lo < hi {
+            lo - b0..hi - b0
+        } else {
+            0..0
+        }
+    };
+    let rows = clip(hint.row0, hint.height, region.row0, region.height);
+    let cols = clip(hint.col0, hint.width, region.col0, region.width);
+    if rows.is_empty() || cols.is_empty() {
+        (0..0, 0..0)
+    } else {
+        (rows, cols)
     }
 }
 

@@ -593,6 +593,36 @@ fn replanning() -> impl Strategy<
         })
 }
 
+/// A fresh planner's outcome on the crop of `region` (`fresh`) and a reused planner's on the
+/// map (`got`) are the same: the same cost and length bits and path (shifted), or the same error.
+fn same_outcome(
+    fresh: Result<pacer_plan::Plan, PlanError>,
+    got: Result<pacer_plan::Plan, PlanError>,
+    region: Region,
+) -> Result<(), TestCaseError> {
+    match (fresh, got) {
+        (Ok(f), Ok(g)) => {
+            prop_assert_eq!(f.cost.to_bits(), g.cost.to_bits());
+            prop_assert_eq!(f.length_cells.to_bits(), g.length_cells.to_bits());
+            let shifted: Vec<Cell> = f
+                .path
+                .iter()
+                .map(|c| (c.0 + region.row0, c.1 + region.col0))
+                .collect();
+            prop_assert_eq!(shifted, g.path);
+        }
+        (
+            Err(PlanError::Impassable { which: a, .. }),
+            Err(PlanError::Impassable { which: b, .. }),
+        ) => {
+            prop_assert_eq!(a, b);
+        }
+        (Err(PlanError::Unreachable { .. }), Err(PlanError::Unreachable { .. })) => {}
+        (f, g) => prop_assert!(false, "fresh {f:?} but reused {g:?}"),
+    }
+    Ok(())
+}
+
 /// One step's map update of [`replanning`]: the rectangle `(row, col, height, width)` (clipped
 /// to the map) set to cost `v`, or with `invalidate` every other cell of it made unknown.
 fn apply_edit(
@@ -629,25 +659,66 @@ proptest! {
             let local = |c: Cell| (c.0 - region.row0, c.1 - region.col0);
             let fresh = planner().plan(&crop(&map, region), local(start), local(goal));
             let got = reused.plan_region(&map, region, start, goal);
-            match (fresh, got) {
-                (Ok(f), Ok(g)) => {
-                    prop_assert_eq!(f.cost.to_bits(), g.cost.to_bits());
-                    prop_assert_eq!(f.length_cells.to_bits(), g.length_cells.to_bits());
-                    let shifted: Vec<Cell> = f
-                        .path
-                        .iter()
-                        .map(|c| (c.0 + region.row0, c.1 + region.col0))
-                        .collect();
-                    prop_assert_eq!(shifted, g.path);
-                }
-                (Err(PlanError::Impassable { which: a, .. }), Err(PlanError::Impassable { which: b, .. })) => {
-                    prop_assert_eq!(a, b);
-                }
-                (Err(PlanError::Unreachable { .. }), Err(PlanError::Unreachable { .. })) => {}
-                (f, g) => prop_assert!(false, "fresh {f:?} but reused {g:?}"),
-            }
+            same_outcome(fresh, got, region)?;
         }
     }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(300))]
+
+    /// A planner told which rectangle changed since its last call (the edit's, clipped or not,
+    /// or nothing when a step edits nothing) returns exactly what a fresh planner returns, also
+    /// when the region moves between calls (the hint is then not about the loaded cells).
+    #[test]
+    fn hinted_replanning_matches_a_fresh_planner(
+        (mut map, cfg, steps) in replanning(),
+        skip in prop::collection::vec(prop::bool::weighted(0.2), 12),
+    ) {
+        let mut reused = Planner::new(cfg).unwrap();
+        for (k, (region, start, goal, edit, v, invalidate)) in steps.into_iter().enumerate() {
+            let (er, ec, eh, ew) = edit;
+            let hint = if skip[k] {
+                None
+            } else {
+                apply_edit(&mut map, edit, v, invalidate);
+                Some(Region { row0: er, col0: ec, height: eh, width: ew })
+            };
+            let local = |c: Cell| (c.0 - region.row0, c.1 - region.col0);
+            let fresh = plan(&crop(&map, region), local(start), local(goal), &cfg);
+            let got = reused.replan_region(&map, region, start, goal, hint);
+            same_outcome(fresh, got, region)?;
+        }
+    }
+}
+
+#[test]
+fn a_wrong_hint_is_believed() {
+    // The contract has teeth: a change outside the hint is not seen (which is why only a
+    // caller that knows what it wrote may give one). A wall across the map, then planning
+    // with a hint that misses it, keeps the old straight path.
+    let mut map = Costmap::filled(9, 9, 0.0);
+    let cfg = PlannerConfig::default();
+    let mut planner = Planner::new(cfg).unwrap();
+    let before = planner.plan(&map, (4, 0), (4, 8)).unwrap();
+    for r in 0..9 {
+        if r != 0 {
+            map.invalidate((r, 4));
+        }
+    }
+    let mut replan = |(row0, col0, height, width)| {
+        let hint = Region {
+            row0,
+            col0,
+            height,
+            width,
+        };
+        planner.replan_region(&map, Region::whole(&map), (4, 0), (4, 8), Some(hint))
+    };
+    let stale = replan((0, 0, 1, 1)).unwrap();
+    assert_eq!(stale.path, before.path);
+    let told = replan((0, 4, 9, 1)).unwrap();
+    assert_eq!(Some(told), plan(&map, (4, 0), (4, 8), &cfg).ok());
 }
 
 #[test]
