@@ -575,13 +575,7 @@ pub fn eval_breakdown(model_dir: &Path, frame: &Frame, runs: usize) -> Result<Ve
                 t[2].push(ms(t0));
             }
             let t0 = Instant::now();
-            // As the simulation plans: the first plan of a run compares the whole window.
-            let changed = global.take_changed();
-            let plan = if steps > 1 {
-                window.replan(&mut planner, &global.map, cell, goal, changed)?
-            } else {
-                window.plan(&mut planner, &global.map, cell, goal)?
-            };
+            let plan = window.plan_observed(&mut planner, &mut global, cell, goal, steps == 1)?;
             t[3].push(ms(t0));
             searches.push((planner.stats(), plan.cost));
             let stop = advance_index(&plan.path, 0, sim.advance_m / res);

@@ -273,18 +273,24 @@ impl Window {
         Ok(planner.plan_region(map, self.region(), start, goal)?)
     }
 
-    /// [`Window::plan`] for a planner whose last call planned on this window of `map`, which
-    /// has changed since only inside `changed` ([`GlobalMap::take_changed`]): only those cells
-    /// are compared with the planner's grid ([`Planner::replan_region`]); the same plan.
-    pub fn replan(
+    /// The robot's plan on `global` in a receding-horizon run: [`Window::plan`], where after
+    /// the run's first plan (`first_of_run`: the planner, reused across runs, may hold another
+    /// run's map) only the cells `global` wrote since the last plan are compared with the
+    /// planner's grid ([`GlobalMap::take_changed`], [`Planner::replan_region`]); the same plan.
+    pub fn plan_observed(
         &self,
         planner: &mut Planner,
-        map: &Costmap,
+        global: &mut GlobalMap,
         start: Cell,
         goal: Cell,
-        changed: Option<Region>,
+        first_of_run: bool,
     ) -> Result<Plan> {
-        Ok(planner.replan_region(map, self.region(), start, goal, changed)?)
+        let changed = global.take_changed();
+        if first_of_run {
+            self.plan(planner, &global.map, start, goal)
+        } else {
+            Ok(planner.replan_region(&global.map, self.region(), start, goal, changed)?)
+        }
     }
 }
 
@@ -326,7 +332,7 @@ impl GlobalMap {
     }
 
     /// The rectangle of cells that [`GlobalMap::observe`] and [`GlobalMap::clear`] wrote since
-    /// the last call (`None` if none), for [`Window::replan`]; changes made through the public
+    /// the last call (`None` if none), for [`Window::plan_observed`]; changes made through the public
     /// `map` field are not tracked.
     pub fn take_changed(&mut self) -> Option<Region> {
         self.changed.take().map(|[row0, row1, col0, col1]| Region {
@@ -615,9 +621,6 @@ pub fn receding_horizon_with(
     let mut yaw = heading(start, goal);
     let mut path = vec![start];
     let (mut steps, mut blind) = (0, 0);
-    // The planner's grid holds this run's map only once it has planned on it (a planner is
-    // reused across runs), so the first plan compares the whole window.
-    let mut planned = false;
     while cell != goal && steps < cfg.max_steps {
         steps += 1;
         let pose = pose_of(world, cell, yaw);
@@ -631,13 +634,10 @@ pub fn receding_horizon_with(
         } else {
             blind += 1;
         }
-        let changed = global.take_changed();
         let plan = match &mut incremental {
             Some(p) => p.plan_region(&global.map, window.region(), cell, goal)?,
-            None if planned => window.replan(planner, &global.map, cell, goal, changed)?,
-            None => window.plan(planner, &global.map, cell, goal)?,
+            None => window.plan_observed(planner, &mut global, cell, goal, steps == 1)?,
         };
-        planned = true;
         let stop = advance_index(&plan.path, 0, cfg.advance_m / res);
         path.extend_from_slice(&plan.path[1..=stop]);
         cell = plan.path[stop];

@@ -424,11 +424,10 @@ impl Planner {
             }
             _ => (0..h, 0..w),
         };
-        let rows = if reuse { rows } else { 0..h };
         for r in rows {
             let i = (region.row0 + r) * mw + region.col0;
             let (costs, mask) = (&map.costs()[i..i + w], &map.mask()[i..i + w]);
-            let part = if reuse { cols.clone() } else { 0..w };
+            let part = cols.clone();
             for ((x, &cost), &valid) in row[part.clone()]
                 .iter_mut()
                 .zip(&costs[part.clone()])

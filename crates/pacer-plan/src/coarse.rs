@@ -162,14 +162,18 @@ impl CoarseBound {
         // The factors' rows are as long as the distances' (one more `+inf` column than the
         // ring needs), so a point's north-west square is at a fixed offset from it.
         let pl = self.phi_width();
-        let fw = pl;
         let mut factors = std::mem::take(&mut self.factors);
         factors.clear();
-        factors.resize((sr + 2) * fw, f64::INFINITY);
+        factors.resize((sr + 2) * pl, f64::INFINITY);
+        // The largest finite factor bounds the longest edge (below).
+        let mut most = 1.0f64;
         for (row, least) in self.least.chunks_exact(sc).enumerate() {
-            let out = &mut factors[(row + 1) * fw + 1..(row + 1) * fw + 1 + sc];
+            let out = &mut factors[(row + 1) * pl + 1..(row + 1) * pl + 1 + sc];
             for (f, &x) in out.iter_mut().zip(least) {
                 *f = 1.0 + 2.0 * f64::from(x);
+                if f.is_finite() {
+                    most = most.max(*f);
+                }
             }
         }
         let mut phi = std::mem::take(&mut self.phi);
@@ -180,16 +184,7 @@ impl CoarseBound {
         let diagonal = straight * DIAGONAL;
         // The longest edge is a diagonal through the costliest square: no push is further than
         // that above the last pop.
-        let most = self
-            .least
-            .iter()
-            .copied()
-            .filter(|x| x.is_finite())
-            .fold(0.0, f32::max);
-        queue.reset(
-            0.0,
-            diagonal * (1.0 + 2.0 * f64::from(most)) * (1.0 + 1e-9) + 1e-9,
-        );
+        queue.reset(0.0, diagonal * most * (1.0 + 1e-9) + 1e-9);
         let (gi, gj) = (goal.0 >> self.shift, goal.1 >> self.shift);
         self.goal_square = gi * sc + gj;
         for (i, j) in [(gi, gj), (gi, gj + 1), (gi + 1, gj), (gi + 1, gj + 1)] {
@@ -203,12 +198,12 @@ impl CoarseBound {
         // above and below it, a vertical one those left and right of it; a diagonal one lies
         // in one square.
         let steps: [(isize, [usize; 2], f64); 8] = [
-            (1, [1, fw + 1], straight),
-            (-1, [0, fw], straight),
-            (pl as isize, [fw, fw + 1], straight),
+            (1, [1, pl + 1], straight),
+            (-1, [0, pl], straight),
+            (pl as isize, [pl, pl + 1], straight),
             (-(pl as isize), [0, 1], straight),
-            (pl as isize + 1, [fw + 1; 2], diagonal),
-            (pl as isize - 1, [fw; 2], diagonal),
+            (pl as isize + 1, [pl + 1; 2], diagonal),
+            (pl as isize - 1, [pl; 2], diagonal),
             (1 - pl as isize, [1; 2], diagonal),
             (-1 - pl as isize, [0; 2], diagonal),
         ];
