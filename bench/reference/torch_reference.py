@@ -408,7 +408,8 @@ def report(dirname):
             for c in ("uncached", "cached"):
                 rows.append((f"infer/{n}t/{c} (fast)", f"infer/fast/{n}t/{c}", f"infer/{n}t/{c}"))
             rows.append((f"infer/{n}t/uncached (burn)", f"infer/burn/{n}t/uncached", f"infer/{n}t/uncached"))
-        rows.append(("train/b16 (burn)", f"train/{kind}/b16", "train/b16"))
+        for path in ("fast", "burn"):
+            rows.append((f"train/b16 ({path})", f"train/{kind}/b16/{path}", "train/b16"))
         for label, ok, tk in rows:
             o = ours.get(ok)
             if o is None:

@@ -11,11 +11,12 @@ mod flops;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use burn::optim::{AdamWConfig, GradientsParams};
+use burn::optim::AdamWConfig;
 use burn::prelude::*;
 use image::{Rgb, RgbImage};
 use pacer_core::{Costmap, Patch, PreferenceContext, PreferencePair, TerrainLibrary};
 use pacer_model::fast::FastGenerator;
+use pacer_model::fastgrad::{gradients, GradPath};
 use pacer_model::{
     save_model, soft_bce_with_logits, CostmapGenerator, MatchConfig, ModelConfig, ModelInput,
     RawInput, UnetConfig, BEV_HEIGHT, BEV_WIDTH, PATCH_SIZE,
@@ -337,13 +338,14 @@ pub fn inference_scaled(
 }
 
 /// A training step of `cfg` (forward, backward, AdamW) on a batch of `batch` paper-sized
-/// examples with 3 pairs, on `base` wrapped with autodiff, on all threads of the current rayon
-/// pool.
+/// examples with 3 pairs, its gradients by `path`, on `base` wrapped with autodiff, on all
+/// threads of the current rayon pool.
 pub fn training_step(
     cfg: &ModelConfig,
     batch: usize,
     samples: usize,
     base: &Device,
+    path: GradPath,
 ) -> Result<Figure> {
     let dev = base.clone().autodiff();
     dev.seed(0);
@@ -363,8 +365,9 @@ pub fn training_step(
         let m = model
             .take()
             .ok_or_else(|| BenchError::Other("model lost".into()))?;
-        let loss = soft_bce_with_logits(m.forward(&input), target.clone(), input.mask.clone());
-        let grads = GradientsParams::from_grads(loss.backward(), &m);
+        let (loss, grads) = gradients(&m, &input, path, |out| {
+            soft_bce_with_logits(out, target.clone(), input.mask.clone())
+        })?;
         let m = optim.step(1e-3, m, grads);
         let v: f32 = loss.into_scalar();
         if !v.is_finite() {
@@ -373,8 +376,12 @@ pub fn training_step(
         model = Some(m);
         Ok(())
     })?;
+    let tag = match path {
+        GradPath::Fast => "fast",
+        GradPath::Burn => "burn",
+    };
     Ok(
-        Figure::new(format!("train/{}/b{batch}", cfg.kind()), &times)
+        Figure::new(format!("train/{}/b{batch}/{tag}", cfg.kind()), &times)
             .per_call(batch as f64, "examples/s"),
     )
 }

@@ -86,8 +86,8 @@ impl ConvBlock {
 /// mixed BEV image are normalised the same way (which the matching network relies on).
 #[derive(Module, Debug)]
 pub struct ChannelNorm {
-    gamma: Param<Tensor<1>>,
-    beta: Param<Tensor<1>>,
+    pub(crate) gamma: Param<Tensor<1>>,
+    pub(crate) beta: Param<Tensor<1>>,
 }
 
 impl ChannelNorm {

@@ -46,6 +46,7 @@
 mod blocks;
 pub mod error;
 pub mod fast;
+pub mod fastgrad;
 pub mod fit;
 mod infer;
 pub mod input;

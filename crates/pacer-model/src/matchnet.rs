@@ -268,15 +268,15 @@ impl MatchConfig {
 
 /// The shared pixel / patch encoder: three stride-2 stages and an FPN merge at 1/4 resolution.
 #[derive(Module, Debug)]
-struct AppearanceEncoder {
-    s1: ConvNormAct,
-    s2a: ConvNormAct,
-    s2b: ConvNormAct,
-    s3a: ConvNormAct,
-    s3b: ConvNormAct,
-    lat2: Conv2d,
-    lat3: Conv2d,
-    smooth: ConvNormAct,
+pub(crate) struct AppearanceEncoder {
+    pub(crate) s1: ConvNormAct,
+    pub(crate) s2a: ConvNormAct,
+    pub(crate) s2b: ConvNormAct,
+    pub(crate) s3a: ConvNormAct,
+    pub(crate) s3b: ConvNormAct,
+    pub(crate) lat2: Conv2d,
+    pub(crate) lat3: Conv2d,
+    pub(crate) smooth: ConvNormAct,
 }
 
 /// Nearest-neighbour x2 upsampling.
@@ -385,7 +385,7 @@ impl TokenLayer {
 /// The context-matching network; built by [`MatchConfig::init`]. See the module docs.
 #[derive(Module, Debug)]
 pub struct PrefMatchNet {
-    enc: AppearanceEncoder,
+    pub(crate) enc: AppearanceEncoder,
     /// Row 0: preferred side, row 1: less-preferred side. `[2, d]`.
     side: Param<Tensor<2>>,
     tokens: Vec<TokenLayer>,
@@ -404,11 +404,11 @@ pub struct PrefMatchNet {
     log_temperature: Param<Tensor<1>>,
     /// Per-head log of `beta`, the weight of the colour-distance term of the scores.
     log_colour_scale: Param<Tensor<1>>,
-    up1: ConvTranspose2d,
-    dec1: ConvNormAct,
-    up0: ConvTranspose2d,
-    dec0: ConvNormAct,
-    head: Conv2d,
+    pub(crate) up1: ConvTranspose2d,
+    pub(crate) dec1: ConvNormAct,
+    pub(crate) up0: ConvTranspose2d,
+    pub(crate) dec0: ConvNormAct,
+    pub(crate) head: Conv2d,
     heads: usize,
 }
 
@@ -452,20 +452,43 @@ impl PrefMatchNet {
         pair_mask: Tensor<2>,
     ) -> MatchOutput {
         let [b, p, _, _, ph, pw] = context.dims();
-        let dev = bev.device();
         let (f, s1) = self.enc.forward(bev.clone()); // [B, d, H/4, W/4], [B, c, H/2, W/2]
+        let d = f.dims()[1];
+        let patches = context.reshape([b * 2 * p, 3, ph, pw]);
+        let (fp, _) = self.enc.forward(patches.clone()); // [B*2P, d, h/4, w/4]
+        let emb = fp.mean_dim(3).mean_dim(2).reshape([b, 2 * p, d]); // [B, 2P, d], order (pair, side)
+        let (x, null_weight) = self.match_stage(bev.clone(), f, emb, patches, pair_mask);
+        MatchOutput {
+            logits: self.decode(x, s1, bev) * mask, // [B, 1, H, W]
+            null_weight,
+        }
+    }
+
+    /// Steps 2-4 of the module docs: tokens, cross-attention, prior and fallback, from the
+    /// encoder's outputs (the part the training path of [`crate::fastgrad`] leaves to burn).
+    ///
+    /// # Shapes
+    /// - `bev`: `[B, 3, H, W]`, `f`: `[B, d, H/4, W/4]`, `emb`: `[B, 2P, d]`
+    /// - `patches`: `[B*2P, 3, h, w]`, `pair_mask`: `[B, P]`
+    /// - output: (the mixed features `[B, d, H/4, W/4]`, the null weight `[B, 1, H/4, W/4]`)
+    pub(crate) fn match_stage(
+        &self,
+        bev: Tensor<4>,
+        f: Tensor<4>,
+        emb: Tensor<3>,
+        patches: Tensor<4>,
+        pair_mask: Tensor<2>,
+    ) -> (Tensor<4>, Tensor<4>) {
+        let [b, p] = pair_mask.dims();
+        let dev = bev.device();
         let [_, d, h4, w4] = f.dims();
         let n = h4 * w4;
         let t = 2 * p;
 
-        let patches = context.reshape([b * t, 3, ph, pw]);
-        let patch_stats = colour_stats(patches.clone())
+        let patch_stats = colour_stats(patches)
             .mean_dim(3)
             .mean_dim(2)
             .reshape([b, t, 6]); // [B, 2P, 6]
-        let (fp, _) = self.enc.forward(patches); // [B*2P, d, h/4, w/4]
-        let emb = fp.mean_dim(3).mean_dim(2).reshape([b, t, d]); // [B, 2P, d], order (pair, side)
-
         let token_mask = pair_mask
             .clone()
             .reshape([b, p, 1])
@@ -562,16 +585,19 @@ impl PrefMatchNet {
         let matched = self.matched.forward(Tensor::cat(vec![f, att, evidence], 1)); // [B, d, H/4, W/4]
         let x = prior * null_weight.clone() + matched * null_weight.clone().neg().add_scalar(1.0);
 
+        (x, null_weight)
+    }
+
+    /// Step 5 of the module docs, without the mask: logits `[B, 1, H, W]` from the mixed
+    /// features `x: [B, d, H/4, W/4]`, the encoder's `s1: [B, c, H/2, W/2]` and the BEV.
+    pub(crate) fn decode(&self, x: Tensor<4>, s1: Tensor<4>, bev: Tensor<4>) -> Tensor<4> {
         let x = self
             .dec1
             .forward(Tensor::cat(vec![self.up1.forward(x), s1], 1)); // [B, c_dec, H/2, W/2]
         let x = self
             .dec0
             .forward(Tensor::cat(vec![self.up0.forward(x), bev], 1)); // [B, c_dec/2, H, W]
-        MatchOutput {
-            logits: self.head.forward(x) * mask, // [B, 1, H, W]
-            null_weight,
-        }
+        self.head.forward(x)
     }
 }
 

@@ -6,6 +6,7 @@ use std::path::Path;
 use pacer_data::augment::Augment;
 use pacer_data::dataset::TargetRule;
 use pacer_data::Phase;
+use pacer_model::fastgrad::GradPath;
 use pacer_model::ModelConfig;
 use serde::{Deserialize, Serialize};
 
@@ -155,6 +156,12 @@ pub struct TrainConfig {
     /// starts fresh.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub init: Option<std::path::PathBuf>,
+    /// How each step's gradients are computed: `fast` (the default: the match network's
+    /// encoder and decoder by `pacer_model::fastgrad`) or `burn` (burn's autodiff throughout,
+    /// the reference). Both give the same gradients up to float rounding; the run records
+    /// which it used, so a resumed run keeps its bits.
+    #[serde(default, skip_serializing_if = "GradPath::is_default")]
+    pub grad: GradPath,
 }
 
 fn one() -> usize {
@@ -195,6 +202,7 @@ impl TrainConfig {
             checkpoint_every: 100,
             data: DataConfig::default(),
             init: None,
+            grad: GradPath::default(),
         }
     }
 
@@ -304,6 +312,7 @@ impl TrainConfig {
                 ..DataConfig::default()
             },
             init: None,
+            grad: GradPath::default(),
         }
     }
 

@@ -5,12 +5,13 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use burn::grad_clipping::GradientClippingConfig;
-use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::{AdamWConfig, ModuleOptimizer};
 use burn::prelude::*;
 use pacer_core::{Progress, ProgressFn};
 use pacer_data::dataset::{ExampleEngine, ExampleStream};
 use pacer_data::source::derive_rng;
 use pacer_data::Example;
+use pacer_model::fastgrad::gradients;
 use pacer_model::{level_rank_hinge, save_model, soft_bce_with_logits, ModelConfig, PacerModel};
 use rand::Rng;
 
@@ -234,21 +235,28 @@ pub fn train(
         let examples = stream.phase_batch(phase, cfg.batch_size)?;
         let keep = pair_counts(cfg, step, examples.len());
         let batch = raw_batch(&examples, keep.as_deref())?.into_device(&dev)?;
-        let out = model.forward(&batch.input);
-        let mut loss = soft_bce_with_logits(out.clone(), batch.target, batch.input.mask.clone());
-        if cfg.loss.rank_weight > 0.0 {
-            let (levels, level_cost) = level_tensors(&examples, &dev)?;
-            loss =
-                loss + level_rank_hinge(out, levels, level_cost).mul_scalar(cfg.loss.rank_weight);
-        }
-        let loss_value = f64::from(loss.clone().into_scalar::<f32>());
+        let levels = if cfg.loss.rank_weight > 0.0 {
+            Some(level_tensors(&examples, &dev)?)
+        } else {
+            None
+        };
+        let (loss, grads) = gradients(&model, &batch.input, cfg.grad, |out| {
+            let loss = soft_bce_with_logits(out.clone(), batch.target, batch.input.mask.clone());
+            match levels {
+                Some((levels, level_cost)) => {
+                    loss + level_rank_hinge(out, levels, level_cost)
+                        .mul_scalar(cfg.loss.rank_weight)
+                }
+                None => loss,
+            }
+        })?;
+        let loss_value = f64::from(loss.into_scalar::<f32>());
         if !loss_value.is_finite() {
             return Err(TrainError::Diverged {
                 step,
                 loss: loss_value,
             });
         }
-        let grads = GradientsParams::from_grads(loss.backward(), &model);
         model = optim.step(cfg.lr_at(step), model, grads);
         step += 1;
         done_here += 1;

@@ -11,6 +11,7 @@ use std::process::Command;
 use anyhow::{bail, Context, Result};
 use burn::prelude::Device;
 use pacer_bench::{Figure, Frame};
+use pacer_model::fastgrad::GradPath;
 use pacer_model::{ModelConfig, UnetConfig};
 use serde::Serialize;
 
@@ -206,8 +207,10 @@ pub fn run(args: Args) -> Result<()> {
         }
     }
     if want(Group::Train) {
-        let f = pacer_bench::training_step(&cfg, 16, (s / 3).max(3), &dev)?;
-        emit(f, &mut figures)?;
+        for path in [GradPath::Fast, GradPath::Burn] {
+            let f = pacer_bench::training_step(&cfg, 16, (s / 3).max(3), &dev, path)?;
+            emit(f, &mut figures)?;
+        }
     }
     if want(Group::Astar) {
         emit(pacer_bench::astar(1024, s.min(20))?, &mut figures)?;

@@ -1,0 +1,626 @@
+//! Per-sample kernels of the training path, forward and backward, on channels-last (`[H, W, C]`)
+//! activations: 3x3 / 1x1 convolutions, the 2x2 stride-2 transposed convolution, the channel
+//! norm + ReLU of [`crate::blocks::ConvNormAct`], nearest x2 upsampling and channel concat.
+//!
+//! Why channels-last: every convolution here becomes one GEMM over pixels (on the activation
+//! itself for 1x1, on an im2col copy for 3x3), the channel norm is a pass over contiguous
+//! rows, and each kernel's weight gradient is one more GEMM of the same shapes transposed.
+//! All GEMMs run single-threaded: the caller parallelises over samples, which keeps every
+//! sum in a fixed order whatever the thread count (the training run's determinism).
+
+use crate::blocks::NORM_EPS;
+
+/// One sample's activation, `[h, w, c]` row-major.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Act {
+    pub h: usize,
+    pub w: usize,
+    pub c: usize,
+    pub data: Vec<f32>,
+}
+
+impl Act {
+    pub fn zeros(h: usize, w: usize, c: usize) -> Self {
+        Act {
+            h,
+            w,
+            c,
+            data: vec![0.0; h * w * c],
+        }
+    }
+
+    pub fn pixels(&self) -> usize {
+        self.h * self.w
+    }
+
+    /// From one channels-first sample `[c, h, w]`.
+    pub fn from_chw(x: &[f32], c: usize, h: usize, w: usize) -> Self {
+        let plane = h * w;
+        let mut data = vec![0.0; plane * c];
+        for ch in 0..c {
+            for (p, &v) in x[ch * plane..(ch + 1) * plane].iter().enumerate() {
+                data[p * c + ch] = v;
+            }
+        }
+        Act { h, w, c, data }
+    }
+
+    /// Into channels-first `[c, h, w]`, written to `out`.
+    pub fn write_chw(&self, out: &mut [f32]) {
+        let plane = self.pixels();
+        for (p, px) in self.data.chunks_exact(self.c).enumerate() {
+            for (ch, &v) in px.iter().enumerate() {
+                out[ch * plane + p] = v;
+            }
+        }
+    }
+}
+
+/// `dst[m, n] (+)= sum_k a[m, k] b[k, n]` over strided operands (row stride `*_rs`, column
+/// stride `*_cs`), single-threaded.
+#[allow(clippy::too_many_arguments)]
+fn gemm(
+    m: usize,
+    n: usize,
+    k: usize,
+    dst: &mut [f32],
+    dst_rs: usize,
+    a: &[f32],
+    a_rs: usize,
+    a_cs: usize,
+    b: &[f32],
+    b_rs: usize,
+    b_cs: usize,
+    accumulate: bool,
+) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    let last = |rows: usize, rs: usize, cols: usize, cs: usize| (rows - 1) * rs + (cols - 1) * cs;
+    assert!(dst.len() > last(m, dst_rs, n, 1), "dst too short");
+    if k == 0 {
+        if !accumulate {
+            for r in 0..m {
+                dst[r * dst_rs..r * dst_rs + n].fill(0.0);
+            }
+        }
+        return;
+    }
+    assert!(a.len() > last(m, a_rs, k, a_cs), "lhs too short");
+    assert!(b.len() > last(k, b_rs, n, b_cs), "rhs too short");
+    // SAFETY: the asserts bound the last element each operand is read or written at, with the
+    // strides given; `dst` is a unique borrow, so it aliases neither input.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            dst_rs as isize,
+            accumulate,
+            a.as_ptr(),
+            a_cs as isize,
+            a_rs as isize,
+            b.as_ptr(),
+            b_cs as isize,
+            b_rs as isize,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
+    }
+}
+
+/// A convolution with a `k x k` kernel (1 or 3), padding `k / 2`, stride 1 or 2, and a bias;
+/// weights as `[(ky, kx, ci), co]`.
+#[derive(Debug, Clone)]
+pub(crate) struct Conv {
+    pub k: usize,
+    pub stride: usize,
+    pub ci: usize,
+    pub co: usize,
+    /// `[k * k * ci, co]`.
+    pub w: Vec<f32>,
+    /// `[co]`.
+    pub b: Vec<f32>,
+}
+
+/// Gradients of a [`Conv`], in its layout.
+#[derive(Debug, Clone)]
+pub(crate) struct ConvGrad {
+    pub w: Vec<f32>,
+    pub b: Vec<f32>,
+}
+
+impl ConvGrad {
+    pub fn add(&mut self, other: &ConvGrad) {
+        add_into(&mut self.w, &other.w);
+        add_into(&mut self.b, &other.b);
+    }
+}
+
+pub(crate) fn add_into(dst: &mut [f32], src: &[f32]) {
+    dst.iter_mut().zip(src).for_each(|(d, s)| *d += s);
+}
+
+impl Conv {
+    /// From burn's `[co, ci, k, k]` weight.
+    pub fn from_burn(w: &[f32], shape: [usize; 4], bias: &[f32], stride: usize) -> Self {
+        let [co, ci, k, _] = shape;
+        let mut out = vec![0.0; k * k * ci * co];
+        for o in 0..co {
+            for c in 0..ci {
+                for t in 0..k * k {
+                    out[(t * ci + c) * co + o] = w[(o * ci + c) * k * k + t];
+                }
+            }
+        }
+        Conv {
+            k,
+            stride,
+            ci,
+            co,
+            w: out,
+            b: bias.to_vec(),
+        }
+    }
+
+    /// A gradient in this layout back to burn's `[co, ci, k, k]`.
+    pub fn weight_to_burn(&self, g: &[f32]) -> Vec<f32> {
+        let (k, ci, co) = (self.k, self.ci, self.co);
+        let mut out = vec![0.0; g.len()];
+        for o in 0..co {
+            for c in 0..ci {
+                for t in 0..k * k {
+                    out[(o * ci + c) * k * k + t] = g[(t * ci + c) * co + o];
+                }
+            }
+        }
+        out
+    }
+
+    pub fn zero_grad(&self) -> ConvGrad {
+        ConvGrad {
+            w: vec![0.0; self.w.len()],
+            b: vec![0.0; self.co],
+        }
+    }
+
+    pub fn out_size(&self, h: usize, w: usize) -> (usize, usize) {
+        let pad = self.k / 2;
+        (
+            (h + 2 * pad - self.k) / self.stride + 1,
+            (w + 2 * pad - self.k) / self.stride + 1,
+        )
+    }
+
+    /// im2col rows `[(oy, ox), (ky, kx, ci)]` of a 3x3 convolution, zero outside `x`.
+    fn im2col(&self, x: &Act, ho: usize, wo: usize, col: &mut Vec<f32>) {
+        let (ci, s) = (self.ci, self.stride);
+        let row = 9 * ci;
+        col.clear();
+        col.resize(ho * wo * row, 0.0);
+        for oy in 0..ho {
+            for ox in 0..wo {
+                let dst = &mut col[(oy * wo + ox) * row..][..row];
+                for ky in 0..3 {
+                    let iy = (oy * s + ky) as isize - 1;
+                    if iy < 0 || iy >= x.h as isize {
+                        continue;
+                    }
+                    for kx in 0..3 {
+                        let ix = (ox * s + kx) as isize - 1;
+                        if ix < 0 || ix >= x.w as isize {
+                            continue;
+                        }
+                        let src = (iy as usize * x.w + ix as usize) * ci;
+                        dst[(ky * 3 + kx) * ci..][..ci].copy_from_slice(&x.data[src..src + ci]);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Adds im2col-shaped gradients back onto the input pixels they were copied from.
+    fn col2im(&self, dcol: &[f32], ho: usize, wo: usize, dx: &mut Act) {
+        let (ci, s) = (self.ci, self.stride);
+        let row = 9 * ci;
+        for oy in 0..ho {
+            for ox in 0..wo {
+                let src = &dcol[(oy * wo + ox) * row..][..row];
+                for ky in 0..3 {
+                    let iy = (oy * s + ky) as isize - 1;
+                    if iy < 0 || iy >= dx.h as isize {
+                        continue;
+                    }
+                    for kx in 0..3 {
+                        let ix = (ox * s + kx) as isize - 1;
+                        if ix < 0 || ix >= dx.w as isize {
+                            continue;
+                        }
+                        let at = (iy as usize * dx.w + ix as usize) * ci;
+                        add_into(&mut dx.data[at..at + ci], &src[(ky * 3 + kx) * ci..][..ci]);
+                    }
+                }
+            }
+        }
+    }
+
+    /// `conv(x) + bias`; `col` is scratch.
+    pub fn forward(&self, x: &Act, col: &mut Vec<f32>) -> Act {
+        debug_assert_eq!(x.c, self.ci);
+        let (ho, wo) = self.out_size(x.h, x.w);
+        let mut y = Act::zeros(ho, wo, self.co);
+        let p = ho * wo;
+        let rows: &[f32] = if self.k == 1 {
+            &x.data
+        } else {
+            self.im2col(x, ho, wo, col);
+            col
+        };
+        let kk = self.k * self.k * self.ci;
+        gemm(
+            p,
+            self.co,
+            kk,
+            &mut y.data,
+            self.co,
+            rows,
+            kk,
+            1,
+            &self.w,
+            self.co,
+            1,
+            false,
+        );
+        for px in y.data.chunks_exact_mut(self.co) {
+            add_into(px, &self.b);
+        }
+        y
+    }
+
+    /// Accumulates the weight and bias gradients of `forward(x)` given `dy`, and returns the
+    /// input's gradient when `need_dx`.
+    pub fn backward(
+        &self,
+        x: &Act,
+        dy: &Act,
+        grad: &mut ConvGrad,
+        need_dx: bool,
+        col: &mut Vec<f32>,
+    ) -> Option<Act> {
+        let (ho, wo) = (dy.h, dy.w);
+        let (p, co) = (ho * wo, self.co);
+        let kk = self.k * self.k * self.ci;
+        for px in dy.data.chunks_exact(co) {
+            add_into(&mut grad.b, px);
+        }
+        let rows: &[f32] = if self.k == 1 {
+            &x.data
+        } else {
+            self.im2col(x, ho, wo, col);
+            col
+        };
+        // dW[kk, co] += rows^T [kk, p] dy [p, co]
+        gemm(
+            kk,
+            co,
+            p,
+            &mut grad.w,
+            co,
+            rows,
+            1,
+            kk,
+            &dy.data,
+            co,
+            1,
+            true,
+        );
+        if !need_dx {
+            return None;
+        }
+        // drows [p, kk] = dy [p, co] W^T [co, kk]
+        let mut dx = Act::zeros(x.h, x.w, x.c);
+        if self.k == 1 {
+            gemm(
+                p,
+                kk,
+                co,
+                &mut dx.data,
+                kk,
+                &dy.data,
+                co,
+                1,
+                &self.w,
+                1,
+                co,
+                false,
+            );
+        } else {
+            col.resize(p * kk, 0.0);
+            gemm(p, kk, co, col, kk, &dy.data, co, 1, &self.w, 1, co, false);
+            self.col2im(col, ho, wo, &mut dx);
+        }
+        Some(dx)
+    }
+}
+
+/// A 2x2, stride-2 transposed convolution with bias, weights as `[ci, (a, b, co)]`.
+#[derive(Debug, Clone)]
+pub(crate) struct ConvT2 {
+    pub ci: usize,
+    pub co: usize,
+    /// `[ci, 4 * co]`.
+    pub w: Vec<f32>,
+    pub b: Vec<f32>,
+}
+
+impl ConvT2 {
+    /// From burn's `[ci, co, 2, 2]` weight.
+    pub fn from_burn(w: &[f32], shape: [usize; 4], bias: &[f32]) -> Self {
+        let [ci, co, _, _] = shape;
+        let mut out = vec![0.0; ci * 4 * co];
+        for c in 0..ci {
+            for o in 0..co {
+                for t in 0..4 {
+                    out[c * 4 * co + t * co + o] = w[(c * co + o) * 4 + t];
+                }
+            }
+        }
+        ConvT2 {
+            ci,
+            co,
+            w: out,
+            b: bias.to_vec(),
+        }
+    }
+
+    /// A gradient in this layout back to burn's `[ci, co, 2, 2]`.
+    pub fn weight_to_burn(&self, g: &[f32]) -> Vec<f32> {
+        let (ci, co) = (self.ci, self.co);
+        let mut out = vec![0.0; g.len()];
+        for c in 0..ci {
+            for o in 0..co {
+                for t in 0..4 {
+                    out[(c * co + o) * 4 + t] = g[c * 4 * co + t * co + o];
+                }
+            }
+        }
+        out
+    }
+
+    pub fn zero_grad(&self) -> ConvGrad {
+        ConvGrad {
+            w: vec![0.0; self.w.len()],
+            b: vec![0.0; self.co],
+        }
+    }
+
+    /// `[h, w, ci] -> [2h, 2w, co]`; `z` is scratch.
+    pub fn forward(&self, x: &Act, z: &mut Vec<f32>) -> Act {
+        let (p, co) = (x.pixels(), self.co);
+        z.resize(p * 4 * co, 0.0);
+        gemm(
+            p,
+            4 * co,
+            self.ci,
+            z,
+            4 * co,
+            &x.data,
+            self.ci,
+            1,
+            &self.w,
+            4 * co,
+            1,
+            false,
+        );
+        let mut y = Act::zeros(2 * x.h, 2 * x.w, co);
+        let yw = y.w;
+        for i in 0..x.h {
+            for j in 0..x.w {
+                let src = &z[(i * x.w + j) * 4 * co..][..4 * co];
+                for a in 0..2 {
+                    for b in 0..2 {
+                        let at = ((2 * i + a) * yw + 2 * j + b) * co;
+                        let dst = &mut y.data[at..at + co];
+                        for ((d, s), bias) in
+                            dst.iter_mut().zip(&src[(a * 2 + b) * co..]).zip(&self.b)
+                        {
+                            *d = s + bias;
+                        }
+                    }
+                }
+            }
+        }
+        y
+    }
+
+    /// Accumulates the gradients of `forward(x)` given `dy` and returns the input's gradient.
+    pub fn backward(&self, x: &Act, dy: &Act, grad: &mut ConvGrad, dz: &mut Vec<f32>) -> Act {
+        let (p, co) = (x.pixels(), self.co);
+        for px in dy.data.chunks_exact(co) {
+            add_into(&mut grad.b, px);
+        }
+        dz.resize(p * 4 * co, 0.0);
+        for i in 0..x.h {
+            for j in 0..x.w {
+                let dst = &mut dz[(i * x.w + j) * 4 * co..][..4 * co];
+                for a in 0..2 {
+                    for b in 0..2 {
+                        let at = ((2 * i + a) * dy.w + 2 * j + b) * co;
+                        dst[(a * 2 + b) * co..][..co].copy_from_slice(&dy.data[at..at + co]);
+                    }
+                }
+            }
+        }
+        // dW[ci, 4co] += x^T [ci, p] dz [p, 4co]
+        gemm(
+            self.ci,
+            4 * co,
+            p,
+            &mut grad.w,
+            4 * co,
+            &x.data,
+            1,
+            self.ci,
+            dz,
+            4 * co,
+            1,
+            true,
+        );
+        // dx [p, ci] = dz [p, 4co] W^T [4co, ci]
+        let mut dx = Act::zeros(x.h, x.w, x.c);
+        gemm(
+            p,
+            self.ci,
+            4 * co,
+            &mut dx.data,
+            self.ci,
+            dz,
+            4 * co,
+            1,
+            &self.w,
+            1,
+            4 * co,
+            false,
+        );
+        dx
+    }
+}
+
+/// What the channel norm + ReLU keeps for its backward: the normalised values and each pixel's
+/// `1 / sqrt(var + eps)`, and its output.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct NormCache {
+    pub xhat: Vec<f32>,
+    pub inv: Vec<f32>,
+}
+
+/// `relu(gamma * (y - mean) / sqrt(var + eps) + beta)` per pixel over channels; `y` becomes the
+/// output and the cache holds what the backward needs.
+pub(crate) fn norm_relu_forward(y: &mut Act, gamma: &[f32], beta: &[f32]) -> NormCache {
+    let c = y.c;
+    let inv_n = 1.0 / c as f32;
+    let eps = NORM_EPS as f32;
+    let mut xhat = vec![0.0; y.data.len()];
+    let mut inv = vec![0.0; y.pixels()];
+    for ((px, xh), iv) in y
+        .data
+        .chunks_exact_mut(c)
+        .zip(xhat.chunks_exact_mut(c))
+        .zip(inv.iter_mut())
+    {
+        let mean = px.iter().sum::<f32>() * inv_n;
+        let var = px.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() * inv_n;
+        let s = 1.0 / (var + eps).sqrt();
+        *iv = s;
+        for (((v, xh), g), b) in px.iter_mut().zip(xh.iter_mut()).zip(gamma).zip(beta) {
+            *xh = (*v - mean) * s;
+            *v = (*xh * g + b).max(0.0);
+        }
+    }
+    NormCache { xhat, inv }
+}
+
+/// Backward of [`norm_relu_forward`]: accumulates `dgamma`, `dbeta` and turns `dout` into the
+/// gradient of the pre-norm values, in place.
+pub(crate) fn norm_relu_backward(
+    cache: &NormCache,
+    gamma: &[f32],
+    beta: &[f32],
+    dout: &mut Act,
+    dgamma: &mut [f32],
+    dbeta: &mut [f32],
+) {
+    let c = dout.c;
+    let inv_n = 1.0 / c as f32;
+    let mut g = vec![0.0; c];
+    for ((d, xh), &s) in dout
+        .data
+        .chunks_exact_mut(c)
+        .zip(cache.xhat.chunks_exact(c))
+        .zip(&cache.inv)
+    {
+        let (mut m1, mut m2) = (0.0f32, 0.0f32);
+        for ch in 0..c {
+            let pre = xh[ch] * gamma[ch] + beta[ch];
+            let dy = if pre > 0.0 { d[ch] } else { 0.0 };
+            dgamma[ch] += dy * xh[ch];
+            dbeta[ch] += dy;
+            g[ch] = dy * gamma[ch];
+            m1 += g[ch];
+            m2 += g[ch] * xh[ch];
+        }
+        m1 *= inv_n;
+        m2 *= inv_n;
+        for ch in 0..c {
+            d[ch] = s * (g[ch] - m1 - xh[ch] * m2);
+        }
+    }
+}
+
+/// Nearest-neighbour x2 upsampling.
+pub(crate) fn upsample2(x: &Act) -> Act {
+    let c = x.c;
+    let mut y = Act::zeros(2 * x.h, 2 * x.w, c);
+    for oy in 0..y.h {
+        for ox in 0..y.w {
+            let src = ((oy / 2) * x.w + ox / 2) * c;
+            let dst = (oy * y.w + ox) * c;
+            y.data[dst..dst + c].copy_from_slice(&x.data[src..src + c]);
+        }
+    }
+    y
+}
+
+/// Backward of [`upsample2`]: each input pixel gets the sum of its four copies' gradients.
+pub(crate) fn upsample2_backward(dy: &Act) -> Act {
+    let c = dy.c;
+    let mut dx = Act::zeros(dy.h / 2, dy.w / 2, c);
+    for oy in 0..dy.h {
+        for ox in 0..dy.w {
+            let src = (oy * dy.w + ox) * c;
+            let dst = ((oy / 2) * dx.w + ox / 2) * c;
+            add_into(&mut dx.data[dst..dst + c], &dy.data[src..src + c]);
+        }
+    }
+    dx
+}
+
+/// `[a | b]` along channels (same height and width).
+pub(crate) fn concat(a: &Act, b: &Act) -> Act {
+    let c = a.c + b.c;
+    let mut y = Act::zeros(a.h, a.w, c);
+    for ((dst, pa), pb) in y
+        .data
+        .chunks_exact_mut(c)
+        .zip(a.data.chunks_exact(a.c))
+        .zip(b.data.chunks_exact(b.c))
+    {
+        dst[..a.c].copy_from_slice(pa);
+        dst[a.c..].copy_from_slice(pb);
+    }
+    y
+}
+
+/// The first `c` channels of `x`'s gradient, and the rest.
+pub(crate) fn split(dx: &Act, c: usize) -> (Act, Act) {
+    assert!(c > 0 && c < dx.c, "split of {} channels at {c}", dx.c);
+    let rest = dx.c - c;
+    let mut a = Act::zeros(dx.h, dx.w, c);
+    let mut b = Act::zeros(dx.h, dx.w, rest);
+    for ((src, pa), pb) in dx
+        .data
+        .chunks_exact(dx.c)
+        .zip(a.data.chunks_exact_mut(c))
+        .zip(b.data.chunks_exact_mut(rest))
+    {
+        pa.copy_from_slice(&src[..c]);
+        pb.copy_from_slice(&src[c..]);
+    }
+    (a, b)
+}
