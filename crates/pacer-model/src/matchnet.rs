@@ -395,11 +395,11 @@ pub struct PrefMatchNet {
     out_proj: Linear,
     null_key: Param<Tensor<1>>,
     null_value: Param<Tensor<1>>,
-    prior: ConvNormAct,
+    pub(crate) prior: ConvNormAct,
     /// Context modulation of the prior (`MatchConfig::context_prior`): `[mean preferred token,
     /// mean other token] -> [scale - 1, shift]` per channel.
     prior_film: Option<Linear>,
-    matched: ConvNormAct,
+    pub(crate) matched: ConvNormAct,
     /// Per-head log of the cross-attention temperature (multiplies the scaled scores).
     log_temperature: Param<Tensor<1>>,
     /// Per-head log of `beta`, the weight of the colour-distance term of the scores.
@@ -410,6 +410,19 @@ pub struct PrefMatchNet {
     pub(crate) dec0: ConvNormAct,
     pub(crate) head: Conv2d,
     heads: usize,
+}
+
+/// What the cross-attention gives the prior and matched paths ([`PrefMatchNet::mix`]).
+#[derive(Debug, Clone)]
+pub(crate) struct Attended {
+    /// `[B, d, H/4, W/4]`: the attended values after the output projection.
+    pub att: Tensor<4>,
+    /// `[B, heads, H/4, W/4]`: the side evidence.
+    pub evidence: Tensor<4>,
+    /// `[B, 1, H/4, W/4]`: the attention mass on the null token.
+    pub null_weight: Tensor<4>,
+    /// With `context_prior`: the prior's per-channel `(scale - 1, shift)`, `[B, d, 1, 1]` each.
+    pub film: Option<(Tensor<4>, Tensor<4>)>,
 }
 
 /// What [`PrefMatchNet::forward_parts`] returns besides the logits.
@@ -457,28 +470,29 @@ impl PrefMatchNet {
         let patches = context.reshape([b * 2 * p, 3, ph, pw]);
         let (fp, _) = self.enc.forward(patches.clone()); // [B*2P, d, h/4, w/4]
         let emb = fp.mean_dim(3).mean_dim(2).reshape([b, 2 * p, d]); // [B, 2P, d], order (pair, side)
-        let (x, null_weight) = self.match_stage(bev.clone(), f, emb, patches, pair_mask);
+        let a = self.attend_context(bev.clone(), f.clone(), emb, patches, pair_mask);
+        let null_weight = a.null_weight.clone();
+        let x = self.mix(f, a);
         MatchOutput {
             logits: self.decode(x, s1, bev) * mask, // [B, 1, H, W]
             null_weight,
         }
     }
 
-    /// Steps 2-4 of the module docs: tokens, cross-attention, prior and fallback, from the
-    /// encoder's outputs (the part the training path of [`crate::fastgrad`] leaves to burn).
+    /// Steps 2-3 of the module docs: tokens and cross-attention, from the encoder's outputs
+    /// (the part the training path of [`crate::fastgrad`] leaves to burn).
     ///
     /// # Shapes
     /// - `bev`: `[B, 3, H, W]`, `f`: `[B, d, H/4, W/4]`, `emb`: `[B, 2P, d]`
     /// - `patches`: `[B*2P, 3, h, w]`, `pair_mask`: `[B, P]`
-    /// - output: (the mixed features `[B, d, H/4, W/4]`, the null weight `[B, 1, H/4, W/4]`)
-    pub(crate) fn match_stage(
+    pub(crate) fn attend_context(
         &self,
         bev: Tensor<4>,
         f: Tensor<4>,
         emb: Tensor<3>,
         patches: Tensor<4>,
         pair_mask: Tensor<2>,
-    ) -> (Tensor<4>, Tensor<4>) {
+    ) -> Attended {
         let [b, p] = pair_mask.dims();
         let dev = bev.device();
         let [_, d, h4, w4] = f.dims();
@@ -578,14 +592,25 @@ impl PrefMatchNet {
             .mean_dim(1)
             .reshape([b, 1, h4, w4]);
 
+        Attended {
+            att,
+            evidence,
+            null_weight,
+            film,
+        }
+    }
+
+    /// Step 4 of the module docs: the prior path, the matched path and their mix by the null
+    /// weight, `[B, d, H/4, W/4]`.
+    pub(crate) fn mix(&self, f: Tensor<4>, a: Attended) -> Tensor<4> {
         let mut prior = self.prior.forward(f.clone()); // [B, d, H/4, W/4]
-        if let Some((scale, shift)) = film {
+        if let Some((scale, shift)) = a.film {
             prior = prior.clone() + prior * scale + shift;
         }
-        let matched = self.matched.forward(Tensor::cat(vec![f, att, evidence], 1)); // [B, d, H/4, W/4]
-        let x = prior * null_weight.clone() + matched * null_weight.clone().neg().add_scalar(1.0);
-
-        (x, null_weight)
+        let matched = self
+            .matched
+            .forward(Tensor::cat(vec![f, a.att, a.evidence], 1)); // [B, d, H/4, W/4]
+        prior * a.null_weight.clone() + matched * a.null_weight.neg().add_scalar(1.0)
     }
 
     /// Step 5 of the module docs, without the mask: logits `[B, 1, H, W]` from the mixed

@@ -3,21 +3,23 @@
 //!
 //! burn's flex backend runs a training step op by op: every op allocates its output, a
 //! convolution is lowered through layout copies, and a channel norm is eight elementwise
-//! passes. For this network that made a step 2-3x slower than eager PyTorch (issue #15). The
-//! encoder and the decoder, where nearly all the FLOPs are, are therefore run here on
-//! channels-last activations with fused kernels (`ops`), while the attention in between
-//! ([`PrefMatchNet::match_stage`]) and the loss stay in burn's autodiff. The pieces meet at
-//! three tensors:
+//! passes. For this network that made a step 2-3x slower than eager PyTorch (issue #15). Every
+//! convolution (the encoder, the prior and matched paths, the decoder: nearly all the FLOPs)
+//! therefore runs here on channels-last activations with fused kernels (`ops`), while the
+//! tokens and the cross-attention ([`PrefMatchNet::attend_context`]) and the loss stay in
+//! burn's autodiff. The pieces meet at a few tensors:
 //!
-//! 1. own encoder forward on the BEVs and the patches -> `F`, the pooled patch embeddings;
-//!    these enter burn as leaves that require gradients;
-//! 2. burn's match stage -> the mixed features `x`, read back;
-//! 3. own decoder forward -> logits, which enter burn as a leaf; `loss.backward()` gives the
-//!    logits' gradient;
-//! 4. own decoder backward -> `dx` (and the skip's gradient); the vector-Jacobian product of
-//!    the match stage is `backward` of `sum(x * dx)`, which gives the match stage's parameter
-//!    gradients and those of the two leaves;
-//! 5. own encoder backward from them.
+//! 1. own encoder forward on the BEVs and the patches -> `F` and the pooled patch embeddings,
+//!    which enter burn as leaves that require gradients;
+//! 2. burn's attention stage -> the attended values, the side evidence, the null weight (and
+//!    the prior's modulation), read back;
+//! 3. own mix ([`PrefMatchNet::mix`]) and decoder forward -> logits, which enter burn as a
+//!    leaf; `loss.backward()` gives the logits' gradient;
+//! 4. own decoder and mix backward -> the gradients of the attention stage's outputs; that
+//!    stage's vector-Jacobian product is `backward` of `sum(output * gradient)` over them,
+//!    which gives its parameters' gradients and those of the two leaves;
+//! 5. own encoder backward from them (and from the mix's and the decoder's share of `F` and
+//!    `S1`).
 //!
 //! The parameters' gradients are returned as one [`GradientsParams`], so burn's optimizer,
 //! gradient clipping and checkpoints are used exactly as before. Samples run in parallel in
@@ -334,6 +336,163 @@ impl Encoder {
     }
 }
 
+/// The prior and matched paths and their mix ([`PrefMatchNet::mix`]).
+struct Mix {
+    prior: Unit,
+    matched: Unit,
+}
+
+/// One sample's inputs to [`Mix`] from the attention stage.
+struct Attention {
+    att: Act,
+    evidence: Act,
+    /// `[N]`: the null weight per location.
+    null_weight: Vec<f32>,
+    /// With `context_prior`: `(scale - 1, shift)`, `[d]` each.
+    film: Option<(Vec<f32>, Vec<f32>)>,
+}
+
+struct MixTape {
+    a: Attention,
+    prior: UnitOut,
+    /// The prior after the context modulation.
+    modulated: Act,
+    cat: Act,
+    matched: UnitOut,
+}
+
+/// What the mix's backward hands on: gradients of `F` and of the attention stage's outputs.
+struct MixGradOut {
+    df: Act,
+    att: Vec<f32>,
+    evidence: Vec<f32>,
+    null_weight: Vec<f32>,
+    film: Option<(Vec<f32>, Vec<f32>)>,
+}
+
+#[derive(Clone)]
+struct MixGrad {
+    prior: UnitGrad,
+    matched: UnitGrad,
+}
+
+impl Mix {
+    fn of(net: &PrefMatchNet) -> Result<Mix> {
+        Ok(Mix {
+            prior: Unit::of(&net.prior)?,
+            matched: Unit::of(&net.matched)?,
+        })
+    }
+
+    fn zero_grad(&self) -> MixGrad {
+        MixGrad {
+            prior: self.prior.zero_grad(),
+            matched: self.matched.zero_grad(),
+        }
+    }
+
+    fn forward(&self, f: &Act, a: Attention) -> (MixTape, Act) {
+        let col = &mut Vec::new();
+        let d = f.c;
+        let prior = self.prior.forward(f, col);
+        let mut modulated = prior.out.clone();
+        if let Some((scale, shift)) = &a.film {
+            for px in modulated.data.chunks_exact_mut(d) {
+                for ((v, s), t) in px.iter_mut().zip(scale).zip(shift) {
+                    *v += *v * s + t;
+                }
+            }
+        }
+        let cat = concat(&concat(f, &a.att), &a.evidence);
+        let matched = self.matched.forward(&cat, col);
+        let mut x = Act::zeros(f.h, f.w, d);
+        for (((xp, pp), mp), &w) in x
+            .data
+            .chunks_exact_mut(d)
+            .zip(modulated.data.chunks_exact(d))
+            .zip(matched.out.data.chunks_exact(d))
+            .zip(&a.null_weight)
+        {
+            for ((x, p), m) in xp.iter_mut().zip(pp).zip(mp) {
+                *x = p * w + m * (1.0 - w);
+            }
+        }
+        let tape = MixTape {
+            a,
+            prior,
+            modulated,
+            cat,
+            matched,
+        };
+        (tape, x)
+    }
+
+    fn backward(&self, t: &MixTape, f: &Act, dx: &Act, g: &mut MixGrad) -> MixGradOut {
+        let col = &mut Vec::new();
+        let d = f.c;
+        let mut dnull = vec![0.0f32; f.pixels()];
+        let mut dmod = Act::zeros(f.h, f.w, d);
+        let mut dmatched = Act::zeros(f.h, f.w, d);
+        for (p, &w) in t.a.null_weight.iter().enumerate() {
+            let r = p * d..(p + 1) * d;
+            let (gx, pm, mm) = (
+                &dx.data[r.clone()],
+                &t.modulated.data[r.clone()],
+                &t.matched.out.data[r.clone()],
+            );
+            let mut acc = 0.0f32;
+            for c in 0..d {
+                acc += gx[c] * (pm[c] - mm[c]);
+            }
+            dnull[p] = acc;
+            for (o, &v) in dmod.data[r.clone()].iter_mut().zip(gx) {
+                *o = v * w;
+            }
+            for (o, &v) in dmatched.data[r].iter_mut().zip(gx) {
+                *o = v * (1.0 - w);
+            }
+        }
+        let film = t.a.film.as_ref().map(|(scale, _)| {
+            let (mut dscale, mut dshift) = (vec![0.0f32; d], vec![0.0f32; d]);
+            for (gp, pp) in dmod
+                .data
+                .chunks_exact_mut(d)
+                .zip(t.prior.out.data.chunks_exact(d))
+            {
+                for c in 0..d {
+                    dscale[c] += gp[c] * pp[c];
+                    dshift[c] += gp[c];
+                    gp[c] *= 1.0 + scale[c];
+                }
+            }
+            (dscale, dshift)
+        });
+        let mut df = self
+            .prior
+            .backward(f, &t.prior, dmod, &mut g.prior, true, col)
+            .expect("dx requested");
+        let dcat = self
+            .matched
+            .backward(&t.cat, &t.matched, dmatched, &mut g.matched, true, col)
+            .expect("dx requested");
+        let (df_cat, rest) = split(&dcat, d);
+        add_into(&mut df.data, &df_cat.data);
+        let (datt, dev) = split(&rest, d);
+        MixGradOut {
+            df,
+            att: datt.data,
+            evidence: dev.data,
+            null_weight: dnull,
+            film,
+        }
+    }
+
+    fn register(&self, grads: &mut GradientsParams, net: &PrefMatchNet, g: &MixGrad, dev: &Device) {
+        register_unit(grads, &net.prior, &self.prior, &g.prior, dev);
+        register_unit(grads, &net.matched, &self.matched, &g.matched, dev);
+    }
+}
+
 /// The decoder ([`PrefMatchNet::decode`]).
 struct Decoder {
     up1: ConvT2,
@@ -536,6 +695,7 @@ pub fn match_gradients(
     let [_, p, _, _, ph, pw] = input.context.dims();
     let t = 2 * p;
     let enc = Encoder::of(&net.enc)?;
+    let mix = Mix::of(net)?;
     let dec = Decoder::of(net)?;
 
     // 1. Encoder forward on the BEVs and the patches.
@@ -566,32 +726,56 @@ pub fn match_gradients(
         })
         .collect();
 
-    // 2. burn's match stage on leaves.
+    // 2. burn's attention stage on leaves.
     let f_leaf =
         Tensor::<4>::from_data(TensorData::new(f_vals, [b, d, h4, w4]), &dev).require_grad();
     let emb_leaf =
         Tensor::<3>::from_data(TensorData::new(emb_vals, [b, t, d]), &dev).require_grad();
     let patches = input.context.clone().reshape([b * t, 3, ph, pw]);
-    let (x, _) = net.match_stage(
+    let attended = net.attend_context(
         input.bev.clone(),
         f_leaf.clone(),
         emb_leaf.clone(),
         patches,
         input.pair_mask.clone(),
     );
-    let x_vals = values(x.clone())?;
+    let heads = attended.evidence.dims()[1];
+    let n = h4 * w4;
+    let att = values(attended.att.clone())?;
+    let evidence = values(attended.evidence.clone())?;
+    let null_weight = values(attended.null_weight.clone())?;
+    let film = match &attended.film {
+        Some((scale, shift)) => Some((values(scale.clone())?, values(shift.clone())?)),
+        None => None,
+    };
+    let per_sample: Vec<Attention> = (0..b)
+        .map(|i| Attention {
+            att: Act::from_chw(&att[i * d * n..(i + 1) * d * n], d, h4, w4),
+            evidence: Act::from_chw(&evidence[i * heads * n..(i + 1) * heads * n], heads, h4, w4),
+            null_weight: null_weight[i * n..(i + 1) * n].to_vec(),
+            film: film.as_ref().map(|(sc, sh)| {
+                (
+                    sc[i * d..(i + 1) * d].to_vec(),
+                    sh[i * d..(i + 1) * d].to_vec(),
+                )
+            }),
+        })
+        .collect();
 
-    // 3. Decoder forward, loss in burn.
-    let dec_in: Vec<(Act, &EncTape)> = x_vals
-        .chunks_exact(d * h4 * w4)
-        .map(|v| Act::from_chw(v, d, h4, w4))
-        .zip(&bev_tapes)
-        .collect();
-    let decoded: Vec<(DecTape, Act)> = dec_in
+    // 3. Mix and decoder forward, loss in burn.
+    let heads_in: Vec<(Attention, &EncTape)> = per_sample.into_iter().zip(&bev_tapes).collect();
+    let decoded: Vec<(MixTape, DecTape, Act)> = heads_in
         .into_par_iter()
-        .map(|(x, tape)| dec.forward(x, &tape.s1.out, &tape.x))
+        .map(|(a, tape)| {
+            let (mt, x) = mix.forward(&tape.smooth.out, a);
+            let (dt, logits) = dec.forward(x, &tape.s1.out, &tape.x);
+            (mt, dt, logits)
+        })
         .collect();
-    let logit_vals: Vec<f32> = decoded.iter().flat_map(|(_, l)| l.data.clone()).collect();
+    let logit_vals: Vec<f32> = decoded
+        .iter()
+        .flat_map(|(_, _, l)| l.data.clone())
+        .collect();
     let logits_leaf =
         Tensor::<4>::from_data(TensorData::new(logit_vals, [b, 1, h, w]), &dev).require_grad();
     let loss = loss_fn(logits_leaf.clone() * input.mask.clone());
@@ -600,36 +784,76 @@ pub fn match_gradients(
         None => vec![0.0; b * h * w],
     };
 
-    // 4. Decoder backward, then the match stage's vector-Jacobian product.
-    let dec_items: Vec<(&DecTape, Act)> = decoded
+    // 4. Decoder and mix backward, then the attention stage's vector-Jacobian product.
+    let back_items: Vec<(&MixTape, &DecTape, &EncTape, &[f32])> = decoded
         .iter()
+        .zip(&bev_tapes)
         .zip(dlogits.chunks_exact(h * w))
-        .map(|((tape, _), g)| {
-            (
-                tape,
-                Act {
-                    h,
-                    w,
-                    c: 1,
-                    data: g.to_vec(),
-                },
-            )
-        })
+        .map(|(((mt, dt, _), et), g)| (mt, dt, et, g))
         .collect();
-    let (dec_out, dec_grad) = grouped(
-        &dec_items,
+    let (back, (mix_grad, dec_grad)) = grouped(
+        &back_items,
         BEV_GROUP,
-        || dec.zero_grad(),
-        |(tape, g), acc| dec.backward(tape, g, acc),
-        DecGrad::add,
+        || (mix.zero_grad(), dec.zero_grad()),
+        |&(mt, dt, et, g), (mg, dg)| {
+            let dlogits = Act {
+                h,
+                w,
+                c: 1,
+                data: g.to_vec(),
+            };
+            let (dx, ds1) = dec.backward(dt, &dlogits, dg);
+            (mix.backward(mt, &et.smooth.out, &dx, mg), ds1)
+        },
+        |(ma, da), (mb, db)| {
+            ma.prior.add(&mb.prior);
+            ma.matched.add(&mb.matched);
+            da.add(db);
+        },
     );
-    let dx_vals = batch_chw(&dec_out.iter().map(|(dx, _)| dx).collect::<Vec<_>>());
-    let dx = Tensor::<4>::from_data(TensorData::new(dx_vals, [b, d, h4, w4]), &dev);
-    let mut grads2 = (x * dx).sum().backward();
-    let df = match f_leaf.grad(&grads2) {
-        Some(g) => values(g)?,
-        None => vec![0.0; b * d * h4 * w4],
+    let gather = |pick: &dyn Fn(&MixGradOut) -> Vec<f32>, c: usize| -> Vec<f32> {
+        let mut out = vec![0.0; b * c * n];
+        for ((m, _), dst) in back.iter().zip(out.chunks_exact_mut(c * n)) {
+            Act {
+                h: h4,
+                w: w4,
+                c,
+                data: pick(m),
+            }
+            .write_chw(dst);
+        }
+        out
     };
+    let tensor4 =
+        |v: Vec<f32>, shape: [usize; 4]| Tensor::<4>::from_data(TensorData::new(v, shape), &dev);
+    let datt = tensor4(gather(&|m| m.att.clone(), d), [b, d, h4, w4]);
+    let devid = tensor4(gather(&|m| m.evidence.clone(), heads), [b, heads, h4, w4]);
+    let dnull = tensor4(
+        back.iter()
+            .flat_map(|(m, _)| m.null_weight.clone())
+            .collect(),
+        [b, 1, h4, w4],
+    );
+    let mut vjp = (attended.att * datt).sum()
+        + (attended.evidence * devid).sum()
+        + (attended.null_weight * dnull).sum();
+    if let Some((scale, shift)) = attended.film {
+        let (mut dsc, mut dsh) = (Vec::with_capacity(b * d), Vec::with_capacity(b * d));
+        for (m, _) in &back {
+            let (a, c) = m.film.as_ref().expect("film gradients with a film");
+            dsc.extend_from_slice(a);
+            dsh.extend_from_slice(c);
+        }
+        vjp = vjp
+            + (scale * tensor4(dsc, [b, d, 1, 1])).sum()
+            + (shift * tensor4(dsh, [b, d, 1, 1])).sum();
+    }
+    let mut grads2 = vjp.backward();
+    let mut df = match f_leaf.grad(&grads2) {
+        Some(g) => values(g)?,
+        None => vec![0.0; b * d * n],
+    };
+    add_into(&mut df, &gather(&|m| m.df.data.clone(), d));
     let demb = match emb_leaf.grad(&grads2) {
         Some(g) => values(g)?,
         None => vec![0.0; b * t * d],
@@ -640,7 +864,7 @@ pub fn match_gradients(
     let bev_items: Vec<(&EncTape, Act, &Act)> = bev_tapes
         .iter()
         .zip(df.chunks_exact(d * h4 * w4))
-        .zip(&dec_out)
+        .zip(&back)
         .map(|((tape, g), (_, ds1))| (tape, Act::from_chw(g, d, h4, w4), ds1))
         .collect();
     let (_, mut enc_grad) = grouped(
@@ -670,6 +894,7 @@ pub fn match_gradients(
     );
     enc_grad.add(&patch_grad);
     enc.register(&mut grads, &net.enc, &enc_grad, &inner);
+    mix.register(&mut grads, net, &mix_grad, &inner);
     dec.register(&mut grads, net, &dec_grad, &inner);
     Ok((loss, grads))
 }
