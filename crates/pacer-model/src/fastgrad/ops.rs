@@ -198,15 +198,24 @@ impl Conv {
         )
     }
 
-    /// im2col rows `[(oy, ox), (ky, kx, ci)]` of a 3x3 convolution, zero outside `x`.
-    fn im2col(&self, x: &Act, ho: usize, wo: usize, col: &mut Vec<f32>) {
+    /// Output pixels per im2col chunk: a chunk's rows stay in L2 (about 256 KB) while the
+    /// GEMMs read them; a whole layer's im2col is several MB and would stream through memory
+    /// once per GEMM.
+    fn chunk(&self) -> usize {
+        (65536 / (9 * self.ci)).max(32)
+    }
+
+    /// im2col rows `[(oy, ox), (ky, kx, ci)]` of output pixels `p0..p1` of a 3x3 convolution,
+    /// zero outside `x`.
+    fn im2col(&self, x: &Act, wo: usize, p0: usize, p1: usize, col: &mut Vec<f32>) {
         let (ci, s) = (self.ci, self.stride);
         let row = 9 * ci;
         col.clear();
-        col.resize(ho * wo * row, 0.0);
-        for oy in 0..ho {
-            for ox in 0..wo {
-                let dst = &mut col[(oy * wo + ox) * row..][..row];
+        col.resize((p1 - p0) * row, 0.0);
+        for p in p0..p1 {
+            let (oy, ox) = (p / wo, p % wo);
+            {
+                let dst = &mut col[(p - p0) * row..][..row];
                 for ky in 0..3 {
                     let iy = (oy * s + ky) as isize - 1;
                     if iy < 0 || iy >= x.h as isize {
@@ -225,13 +234,15 @@ impl Conv {
         }
     }
 
-    /// Adds im2col-shaped gradients back onto the input pixels they were copied from.
-    fn col2im(&self, dcol: &[f32], ho: usize, wo: usize, dx: &mut Act) {
+    /// Adds im2col-shaped gradients of output pixels `p0..p1` back onto the input pixels
+    /// they were copied from.
+    fn col2im(&self, dcol: &[f32], wo: usize, p0: usize, p1: usize, dx: &mut Act) {
         let (ci, s) = (self.ci, self.stride);
         let row = 9 * ci;
-        for oy in 0..ho {
-            for ox in 0..wo {
-                let src = &dcol[(oy * wo + ox) * row..][..row];
+        for p in p0..p1 {
+            let (oy, ox) = (p / wo, p % wo);
+            {
+                let src = &dcol[(p - p0) * row..][..row];
                 for ky in 0..3 {
                     let iy = (oy * s + ky) as isize - 1;
                     if iy < 0 || iy >= dx.h as isize {
@@ -255,29 +266,33 @@ impl Conv {
         debug_assert_eq!(x.c, self.ci);
         let (ho, wo) = self.out_size(x.h, x.w);
         let mut y = Act::zeros(ho, wo, self.co);
-        let p = ho * wo;
-        let rows: &[f32] = if self.k == 1 {
-            &x.data
-        } else {
-            self.im2col(x, ho, wo, col);
-            col
-        };
+        let (p, co) = (ho * wo, self.co);
         let kk = self.k * self.k * self.ci;
-        gemm(
-            p,
-            self.co,
-            kk,
-            &mut y.data,
-            self.co,
-            rows,
-            kk,
-            1,
-            &self.w,
-            self.co,
-            1,
-            false,
-        );
-        for px in y.data.chunks_exact_mut(self.co) {
+        if self.k == 1 {
+            gemm(
+                p,
+                co,
+                kk,
+                &mut y.data,
+                co,
+                &x.data,
+                kk,
+                1,
+                &self.w,
+                co,
+                1,
+                false,
+            );
+        } else {
+            let step = self.chunk();
+            for p0 in (0..p).step_by(step) {
+                let p1 = (p0 + step).min(p);
+                self.im2col(x, wo, p0, p1, col);
+                let out = &mut y.data[p0 * co..p1 * co];
+                gemm(p1 - p0, co, kk, out, co, col, kk, 1, &self.w, co, 1, false);
+            }
+        }
+        for px in y.data.chunks_exact_mut(co) {
             add_into(px, &self.b);
         }
         y
@@ -293,59 +308,61 @@ impl Conv {
         need_dx: bool,
         col: &mut Vec<f32>,
     ) -> Option<Act> {
-        let (ho, wo) = (dy.h, dy.w);
-        let (p, co) = (ho * wo, self.co);
+        let wo = dy.w;
+        let (p, co) = (dy.pixels(), self.co);
         let kk = self.k * self.k * self.ci;
         for px in dy.data.chunks_exact(co) {
             add_into(&mut grad.b, px);
         }
-        let rows: &[f32] = if self.k == 1 {
-            &x.data
-        } else {
-            self.im2col(x, ho, wo, col);
-            col
-        };
-        // dW[kk, co] += rows^T [kk, p] dy [p, co]
-        gemm(
-            kk,
-            co,
-            p,
-            &mut grad.w,
-            co,
-            rows,
-            1,
-            kk,
-            &dy.data,
-            co,
-            1,
-            true,
-        );
-        if !need_dx {
-            return None;
-        }
-        // drows [p, kk] = dy [p, co] W^T [co, kk]
-        let mut dx = Act::zeros(x.h, x.w, x.c);
+        let mut dx = need_dx.then(|| Act::zeros(x.h, x.w, x.c));
         if self.k == 1 {
+            // dW[kk, co] += x^T [kk, p] dy [p, co]; dx [p, kk] = dy [p, co] W^T [co, kk]
             gemm(
-                p,
                 kk,
                 co,
-                &mut dx.data,
+                p,
+                &mut grad.w,
+                co,
+                &x.data,
+                1,
                 kk,
                 &dy.data,
                 co,
                 1,
-                &self.w,
-                1,
-                co,
-                false,
+                true,
             );
-        } else {
-            col.resize(p * kk, 0.0);
-            gemm(p, kk, co, col, kk, &dy.data, co, 1, &self.w, 1, co, false);
-            self.col2im(col, ho, wo, &mut dx);
+            if let Some(dx) = &mut dx {
+                gemm(
+                    p,
+                    kk,
+                    co,
+                    &mut dx.data,
+                    kk,
+                    &dy.data,
+                    co,
+                    1,
+                    &self.w,
+                    1,
+                    co,
+                    false,
+                );
+            }
+            return dx;
         }
-        Some(dx)
+        let mut dcol = Vec::new();
+        let step = self.chunk();
+        for p0 in (0..p).step_by(step) {
+            let p1 = (p0 + step).min(p);
+            let (m, g) = (p1 - p0, &dy.data[p0 * co..p1 * co]);
+            self.im2col(x, wo, p0, p1, col);
+            gemm(kk, co, m, &mut grad.w, co, col, 1, kk, g, co, 1, true);
+            if let Some(dx) = &mut dx {
+                dcol.resize(m * kk, 0.0);
+                gemm(m, kk, co, &mut dcol, kk, g, co, 1, &self.w, 1, co, false);
+                self.col2im(&dcol, wo, p0, p1, dx);
+            }
+        }
+        dx
     }
 }
 

@@ -76,6 +76,9 @@ fn convolutions_match_burn_forward_and_backward() {
     check_conv(4, 6, 3, 1, 7, 5);
     check_conv(6, 3, 3, 2, 9, 6); // odd height: the last row's window leaves the image
     check_conv(5, 4, 1, 1, 6, 4);
+    // Several im2col chunks (227 and 455 output pixels per chunk), the last one partial.
+    check_conv(32, 8, 3, 1, 20, 24);
+    check_conv(16, 8, 3, 2, 48, 41);
 }
 
 #[test]
