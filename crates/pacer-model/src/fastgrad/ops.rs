@@ -517,6 +517,39 @@ pub(crate) struct NormCache {
     pub inv: Vec<f32>,
 }
 
+/// `sum_i a[i] * b[i]` in eight interleaved partial sums. The training path does not need
+/// burn's summation order, only a fixed one, and the partial sums let the compiler vectorise
+/// the few-channel reductions of the norm (a plain sequential f32 sum cannot be).
+#[inline]
+fn dot8(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for l in 0..8 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    let mut s = acc.iter().sum::<f32>();
+    for (x, y) in ra.iter().zip(rb) {
+        s += x * y;
+    }
+    s
+}
+
+#[inline]
+fn sum8(a: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let ca = a.chunks_exact(8);
+    let r = ca.remainder();
+    for x in ca {
+        for l in 0..8 {
+            acc[l] += x[l];
+        }
+    }
+    acc.iter().sum::<f32>() + r.iter().sum::<f32>()
+}
+
 /// `relu(gamma * (y - mean) / sqrt(var + eps) + beta)` per pixel over channels; `y` becomes the
 /// output and the cache holds what the backward needs.
 pub(crate) fn norm_relu_forward(y: &mut Act, gamma: &[f32], beta: &[f32]) -> NormCache {
@@ -531,13 +564,15 @@ pub(crate) fn norm_relu_forward(y: &mut Act, gamma: &[f32], beta: &[f32]) -> Nor
         .zip(xhat.chunks_exact_mut(c))
         .zip(inv.iter_mut())
     {
-        let mean = px.iter().sum::<f32>() * inv_n;
-        let var = px.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() * inv_n;
-        let s = 1.0 / (var + eps).sqrt();
+        let mean = sum8(px) * inv_n;
+        for (h, &v) in xh.iter_mut().zip(px.iter()) {
+            *h = v - mean;
+        }
+        let s = 1.0 / (dot8(xh, xh) * inv_n + eps).sqrt();
         *iv = s;
-        for (((v, xh), g), b) in px.iter_mut().zip(xh.iter_mut()).zip(gamma).zip(beta) {
-            *xh = (*v - mean) * s;
-            *v = (*xh * g + b).max(0.0);
+        for (((v, h), g), b) in px.iter_mut().zip(xh.iter_mut()).zip(gamma).zip(beta) {
+            *h *= s;
+            *v = (*h * g + b).max(0.0);
         }
     }
     NormCache { xhat, inv }
@@ -562,20 +597,17 @@ pub(crate) fn norm_relu_backward(
         .zip(cache.xhat.chunks_exact(c))
         .zip(&cache.inv)
     {
-        let (mut m1, mut m2) = (0.0f32, 0.0f32);
         for ch in 0..c {
             let pre = xh[ch] * gamma[ch] + beta[ch];
             let dy = if pre > 0.0 { d[ch] } else { 0.0 };
             dgamma[ch] += dy * xh[ch];
             dbeta[ch] += dy;
             g[ch] = dy * gamma[ch];
-            m1 += g[ch];
-            m2 += g[ch] * xh[ch];
         }
-        m1 *= inv_n;
-        m2 *= inv_n;
-        for ch in 0..c {
-            d[ch] = s * (g[ch] - m1 - xh[ch] * m2);
+        let m1 = sum8(&g) * inv_n;
+        let m2 = dot8(&g, xh) * inv_n;
+        for ((o, &gv), &h) in d.iter_mut().zip(&g).zip(xh) {
+            *o = s * (gv - m1 - h * m2);
         }
     }
 }
