@@ -265,8 +265,18 @@ impl Conv {
     pub fn forward(&self, x: &Act, col: &mut Vec<f32>) -> Act {
         debug_assert_eq!(x.c, self.ci);
         let (ho, wo) = self.out_size(x.h, x.w);
-        let mut y = Act::zeros(ho, wo, self.co);
         let (p, co) = (ho * wo, self.co);
+        // The bias is the accumulator's start: no zero fill and no bias pass afterwards.
+        let mut data = Vec::with_capacity(p * co);
+        for _ in 0..p {
+            data.extend_from_slice(&self.b);
+        }
+        let mut y = Act {
+            h: ho,
+            w: wo,
+            c: co,
+            data,
+        };
         let kk = self.k * self.k * self.ci;
         if self.k == 1 {
             gemm(
@@ -281,7 +291,7 @@ impl Conv {
                 &self.w,
                 co,
                 1,
-                false,
+                true,
             );
         } else {
             let step = self.chunk();
@@ -289,11 +299,8 @@ impl Conv {
                 let p1 = (p0 + step).min(p);
                 self.im2col(x, wo, p0, p1, col);
                 let out = &mut y.data[p0 * co..p1 * co];
-                gemm(p1 - p0, co, kk, out, co, col, kk, 1, &self.w, co, 1, false);
+                gemm(p1 - p0, co, kk, out, co, col, kk, 1, &self.w, co, 1, true);
             }
-        }
-        for px in y.data.chunks_exact_mut(co) {
-            add_into(px, &self.b);
         }
         y
     }
@@ -556,20 +563,15 @@ pub(crate) fn norm_relu_forward(y: &mut Act, gamma: &[f32], beta: &[f32]) -> Nor
     let c = y.c;
     let inv_n = 1.0 / c as f32;
     let eps = NORM_EPS as f32;
-    let mut xhat = vec![0.0; y.data.len()];
-    let mut inv = vec![0.0; y.pixels()];
-    for ((px, xh), iv) in y
-        .data
-        .chunks_exact_mut(c)
-        .zip(xhat.chunks_exact_mut(c))
-        .zip(inv.iter_mut())
-    {
+    let mut xhat = Vec::with_capacity(y.data.len());
+    let mut inv = Vec::with_capacity(y.pixels());
+    for px in y.data.chunks_exact_mut(c) {
         let mean = sum8(px) * inv_n;
-        for (h, &v) in xh.iter_mut().zip(px.iter()) {
-            *h = v - mean;
-        }
+        let at = xhat.len();
+        xhat.extend(px.iter().map(|v| v - mean));
+        let xh = &mut xhat[at..];
         let s = 1.0 / (dot8(xh, xh) * inv_n + eps).sqrt();
-        *iv = s;
+        inv.push(s);
         for (((v, h), g), b) in px.iter_mut().zip(xh.iter_mut()).zip(gamma).zip(beta) {
             *h *= s;
             *v = (*h * g + b).max(0.0);
@@ -597,12 +599,18 @@ pub(crate) fn norm_relu_backward(
         .zip(cache.xhat.chunks_exact(c))
         .zip(&cache.inv)
     {
-        for ch in 0..c {
-            let pre = xh[ch] * gamma[ch] + beta[ch];
-            let dy = if pre > 0.0 { d[ch] } else { 0.0 };
-            dgamma[ch] += dy * xh[ch];
-            dbeta[ch] += dy;
-            g[ch] = dy * gamma[ch];
+        for (((((gv, &dv), &h), &ga), &be), (dga, dbe)) in g
+            .iter_mut()
+            .zip(d.iter())
+            .zip(xh)
+            .zip(gamma)
+            .zip(beta)
+            .zip(dgamma.iter_mut().zip(dbeta.iter_mut()))
+        {
+            let dy = if h * ga + be > 0.0 { dv } else { 0.0 };
+            *dga += dy * h;
+            *dbe += dy;
+            *gv = dy * ga;
         }
         let m1 = sum8(&g) * inv_n;
         let m2 = dot8(&g, xh) * inv_n;
@@ -643,33 +651,36 @@ pub(crate) fn upsample2_backward(dy: &Act) -> Act {
 /// `[a | b]` along channels (same height and width).
 pub(crate) fn concat(a: &Act, b: &Act) -> Act {
     let c = a.c + b.c;
-    let mut y = Act::zeros(a.h, a.w, c);
-    for ((dst, pa), pb) in y
-        .data
-        .chunks_exact_mut(c)
-        .zip(a.data.chunks_exact(a.c))
-        .zip(b.data.chunks_exact(b.c))
-    {
-        dst[..a.c].copy_from_slice(pa);
-        dst[a.c..].copy_from_slice(pb);
+    let mut data = Vec::with_capacity(a.pixels() * c);
+    for (pa, pb) in a.data.chunks_exact(a.c).zip(b.data.chunks_exact(b.c)) {
+        data.extend_from_slice(pa);
+        data.extend_from_slice(pb);
     }
-    y
+    Act {
+        h: a.h,
+        w: a.w,
+        c,
+        data,
+    }
 }
 
 /// The first `c` channels of `x`'s gradient, and the rest.
 pub(crate) fn split(dx: &Act, c: usize) -> (Act, Act) {
     assert!(c > 0 && c < dx.c, "split of {} channels at {c}", dx.c);
-    let rest = dx.c - c;
-    let mut a = Act::zeros(dx.h, dx.w, c);
-    let mut b = Act::zeros(dx.h, dx.w, rest);
-    for ((src, pa), pb) in dx
-        .data
-        .chunks_exact(dx.c)
-        .zip(a.data.chunks_exact_mut(c))
-        .zip(b.data.chunks_exact_mut(rest))
-    {
-        pa.copy_from_slice(&src[..c]);
-        pb.copy_from_slice(&src[c..]);
+    let n = dx.pixels();
+    let (mut a, mut b) = (
+        Vec::with_capacity(n * c),
+        Vec::with_capacity(n * (dx.c - c)),
+    );
+    for src in dx.data.chunks_exact(dx.c) {
+        a.extend_from_slice(&src[..c]);
+        b.extend_from_slice(&src[c..]);
     }
-    (a, b)
+    let act = |c: usize, data: Vec<f32>| Act {
+        h: dx.h,
+        w: dx.w,
+        c,
+        data,
+    };
+    (act(c, a), act(dx.c - c, b))
 }
