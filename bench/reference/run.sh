@@ -17,5 +17,5 @@ mkdir -p "$OUT"
 "$PYTHON" bench/reference/torch_reference.py "$OUT" --samples "$SAMPLES"
 # Ours again after the peers: on a shared machine the two runs of ours bracket the peers' run,
 # and the report gives the ratios against both.
-./target/release/pacer bench --only infer --samples "$SAMPLES" --json "$OUT/ours-after.json"
+./target/release/pacer bench --only infer,train --samples "$SAMPLES" --json "$OUT/ours-after.json"
 "$PYTHON" bench/reference/torch_reference.py "$OUT" --report

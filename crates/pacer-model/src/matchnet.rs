@@ -83,7 +83,7 @@ use crate::error::{ModelError, Result};
 
 /// Additive attention bias of a padding token: far enough below any score that its softmax
 /// weight underflows to exactly zero in f32.
-const MASKED: f32 = -1e9;
+pub(crate) const MASKED: f32 = -1e9;
 
 /// Initial weight `beta` of the squared RGB distance in the cross-attention scores: a colour
 /// difference of 0.1 on every channel (distance^2 0.03) then costs about one unit of score.
@@ -389,10 +389,10 @@ pub struct PrefMatchNet {
     /// Row 0: preferred side, row 1: less-preferred side. `[2, d]`.
     side: Param<Tensor<2>>,
     tokens: Vec<TokenLayer>,
-    match_norm: LayerNorm,
-    match_proj: Linear,
+    pub(crate) match_norm: LayerNorm,
+    pub(crate) match_proj: Linear,
     value_proj: Linear,
-    out_proj: Linear,
+    pub(crate) out_proj: Linear,
     null_key: Param<Tensor<1>>,
     null_value: Param<Tensor<1>>,
     pub(crate) prior: ConvNormAct,
@@ -409,7 +409,27 @@ pub struct PrefMatchNet {
     pub(crate) up0: ConvTranspose2d,
     pub(crate) dec0: ConvNormAct,
     pub(crate) head: Conv2d,
-    heads: usize,
+    pub(crate) heads: usize,
+}
+
+/// What the context gives the cross-attention ([`PrefMatchNet::context_tokens`]).
+#[derive(Debug, Clone)]
+pub(crate) struct Tokens {
+    /// `[B, T, d]` keys, the null token's last (`T = 2P + 1`).
+    pub keys: Tensor<3>,
+    /// `[B, T, d]` values, the null token's last.
+    pub values: Tensor<3>,
+    /// `[heads]`: multiplies the scaled dot products.
+    pub temperature: Tensor<1>,
+    /// `[heads]`: `beta`, the weight of the colour distance.
+    pub colour_scale: Tensor<1>,
+    /// `[B, N, T]` colour distance of each BEV cell to each patch (0 for the null token); a
+    /// function of the inputs only.
+    pub dist: Tensor<3>,
+    /// `[B, T]`: 0 for real tokens, `MASKED` for padding.
+    pub key_bias: Tensor<2>,
+    /// With `context_prior`: the prior's per-channel `(scale - 1, shift)`, `[B, d, 1, 1]` each.
+    pub film: Option<(Tensor<4>, Tensor<4>)>,
 }
 
 /// What the cross-attention gives the prior and matched paths ([`PrefMatchNet::mix`]).
@@ -470,7 +490,8 @@ impl PrefMatchNet {
         let patches = context.reshape([b * 2 * p, 3, ph, pw]);
         let (fp, _) = self.enc.forward(patches.clone()); // [B*2P, d, h/4, w/4]
         let emb = fp.mean_dim(3).mean_dim(2).reshape([b, 2 * p, d]); // [B, 2P, d], order (pair, side)
-        let a = self.attend_context(bev.clone(), f.clone(), emb, patches, pair_mask);
+        let tk = self.context_tokens(bev.clone(), emb, patches, pair_mask);
+        let a = self.cross_attend(f.clone(), tk);
         let null_weight = a.null_weight.clone();
         let x = self.mix(f, a);
         MatchOutput {
@@ -479,24 +500,26 @@ impl PrefMatchNet {
         }
     }
 
-    /// Steps 2-3 of the module docs: tokens and cross-attention, from the encoder's outputs
-    /// (the part the training path of [`crate::fastgrad`] leaves to burn).
+    /// Step 2 of the module docs and what step 3 needs from the context: the keys and values
+    /// (the null token's last), the per-head temperature and colour weight, the colour
+    /// distances and the key mask (the part the training path of [`crate::fastgrad`] leaves to
+    /// burn).
     ///
     /// # Shapes
-    /// - `bev`: `[B, 3, H, W]`, `f`: `[B, d, H/4, W/4]`, `emb`: `[B, 2P, d]`
-    /// - `patches`: `[B*2P, 3, h, w]`, `pair_mask`: `[B, P]`
-    pub(crate) fn attend_context(
+    /// - `bev`: `[B, 3, H, W]`, `emb`: `[B, 2P, d]`, `patches`: `[B*2P, 3, h, w]`,
+    ///   `pair_mask`: `[B, P]`
+    pub(crate) fn context_tokens(
         &self,
         bev: Tensor<4>,
-        f: Tensor<4>,
         emb: Tensor<3>,
         patches: Tensor<4>,
         pair_mask: Tensor<2>,
-    ) -> Attended {
+    ) -> Tokens {
         let [b, p] = pair_mask.dims();
         let dev = bev.device();
-        let [_, d, h4, w4] = f.dims();
-        let n = h4 * w4;
+        let [_, _, d] = emb.dims();
+        let [_, _, hb, wb] = bev.dims();
+        let n = (hb / 4) * (wb / 4);
         let t = 2 * p;
 
         let patch_stats = colour_stats(patches)
@@ -551,24 +574,48 @@ impl PrefMatchNet {
         // Learned features start out nearly blind to colour, and a matcher that cannot tell the
         // patches apart gets no gradient to learn to; this term makes the first match right
         // wherever colour or roughness differ, and beta is learned.
-        let cell = colour_stats(bev.clone()).reshape([b, 6, n]).swap_dims(1, 2); // [B, N, 6]
-                                                                                 // The direct difference, not |a|^2 + |b|^2 - 2ab, which cancels badly in f32.
+        let cell = colour_stats(bev).reshape([b, 6, n]).swap_dims(1, 2); // [B, N, 6]
+                                                                         // The direct difference, not |a|^2 + |b|^2 - 2ab, which cancels badly in f32.
         let diff = cell.reshape([b, n, 1, 6]) - patch_stats.reshape([b, 1, t, 6]); // [B, N, 2P, 6]
         let dist = diff.square().sum_dim(3).reshape([b, n, t]); // [B, N, 2P]
         let dist = Tensor::cat(vec![dist, Tensor::zeros([b, n, 1], &dev)], 2); // [B, N, T]
-        let beta = self
-            .log_colour_scale
-            .val()
-            .exp()
-            .reshape([1, self.heads, 1, 1]);
-        let bias = dist.reshape([b, 1, n, t + 1]).neg() * beta + key_bias.reshape([b, 1, 1, t + 1]); // [B, heads, N, T]
+        Tokens {
+            keys,
+            values,
+            // exp keeps both positive; the temperature starts at 1.
+            temperature: self.log_temperature.val().exp(),
+            colour_scale: self.log_colour_scale.val().exp(),
+            dist,
+            key_bias,
+            film,
+        }
+    }
 
-        let pixels = f.clone().reshape([b, d, n]).swap_dims(1, 2); // [B, N, d]
+    /// Step 3 of the module docs: every BEV location attends to the context's tokens.
+    ///
+    /// # Shapes
+    /// - `f`: `[B, d, H/4, W/4]`; `tk` from [`Self::context_tokens`] on the same batch
+    pub(crate) fn cross_attend(&self, f: Tensor<4>, tk: Tokens) -> Attended {
+        let [b, d, h4, w4] = f.dims();
+        let dev = f.device();
+        let n = h4 * w4;
+        let t = tk.key_bias.dims()[1] - 1;
+        let p = t / 2;
+        let beta = tk.colour_scale.reshape([1, self.heads, 1, 1]);
+        let bias =
+            tk.dist.reshape([b, 1, n, t + 1]).neg() * beta + tk.key_bias.reshape([b, 1, 1, t + 1]); // [B, heads, N, T]
+
+        let pixels = f.reshape([b, d, n]).swap_dims(1, 2); // [B, N, d]
         let queries = self.match_proj.forward(self.match_norm.forward(pixels)); // [B, N, d]
-                                                                                // exp keeps the temperature positive; it starts at 1.
-        let temp = self.log_temperature.val().exp();
-        let (att, weights) = attend(queries, keys, values, bias, self.heads, Some(temp)); // [B, N, d]
-                                                                                          // Side evidence per head: attention mass on less-preferred minus preferred patches.
+        let (att, weights) = attend(
+            queries,
+            tk.keys,
+            tk.values,
+            bias,
+            self.heads,
+            Some(tk.temperature),
+        ); // [B, N, d]
+           // Side evidence per head: attention mass on less-preferred minus preferred patches.
         let signs = Tensor::<1>::from_data(TensorData::new(vec![-1.0f32, 1.0], [2]), &dev)
             .reshape([1, 1, 2])
             .expand([b, p, 2])
@@ -596,7 +643,7 @@ impl PrefMatchNet {
             att,
             evidence,
             null_weight,
-            film,
+            film: tk.film,
         }
     }
 

@@ -3,23 +3,25 @@
 //!
 //! burn's flex backend runs a training step op by op: every op allocates its output, a
 //! convolution is lowered through layout copies, and a channel norm is eight elementwise
-//! passes. For this network that made a step 2-3x slower than eager PyTorch (issue #15). Every
-//! convolution (the encoder, the prior and matched paths, the decoder: nearly all the FLOPs)
-//! therefore runs here on channels-last activations with fused kernels (`ops`), while the
-//! tokens and the cross-attention ([`PrefMatchNet::attend_context`]) and the loss stay in
-//! burn's autodiff. The pieces meet at a few tensors:
+//! passes. For this network that made a step 2-3x slower than eager PyTorch (issue #15).
+//! Everything that runs per pixel (the encoder, the cross-attention of every BEV location to
+//! the context, the prior and matched paths, the decoder: nearly all the FLOPs) therefore runs
+//! here on channels-last activations with fused kernels (`ops`), while the context's tokens
+//! ([`PrefMatchNet::context_tokens`]: a few vectors per sample) and the loss stay in burn's
+//! autodiff. The pieces meet at a few tensors:
 //!
-//! 1. own encoder forward on the BEVs and the patches -> `F` and the pooled patch embeddings,
-//!    which enter burn as leaves that require gradients;
-//! 2. burn's attention stage -> the attended values, the side evidence, the null weight (and
-//!    the prior's modulation), read back;
-//! 3. own mix ([`PrefMatchNet::mix`]) and decoder forward -> logits, which enter burn as a
-//!    leaf; `loss.backward()` gives the logits' gradient;
-//! 4. own decoder and mix backward -> the gradients of the attention stage's outputs; that
-//!    stage's vector-Jacobian product is `backward` of `sum(output * gradient)` over them,
-//!    which gives its parameters' gradients and those of the two leaves;
-//! 5. own encoder backward from them (and from the mix's and the decoder's share of `F` and
-//!    `S1`).
+//! 1. own encoder forward on the BEVs and the patches -> `F` and the pooled patch embeddings;
+//!    the embeddings enter burn as a leaf that requires gradients;
+//! 2. burn's token stage -> keys and values (the null token's last), the per-head temperature
+//!    and colour weight, the prior's modulation, and two constants (colour distances, key
+//!    mask), read back;
+//! 3. own cross-attention, mix ([`PrefMatchNet::mix`]) and decoder forward -> logits, which
+//!    enter burn as a leaf; `loss.backward()` gives the logits' gradient;
+//! 4. own decoder, mix and cross-attention backward -> the gradients of the token stage's
+//!    outputs; that stage's vector-Jacobian product is `backward` of `sum(output * gradient)`
+//!    over them, which gives its parameters' gradients and the embeddings'; the match norm
+//!    and projection serve the keys (burn) and the queries (here), so their two shares add;
+//! 5. own encoder backward from them (and from the decoder's share of `S1`).
 //!
 //! The parameters' gradients are returned as one [`GradientsParams`], so burn's optimizer,
 //! gradient clipping and checkpoints are used exactly as before. Samples run in parallel in
@@ -30,6 +32,7 @@ mod ops;
 
 use burn::module::Param;
 use burn::nn::conv::{Conv2d, ConvTranspose2d};
+use burn::nn::Linear;
 use burn::optim::GradientsParams;
 use burn::prelude::*;
 use rayon::prelude::*;
@@ -41,7 +44,7 @@ use crate::input::ModelInput;
 use crate::matchnet::{AppearanceEncoder, PrefMatchNet};
 use crate::model::PacerModel;
 use ops::{add_into, concat, split, upsample2, upsample2_backward, Act, Conv, ConvGrad, ConvT2};
-use ops::{norm_relu_backward, norm_relu_forward, NormCache};
+use ops::{norm_backward, norm_forward, NormCache};
 
 /// BEV samples per group of the parallel passes (and so per partial gradient).
 const BEV_GROUP: usize = 1;
@@ -126,7 +129,7 @@ impl Unit {
 
     fn forward(&self, x: &Act, col: &mut Vec<f32>) -> UnitOut {
         let mut out = self.conv.forward(x, col);
-        let cache = norm_relu_forward(&mut out, &self.gamma, &self.beta);
+        let cache = norm_forward(&mut out, &self.gamma, &self.beta, true);
         UnitOut { out, cache }
     }
 
@@ -139,10 +142,11 @@ impl Unit {
         need_dx: bool,
         col: &mut Vec<f32>,
     ) -> Option<Act> {
-        norm_relu_backward(
+        norm_backward(
             &o.cache,
             &self.gamma,
             &self.beta,
+            true,
             &mut dout,
             &mut g.gamma,
             &mut g.beta,
@@ -333,6 +337,317 @@ impl Encoder {
         register_conv(grads, &e.lat2, &self.lat2, &g.lat2, dev);
         register_conv(grads, &e.lat3, &self.lat3, &g.lat3, dev);
         register_unit(grads, &e.smooth, &self.smooth, &g.smooth, dev);
+    }
+}
+
+/// A linear layer as a 1x1 convolution: burn's `[d_in, d_out]` weight is already the GEMM's.
+fn linear_of(l: &Linear) -> Result<Conv> {
+    let w = param_values(&l.weight)?;
+    let [ci, co] = l.weight.val().dims();
+    let b = match &l.bias {
+        Some(b) => param_values(b)?,
+        None => vec![0.0; co],
+    };
+    Ok(Conv {
+        k: 1,
+        stride: 1,
+        ci,
+        co,
+        w,
+        b,
+    })
+}
+
+/// Adds `g` to the gradient `grads` already holds for `p` (or registers it).
+fn add_grad<const D: usize>(
+    grads: &mut GradientsParams,
+    p: &Param<Tensor<D>>,
+    g: Vec<f32>,
+    dev: &Device,
+) {
+    let shape = p.val().dims();
+    let mut t = Tensor::<D>::from_data(TensorData::new(g, shape), dev);
+    if let Some(have) = grads.remove::<D>(p.id) {
+        t = t + have;
+    }
+    grads.register(p.id, t);
+}
+
+/// The cross-attention of the BEV locations to the context's tokens
+/// ([`PrefMatchNet::cross_attend`]); the tokens themselves come from burn.
+struct Cross {
+    /// The match norm's affine.
+    gamma: Vec<f32>,
+    beta: Vec<f32>,
+    proj: Conv,
+    out: Conv,
+    heads: usize,
+}
+
+/// One sample's share of [`Tokens`](crate::matchnet::Tokens), read back.
+struct SampleTokens {
+    /// `[T, d]`, the null token's last.
+    keys: Vec<f32>,
+    values: Vec<f32>,
+    /// `[N, T]`.
+    dist: Vec<f32>,
+    /// `[T]`.
+    key_bias: Vec<f32>,
+    film: Option<(Vec<f32>, Vec<f32>)>,
+}
+
+struct CrossTape {
+    norm: NormCache,
+    normed: Act,
+    q: Act,
+    /// `[N, heads, T]` attention weights.
+    w: Vec<f32>,
+    o: Act,
+}
+
+/// One sample's gradients of the token-side inputs.
+struct CrossGradOut {
+    df: Act,
+    keys: Vec<f32>,
+    values: Vec<f32>,
+    temperature: Vec<f32>,
+    colour_scale: Vec<f32>,
+}
+
+#[derive(Clone)]
+struct CrossGrad {
+    gamma: Vec<f32>,
+    beta: Vec<f32>,
+    proj: ConvGrad,
+    out: ConvGrad,
+}
+
+impl CrossGrad {
+    fn add(&mut self, o: &CrossGrad) {
+        add_into(&mut self.gamma, &o.gamma);
+        add_into(&mut self.beta, &o.beta);
+        self.proj.add(&o.proj);
+        self.out.add(&o.out);
+    }
+}
+
+/// The side evidence's weight of token `j` of `t` (`t - 1` is the null token): -1 for a
+/// preferred patch, +1 for a less-preferred one, 0 for the null token.
+fn sign(j: usize, t: usize) -> f32 {
+    if j + 1 == t {
+        0.0
+    } else if j.is_multiple_of(2) {
+        -1.0
+    } else {
+        1.0
+    }
+}
+
+impl Cross {
+    fn of(net: &PrefMatchNet) -> Result<Cross> {
+        let d = net.match_norm.gamma.val().dims()[0];
+        Ok(Cross {
+            gamma: param_values(&net.match_norm.gamma)?,
+            beta: match &net.match_norm.beta {
+                Some(b) => param_values(b)?,
+                None => vec![0.0; d],
+            },
+            proj: linear_of(&net.match_proj)?,
+            out: linear_of(&net.out_proj)?,
+            heads: net.heads,
+        })
+    }
+
+    fn zero_grad(&self) -> CrossGrad {
+        CrossGrad {
+            gamma: vec![0.0; self.gamma.len()],
+            beta: vec![0.0; self.beta.len()],
+            proj: self.proj.zero_grad(),
+            out: self.out.zero_grad(),
+        }
+    }
+
+    /// `temperature / sqrt(d / heads)` per head.
+    fn scales(&self, d: usize, temperature: &[f32]) -> Vec<f32> {
+        let r = 1.0 / ((d / self.heads) as f32).sqrt();
+        temperature.iter().map(|t| t * r).collect()
+    }
+
+    fn forward(
+        &self,
+        f: &Act,
+        tk: &SampleTokens,
+        temperature: &[f32],
+        colour_scale: &[f32],
+    ) -> (CrossTape, Attention) {
+        let (d, n, hh) = (f.c, f.pixels(), self.heads);
+        let (dh, t) = (d / hh, tk.key_bias.len());
+        let col = &mut Vec::new();
+        let mut normed = f.clone();
+        let norm = norm_forward(&mut normed, &self.gamma, &self.beta, false);
+        let q = self.proj.forward(&normed, col);
+        let scale = self.scales(d, temperature);
+        let mut w = vec![0.0f32; n * hh * t];
+        let mut o = Act::zeros(f.h, f.w, d);
+        let mut evidence = Act::zeros(f.h, f.w, hh);
+        let mut null_weight = vec![0.0f32; n];
+        for i in 0..n {
+            let qi = &q.data[i * d..(i + 1) * d];
+            for h in 0..hh {
+                let qh = &qi[h * dh..(h + 1) * dh];
+                let wi = &mut w[(i * hh + h) * t..(i * hh + h + 1) * t];
+                let mut max = f32::NEG_INFINITY;
+                for (j, s) in wi.iter_mut().enumerate() {
+                    let kh = &tk.keys[j * d + h * dh..j * d + (h + 1) * dh];
+                    let dot: f32 = qh.iter().zip(kh).map(|(a, b)| a * b).sum();
+                    *s = scale[h] * dot - colour_scale[h] * tk.dist[i * t + j] + tk.key_bias[j];
+                    max = max.max(*s);
+                }
+                let mut z = 0.0f32;
+                for s in wi.iter_mut() {
+                    *s = (*s - max).exp();
+                    z += *s;
+                }
+                let oh = &mut o.data[i * d + h * dh..i * d + (h + 1) * dh];
+                let mut ev = 0.0f32;
+                for (j, s) in wi.iter_mut().enumerate() {
+                    *s /= z;
+                    let vh = &tk.values[j * d + h * dh..j * d + (h + 1) * dh];
+                    for (a, &v) in oh.iter_mut().zip(vh) {
+                        *a += *s * v;
+                    }
+                    ev += *s * sign(j, t);
+                }
+                evidence.data[i * hh + h] = ev;
+                null_weight[i] += wi[t - 1] / hh as f32;
+            }
+        }
+        let att = self.out.forward(&o, col);
+        let tape = CrossTape {
+            norm,
+            normed,
+            q,
+            w,
+            o,
+        };
+        let a = Attention {
+            att,
+            evidence,
+            null_weight,
+            film: tk.film.clone(),
+        };
+        (tape, a)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn backward(
+        &self,
+        tape: &CrossTape,
+        tk: &SampleTokens,
+        temperature: &[f32],
+        up: &MixGradOut,
+        g: &mut CrossGrad,
+    ) -> CrossGradOut {
+        let col = &mut Vec::new();
+        let q = &tape.q;
+        let (d, n, hh) = (q.c, q.pixels(), self.heads);
+        let (dh, t) = (d / hh, tk.key_bias.len());
+        let datt = Act {
+            h: q.h,
+            w: q.w,
+            c: d,
+            data: up.att.clone(),
+        };
+        let dout = self
+            .out
+            .backward(&tape.o, &datt, &mut g.out, true, col)
+            .expect("dx requested");
+        let scale = self.scales(d, temperature);
+        let r = 1.0 / (dh as f32).sqrt();
+        let mut dq = Act::zeros(q.h, q.w, d);
+        let (mut dkeys, mut dvalues) = (vec![0.0f32; t * d], vec![0.0f32; t * d]);
+        let (mut dtemp, mut dbeta) = (vec![0.0f32; hh], vec![0.0f32; hh]);
+        let mut dw = vec![0.0f32; t];
+        for i in 0..n {
+            for h in 0..hh {
+                let span = i * d + h * dh..i * d + (h + 1) * dh;
+                let wi = &tape.w[(i * hh + h) * t..(i * hh + h + 1) * t];
+                let doh = &dout.data[span.clone()];
+                let qh = &q.data[span.clone()];
+                let mut sdot = 0.0f32;
+                for j in 0..t {
+                    let vs = j * d + h * dh..j * d + (h + 1) * dh;
+                    let vh = &tk.values[vs.clone()];
+                    let mut x: f32 = doh.iter().zip(vh).map(|(a, b)| a * b).sum();
+                    x += up.evidence[i * hh + h] * sign(j, t);
+                    if j + 1 == t {
+                        x += up.null_weight[i] / hh as f32;
+                    }
+                    dw[j] = x;
+                    sdot += wi[j] * x;
+                    for (dv, &a) in dvalues[vs].iter_mut().zip(doh) {
+                        *dv += wi[j] * a;
+                    }
+                }
+                let dqh = &mut dq.data[span];
+                for j in 0..t {
+                    let ds = wi[j] * (dw[j] - sdot);
+                    let ks = j * d + h * dh..j * d + (h + 1) * dh;
+                    let kh = &tk.keys[ks.clone()];
+                    let dot: f32 = qh.iter().zip(kh).map(|(a, b)| a * b).sum();
+                    dtemp[h] += ds * dot * r;
+                    dbeta[h] -= ds * tk.dist[i * t + j];
+                    for (a, &k) in dqh.iter_mut().zip(kh) {
+                        *a += scale[h] * ds * k;
+                    }
+                    for (dk, &qv) in dkeys[ks].iter_mut().zip(qh) {
+                        *dk += scale[h] * ds * qv;
+                    }
+                }
+            }
+        }
+        let mut dn = self
+            .proj
+            .backward(&tape.normed, &dq, &mut g.proj, true, col)
+            .expect("dx requested");
+        norm_backward(
+            &tape.norm,
+            &self.gamma,
+            &self.beta,
+            false,
+            &mut dn,
+            &mut g.gamma,
+            &mut g.beta,
+        );
+        CrossGradOut {
+            df: dn,
+            keys: dkeys,
+            values: dvalues,
+            temperature: dtemp,
+            colour_scale: dbeta,
+        }
+    }
+
+    fn register(
+        &self,
+        grads: &mut GradientsParams,
+        net: &PrefMatchNet,
+        g: &CrossGrad,
+        dev: &Device,
+    ) {
+        // The match norm and projection also make the keys (burn's side): add to those.
+        add_grad(grads, &net.match_norm.gamma, g.gamma.clone(), dev);
+        if let Some(b) = &net.match_norm.beta {
+            add_grad(grads, b, g.beta.clone(), dev);
+        }
+        add_grad(grads, &net.match_proj.weight, g.proj.w.clone(), dev);
+        if let Some(b) = &net.match_proj.bias {
+            add_grad(grads, b, g.proj.b.clone(), dev);
+        }
+        register(grads, &net.out_proj.weight, g.out.w.clone(), dev);
+        if let Some(b) = &net.out_proj.bias {
+            register(grads, b, g.out.b.clone(), dev);
+        }
     }
 }
 
@@ -630,16 +945,6 @@ where
     (outs, total)
 }
 
-/// Channels-first batch `[n, c, h, w]` from per-sample activations.
-fn batch_chw(acts: &[&Act]) -> Vec<f32> {
-    let per = acts.first().map_or(0, |a| a.data.len());
-    let mut out = vec![0.0; acts.len() * per];
-    for (a, dst) in acts.iter().zip(out.chunks_exact_mut(per.max(1))) {
-        a.write_chw(dst);
-    }
-    out
-}
-
 /// How a training step computes its gradients.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -695,6 +1000,7 @@ pub fn match_gradients(
     let [_, p, _, _, ph, pw] = input.context.dims();
     let t = 2 * p;
     let enc = Encoder::of(&net.enc)?;
+    let cross = Cross::of(net)?;
     let mix = Mix::of(net)?;
     let dec = Decoder::of(net)?;
 
@@ -713,7 +1019,6 @@ pub fn match_gradients(
     let patch_tapes: Vec<EncTape> = patch_in.into_par_iter().map(|x| enc.forward(x)).collect();
     let d = enc.smooth.conv.co;
     let (h4, w4) = (bev_tapes[0].smooth.out.h, bev_tapes[0].smooth.out.w);
-    let f_vals = batch_chw(&bev_tapes.iter().map(|t| &t.smooth.out).collect::<Vec<_>>());
     let emb_vals: Vec<f32> = patch_tapes
         .iter()
         .flat_map(|t| {
@@ -726,33 +1031,34 @@ pub fn match_gradients(
         })
         .collect();
 
-    // 2. burn's attention stage on leaves.
-    let f_leaf =
-        Tensor::<4>::from_data(TensorData::new(f_vals, [b, d, h4, w4]), &dev).require_grad();
+    // 2. burn's token stage on the patch embeddings (a leaf).
     let emb_leaf =
         Tensor::<3>::from_data(TensorData::new(emb_vals, [b, t, d]), &dev).require_grad();
     let patches = input.context.clone().reshape([b * t, 3, ph, pw]);
-    let attended = net.attend_context(
+    let tk = net.context_tokens(
         input.bev.clone(),
-        f_leaf.clone(),
         emb_leaf.clone(),
         patches,
         input.pair_mask.clone(),
     );
-    let heads = attended.evidence.dims()[1];
     let n = h4 * w4;
-    let att = values(attended.att.clone())?;
-    let evidence = values(attended.evidence.clone())?;
-    let null_weight = values(attended.null_weight.clone())?;
-    let film = match &attended.film {
+    let t1 = t + 1;
+    let keys = values(tk.keys.clone())?;
+    let vals = values(tk.values.clone())?;
+    let temperature = values(tk.temperature.clone())?;
+    let colour_scale = values(tk.colour_scale.clone())?;
+    let dist = values(tk.dist.clone())?;
+    let key_bias = values(tk.key_bias.clone())?;
+    let film = match &tk.film {
         Some((scale, shift)) => Some((values(scale.clone())?, values(shift.clone())?)),
         None => None,
     };
-    let per_sample: Vec<Attention> = (0..b)
-        .map(|i| Attention {
-            att: Act::from_chw(&att[i * d * n..(i + 1) * d * n], d, h4, w4),
-            evidence: Act::from_chw(&evidence[i * heads * n..(i + 1) * heads * n], heads, h4, w4),
-            null_weight: null_weight[i * n..(i + 1) * n].to_vec(),
+    let per_sample: Vec<SampleTokens> = (0..b)
+        .map(|i| SampleTokens {
+            keys: keys[i * t1 * d..(i + 1) * t1 * d].to_vec(),
+            values: vals[i * t1 * d..(i + 1) * t1 * d].to_vec(),
+            dist: dist[i * n * t1..(i + 1) * n * t1].to_vec(),
+            key_bias: key_bias[i * t1..(i + 1) * t1].to_vec(),
             film: film.as_ref().map(|(sc, sh)| {
                 (
                     sc[i * d..(i + 1) * d].to_vec(),
@@ -762,19 +1068,21 @@ pub fn match_gradients(
         })
         .collect();
 
-    // 3. Mix and decoder forward, loss in burn.
-    let heads_in: Vec<(Attention, &EncTape)> = per_sample.into_iter().zip(&bev_tapes).collect();
-    let decoded: Vec<(MixTape, DecTape, Act)> = heads_in
+    // 3. Cross-attention, mix and decoder forward; the loss in burn.
+    let heads_in: Vec<(&SampleTokens, &EncTape)> = per_sample.iter().zip(&bev_tapes).collect();
+    let decoded: Vec<(CrossTape, MixTape, DecTape, Act)> = heads_in
         .into_par_iter()
-        .map(|(a, tape)| {
-            let (mt, x) = mix.forward(&tape.smooth.out, a);
+        .map(|(tk, tape)| {
+            let f = &tape.smooth.out;
+            let (ct, a) = cross.forward(f, tk, &temperature, &colour_scale);
+            let (mt, x) = mix.forward(f, a);
             let (dt, logits) = dec.forward(x, &tape.s1.out, &tape.x);
-            (mt, dt, logits)
+            (ct, mt, dt, logits)
         })
         .collect();
     let logit_vals: Vec<f32> = decoded
         .iter()
-        .flat_map(|(_, _, l)| l.data.clone())
+        .flat_map(|(_, _, _, l)| l.data.iter().copied())
         .collect();
     let logits_leaf =
         Tensor::<4>::from_data(TensorData::new(logit_vals, [b, 1, h, w]), &dev).require_grad();
@@ -784,18 +1092,21 @@ pub fn match_gradients(
         None => vec![0.0; b * h * w],
     };
 
-    // 4. Decoder and mix backward, then the attention stage's vector-Jacobian product.
-    let back_items: Vec<(&MixTape, &DecTape, &EncTape, &[f32])> = decoded
+    // 4. Decoder, mix and cross-attention backward, then the token stage's vector-Jacobian
+    //    product.
+    type Acc = (CrossGrad, MixGrad, DecGrad);
+    let back_items: Vec<_> = decoded
         .iter()
         .zip(&bev_tapes)
+        .zip(&per_sample)
         .zip(dlogits.chunks_exact(h * w))
-        .map(|(((mt, dt, _), et), g)| (mt, dt, et, g))
+        .map(|((((ct, mt, dt, _), et), tk), g)| (ct, mt, dt, et, tk, g))
         .collect();
-    let (back, (mix_grad, dec_grad)) = grouped(
+    let (back, (cross_grad, mix_grad, dec_grad)) = grouped(
         &back_items,
         BEV_GROUP,
-        || (mix.zero_grad(), dec.zero_grad()),
-        |&(mt, dt, et, g), (mg, dg)| {
+        || -> Acc { (cross.zero_grad(), mix.zero_grad(), dec.zero_grad()) },
+        |&(ct, mt, dt, et, tk, g), (cg, mg, dg)| {
             let dlogits = Act {
                 h,
                 w,
@@ -803,57 +1114,48 @@ pub fn match_gradients(
                 data: g.to_vec(),
             };
             let (dx, ds1) = dec.backward(dt, &dlogits, dg);
-            (mix.backward(mt, &et.smooth.out, &dx, mg), ds1)
+            let f = &et.smooth.out;
+            let m = mix.backward(mt, f, &dx, mg);
+            let mut c = cross.backward(ct, tk, &temperature, &m, cg);
+            add_into(&mut c.df.data, &m.df.data);
+            (c, m.film, ds1)
         },
-        |(ma, da), (mb, db)| {
+        |(ca, ma, da), (cb, mb, db)| {
+            ca.add(cb);
             ma.prior.add(&mb.prior);
             ma.matched.add(&mb.matched);
             da.add(db);
         },
     );
-    let gather = |pick: &dyn Fn(&MixGradOut) -> Vec<f32>, c: usize| -> Vec<f32> {
-        let mut out = vec![0.0; b * c * n];
-        for ((m, _), dst) in back.iter().zip(out.chunks_exact_mut(c * n)) {
-            Act {
-                h: h4,
-                w: w4,
-                c,
-                data: pick(m),
-            }
-            .write_chw(dst);
+    let t3 = |v: Vec<f32>| Tensor::<3>::from_data(TensorData::new(v, [b, t1, d]), &dev);
+    let t1h = |v: Vec<f32>| Tensor::<1>::from_data(TensorData::new(v, [net.heads]), &dev);
+    let flat = |pick: &dyn Fn(&CrossGradOut) -> &[f32]| -> Vec<f32> {
+        back.iter()
+            .flat_map(|(c, _, _)| pick(c).iter().copied())
+            .collect()
+    };
+    let sum_heads = |pick: &dyn Fn(&CrossGradOut) -> &[f32]| -> Vec<f32> {
+        let mut out = vec![0.0f32; net.heads];
+        for (c, _, _) in &back {
+            add_into(&mut out, pick(c));
         }
         out
     };
-    let tensor4 =
-        |v: Vec<f32>, shape: [usize; 4]| Tensor::<4>::from_data(TensorData::new(v, shape), &dev);
-    let datt = tensor4(gather(&|m| m.att.clone(), d), [b, d, h4, w4]);
-    let devid = tensor4(gather(&|m| m.evidence.clone(), heads), [b, heads, h4, w4]);
-    let dnull = tensor4(
-        back.iter()
-            .flat_map(|(m, _)| m.null_weight.clone())
-            .collect(),
-        [b, 1, h4, w4],
-    );
-    let mut vjp = (attended.att * datt).sum()
-        + (attended.evidence * devid).sum()
-        + (attended.null_weight * dnull).sum();
-    if let Some((scale, shift)) = attended.film {
+    let mut vjp = (tk.keys * t3(flat(&|c| &c.keys))).sum()
+        + (tk.values * t3(flat(&|c| &c.values))).sum()
+        + (tk.temperature * t1h(sum_heads(&|c| &c.temperature))).sum()
+        + (tk.colour_scale * t1h(sum_heads(&|c| &c.colour_scale))).sum();
+    if let Some((scale, shift)) = tk.film {
         let (mut dsc, mut dsh) = (Vec::with_capacity(b * d), Vec::with_capacity(b * d));
-        for (m, _) in &back {
-            let (a, c) = m.film.as_ref().expect("film gradients with a film");
+        for (_, f, _) in &back {
+            let (a, c) = f.as_ref().expect("film gradients with a film");
             dsc.extend_from_slice(a);
             dsh.extend_from_slice(c);
         }
-        vjp = vjp
-            + (scale * tensor4(dsc, [b, d, 1, 1])).sum()
-            + (shift * tensor4(dsh, [b, d, 1, 1])).sum();
+        let t4 = |v: Vec<f32>| Tensor::<4>::from_data(TensorData::new(v, [b, d, 1, 1]), &dev);
+        vjp = vjp + (scale * t4(dsc)).sum() + (shift * t4(dsh)).sum();
     }
     let mut grads2 = vjp.backward();
-    let mut df = match f_leaf.grad(&grads2) {
-        Some(g) => values(g)?,
-        None => vec![0.0; b * d * n],
-    };
-    add_into(&mut df, &gather(&|m| m.df.data.clone(), d));
     let demb = match emb_leaf.grad(&grads2) {
         Some(g) => values(g)?,
         None => vec![0.0; b * t * d],
@@ -861,17 +1163,16 @@ pub fn match_gradients(
     let mut grads = GradientsParams::from_module(&mut grads2, net);
 
     // 5. Encoder backward: BEVs (F and the decoder's skip), then patches (the pooled mean).
-    let bev_items: Vec<(&EncTape, Act, &Act)> = bev_tapes
+    let bev_items: Vec<(&EncTape, &Act, &Act)> = bev_tapes
         .iter()
-        .zip(df.chunks_exact(d * h4 * w4))
         .zip(&back)
-        .map(|((tape, g), (_, ds1))| (tape, Act::from_chw(g, d, h4, w4), ds1))
+        .map(|(tape, (c, _, ds1))| (tape, &c.df, ds1))
         .collect();
     let (_, mut enc_grad) = grouped(
         &bev_items,
         BEV_GROUP,
         || enc.zero_grad(),
-        |(tape, df, ds1), acc| enc.backward(tape, df.clone(), Some(ds1), acc),
+        |&(tape, df, ds1), acc| enc.backward(tape, df.clone(), Some(ds1), acc),
         EncGrad::add,
     );
     let patch_items: Vec<(&EncTape, &[f32])> =
@@ -894,6 +1195,7 @@ pub fn match_gradients(
     );
     enc_grad.add(&patch_grad);
     enc.register(&mut grads, &net.enc, &enc_grad, &inner);
+    cross.register(&mut grads, net, &cross_grad, &inner);
     mix.register(&mut grads, net, &mix_grad, &inner);
     dec.register(&mut grads, net, &dec_grad, &inner);
     Ok((loss, grads))

@@ -46,6 +46,7 @@ impl Act {
     }
 
     /// Into channels-first `[c, h, w]`, written to `out`.
+    #[cfg(test)]
     pub fn write_chw(&self, out: &mut [f32]) {
         let plane = self.pixels();
         for (p, px) in self.data.chunks_exact(self.c).enumerate() {
@@ -557,9 +558,10 @@ fn sum8(a: &[f32]) -> f32 {
     acc.iter().sum::<f32>() + r.iter().sum::<f32>()
 }
 
-/// `relu(gamma * (y - mean) / sqrt(var + eps) + beta)` per pixel over channels; `y` becomes the
-/// output and the cache holds what the backward needs.
-pub(crate) fn norm_relu_forward(y: &mut Act, gamma: &[f32], beta: &[f32]) -> NormCache {
+/// `relu(gamma * (y - mean) / sqrt(var + eps) + beta)` per pixel over channels (without the
+/// ReLU when `!relu`: a layer norm); `y` becomes the output and the cache holds what the
+/// backward needs.
+pub(crate) fn norm_forward(y: &mut Act, gamma: &[f32], beta: &[f32], relu: bool) -> NormCache {
     let c = y.c;
     let inv_n = 1.0 / c as f32;
     let eps = NORM_EPS as f32;
@@ -574,18 +576,20 @@ pub(crate) fn norm_relu_forward(y: &mut Act, gamma: &[f32], beta: &[f32]) -> Nor
         inv.push(s);
         for (((v, h), g), b) in px.iter_mut().zip(xh.iter_mut()).zip(gamma).zip(beta) {
             *h *= s;
-            *v = (*h * g + b).max(0.0);
+            let o = *h * g + b;
+            *v = if relu { o.max(0.0) } else { o };
         }
     }
     NormCache { xhat, inv }
 }
 
-/// Backward of [`norm_relu_forward`]: accumulates `dgamma`, `dbeta` and turns `dout` into the
+/// Backward of [`norm_forward`]: accumulates `dgamma`, `dbeta` and turns `dout` into the
 /// gradient of the pre-norm values, in place.
-pub(crate) fn norm_relu_backward(
+pub(crate) fn norm_backward(
     cache: &NormCache,
     gamma: &[f32],
     beta: &[f32],
+    relu: bool,
     dout: &mut Act,
     dgamma: &mut [f32],
     dbeta: &mut [f32],
@@ -607,7 +611,7 @@ pub(crate) fn norm_relu_backward(
             .zip(beta)
             .zip(dgamma.iter_mut().zip(dbeta.iter_mut()))
         {
-            let dy = if h * ga + be > 0.0 { dv } else { 0.0 };
+            let dy = if !relu || h * ga + be > 0.0 { dv } else { 0.0 };
             *dga += dy * h;
             *dbe += dy;
             *gv = dy * ga;
