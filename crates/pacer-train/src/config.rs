@@ -159,8 +159,8 @@ pub struct TrainConfig {
     /// How each step's gradients are computed: `fast` (the default: the match network's
     /// encoder and decoder by `pacer_model::fastgrad`) or `burn` (burn's autodiff throughout,
     /// the reference). Both give the same gradients up to float rounding; the run records
-    /// which it used, so a resumed run keeps its bits.
-    #[serde(default, skip_serializing_if = "GradPath::is_default")]
+    /// which it used, so a resumed run keeps its bits (and `--set grad=burn` finds the key).
+    #[serde(default)]
     pub grad: GradPath,
 }
 
@@ -596,6 +596,19 @@ mod tests {
         assert!(c.with_overrides(&["nope=1".into()]).is_err());
         assert!(c.with_overrides(&["batch_size=0".into()]).is_err());
         assert!(c.with_overrides(&["batch_size".into()]).is_err());
+        // The gradient path: a string value, and `fast` for configs written before it existed.
+        assert_eq!(c.grad, GradPath::Fast);
+        let b = c.with_overrides(&["grad=burn".into()]).unwrap();
+        assert_eq!(b.grad, GradPath::Burn);
+        assert!(c.with_overrides(&["grad=slow".into()]).is_err());
+        let old = toml::to_string(&c)
+            .unwrap()
+            .replace("grad = \"fast\"\n", "");
+        assert!(!old.contains("grad ="));
+        assert_eq!(
+            toml::from_str::<TrainConfig>(&old).unwrap().grad,
+            GradPath::Fast
+        );
     }
 
     #[test]

@@ -1,10 +1,12 @@
 //! The training path against burn's autodiff: each kernel alone, then whole steps.
 
-use burn::module::Module;
+use burn::module::{Module, Param};
 use burn::tensor::Distribution;
 
+use super::bridge::{conv_of, convt_of};
+use super::segments::Unit;
 use super::*;
-use crate::blocks::{conv1x1, conv3x3, up2x2};
+use crate::blocks::{conv1x1, conv3x3, up2x2, ConvNormAct};
 use crate::matchnet::MatchConfig;
 
 fn ad() -> Device {

@@ -1,0 +1,100 @@
+//! Between burn's modules and the kernels' layouts: reading a module's weights, and handing
+//! gradients back as tensors under the parameters' ids.
+
+use burn::module::Param;
+use burn::nn::conv::{Conv2d, ConvTranspose2d};
+use burn::nn::Linear;
+use burn::optim::GradientsParams;
+use burn::prelude::*;
+
+use super::ops::{Conv, ConvGrad, ConvT2};
+use crate::error::{ModelError, Result};
+
+pub(super) fn values<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>> {
+    t.into_data()
+        .convert::<f32>()
+        .try_to_vec::<f32>()
+        .map_err(|e| ModelError::Input(format!("tensor read-back: {e:?}")))
+}
+
+pub(super) fn param_values<const D: usize>(p: &Param<Tensor<D>>) -> Result<Vec<f32>> {
+    values(p.val())
+}
+
+/// A convolution's weights from its burn module.
+pub(super) fn conv_of(c: &Conv2d) -> Result<Conv> {
+    let w = param_values(&c.weight)?;
+    let shape = c.weight.val().dims();
+    let bias = match &c.bias {
+        Some(b) => param_values(b)?,
+        None => vec![0.0; shape[0]],
+    };
+    Ok(Conv::from_burn(&w, shape, &bias, c.stride[0]))
+}
+
+pub(super) fn convt_of(c: &ConvTranspose2d) -> Result<ConvT2> {
+    let w = param_values(&c.weight)?;
+    let shape = c.weight.val().dims();
+    let bias = match &c.bias {
+        Some(b) => param_values(b)?,
+        None => vec![0.0; shape[1]],
+    };
+    Ok(ConvT2::from_burn(&w, shape, &bias))
+}
+
+/// Registers a gradient in this layout under the parameter's id, as a tensor of its shape.
+pub(super) fn register<const D: usize>(
+    grads: &mut GradientsParams,
+    p: &Param<Tensor<D>>,
+    g: Vec<f32>,
+    dev: &Device,
+) {
+    let shape = p.val().dims();
+    grads.register(p.id, Tensor::<D>::from_data(TensorData::new(g, shape), dev));
+}
+
+pub(super) fn register_conv(
+    grads: &mut GradientsParams,
+    c: &Conv2d,
+    w: &Conv,
+    g: &ConvGrad,
+    dev: &Device,
+) {
+    register(grads, &c.weight, w.weight_to_burn(&g.w), dev);
+    if let Some(b) = &c.bias {
+        register(grads, b, g.b.clone(), dev);
+    }
+}
+
+/// A linear layer as a 1x1 convolution: burn's `[d_in, d_out]` weight is already the GEMM's.
+pub(super) fn linear_of(l: &Linear) -> Result<Conv> {
+    let w = param_values(&l.weight)?;
+    let [ci, co] = l.weight.val().dims();
+    let b = match &l.bias {
+        Some(b) => param_values(b)?,
+        None => vec![0.0; co],
+    };
+    Ok(Conv {
+        k: 1,
+        stride: 1,
+        ci,
+        co,
+        w,
+        b,
+    })
+}
+
+/// Adds `g` to the gradient `grads` already holds for `p` (or registers it).
+pub(super) fn add_grad<const D: usize>(
+    grads: &mut GradientsParams,
+    p: &Param<Tensor<D>>,
+    g: Vec<f32>,
+    dev: &Device,
+) {
+    let shape = p.val().dims();
+    let mut t = Tensor::<D>::from_data(TensorData::new(g, shape), dev);
+    if let Some(have) = grads.remove::<D>(p.id) {
+        t = t + have;
+    }
+    grads.register(p.id, t);
+}
