@@ -24,7 +24,7 @@
 //! Both kinds are supported: `match` (any widths) and `unet` (any widths and depths, both
 //! fusions), on any BEV and patch size the burn networks accept.
 
-mod conv;
+pub(crate) mod conv;
 mod matchnet;
 mod unet;
 

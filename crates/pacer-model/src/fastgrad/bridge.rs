@@ -7,7 +7,7 @@ use burn::nn::Linear;
 use burn::optim::GradientsParams;
 use burn::prelude::*;
 
-use super::ops::{Conv, ConvGrad, ConvT2};
+use super::ops::{Conv, ConvGrad, UpConv};
 use crate::error::{ModelError, Result};
 
 pub(super) fn values<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>> {
@@ -29,17 +29,17 @@ pub(super) fn conv_of(c: &Conv2d) -> Result<Conv> {
         Some(b) => param_values(b)?,
         None => vec![0.0; shape[0]],
     };
-    Ok(Conv::from_burn(&w, shape, &bias, c.stride[0]))
+    Ok(Conv::from_burn(&w, &shape, Some(&bias), c.stride[0]))
 }
 
-pub(super) fn convt_of(c: &ConvTranspose2d) -> Result<ConvT2> {
+pub(super) fn convt_of(c: &ConvTranspose2d) -> Result<UpConv> {
     let w = param_values(&c.weight)?;
     let shape = c.weight.val().dims();
     let bias = match &c.bias {
         Some(b) => param_values(b)?,
         None => vec![0.0; shape[1]],
     };
-    Ok(ConvT2::from_burn(&w, shape, &bias))
+    Ok(UpConv::from_burn(&w, &shape, &bias))
 }
 
 /// Registers a gradient in this layout under the parameter's id, as a tensor of its shape.

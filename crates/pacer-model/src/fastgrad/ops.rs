@@ -9,6 +9,7 @@
 //! sum in a fixed order whatever the thread count (the training run's determinism).
 
 use crate::blocks::NORM_EPS;
+pub(crate) use crate::fast::conv::{Conv, UpConv};
 
 /// One sample's activation, `[h, w, c]` row-major.
 #[derive(Debug, Clone, Default)]
@@ -116,21 +117,7 @@ fn gemm(
     }
 }
 
-/// A convolution with a `k x k` kernel (1 or 3), padding `k / 2`, stride 1 or 2, and a bias;
-/// weights as `[(ky, kx, ci), co]`.
-#[derive(Debug, Clone)]
-pub(crate) struct Conv {
-    pub k: usize,
-    pub stride: usize,
-    pub ci: usize,
-    pub co: usize,
-    /// `[k * k * ci, co]`.
-    pub w: Vec<f32>,
-    /// `[co]`.
-    pub b: Vec<f32>,
-}
-
-/// Gradients of a [`Conv`], in its layout.
+/// Gradients of a [`Conv`] or an [`UpConv`], in its layout.
 #[derive(Debug, Clone)]
 pub(crate) struct ConvGrad {
     pub w: Vec<f32>,
@@ -148,28 +135,8 @@ pub(crate) fn add_into(dst: &mut [f32], src: &[f32]) {
     dst.iter_mut().zip(src).for_each(|(d, s)| *d += s);
 }
 
+/// The training path's side of the deployment path's convolution (same weights layout).
 impl Conv {
-    /// From burn's `[co, ci, k, k]` weight.
-    pub fn from_burn(w: &[f32], shape: [usize; 4], bias: &[f32], stride: usize) -> Self {
-        let [co, ci, k, _] = shape;
-        let mut out = vec![0.0; k * k * ci * co];
-        for o in 0..co {
-            for c in 0..ci {
-                for t in 0..k * k {
-                    out[(t * ci + c) * co + o] = w[(o * ci + c) * k * k + t];
-                }
-            }
-        }
-        Conv {
-            k,
-            stride,
-            ci,
-            co,
-            w: out,
-            b: bias.to_vec(),
-        }
-    }
-
     /// A gradient in this layout back to burn's `[co, ci, k, k]`.
     pub fn weight_to_burn(&self, g: &[f32]) -> Vec<f32> {
         let (k, ci, co) = (self.k, self.ci, self.co);
@@ -191,79 +158,70 @@ impl Conv {
         }
     }
 
-    pub fn out_size(&self, h: usize, w: usize) -> (usize, usize) {
-        let pad = self.k / 2;
-        (
-            (h + 2 * pad - self.k) / self.stride + 1,
-            (w + 2 * pad - self.k) / self.stride + 1,
-        )
-    }
-
     /// Output pixels per im2col chunk: a chunk's rows stay in L2 (about 256 KB) while the
     /// GEMMs read them; a whole layer's im2col is several MB and would stream through memory
     /// once per GEMM.
-    fn chunk(&self) -> usize {
+    fn train_chunk(&self) -> usize {
         (65536 / (9 * self.ci)).max(32)
     }
 
-    /// im2col rows `[(oy, ox), (ky, kx, ci)]` of output pixels `p0..p1` of a 3x3 convolution,
-    /// zero outside `x`.
-    fn im2col(&self, x: &Act, wo: usize, p0: usize, p1: usize, col: &mut Vec<f32>) {
+    /// Calls `f(row_offset, pixel_offset)` for every tap of output pixels `p0..p1` of a 3x3
+    /// convolution that lands inside an `h x w` input: `row_offset` into the im2col rows
+    /// (relative to `p0`'s row), `pixel_offset` into the channels-last input.
+    fn taps(
+        &self,
+        h: usize,
+        w: usize,
+        wo: usize,
+        p0: usize,
+        p1: usize,
+        mut f: impl FnMut(usize, usize),
+    ) {
         let (ci, s) = (self.ci, self.stride);
-        let row = 9 * ci;
-        col.clear();
-        col.resize((p1 - p0) * row, 0.0);
         for p in p0..p1 {
             let (oy, ox) = (p / wo, p % wo);
-            {
-                let dst = &mut col[(p - p0) * row..][..row];
-                for ky in 0..3 {
-                    let iy = (oy * s + ky) as isize - 1;
-                    if iy < 0 || iy >= x.h as isize {
+            let row = (p - p0) * 9 * ci;
+            for ky in 0..3 {
+                let iy = (oy * s + ky) as isize - 1;
+                if iy < 0 || iy >= h as isize {
+                    continue;
+                }
+                for kx in 0..3 {
+                    let ix = (ox * s + kx) as isize - 1;
+                    if ix < 0 || ix >= w as isize {
                         continue;
                     }
-                    for kx in 0..3 {
-                        let ix = (ox * s + kx) as isize - 1;
-                        if ix < 0 || ix >= x.w as isize {
-                            continue;
-                        }
-                        let src = (iy as usize * x.w + ix as usize) * ci;
-                        dst[(ky * 3 + kx) * ci..][..ci].copy_from_slice(&x.data[src..src + ci]);
-                    }
+                    f(
+                        row + (ky * 3 + kx) * ci,
+                        (iy as usize * w + ix as usize) * ci,
+                    );
                 }
             }
         }
+    }
+
+    /// im2col rows `[(oy, ox), (ky, kx, ci)]` of output pixels `p0..p1`, zero outside `x`.
+    fn gather_rows(&self, x: &Act, wo: usize, p0: usize, p1: usize, col: &mut Vec<f32>) {
+        let ci = self.ci;
+        col.clear();
+        col.resize((p1 - p0) * 9 * ci, 0.0);
+        self.taps(x.h, x.w, wo, p0, p1, |r, a| {
+            col[r..r + ci].copy_from_slice(&x.data[a..a + ci]);
+        });
     }
 
     /// Adds im2col-shaped gradients of output pixels `p0..p1` back onto the input pixels
     /// they were copied from.
-    fn col2im(&self, dcol: &[f32], wo: usize, p0: usize, p1: usize, dx: &mut Act) {
-        let (ci, s) = (self.ci, self.stride);
-        let row = 9 * ci;
-        for p in p0..p1 {
-            let (oy, ox) = (p / wo, p % wo);
-            {
-                let src = &dcol[(p - p0) * row..][..row];
-                for ky in 0..3 {
-                    let iy = (oy * s + ky) as isize - 1;
-                    if iy < 0 || iy >= dx.h as isize {
-                        continue;
-                    }
-                    for kx in 0..3 {
-                        let ix = (ox * s + kx) as isize - 1;
-                        if ix < 0 || ix >= dx.w as isize {
-                            continue;
-                        }
-                        let at = (iy as usize * dx.w + ix as usize) * ci;
-                        add_into(&mut dx.data[at..at + ci], &src[(ky * 3 + kx) * ci..][..ci]);
-                    }
-                }
-            }
-        }
+    fn scatter_rows(&self, dcol: &[f32], wo: usize, p0: usize, p1: usize, dx: &mut Act) {
+        let ci = self.ci;
+        let (h, w) = (dx.h, dx.w);
+        self.taps(h, w, wo, p0, p1, |r, a| {
+            add_into(&mut dx.data[a..a + ci], &dcol[r..r + ci]);
+        });
     }
 
     /// `conv(x) + bias`; `col` is scratch.
-    pub fn forward(&self, x: &Act, col: &mut Vec<f32>) -> Act {
+    pub fn forward_act(&self, x: &Act, col: &mut Vec<f32>) -> Act {
         debug_assert_eq!(x.c, self.ci);
         let (ho, wo) = self.out_size(x.h, x.w);
         let (p, co) = (ho * wo, self.co);
@@ -295,10 +253,10 @@ impl Conv {
                 true,
             );
         } else {
-            let step = self.chunk();
+            let step = self.train_chunk();
             for p0 in (0..p).step_by(step) {
                 let p1 = (p0 + step).min(p);
-                self.im2col(x, wo, p0, p1, col);
+                self.gather_rows(x, wo, p0, p1, col);
                 let out = &mut y.data[p0 * co..p1 * co];
                 gemm(p1 - p0, co, kk, out, co, col, kk, 1, &self.w, co, 1, true);
             }
@@ -358,52 +316,24 @@ impl Conv {
             return dx;
         }
         let mut dcol = Vec::new();
-        let step = self.chunk();
+        let step = self.train_chunk();
         for p0 in (0..p).step_by(step) {
             let p1 = (p0 + step).min(p);
             let (m, g) = (p1 - p0, &dy.data[p0 * co..p1 * co]);
-            self.im2col(x, wo, p0, p1, col);
+            self.gather_rows(x, wo, p0, p1, col);
             gemm(kk, co, m, &mut grad.w, co, col, 1, kk, g, co, 1, true);
             if let Some(dx) = &mut dx {
                 dcol.resize(m * kk, 0.0);
                 gemm(m, kk, co, &mut dcol, kk, g, co, 1, &self.w, 1, co, false);
-                self.col2im(&dcol, wo, p0, p1, dx);
+                self.scatter_rows(&dcol, wo, p0, p1, dx);
             }
         }
         dx
     }
 }
 
-/// A 2x2, stride-2 transposed convolution with bias, weights as `[ci, (a, b, co)]`.
-#[derive(Debug, Clone)]
-pub(crate) struct ConvT2 {
-    pub ci: usize,
-    pub co: usize,
-    /// `[ci, 4 * co]`.
-    pub w: Vec<f32>,
-    pub b: Vec<f32>,
-}
-
-impl ConvT2 {
-    /// From burn's `[ci, co, 2, 2]` weight.
-    pub fn from_burn(w: &[f32], shape: [usize; 4], bias: &[f32]) -> Self {
-        let [ci, co, _, _] = shape;
-        let mut out = vec![0.0; ci * 4 * co];
-        for c in 0..ci {
-            for o in 0..co {
-                for t in 0..4 {
-                    out[c * 4 * co + t * co + o] = w[(c * co + o) * 4 + t];
-                }
-            }
-        }
-        ConvT2 {
-            ci,
-            co,
-            w: out,
-            b: bias.to_vec(),
-        }
-    }
-
+/// The training path's side of the deployment path's transposed convolution.
+impl UpConv {
     /// A gradient in this layout back to burn's `[ci, co, 2, 2]`.
     pub fn weight_to_burn(&self, g: &[f32]) -> Vec<f32> {
         let (ci, co) = (self.ci, self.co);
@@ -426,7 +356,7 @@ impl ConvT2 {
     }
 
     /// `[h, w, ci] -> [2h, 2w, co]`; `z` is scratch.
-    pub fn forward(&self, x: &Act, z: &mut Vec<f32>) -> Act {
+    pub fn forward_act(&self, x: &Act, z: &mut Vec<f32>) -> Act {
         let (p, co) = (x.pixels(), self.co);
         z.resize(p * 4 * co, 0.0);
         gemm(

@@ -11,7 +11,7 @@ use super::bridge::{
     add_grad, conv_of, convt_of, linear_of, param_values, register, register_conv,
 };
 use super::ops::{
-    add_into, concat, split, upsample2, upsample2_backward, Act, Conv, ConvGrad, ConvT2,
+    add_into, concat, split, upsample2, upsample2_backward, Act, Conv, ConvGrad, UpConv,
 };
 use super::ops::{norm_backward, norm_forward, NormCache};
 use crate::blocks::ConvNormAct;
@@ -62,8 +62,8 @@ impl Unit {
         }
     }
 
-    pub(super) fn forward(&self, x: &Act, col: &mut Vec<f32>) -> UnitOut {
-        let mut out = self.conv.forward(x, col);
+    pub(super) fn forward_act(&self, x: &Act, col: &mut Vec<f32>) -> UnitOut {
+        let mut out = self.conv.forward_act(x, col);
         let cache = norm_forward(&mut out, &self.gamma, &self.beta, true);
         UnitOut { out, cache }
     }
@@ -180,14 +180,14 @@ impl Encoder {
 
     pub(super) fn forward(&self, x: Act) -> EncTape {
         let col = &mut Vec::new();
-        let s1 = self.s1.forward(&x, col);
-        let s2a = self.s2a.forward(&s1.out, col);
-        let s2b = self.s2b.forward(&s2a.out, col);
-        let s3a = self.s3a.forward(&s2b.out, col);
-        let s3b = self.s3b.forward(&s3a.out, col);
-        let mut merged = upsample2(&self.lat3.forward(&s3b.out, col));
-        add_into(&mut merged.data, &self.lat2.forward(&s2b.out, col).data);
-        let smooth = self.smooth.forward(&merged, col);
+        let s1 = self.s1.forward_act(&x, col);
+        let s2a = self.s2a.forward_act(&s1.out, col);
+        let s2b = self.s2b.forward_act(&s2a.out, col);
+        let s3a = self.s3a.forward_act(&s2b.out, col);
+        let s3b = self.s3b.forward_act(&s3a.out, col);
+        let mut merged = upsample2(&self.lat3.forward_act(&s3b.out, col));
+        add_into(&mut merged.data, &self.lat2.forward_act(&s2b.out, col).data);
+        let smooth = self.smooth.forward_act(&merged, col);
         EncTape {
             x,
             s1,
@@ -369,7 +369,7 @@ impl Cross {
         let col = &mut Vec::new();
         let mut normed = f.clone();
         let norm = norm_forward(&mut normed, &self.gamma, &self.beta, false);
-        let q = self.proj.forward(&normed, col);
+        let q = self.proj.forward_act(&normed, col);
         let scale = self.scales(d, temperature);
         let mut w = vec![0.0f32; n * hh * t];
         let mut o = Act::zeros(f.h, f.w, d);
@@ -406,7 +406,7 @@ impl Cross {
                 null_weight[i] += wi[t - 1] / hh as f32;
             }
         }
-        let att = self.out.forward(&o, col);
+        let att = self.out.forward_act(&o, col);
         let tape = CrossTape {
             norm,
             normed,
@@ -592,7 +592,7 @@ impl Mix {
     pub(super) fn forward(&self, f: &Act, a: Attention) -> (MixTape, Act) {
         let col = &mut Vec::new();
         let d = f.c;
-        let prior = self.prior.forward(f, col);
+        let prior = self.prior.forward_act(f, col);
         let mut modulated = prior.out.clone();
         if let Some((scale, shift)) = &a.film {
             for px in modulated.data.chunks_exact_mut(d) {
@@ -602,7 +602,7 @@ impl Mix {
             }
         }
         let cat = concat(&concat(f, &a.att), &a.evidence);
-        let matched = self.matched.forward(&cat, col);
+        let matched = self.matched.forward_act(&cat, col);
         let mut x = Act::zeros(f.h, f.w, d);
         for (((xp, pp), mp), &w) in x
             .data
@@ -699,9 +699,9 @@ impl Mix {
 
 /// The decoder ([`PrefMatchNet::decode`]).
 pub(super) struct Decoder {
-    pub(super) up1: ConvT2,
+    pub(super) up1: UpConv,
     pub(super) dec1: Unit,
-    pub(super) up0: ConvT2,
+    pub(super) up0: UpConv,
     pub(super) dec0: Unit,
     pub(super) head: Conv,
 }
@@ -757,11 +757,11 @@ impl Decoder {
     /// Logits `[H, W, 1]` from the mixed features, the encoder's `S1` and the RGB BEV.
     pub(super) fn forward(&self, x: Act, s1: &Act, rgb: &Act) -> (DecTape, Act) {
         let scratch = &mut Vec::new();
-        let c1 = concat(&self.up1.forward(&x, scratch), s1);
-        let d1 = self.dec1.forward(&c1, scratch);
-        let c0 = concat(&self.up0.forward(&d1.out, scratch), rgb);
-        let d0 = self.dec0.forward(&c0, scratch);
-        let logits = self.head.forward(&d0.out, scratch);
+        let c1 = concat(&self.up1.forward_act(&x, scratch), s1);
+        let d1 = self.dec1.forward_act(&c1, scratch);
+        let c0 = concat(&self.up0.forward_act(&d1.out, scratch), rgb);
+        let d0 = self.dec0.forward_act(&c0, scratch);
+        let logits = self.head.forward_act(&d0.out, scratch);
         (DecTape { x, c1, d1, c0, d0 }, logits)
     }
 
@@ -794,7 +794,7 @@ impl Decoder {
         g: &DecGrad,
         dev: &Device,
     ) {
-        let convt = |grads: &mut GradientsParams, m: &ConvTranspose2d, w: &ConvT2, g: &ConvGrad| {
+        let convt = |grads: &mut GradientsParams, m: &ConvTranspose2d, w: &UpConv, g: &ConvGrad| {
             register(grads, &m.weight, w.weight_to_burn(&g.w), dev);
             if let Some(b) = &m.bias {
                 register(grads, b, g.b.clone(), dev);

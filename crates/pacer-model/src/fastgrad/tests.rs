@@ -52,7 +52,7 @@ fn check_conv(ci: usize, co: usize, k: usize, stride: usize, h: usize, w: usize)
     let conv = conv_of(&m).unwrap();
     let xa = Act::from_chw(&values(x.clone()).unwrap(), ci, h, w);
     let col = &mut Vec::new();
-    let ya = conv.forward(&xa, col);
+    let ya = conv.forward_act(&xa, col);
     assert!(
         rel(&chw_of(&ya), &values(y.clone()).unwrap()) < 1e-5,
         "forward k{k} s{stride}"
@@ -96,7 +96,7 @@ fn transposed_convolution_matches_burn_forward_and_backward() {
     let up = convt_of(&m).unwrap();
     let xa = Act::from_chw(&values(x.clone()).unwrap(), ci, h, w);
     let z = &mut Vec::new();
-    let ya = up.forward(&xa, z);
+    let ya = up.forward_act(&xa, z);
     assert!(rel(&chw_of(&ya), &values(y).unwrap()) < 1e-5);
     let ra = Act::from_chw(&values(r).unwrap(), co, 2 * h, 2 * w);
     let mut g = up.zero_grad();
@@ -134,7 +134,7 @@ fn conv_norm_relu_unit_matches_burn_forward_and_backward() {
         let per =
             |v: &[f32], c: usize| Act::from_chw(&v[s * c * h * w..(s + 1) * c * h * w], c, h, w);
         let xa = per(&xs, ci);
-        let o = unit.forward(&xa, col);
+        let o = unit.forward_act(&xa, col);
         assert!(rel(&chw_of(&o.out), &ys[s * co * h * w..(s + 1) * co * h * w]) < 1e-5);
         let dx = unit
             .backward(&xa, &o, per(&rs, co), &mut g, true, col)
