@@ -170,8 +170,8 @@ fn one() -> usize {
 
 impl TrainConfig {
     /// The shipped model's run: the context-matching network, three phases (the paper's
-    /// 100 / 5 / 100 epochs scaled to about an hour on a 2-core CPU: 1200 / 400 / 800 steps of
-    /// 16 examples).
+    /// 100 / 5 / 100 epochs scaled to about an hour of burn's training step on a 2-core CPU:
+    /// 1200 / 400 / 800 steps of 16 examples; about 13 minutes with the default `grad`).
     pub fn default_preset() -> Self {
         TrainConfig {
             model: ModelConfig::Match(pacer_model::MatchConfig::default()),
@@ -485,7 +485,7 @@ impl TrainConfig {
 #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum Preset {
     /// The per-view-target base: the context-matching network, three phases (1200 / 400 /
-    /// 800 steps), about an hour on 2 cores.
+    /// 800 steps), about 13 minutes on 2 cores.
     Default,
     /// Continue `models/default-v1` on the consistent target into the shipped
     /// `models/default`.
