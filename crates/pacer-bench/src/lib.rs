@@ -376,14 +376,11 @@ pub fn training_step(
         model = Some(m);
         Ok(())
     })?;
-    let tag = match path {
-        GradPath::Fast => "fast",
-        GradPath::Burn => "burn",
-    };
-    Ok(
-        Figure::new(format!("train/{}/b{batch}/{tag}", cfg.kind()), &times)
-            .per_call(batch as f64, "examples/s"),
+    Ok(Figure::new(
+        format!("train/{}/b{batch}/{}", cfg.kind(), path.name()),
+        &times,
     )
+    .per_call(batch as f64, "examples/s"))
 }
 
 /// A terrain-like costmap: three octaves of bilinear value noise, stretched to [0, 1].

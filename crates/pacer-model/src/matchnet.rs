@@ -83,7 +83,7 @@ use crate::error::{ModelError, Result};
 
 /// Additive attention bias of a padding token: far enough below any score that its softmax
 /// weight underflows to exactly zero in f32.
-pub(crate) const MASKED: f32 = -1e9;
+const MASKED: f32 = -1e9;
 
 /// Initial weight `beta` of the squared RGB distance in the cross-attention scores: a colour
 /// difference of 0.1 on every channel (distance^2 0.03) then costs about one unit of score.

@@ -518,6 +518,16 @@ pub(crate) fn maxpool2(x: &[f32], h: usize, w: usize, c: usize, out: &mut [f32],
     }
 }
 
+/// `[c, h, w]` to `[h, w, c]`.
+pub(crate) fn to_channels_last(x: &[f32], c: usize, h: usize, w: usize, out: &mut [f32]) {
+    let plane = h * w;
+    for p in 0..plane {
+        for ch in 0..c {
+            out[p * c + ch] = x[ch * plane + p];
+        }
+    }
+}
+
 /// Mean over pixels of `x: [n_px, c]`.
 pub(crate) fn spatial_mean(x: &[f32], c: usize) -> Vec<f32> {
     let mut acc = vec![0.0f64; c];

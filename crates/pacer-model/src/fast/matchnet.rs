@@ -5,7 +5,8 @@ use gemm::Parallelism;
 use rayon::prelude::*;
 
 use super::conv::{
-    epilogue, gemm_rows, lane_stats, linear, matmul, normalise, Conv, Pool, Post, UpConv,
+    epilogue, gemm_rows, lane_stats, linear, matmul, normalise, to_channels_last, Conv, Pool, Post,
+    UpConv,
 };
 use super::Source;
 use crate::error::Result;
@@ -186,16 +187,6 @@ fn colour_stats(x: &[f32], h: usize, w: usize) -> Vec<f32> {
         }
     }
     out
-}
-
-/// `[3, h, w]` to `[h, w, 3]`.
-fn to_channels_last(x: &[f32], c: usize, h: usize, w: usize, out: &mut [f32]) {
-    let plane = h * w;
-    for p in 0..plane {
-        for ch in 0..c {
-            out[p * c + ch] = x[ch * plane + p];
-        }
-    }
 }
 
 /// A context encoded for the match network.

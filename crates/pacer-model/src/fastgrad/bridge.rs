@@ -21,25 +21,30 @@ pub(super) fn param_values<const D: usize>(p: &Param<Tensor<D>>) -> Result<Vec<f
     values(p.val())
 }
 
+/// A module's bias, or `n` zeros without one.
+pub(super) fn bias_of(b: &Option<Param<Tensor<1>>>, n: usize) -> Result<Vec<f32>> {
+    match b {
+        Some(b) => param_values(b),
+        None => Ok(vec![0.0; n]),
+    }
+}
+
 /// A convolution's weights from its burn module.
 pub(super) fn conv_of(c: &Conv2d) -> Result<Conv> {
-    let w = param_values(&c.weight)?;
     let shape = c.weight.val().dims();
-    let bias = match &c.bias {
-        Some(b) => param_values(b)?,
-        None => vec![0.0; shape[0]],
-    };
-    Ok(Conv::from_burn(&w, &shape, Some(&bias), c.stride[0]))
+    let bias = bias_of(&c.bias, shape[0])?;
+    Ok(Conv::from_burn(
+        &param_values(&c.weight)?,
+        &shape,
+        Some(&bias),
+        c.stride[0],
+    ))
 }
 
 pub(super) fn convt_of(c: &ConvTranspose2d) -> Result<UpConv> {
-    let w = param_values(&c.weight)?;
     let shape = c.weight.val().dims();
-    let bias = match &c.bias {
-        Some(b) => param_values(b)?,
-        None => vec![0.0; shape[1]],
-    };
-    Ok(UpConv::from_burn(&w, &shape, &bias))
+    let bias = bias_of(&c.bias, shape[1])?;
+    Ok(UpConv::from_burn(&param_values(&c.weight)?, &shape, &bias))
 }
 
 /// Registers a gradient in this layout under the parameter's id, as a tensor of its shape.
@@ -49,8 +54,24 @@ pub(super) fn register<const D: usize>(
     g: Vec<f32>,
     dev: &Device,
 ) {
-    let shape = p.val().dims();
-    grads.register(p.id, Tensor::<D>::from_data(TensorData::new(g, shape), dev));
+    grads.register(p.id, tensor_like(p, g, dev));
+}
+
+/// `g` as a tensor of `p`'s shape on `dev`.
+fn tensor_like<const D: usize>(p: &Param<Tensor<D>>, g: Vec<f32>, dev: &Device) -> Tensor<D> {
+    Tensor::<D>::from_data(TensorData::new(g, p.val().dims()), dev)
+}
+
+/// Registers a bias gradient when the module has a bias.
+pub(super) fn register_bias(
+    grads: &mut GradientsParams,
+    b: &Option<Param<Tensor<1>>>,
+    g: &[f32],
+    dev: &Device,
+) {
+    if let Some(b) = b {
+        register(grads, b, g.to_vec(), dev);
+    }
 }
 
 pub(super) fn register_conv(
@@ -61,26 +82,19 @@ pub(super) fn register_conv(
     dev: &Device,
 ) {
     register(grads, &c.weight, w.weight_to_burn(&g.w), dev);
-    if let Some(b) = &c.bias {
-        register(grads, b, g.b.clone(), dev);
-    }
+    register_bias(grads, &c.bias, &g.b, dev);
 }
 
 /// A linear layer as a 1x1 convolution: burn's `[d_in, d_out]` weight is already the GEMM's.
 pub(super) fn linear_of(l: &Linear) -> Result<Conv> {
-    let w = param_values(&l.weight)?;
     let [ci, co] = l.weight.val().dims();
-    let b = match &l.bias {
-        Some(b) => param_values(b)?,
-        None => vec![0.0; co],
-    };
     Ok(Conv {
         k: 1,
         stride: 1,
         ci,
         co,
-        w,
-        b,
+        w: param_values(&l.weight)?,
+        b: bias_of(&l.bias, co)?,
     })
 }
 
@@ -91,8 +105,7 @@ pub(super) fn add_grad<const D: usize>(
     g: Vec<f32>,
     dev: &Device,
 ) {
-    let shape = p.val().dims();
-    let mut t = Tensor::<D>::from_data(TensorData::new(g, shape), dev);
+    let mut t = tensor_like(p, g, dev);
     if let Some(have) = grads.remove::<D>(p.id) {
         t = t + have;
     }

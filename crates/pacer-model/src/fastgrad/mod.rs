@@ -38,6 +38,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{ModelError, Result};
+use crate::fast::conv::spatial_mean;
 use crate::input::ModelInput;
 use crate::matchnet::PrefMatchNet;
 use crate::model::PacerModel;
@@ -95,6 +96,16 @@ pub enum GradPath {
     Fast,
     /// burn's autodiff for the whole network: the reference.
     Burn,
+}
+
+impl GradPath {
+    /// Its name in `train.toml` and in `pacer bench`'s figures.
+    pub fn name(self) -> &'static str {
+        match self {
+            GradPath::Fast => "fast",
+            GradPath::Burn => "burn",
+        }
+    }
 }
 
 /// The loss and every parameter's gradient of one training step of `model` on `input`, by
@@ -159,14 +170,7 @@ pub fn match_gradients(
     let (h4, w4) = (bev_tapes[0].smooth.out.h, bev_tapes[0].smooth.out.w);
     let emb_vals: Vec<f32> = patch_tapes
         .iter()
-        .flat_map(|t| {
-            let n = t.smooth.out.pixels() as f32;
-            let mut m = vec![0.0f32; d];
-            for px in t.smooth.out.data.chunks_exact(d) {
-                add_into(&mut m, px);
-            }
-            m.into_iter().map(move |v| v / n)
-        })
+        .flat_map(|t| spatial_mean(&t.smooth.out.data, d))
         .collect();
 
     // 2. burn's token stage on the patch embeddings (a leaf).
@@ -193,16 +197,13 @@ pub fn match_gradients(
     };
     let per_sample: Vec<SampleTokens> = (0..b)
         .map(|i| SampleTokens {
-            keys: keys[i * t1 * d..(i + 1) * t1 * d].to_vec(),
-            values: vals[i * t1 * d..(i + 1) * t1 * d].to_vec(),
-            dist: dist[i * n * t1..(i + 1) * n * t1].to_vec(),
-            key_bias: key_bias[i * t1..(i + 1) * t1].to_vec(),
-            film: film.as_ref().map(|(sc, sh)| {
-                (
-                    sc[i * d..(i + 1) * d].to_vec(),
-                    sh[i * d..(i + 1) * d].to_vec(),
-                )
-            }),
+            keys: &keys[i * t1 * d..(i + 1) * t1 * d],
+            values: &vals[i * t1 * d..(i + 1) * t1 * d],
+            dist: &dist[i * n * t1..(i + 1) * n * t1],
+            key_bias: &key_bias[i * t1..(i + 1) * t1],
+            film: film
+                .as_ref()
+                .map(|(sc, sh)| (&sc[i * d..(i + 1) * d], &sh[i * d..(i + 1) * d])),
         })
         .collect();
 

@@ -36,13 +36,8 @@ impl Act {
 
     /// From one channels-first sample `[c, h, w]`.
     pub fn from_chw(x: &[f32], c: usize, h: usize, w: usize) -> Self {
-        let plane = h * w;
-        let mut data = vec![0.0; plane * c];
-        for ch in 0..c {
-            for (p, &v) in x[ch * plane..(ch + 1) * plane].iter().enumerate() {
-                data[p * c + ch] = v;
-            }
-        }
+        let mut data = vec![0.0; h * w * c];
+        crate::fast::conv::to_channels_last(x, c, h, w, &mut data);
         Act { h, w, c, data }
     }
 

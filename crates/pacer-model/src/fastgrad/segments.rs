@@ -8,7 +8,8 @@ use burn::optim::GradientsParams;
 use burn::prelude::*;
 
 use super::bridge::{
-    add_grad, conv_of, convt_of, linear_of, param_values, register, register_conv,
+    add_grad, bias_of, conv_of, convt_of, linear_of, param_values, register, register_bias,
+    register_conv,
 };
 use super::ops::{
     add_into, concat, split, upsample2, upsample2_backward, Act, Conv, ConvGrad, UpConv,
@@ -268,16 +269,16 @@ pub(super) struct Cross {
     pub(super) heads: usize,
 }
 
-/// One sample's share of [`Tokens`](crate::matchnet::Tokens), read back.
-pub(super) struct SampleTokens {
+/// One sample's share of [`Tokens`](crate::matchnet::Tokens), read back (slices of the batch).
+pub(super) struct SampleTokens<'a> {
     /// `[T, d]`, the null token's last.
-    pub(super) keys: Vec<f32>,
-    pub(super) values: Vec<f32>,
+    pub(super) keys: &'a [f32],
+    pub(super) values: &'a [f32],
     /// `[N, T]`.
-    pub(super) dist: Vec<f32>,
+    pub(super) dist: &'a [f32],
     /// `[T]`.
-    pub(super) key_bias: Vec<f32>,
-    pub(super) film: Option<(Vec<f32>, Vec<f32>)>,
+    pub(super) key_bias: &'a [f32],
+    pub(super) film: Option<(&'a [f32], &'a [f32])>,
 }
 
 pub(super) struct CrossTape {
@@ -332,10 +333,7 @@ impl Cross {
         let d = net.match_norm.gamma.val().dims()[0];
         Ok(Cross {
             gamma: param_values(&net.match_norm.gamma)?,
-            beta: match &net.match_norm.beta {
-                Some(b) => param_values(b)?,
-                None => vec![0.0; d],
-            },
+            beta: bias_of(&net.match_norm.beta, d)?,
             proj: linear_of(&net.match_proj)?,
             out: linear_of(&net.out_proj)?,
             heads: net.heads,
@@ -360,7 +358,7 @@ impl Cross {
     pub(super) fn forward(
         &self,
         f: &Act,
-        tk: &SampleTokens,
+        tk: &SampleTokens<'_>,
         temperature: &[f32],
         colour_scale: &[f32],
     ) -> (CrossTape, Attention) {
@@ -418,7 +416,7 @@ impl Cross {
             att,
             evidence,
             null_weight,
-            film: tk.film.clone(),
+            film: tk.film.map(|(sc, sh)| (sc.to_vec(), sh.to_vec())),
         };
         (tape, a)
     }
@@ -426,7 +424,7 @@ impl Cross {
     pub(super) fn backward(
         &self,
         tape: &CrossTape,
-        tk: &SampleTokens,
+        tk: &SampleTokens<'_>,
         temperature: &[f32],
         up: &MixGradOut,
         g: &mut CrossGrad,
@@ -435,15 +433,9 @@ impl Cross {
         let q = &tape.q;
         let (d, n, hh) = (q.c, q.pixels(), self.heads);
         let (dh, t) = (d / hh, tk.key_bias.len());
-        let datt = Act {
-            h: q.h,
-            w: q.w,
-            c: d,
-            data: up.att.clone(),
-        };
         let dout = self
             .out
-            .backward(&tape.o, &datt, &mut g.out, true, col)
+            .backward(&tape.o, &up.att, &mut g.out, true, col)
             .expect("dx requested");
         let scale = self.scales(d, temperature);
         let r = 1.0 / (dh as f32).sqrt();
@@ -462,7 +454,7 @@ impl Cross {
                     let vs = j * d + h * dh..j * d + (h + 1) * dh;
                     let vh = &tk.values[vs.clone()];
                     let mut x: f32 = doh.iter().zip(vh).map(|(a, b)| a * b).sum();
-                    x += up.evidence[i * hh + h] * sign(j, t);
+                    x += up.evidence.data[i * hh + h] * sign(j, t);
                     if j + 1 == t {
                         x += up.null_weight[i] / hh as f32;
                     }
@@ -528,9 +520,7 @@ impl Cross {
             add_grad(grads, b, g.proj.b.clone(), dev);
         }
         register(grads, &net.out_proj.weight, g.out.w.clone(), dev);
-        if let Some(b) = &net.out_proj.bias {
-            register(grads, b, g.out.b.clone(), dev);
-        }
+        register_bias(grads, &net.out_proj.bias, &g.out.b, dev);
     }
 }
 
@@ -553,8 +543,9 @@ pub(super) struct Attention {
 pub(super) struct MixTape {
     pub(super) a: Attention,
     pub(super) prior: UnitOut,
-    /// The prior after the context modulation.
-    pub(super) modulated: Act,
+    /// The prior after the context modulation (with `context_prior` only; else the prior's
+    /// output is used as it is).
+    pub(super) modulated: Option<Act>,
     pub(super) cat: Act,
     pub(super) matched: UnitOut,
 }
@@ -562,8 +553,8 @@ pub(super) struct MixTape {
 /// What the mix's backward hands on: gradients of `F` and of the attention stage's outputs.
 pub(super) struct MixGradOut {
     pub(super) df: Act,
-    pub(super) att: Vec<f32>,
-    pub(super) evidence: Vec<f32>,
+    pub(super) att: Act,
+    pub(super) evidence: Act,
     pub(super) null_weight: Vec<f32>,
     pub(super) film: Option<(Vec<f32>, Vec<f32>)>,
 }
@@ -593,21 +584,23 @@ impl Mix {
         let col = &mut Vec::new();
         let d = f.c;
         let prior = self.prior.forward_act(f, col);
-        let mut modulated = prior.out.clone();
-        if let Some((scale, shift)) = &a.film {
-            for px in modulated.data.chunks_exact_mut(d) {
+        let modulated = a.film.as_ref().map(|(scale, shift)| {
+            let mut m = prior.out.clone();
+            for px in m.data.chunks_exact_mut(d) {
                 for ((v, s), t) in px.iter_mut().zip(scale).zip(shift) {
                     *v += *v * s + t;
                 }
             }
-        }
+            m
+        });
+        let mixed_prior = modulated.as_ref().unwrap_or(&prior.out);
         let cat = concat(&concat(f, &a.att), &a.evidence);
         let matched = self.matched.forward_act(&cat, col);
         let mut x = Act::zeros(f.h, f.w, d);
         for (((xp, pp), mp), &w) in x
             .data
             .chunks_exact_mut(d)
-            .zip(modulated.data.chunks_exact(d))
+            .zip(mixed_prior.data.chunks_exact(d))
             .zip(matched.out.data.chunks_exact(d))
             .zip(&a.null_weight)
         {
@@ -631,11 +624,12 @@ impl Mix {
         let mut dnull = vec![0.0f32; f.pixels()];
         let mut dmod = Act::zeros(f.h, f.w, d);
         let mut dmatched = Act::zeros(f.h, f.w, d);
+        let mixed_prior = t.modulated.as_ref().unwrap_or(&t.prior.out);
         for (p, &w) in t.a.null_weight.iter().enumerate() {
             let r = p * d..(p + 1) * d;
             let (gx, pm, mm) = (
                 &dx.data[r.clone()],
-                &t.modulated.data[r.clone()],
+                &mixed_prior.data[r.clone()],
                 &t.matched.out.data[r.clone()],
             );
             let mut acc = 0.0f32;
@@ -678,8 +672,8 @@ impl Mix {
         let (datt, dev) = split(&rest, d);
         MixGradOut {
             df,
-            att: datt.data,
-            evidence: dev.data,
+            att: datt,
+            evidence: dev,
             null_weight: dnull,
             film,
         }
@@ -796,9 +790,7 @@ impl Decoder {
     ) {
         let convt = |grads: &mut GradientsParams, m: &ConvTranspose2d, w: &UpConv, g: &ConvGrad| {
             register(grads, &m.weight, w.weight_to_burn(&g.w), dev);
-            if let Some(b) = &m.bias {
-                register(grads, b, g.b.clone(), dev);
-            }
+            register_bias(grads, &m.bias, &g.b, dev);
         };
         convt(grads, &net.up1, &self.up1, &g.up1);
         register_unit(grads, &net.dec1, &self.dec1, &g.dec1, dev);
