@@ -17,8 +17,10 @@
 use std::cell::RefCell;
 
 use gemm::Parallelism;
+use multiversion::multiversion;
 use rayon::prelude::*;
 
+use super::winograd::Winograd;
 use crate::blocks::NORM_EPS;
 
 thread_local! {
@@ -95,7 +97,16 @@ pub(crate) enum Post<'a> {
 }
 
 /// Bias + epilogue on `rows` consecutive output pixels of `co` channels (row stride `co`).
-pub(crate) fn epilogue(out: &mut [f32], co: usize, bias: &[f32], post: Post<'_>) {
+#[multiversion(targets("x86_64+avx2+fma"))]
+pub(crate) fn epilogue<'a>(out: &mut [f32], co: usize, bias: &[f32], post: Post<'a>) {
+    #[cfg(target_arch = "x86_64")]
+    if let Post::NormRelu(gamma, beta) = post {
+        if co.is_multiple_of(8) && norm_avx::available() {
+            // SAFETY: AVX2 and FMA are present (checked just above).
+            unsafe { norm_avx::norm_relu(out, co, bias, gamma, beta) };
+            return;
+        }
+    }
     let out = match post {
         Post::NormRelu(gamma, beta) => norm_relu_lanes(out, co, bias, gamma, beta),
         _ => out,
@@ -112,6 +123,137 @@ pub(crate) fn epilogue(out: &mut [f32], co: usize, bias: &[f32], post: Post<'_>)
     }
 }
 
+/// Bias + channel norm + ReLU with AVX2 intrinsics, for channel counts that are a multiple of 8.
+///
+/// Why by hand: per pixel, the norm is a chain of two reductions, a square root and a division
+/// over 16..64 channels, too short to vectorise well alone; the portable version transposes
+/// blocks of 8 pixels through memory with scalar stores, which stall on store forwarding (it
+/// cost about 85 cycles per pixel, an eighth of a frame). Here each pixel's sums run down its
+/// channels in 8-lane partial sums, eight pixels' partials are reduced together with
+/// horizontal adds, and mean and `1 / sqrt(var + eps)` come out as one vector for the eight.
+/// The order of every sum is fixed (lane `l` of a pixel sums channels `l, l + 8, ...`, then a
+/// fixed tree), so a pixel's result does not depend on where its block starts: pixels left over
+/// at the end of a run are padded into a block of their own.
+#[cfg(target_arch = "x86_64")]
+mod norm_avx {
+    use std::arch::x86_64::*;
+
+    use crate::blocks::NORM_EPS;
+
+    pub fn available() -> bool {
+        is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma")
+    }
+
+    /// The sums of the lanes of each of `v[0..8]`, as lanes `0..8` of one vector.
+    #[target_feature(enable = "avx2,fma")]
+    fn lane_sums(v: &[__m256; 8]) -> __m256 {
+        let a01 = _mm256_hadd_ps(v[0], v[1]);
+        let a23 = _mm256_hadd_ps(v[2], v[3]);
+        let a45 = _mm256_hadd_ps(v[4], v[5]);
+        let a67 = _mm256_hadd_ps(v[6], v[7]);
+        // Lanes 0..4: pixels 0..4 over their low 128 bits, 4..8: over their high 128 bits.
+        let b0 = _mm256_hadd_ps(a01, a23);
+        let b1 = _mm256_hadd_ps(a45, a67);
+        let lo = _mm256_permute2f128_ps(b0, b1, 0x20);
+        let hi = _mm256_permute2f128_ps(b0, b1, 0x31);
+        _mm256_add_ps(lo, hi)
+    }
+
+    /// One block of 8 pixels of `co` channels at `px` (`8 * co` values): bias, norm, ReLU.
+    ///
+    /// # Safety
+    /// AVX2 and FMA must be available; `px` holds `8 * co` values, `bias`, `gamma` and `beta`
+    /// `co` each, and `co` is a multiple of 8.
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn block(
+        px: *mut f32,
+        co: usize,
+        bias: *const f32,
+        gamma: *const f32,
+        beta: *const f32,
+    ) {
+        let zero = _mm256_setzero_ps();
+        let mut part = [zero; 8];
+        for (p, acc) in part.iter_mut().enumerate() {
+            let row = px.add(p * co);
+            for j in (0..co).step_by(8) {
+                let x = _mm256_add_ps(_mm256_loadu_ps(row.add(j)), _mm256_loadu_ps(bias.add(j)));
+                _mm256_storeu_ps(row.add(j), x);
+                *acc = _mm256_add_ps(*acc, x);
+            }
+        }
+        let inv_n = _mm256_set1_ps(1.0 / co as f32);
+        let mean = _mm256_mul_ps(lane_sums(&part), inv_n);
+        let mut means = [0.0f32; 8];
+        _mm256_storeu_ps(means.as_mut_ptr(), mean);
+        for (p, acc) in part.iter_mut().enumerate() {
+            let row = px.add(p * co);
+            let m = _mm256_set1_ps(means[p]);
+            *acc = zero;
+            for j in (0..co).step_by(8) {
+                let d = _mm256_sub_ps(_mm256_loadu_ps(row.add(j)), m);
+                *acc = _mm256_fmadd_ps(d, d, *acc);
+            }
+        }
+        let var = _mm256_mul_ps(lane_sums(&part), inv_n);
+        let std = _mm256_sqrt_ps(_mm256_add_ps(var, _mm256_set1_ps(NORM_EPS as f32)));
+        let inv = _mm256_div_ps(_mm256_set1_ps(1.0), std);
+        let mut invs = [0.0f32; 8];
+        _mm256_storeu_ps(invs.as_mut_ptr(), inv);
+        for p in 0..8 {
+            let row = px.add(p * co);
+            let (m, s) = (_mm256_set1_ps(means[p]), _mm256_set1_ps(invs[p]));
+            for j in (0..co).step_by(8) {
+                let xh = _mm256_mul_ps(_mm256_sub_ps(_mm256_loadu_ps(row.add(j)), m), s);
+                let y = _mm256_fmadd_ps(
+                    xh,
+                    _mm256_loadu_ps(gamma.add(j)),
+                    _mm256_loadu_ps(beta.add(j)),
+                );
+                _mm256_storeu_ps(row.add(j), _mm256_max_ps(y, zero));
+            }
+        }
+    }
+
+    /// Bias + norm + ReLU on every pixel of `out` (`co` channels each, `co % 8 == 0`).
+    ///
+    /// # Safety
+    /// AVX2 and FMA must be available.
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn norm_relu(out: &mut [f32], co: usize, bias: &[f32], gamma: &[f32], beta: &[f32]) {
+        assert!(co.is_multiple_of(8) && bias.len() >= co && gamma.len() >= co && beta.len() >= co);
+        let whole = out.len() / (8 * co) * 8 * co;
+        let (blocks, rest) = out.split_at_mut(whole);
+        for blk in blocks.chunks_exact_mut(8 * co) {
+            // SAFETY: `blk` is 8 pixels of `co`; the parameters hold `co` each (asserted).
+            unsafe {
+                block(
+                    blk.as_mut_ptr(),
+                    co,
+                    bias.as_ptr(),
+                    gamma.as_ptr(),
+                    beta.as_ptr(),
+                )
+            };
+        }
+        if !rest.is_empty() {
+            let mut pad = vec![0.0f32; 8 * co];
+            pad[..rest.len()].copy_from_slice(rest);
+            // SAFETY: as above, on the padded block.
+            unsafe {
+                block(
+                    pad.as_mut_ptr(),
+                    co,
+                    bias.as_ptr(),
+                    gamma.as_ptr(),
+                    beta.as_ptr(),
+                )
+            };
+            rest.copy_from_slice(&pad[..rest.len()]);
+        }
+    }
+}
+
 /// Pixels per block of [`norm_relu_lanes`]: one AVX2 register of f32.
 const LANES: usize = 8;
 
@@ -121,6 +263,7 @@ const LANES: usize = 8;
 /// per pixel they cannot be vectorised. Transposed to channel-major, a block computes its
 /// pixels' sums side by side, one lane each, in the same order: the same bits as `norm_relu`
 /// per pixel, several times faster (this epilogue was about a tenth of inference).
+#[inline(always)]
 fn norm_relu_lanes<'a>(
     out: &'a mut [f32],
     co: usize,
@@ -151,6 +294,7 @@ fn norm_relu_lanes<'a>(
 /// Channel-norm statistics of `mean.len()` pixels stored channel-major (`t[c * lanes + l]`,
 /// `co` channels): each pixel's mean and `1 / sqrt(var + eps)`, with [`norm_relu`]'s arithmetic
 /// in its order, one pixel per lane, so the loops vectorise across pixels.
+#[inline(always)]
 pub(crate) fn lane_stats(t: &[f32], co: usize, mean: &mut [f32], inv: &mut [f32]) {
     let lanes = mean.len();
     let inv_n = 1.0 / co as f32;
@@ -172,7 +316,7 @@ pub(crate) fn lane_stats(t: &[f32], co: usize, mean: &mut [f32], inv: &mut [f32]
 }
 
 /// Channel norm of one pixel (two-pass variance, as burn computes it), affine, then ReLU.
-#[inline]
+#[inline(always)]
 pub(crate) fn norm_relu(px: &mut [f32], gamma: &[f32], beta: &[f32]) {
     let inv_n = 1.0 / px.len() as f32;
     let mean = px.iter().sum::<f32>() * inv_n;
@@ -183,16 +327,50 @@ pub(crate) fn norm_relu(px: &mut [f32], gamma: &[f32], beta: &[f32]) {
     }
 }
 
+/// `sum_i a[i] * b[i]` in eight interleaved partial sums. Neither path needs burn's summation
+/// order, only a fixed one, and the partial sums let the compiler vectorise a pixel's
+/// few-channel reductions (a plain sequential f32 sum cannot be).
+#[inline]
+pub(crate) fn dot8(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for l in 0..8 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    let mut s = acc.iter().sum::<f32>();
+    for (x, y) in ra.iter().zip(rb) {
+        s += x * y;
+    }
+    s
+}
+
+/// `sum_i a[i]` in the partial sums of [`dot8`].
+#[inline]
+pub(crate) fn sum8(a: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let ca = a.chunks_exact(8);
+    let r = ca.remainder();
+    for x in ca {
+        for l in 0..8 {
+            acc[l] += x[l];
+        }
+    }
+    acc.iter().sum::<f32>() + r.iter().sum::<f32>()
+}
+
 /// Layer norm without affine (the affine is folded into the projection that follows).
 #[inline]
 pub(crate) fn normalise(src: &[f32], dst: &mut [f32]) {
     let inv_n = 1.0 / src.len() as f32;
-    let mean = src.iter().sum::<f32>() * inv_n;
-    let var = src.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() * inv_n;
-    let inv = 1.0 / (var + NORM_EPS as f32).sqrt();
+    let mean = sum8(src) * inv_n;
     for (d, s) in dst.iter_mut().zip(src) {
-        *d = (s - mean) * inv;
+        *d = s - mean;
     }
+    let inv = 1.0 / (dot8(dst, dst) * inv_n + NORM_EPS as f32).sqrt();
+    dst.iter_mut().for_each(|d| *d *= inv);
 }
 
 /// A convolution with a square `k x k` kernel (1 or 3), padding `k / 2`, and its bias, with the
@@ -207,6 +385,9 @@ pub(crate) struct Conv {
     pub w: Vec<f32>,
     /// `[co]`.
     pub b: Vec<f32>,
+    /// The Winograd form of a 3x3 stride-1 convolution, which [`Conv::forward`] then runs
+    /// (see [`Conv::with_winograd`]).
+    pub wino: Option<Winograd>,
 }
 
 impl Conv {
@@ -231,7 +412,18 @@ impl Conv {
             co,
             w: packed,
             b: bias.map_or_else(|| vec![0.0; co], <[f32]>::to_vec),
+            wino: None,
         }
+    }
+
+    /// For inference: a 3x3 stride-1 convolution gets its Winograd weights, so that
+    /// [`Conv::forward`] runs F(2x2, 3x3) instead of im2col (the training path, which builds
+    /// its convolutions afresh every step, keeps im2col and skips the transform).
+    pub fn with_winograd(mut self) -> Self {
+        if self.k == 3 && self.stride == 1 {
+            self.wino = Some(Winograd::new(&self.w, self.ci, self.co));
+        }
+        self
     }
 
     /// Multiplies output channel `o` by `scale[o]` and adds `shift[o]` to its bias (folds an
@@ -245,6 +437,9 @@ impl Conv {
         for ((b, s), t) in self.b.iter_mut().zip(scale).zip(shift) {
             *b = *b * s + t;
         }
+        if let Some(wino) = &mut self.wino {
+            wino.scale_outputs(scale);
+        }
     }
 
     /// Output size for an `h x w` input.
@@ -253,40 +448,6 @@ impl Conv {
             (h.div_ceil(self.stride), w.div_ceil(self.stride))
         } else {
             ((h - 1) / self.stride + 1, (w - 1) / self.stride + 1)
-        }
-    }
-
-    /// Fills `rows` (row stride `k*k*ci`) with the im2col rows of output pixels `p0..p1`.
-    #[allow(clippy::too_many_arguments)]
-    fn im2col(
-        &self,
-        x: &[f32],
-        h: usize,
-        w: usize,
-        wo: usize,
-        p0: usize,
-        p1: usize,
-        rows: &mut [f32],
-    ) {
-        let (k, ci, s) = (self.k, self.ci, self.stride);
-        let kk = k * k * ci;
-        let pad = (k / 2) as isize;
-        for (r, p) in (p0..p1).enumerate() {
-            let (oy, ox) = (p / wo, p % wo);
-            let row = &mut rows[r * kk..(r + 1) * kk];
-            for ky in 0..k {
-                let iy = (oy * s) as isize + ky as isize - pad;
-                for kx in 0..k {
-                    let ix = (ox * s) as isize + kx as isize - pad;
-                    let dst = &mut row[(ky * k + kx) * ci..(ky * k + kx + 1) * ci];
-                    if iy < 0 || ix < 0 || iy >= h as isize || ix >= w as isize {
-                        dst.fill(0.0);
-                    } else {
-                        let src = (iy as usize * w + ix as usize) * ci;
-                        dst.copy_from_slice(&x[src..src + ci]);
-                    }
-                }
-            }
         }
     }
 
@@ -325,7 +486,7 @@ impl Conv {
                 if rows.len() < m * kk {
                     rows.resize(m * kk, 0.0);
                 }
-                self.im2col(x, h, w, wo, p0, p1, &mut rows);
+                im2col(self.k, self.ci, self.stride, x, h, w, wo, p0, p1, &mut rows);
                 matmul(m, self.co, kk, &rows, kk, &self.w, out, self.co, false, par);
             });
         }
@@ -344,6 +505,9 @@ impl Conv {
         post: Post<'_>,
         threads: usize,
     ) {
+        if let Some(wino) = &self.wino {
+            return wino.forward(x, h, w, out, &self.b, post, threads);
+        }
         let (ho, wo) = self.out_size(h, w);
         let total = ho * wo;
         assert!(x.len() >= h * w * self.ci && out.len() >= total * self.co);
@@ -381,6 +545,43 @@ impl Conv {
                 post,
                 Parallelism::Rayon(threads),
             );
+        }
+    }
+}
+
+/// Fills `rows` (row stride `k*k*ci`) with the im2col rows of output pixels `p0..p1` of a
+/// `k x k`, stride-`s` convolution of `x: [h, w, ci]` (output width `wo`).
+#[multiversion(targets("x86_64+avx2+fma"))]
+#[allow(clippy::too_many_arguments)]
+fn im2col(
+    k: usize,
+    ci: usize,
+    s: usize,
+    x: &[f32],
+    h: usize,
+    w: usize,
+    wo: usize,
+    p0: usize,
+    p1: usize,
+    rows: &mut [f32],
+) {
+    let kk = k * k * ci;
+    let pad = (k / 2) as isize;
+    for (r, p) in (p0..p1).enumerate() {
+        let (oy, ox) = (p / wo, p % wo);
+        let row = &mut rows[r * kk..(r + 1) * kk];
+        for ky in 0..k {
+            let iy = (oy * s) as isize + ky as isize - pad;
+            for kx in 0..k {
+                let ix = (ox * s) as isize + kx as isize - pad;
+                let dst = &mut row[(ky * k + kx) * ci..(ky * k + kx + 1) * ci];
+                if iy < 0 || ix < 0 || iy >= h as isize || ix >= w as isize {
+                    dst.fill(0.0);
+                } else {
+                    let src = (iy as usize * w + ix as usize) * ci;
+                    dst.copy_from_slice(&x[src..src + ci]);
+                }
+            }
         }
     }
 }
@@ -620,9 +821,106 @@ mod tests {
                     norm_relu(px, &gamma, &beta);
                 }
                 let mut got = data;
-                epilogue(&mut got, co, &bias, Post::NormRelu(&gamma, &beta));
+                let rest = norm_relu_lanes(&mut got, co, &bias, &gamma, &beta);
+                for px in rest.chunks_exact_mut(co) {
+                    px.iter_mut().zip(&bias).for_each(|(v, b)| *v += b);
+                    norm_relu(px, &gamma, &beta);
+                }
                 let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                 assert_eq!(bits(&got), bits(&want), "co {co}, {pixels} pixels");
+            }
+        }
+    }
+
+    /// The epilogue (the AVX2 kernel where the CPU has it and `co % 8 == 0`) against an f64
+    /// norm, and each pixel's result the same bits whether it is in a whole block of 8 or in the
+    /// padded left-over block (so a chunk's boundaries, which follow the thread count, do not
+    /// move the bits).
+    #[test]
+    fn epilogue_norm_matches_f64_and_is_position_free() {
+        let mut state = 0x0bad_5eed_u32;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 17;
+            state ^= state << 5;
+            (state as f32 / u32::MAX as f32) * 4.0 - 2.0
+        };
+        for co in [8, 16, 24, 32, 64] {
+            let pixels = 19;
+            let data: Vec<f32> = (0..co * pixels).map(|_| next() * 2.0 + 0.5).collect();
+            let bias: Vec<f32> = (0..co).map(|_| next()).collect();
+            let gamma: Vec<f32> = (0..co).map(|_| next()).collect();
+            let beta: Vec<f32> = (0..co).map(|_| next()).collect();
+            let post = Post::NormRelu(&gamma, &beta);
+            let mut got = data.clone();
+            epilogue(&mut got, co, &bias, post);
+            for (p, (g, x)) in got.chunks_exact(co).zip(data.chunks_exact(co)).enumerate() {
+                let x: Vec<f64> = x
+                    .iter()
+                    .zip(&bias)
+                    .map(|(v, b)| f64::from(*v + *b))
+                    .collect();
+                let mean = x.iter().sum::<f64>() / co as f64;
+                let var = x.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / co as f64;
+                let inv = 1.0 / (var + NORM_EPS).sqrt();
+                for c in 0..co {
+                    let want =
+                        ((x[c] - mean) * inv * f64::from(gamma[c]) + f64::from(beta[c])).max(0.0);
+                    assert!(
+                        (f64::from(g[c]) - want).abs() <= 1e-5,
+                        "co {co} px {p} c {c}"
+                    );
+                }
+                let mut alone = data[p * co..(p + 1) * co].to_vec();
+                epilogue(&mut alone, co, &bias, post);
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(
+                    bits(&alone),
+                    bits(g),
+                    "co {co} px {p}: block position moved the bits"
+                );
+            }
+        }
+    }
+
+    /// The per-pixel norm against the same norm in f64 (two-pass variance, affine, ReLU), for
+    /// channel counts below, on and off the partial sums' width.
+    #[test]
+    fn norm_matches_an_f64_norm() {
+        let mut state = 0x2545_f491_u32;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 17;
+            state ^= state << 5;
+            (state as f32 / u32::MAX as f32) * 4.0 - 2.0
+        };
+        for co in [1, 3, 8, 16, 33, 64] {
+            for _ in 0..20 {
+                let px: Vec<f32> = (0..co).map(|_| next() * 3.0 + 1.0).collect();
+                let gamma: Vec<f32> = (0..co).map(|_| next()).collect();
+                let beta: Vec<f32> = (0..co).map(|_| next()).collect();
+                let x: Vec<f64> = px.iter().map(|&v| f64::from(v)).collect();
+                let mean = x.iter().sum::<f64>() / co as f64;
+                let var = x.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / co as f64;
+                let inv = 1.0 / (var + NORM_EPS).sqrt();
+                let mut got = px.clone();
+                norm_relu(&mut got, &gamma, &beta);
+                for (c, (&g, &v)) in got.iter().zip(&x).enumerate() {
+                    let want =
+                        ((v - mean) * inv * f64::from(gamma[c]) + f64::from(beta[c])).max(0.0);
+                    assert!(
+                        (f64::from(g) - want).abs() <= 1e-5,
+                        "co {co} c {c}: {g} vs {want}"
+                    );
+                }
+                let mut ln = vec![0.0; co];
+                normalise(&px, &mut ln);
+                for (&g, &v) in ln.iter().zip(&x) {
+                    assert!(
+                        (f64::from(g) - (v - mean) * inv).abs() <= 1e-5,
+                        "layer norm, co {co}"
+                    );
+                }
             }
         }
     }

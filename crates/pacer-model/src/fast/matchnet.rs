@@ -2,6 +2,7 @@
 //! fused (see the parent module's docs for the folds).
 
 use gemm::Parallelism;
+use multiversion::multiversion;
 use rayon::prelude::*;
 
 use super::conv::{
@@ -32,7 +33,7 @@ impl Cna {
         let w = src.get(&format!("{name}.conv.weight"), &shape)?;
         let b = src.get(&format!("{name}.conv.bias"), &[co])?;
         Ok(Cna {
-            conv: Conv::from_burn(&w, &shape, Some(&b), stride),
+            conv: Conv::from_burn(&w, &shape, Some(&b), stride).with_winograd(),
             gamma: src.get(&format!("{name}.norm.gamma"), &[co])?,
             beta: src.get(&format!("{name}.norm.beta"), &[co])?,
         })
@@ -167,6 +168,7 @@ impl Encoder {
 
 /// Per 4x4 cell of `x: [3, h, w]` (channels first): mean of each channel, then the standard
 /// deviation of each, as `[h/4 * w/4, 6]`.
+#[multiversion(targets("x86_64+avx2+fma"))]
 fn colour_stats(x: &[f32], h: usize, w: usize) -> Vec<f32> {
     let (h4, w4) = (h / 4, w / 4);
     let plane = h * w;
@@ -539,7 +541,7 @@ impl FastMatch {
         pool: &mut Pool,
         threads: usize,
     ) {
-        let (c, d, heads, dw) = (self.c, self.d, self.heads, self.dw);
+        let (c, d, dw) = (self.c, self.d, self.dw);
         let (h2, w2, h4, w4) = (h / 2, w / 2, h / 4, w / 4);
         let n = h4 * w4;
         let n2 = h2 * w2;
@@ -567,80 +569,17 @@ impl FastMatch {
         let mut mixed = pool.take(n * d);
         let mut up_tmp = pool.take(n * 4 * dw);
         let mut d1 = pool.take(n2 * dw);
-        let dh = d / heads;
         for (ci, ctx) in contexts.iter().enumerate() {
-            let t = ctx.t;
-            let kz = d + heads * t;
             // Attention, matched unit and the prior/matched mix, fused per chunk of pixels.
             let chunk = 64usize;
             let body = |i: usize, mix: &mut [f32]| {
-                let p0 = i * chunk;
-                let m = mix.len() / d;
-                let mut z = vec![0.0f32; m * kz];
-                let mut null_w = vec![0.0f32; m];
-                // Colour distances to the tokens; the null token's stays 0.
-                let mut dist = vec![0.0f32; t];
-                for r in 0..m {
-                    let p = p0 + r;
-                    let zr = &mut z[r * kz..(r + 1) * kz];
-                    zr[..d].copy_from_slice(&f[p * d..(p + 1) * d]);
-                    let qi = &q[p * d..(p + 1) * d];
-                    let cell = &cells[p * 6..(p + 1) * 6];
-                    for (j, dj) in dist.iter_mut().enumerate().take(t - 1) {
-                        *dj = cell
-                            .iter()
-                            .zip(&ctx.stats[j * 6..(j + 1) * 6])
-                            .map(|(a, b)| (a - b) * (a - b))
-                            .sum();
-                    }
-                    let mut nw = 0.0;
-                    for hh in 0..heads {
-                        let scores = &mut zr[d + hh * t..d + (hh + 1) * t];
-                        let qh = &qi[hh * dh..(hh + 1) * dh];
-                        for (j, s) in scores.iter_mut().enumerate() {
-                            let kj = &ctx.keys[j * d + hh * dh..j * d + (hh + 1) * dh];
-                            let dot: f32 = qh.iter().zip(kj).map(|(a, b)| a * b).sum();
-                            *s = dot - self.colour_scale[hh] * dist[j];
-                        }
-                        softmax_in_place(scores);
-                        nw += scores[t - 1];
-                    }
-                    null_w[r] = nw / heads as f32;
-                }
-                matmul(
-                    m,
-                    d,
-                    kz,
-                    &z,
-                    kz,
-                    &ctx.w_matched,
-                    mix,
-                    d,
-                    false,
-                    Parallelism::None,
-                );
-                epilogue(
-                    mix,
-                    d,
-                    &ctx.b_matched,
-                    Post::NormRelu(&self.matched.gamma, &self.matched.beta),
-                );
-                for (r, px) in mix.chunks_exact_mut(d).enumerate() {
-                    let nw = null_w[r];
-                    let pr = &prior[(p0 + r) * d..(p0 + r + 1) * d];
-                    match &ctx.prior_film {
-                        None => {
-                            for (v, pv) in px.iter_mut().zip(pr) {
-                                *v = pv * nw + *v * (1.0 - nw);
-                            }
-                        }
-                        Some((gain, shift)) => {
-                            for (((v, pv), g), b) in px.iter_mut().zip(pr).zip(gain).zip(shift) {
-                                *v = (pv * g + b) * nw + *v * (1.0 - nw);
-                            }
-                        }
-                    }
-                }
+                let feats = Feats {
+                    f: &f,
+                    q: &q,
+                    cells: &cells,
+                    prior: &prior,
+                };
+                attend_chunk(self, ctx, &feats, i * chunk, mix);
             };
             if threads > 1 {
                 mixed
@@ -657,80 +596,26 @@ impl FastMatch {
                 .forward(&mixed, h4, w4, &mut up_tmp, &mut cat1, ld1, 0, threads);
             self.dec1.forward(&cat1, h2, w2, &mut d1, threads);
             let logits = &mut out[ci * plane..(ci + 1) * plane];
-            self.full_res(&d1, &x, mask, h, w, logits, threads);
+            self.full_res(&d1, bev, mask, h, w, logits, threads);
         }
         pool.give([x, f, s1, qhat, q, prior, cat1, mixed, up_tmp, d1]);
     }
 
     /// `up0 -> dec0 -> head`, folded: one GEMM per row of 1/2-resolution pixels gives the
-    /// `dec0` pre-activations of its four children, then the RGB term, norm, ReLU, head, mask.
+    /// `dec0` pre-activations of its four children, then the RGB term (from `bev: [3, h, w]`),
+    /// norm, ReLU, head, mask.
     #[allow(clippy::too_many_arguments)]
     fn full_res(
         &self,
         d1: &[f32],
-        rgb: &[f32],
+        bev: &[f32],
         mask: &[f32],
         h: usize,
         w: usize,
         logits: &mut [f32],
         threads: usize,
     ) {
-        let dw = self.dw;
-        let dh = dw / 2;
-        let w2 = w / 2;
-        let body = |i: usize, rows: &mut [f32]| {
-            let mut z = vec![0.0f32; w2 * 4 * dh];
-            matmul(
-                w2,
-                4 * dh,
-                dw,
-                &d1[i * w2 * dw..],
-                dw,
-                &self.dec0_w,
-                &mut z,
-                4 * dh,
-                false,
-                Parallelism::None,
-            );
-            // Channel-major over the row's pixels, so that every step below is a loop over
-            // pixels that vectorises; per pixel the arithmetic (and its order) is exactly
-            // `norm_relu` and the head's dot product, so the logits are the same bits.
-            let mut pre = vec![0.0f32; dh * w];
-            let (mut mean, mut inv, mut acc) = (vec![0.0f32; w], vec![0.0f32; w], vec![0.0f32; w]);
-            for u in 0..2 {
-                let y = 2 * i + u;
-                for xx in 0..w {
-                    let (j, v) = (xx / 2, xx % 2);
-                    let zr = &z[(j * 4 + u * 2 + v) * dh..][..dh];
-                    let px = &rgb[(y * w + xx) * 3..][..3];
-                    for co in 0..dh {
-                        pre[co * w + xx] = zr[co]
-                            + self.dec0_b[co]
-                            + px[0] * self.dec0_rgb[co]
-                            + px[1] * self.dec0_rgb[dh + co]
-                            + px[2] * self.dec0_rgb[2 * dh + co];
-                    }
-                }
-                lane_stats(&pre, dh, &mut mean, &mut inv);
-                let rows_of = |co: usize| &pre[co * w..(co + 1) * w];
-                acc.fill(-0.0);
-                for co in 0..dh {
-                    let (g, b, hw) = (
-                        self.dec0_norm.gamma[co],
-                        self.dec0_norm.beta[co],
-                        self.head_w[co],
-                    );
-                    for (((a, &x), &m), &k) in acc.iter_mut().zip(rows_of(co)).zip(&mean).zip(&inv)
-                    {
-                        *a += ((x - m) * k * g + b).max(0.0) * hw;
-                    }
-                }
-                let out = &mut rows[u * w..(u + 1) * w];
-                for ((o, &a), &mk) in out.iter_mut().zip(&acc).zip(&mask[y * w..]) {
-                    *o = (a + self.head_b) * mk;
-                }
-            }
-        };
+        let body = |i: usize, rows: &mut [f32]| full_res_rows(self, d1, bev, mask, h, w, i, rows);
         let logits = &mut logits[..h * w];
         if threads > 1 {
             logits
@@ -742,6 +627,201 @@ impl FastMatch {
                 .chunks_mut(2 * w)
                 .enumerate()
                 .for_each(|(i, r)| body(i, r));
+        }
+    }
+}
+
+/// The BEV side's per-pixel features at 1/4 resolution that the attention reads.
+struct Feats<'a> {
+    /// `[n, d]` encoder features.
+    f: &'a [f32],
+    /// `[n, d]` queries.
+    q: &'a [f32],
+    /// `[n, 6]` colour statistics of each 4x4 cell.
+    cells: &'a [f32],
+    /// `[n, d]` the prior path's output.
+    prior: &'a [f32],
+}
+
+/// Attention, `matched` unit and the prior/matched mix for the pixels `p0..` of `mix`
+/// (`[m, d]`), fused while they are in cache.
+#[multiversion(targets("x86_64+avx2+fma"))]
+fn attend_chunk<'a>(
+    net: &FastMatch,
+    ctx: &MatchContext,
+    fe: &Feats<'a>,
+    p0: usize,
+    mix: &mut [f32],
+) {
+    let (d, heads, t) = (net.d, net.heads, ctx.t);
+    let (f, q, cells, prior) = (fe.f, fe.q, fe.cells, fe.prior);
+    let dh = d / heads;
+    let kz = d + heads * t;
+    let m = mix.len() / d;
+    let mut z = vec![0.0f32; m * kz];
+    let mut null_w = vec![0.0f32; m];
+    // Colour distances to the tokens; the null token's stays 0.
+    let mut dist = vec![0.0f32; t];
+    for r in 0..m {
+        let p = p0 + r;
+        let zr = &mut z[r * kz..(r + 1) * kz];
+        zr[..d].copy_from_slice(&f[p * d..(p + 1) * d]);
+        let qi = &q[p * d..(p + 1) * d];
+        let cell = &cells[p * 6..(p + 1) * 6];
+        for (j, dj) in dist.iter_mut().enumerate().take(t - 1) {
+            *dj = cell
+                .iter()
+                .zip(&ctx.stats[j * 6..(j + 1) * 6])
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum();
+        }
+        let mut nw = 0.0;
+        for hh in 0..heads {
+            let scores = &mut zr[d + hh * t..d + (hh + 1) * t];
+            let qh = &qi[hh * dh..(hh + 1) * dh];
+            for (j, s) in scores.iter_mut().enumerate() {
+                let kj = &ctx.keys[j * d + hh * dh..j * d + (hh + 1) * dh];
+                let dot: f32 = qh.iter().zip(kj).map(|(a, b)| a * b).sum();
+                *s = dot - net.colour_scale[hh] * dist[j];
+            }
+            softmax_in_place(scores);
+            nw += scores[t - 1];
+        }
+        null_w[r] = nw / heads as f32;
+    }
+    matmul(
+        m,
+        d,
+        kz,
+        &z,
+        kz,
+        &ctx.w_matched,
+        mix,
+        d,
+        false,
+        Parallelism::None,
+    );
+    epilogue(
+        mix,
+        d,
+        &ctx.b_matched,
+        Post::NormRelu(&net.matched.gamma, &net.matched.beta),
+    );
+    for (r, px) in mix.chunks_exact_mut(d).enumerate() {
+        let nw = null_w[r];
+        let pr = &prior[(p0 + r) * d..(p0 + r + 1) * d];
+        match &ctx.prior_film {
+            None => {
+                for (v, pv) in px.iter_mut().zip(pr) {
+                    *v = pv * nw + *v * (1.0 - nw);
+                }
+            }
+            Some((gain, shift)) => {
+                for (((v, pv), g), b) in px.iter_mut().zip(pr).zip(gain).zip(shift) {
+                    *v = (pv * g + b) * nw + *v * (1.0 - nw);
+                }
+            }
+        }
+    }
+}
+
+/// Full-resolution rows `2 i` and `2 i + 1` of the logits (see [`FastMatch::full_res`]).
+#[multiversion(targets("x86_64+avx2+fma"))]
+#[allow(clippy::too_many_arguments)]
+fn full_res_rows(
+    net: &FastMatch,
+    d1: &[f32],
+    bev: &[f32],
+    mask: &[f32],
+    h: usize,
+    w: usize,
+    i: usize,
+    rows: &mut [f32],
+) {
+    let dw = net.dw;
+    let dh = dw / 2;
+    let w2 = w / 2;
+    let plane = h * w;
+    let d1row = &d1[i * w2 * dw..][..w2 * dw];
+    assert!(net.dec0_w.len() >= dw * 4 * dh);
+    // The pre-activations come out of the GEMM channel-major, `[(v, co), j]` for the children
+    // `(2 i + u, 2 j + v)`, so that every step below is a loop over the row's pixels that
+    // vectorises (one lane per pixel); only the logits are written interleaved.
+    let mut pre = vec![0.0f32; 2 * dh * w2];
+    let (mut mean, mut inv, mut acc) = (vec![0.0f32; w2], vec![0.0f32; w2], vec![0.0f32; w2]);
+    let mut rgb = vec![0.0f32; 3 * w2];
+    for u in 0..2 {
+        let y = 2 * i + u;
+        // SAFETY: dst is `[2 dh, w2]` dense (`pre`); lhs element (m, k) is
+        // `dec0_w[k * 4 dh + 2 u dh + m]` with m < 2 dh, k < dw, inside `[dw, 4 dh]`
+        // (asserted); rhs element (k, n) is `d1row[n * dw + k]`, inside `[w2, dw]`.
+        unsafe {
+            gemm::gemm(
+                2 * dh,
+                w2,
+                dw,
+                pre.as_mut_ptr(),
+                1,
+                w2 as isize,
+                false,
+                net.dec0_w.as_ptr().add(2 * u * dh),
+                (4 * dh) as isize,
+                1,
+                d1row.as_ptr(),
+                dw as isize,
+                1,
+                1.0,
+                1.0,
+                false,
+                false,
+                false,
+                Parallelism::None,
+            );
+        }
+        for v in 0..2 {
+            for (c, dst) in rgb.chunks_exact_mut(w2).enumerate() {
+                let src = &bev[c * plane + y * w..][..w];
+                for (d, s) in dst.iter_mut().zip(src.iter().skip(v).step_by(2)) {
+                    *d = *s;
+                }
+            }
+            let (r, rest) = rgb.split_at(w2);
+            let (g, bl) = rest.split_at(w2);
+            let pv = &mut pre[v * dh * w2..(v + 1) * dh * w2];
+            for (co, row) in pv.chunks_exact_mut(w2).enumerate() {
+                let (b, k0, k1, k2) = (
+                    net.dec0_b[co],
+                    net.dec0_rgb[co],
+                    net.dec0_rgb[dh + co],
+                    net.dec0_rgb[2 * dh + co],
+                );
+                for (((x, &r), &g), &bl) in row.iter_mut().zip(r).zip(g).zip(bl) {
+                    *x = *x + b + r * k0 + g * k1 + bl * k2;
+                }
+            }
+            lane_stats(pv, dh, &mut mean, &mut inv);
+            acc.fill(-0.0);
+            for (co, row) in pv.chunks_exact(w2).enumerate() {
+                let (g, b, hw) = (
+                    net.dec0_norm.gamma[co],
+                    net.dec0_norm.beta[co],
+                    net.head_w[co],
+                );
+                for (((a, &x), &m), &k) in acc.iter_mut().zip(row).zip(&mean).zip(&inv) {
+                    *a += ((x - m) * k * g + b).max(0.0) * hw;
+                }
+            }
+            let out = &mut rows[u * w..(u + 1) * w];
+            let mk = &mask[y * w..(y + 1) * w];
+            for ((o, &a), &m) in out
+                .iter_mut()
+                .skip(v)
+                .step_by(2)
+                .zip(&acc)
+                .zip(mk.iter().skip(v).step_by(2))
+            {
+                *o = (a + net.head_b) * m;
+            }
         }
     }
 }

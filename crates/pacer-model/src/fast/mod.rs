@@ -27,6 +27,7 @@
 pub(crate) mod conv;
 mod matchnet;
 mod unet;
+mod winograd;
 
 use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};

@@ -17,7 +17,7 @@ struct Block {
 fn folded_conv(src: &mut dyn Source, conv: &str, bn: &str, ci: usize, co: usize) -> Result<Conv> {
     let shape = [co, ci, 3, 3];
     let w = src.get(&format!("{conv}.weight"), &shape)?;
-    let mut c = Conv::from_burn(&w, &shape, None, 1);
+    let mut c = Conv::from_burn(&w, &shape, None, 1).with_winograd();
     let gamma = src.get(&format!("{bn}.gamma"), &[co])?;
     let beta = src.get(&format!("{bn}.beta"), &[co])?;
     let mean = src.get(&format!("{bn}.running_mean"), &[co])?;

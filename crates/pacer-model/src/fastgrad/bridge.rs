@@ -95,6 +95,7 @@ pub(super) fn linear_of(l: &Linear) -> Result<Conv> {
         co,
         w: param_values(&l.weight)?,
         b: bias_of(&l.bias, co)?,
+        wino: None,
     })
 }
 

@@ -9,6 +9,7 @@
 //! sum in a fixed order whatever the thread count (the training run's determinism).
 
 use crate::blocks::NORM_EPS;
+use crate::fast::conv::{dot8, sum8};
 pub(crate) use crate::fast::conv::{Conv, UpConv};
 
 /// One sample's activation, `[h, w, c]` row-major.
@@ -448,39 +449,6 @@ impl UpConv {
 pub(crate) struct NormCache {
     pub xhat: Vec<f32>,
     pub inv: Vec<f32>,
-}
-
-/// `sum_i a[i] * b[i]` in eight interleaved partial sums. The training path does not need
-/// burn's summation order, only a fixed one, and the partial sums let the compiler vectorise
-/// the few-channel reductions of the norm (a plain sequential f32 sum cannot be).
-#[inline]
-fn dot8(a: &[f32], b: &[f32]) -> f32 {
-    let mut acc = [0.0f32; 8];
-    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    for (x, y) in ca.zip(cb) {
-        for l in 0..8 {
-            acc[l] += x[l] * y[l];
-        }
-    }
-    let mut s = acc.iter().sum::<f32>();
-    for (x, y) in ra.iter().zip(rb) {
-        s += x * y;
-    }
-    s
-}
-
-#[inline]
-fn sum8(a: &[f32]) -> f32 {
-    let mut acc = [0.0f32; 8];
-    let ca = a.chunks_exact(8);
-    let r = ca.remainder();
-    for x in ca {
-        for l in 0..8 {
-            acc[l] += x[l];
-        }
-    }
-    acc.iter().sum::<f32>() + r.iter().sum::<f32>()
 }
 
 /// `relu(gamma * (y - mean) / sqrt(var + eps) + beta)` per pixel over channels (without the
