@@ -677,6 +677,18 @@ pub fn fast_rss(dir: &Path, threads: usize, frames: usize) -> Result<Figure> {
     Ok(Figure::new(format!("rss/fast/{threads}t"), &times))
 }
 
+/// `frames` context encodings of the default model's fast path on 1 thread, the part an
+/// uncached frame adds: a profiling target (`pacer bench --child loop-encode-1`).
+pub fn fast_encode_loop(dir: &Path, frames: usize) -> Result<Figure> {
+    let fast = FastGenerator::load_with_threads(dir, 1)?;
+    let frame = Frame::new(3, 1)?;
+    let times = time_ms(2, frames, || {
+        fast.encode_context(&frame.context)?;
+        Ok(())
+    })?;
+    Ok(Figure::new("encode/fast/1t", &times))
+}
+
 /// Peak RSS of the default model's burn path on `dev` after a few frames (for a child
 /// process).
 pub fn burn_rss(dir: &Path, dev: &Device) -> Result<Figure> {

@@ -68,6 +68,7 @@ fn child(item: &str, model: &std::path::Path, dev: &Device) -> Result<Figure> {
         "paper-burn" => pacer_bench::unet_burn_frame(&UnetConfig::paper(), 2, dev)?,
         "rss-fast-2" => pacer_bench::fast_rss(model, 2, 10)?,
         "loop-fast-1" => pacer_bench::fast_rss(model, 1, 1000)?,
+        "loop-encode-1" => pacer_bench::fast_encode_loop(model, 2000)?,
         "rss-burn" => pacer_bench::burn_rss(model, dev)?,
         other => bail!("unknown child item {other}"),
     };

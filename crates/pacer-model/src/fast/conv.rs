@@ -551,6 +551,10 @@ impl Conv {
 
 /// Fills `rows` (row stride `k*k*ci`) with the im2col rows of output pixels `p0..p1` of a
 /// `k x k`, stride-`s` convolution of `x: [h, w, ci]` (output width `wo`).
+///
+/// A tap row's `k` input pixels are contiguous, so away from the border each is one copy of
+/// `k * ci` values; with the usual channel counts a constant, so that the copies are inline
+/// moves rather than calls (a 3x3 convolution of an RGB image copies 9 floats per tap row).
 #[multiversion(targets("x86_64+avx2+fma"))]
 #[allow(clippy::too_many_arguments)]
 fn im2col(
@@ -565,24 +569,54 @@ fn im2col(
     p1: usize,
     rows: &mut [f32],
 ) {
-    let kk = k * k * ci;
-    let pad = (k / 2) as isize;
-    for (r, p) in (p0..p1).enumerate() {
-        let (oy, ox) = (p / wo, p % wo);
-        let row = &mut rows[r * kk..(r + 1) * kk];
-        for ky in 0..k {
-            let iy = (oy * s) as isize + ky as isize - pad;
-            for kx in 0..k {
-                let ix = (ox * s) as isize + kx as isize - pad;
-                let dst = &mut row[(ky * k + kx) * ci..(ky * k + kx + 1) * ci];
-                if iy < 0 || ix < 0 || iy >= h as isize || ix >= w as isize {
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn body(
+        k: usize,
+        ci: usize,
+        s: usize,
+        x: &[f32],
+        h: usize,
+        w: usize,
+        wo: usize,
+        p0: usize,
+        p1: usize,
+        rows: &mut [f32],
+    ) {
+        let kk = k * k * ci;
+        let run = k * ci;
+        let pad = (k / 2) as isize;
+        for (r, p) in (p0..p1).enumerate() {
+            let (oy, ox) = (p / wo, p % wo);
+            let row = &mut rows[r * kk..(r + 1) * kk];
+            let ix0 = (ox * s) as isize - pad;
+            let inside = ix0 >= 0 && ix0 + k as isize <= w as isize;
+            for (ky, dst) in row.chunks_exact_mut(run).enumerate() {
+                let iy = (oy * s) as isize + ky as isize - pad;
+                if iy < 0 || iy >= h as isize {
                     dst.fill(0.0);
+                } else if inside {
+                    let src = (iy as usize * w + ix0 as usize) * ci;
+                    dst.copy_from_slice(&x[src..src + run]);
                 } else {
-                    let src = (iy as usize * w + ix as usize) * ci;
-                    dst.copy_from_slice(&x[src..src + ci]);
+                    for (kx, d) in dst.chunks_exact_mut(ci).enumerate() {
+                        let ix = ix0 + kx as isize;
+                        if ix < 0 || ix >= w as isize {
+                            d.fill(0.0);
+                        } else {
+                            let src = (iy as usize * w + ix as usize) * ci;
+                            d.copy_from_slice(&x[src..src + ci]);
+                        }
+                    }
                 }
             }
         }
+    }
+    match (k, ci) {
+        (3, 3) => body(3, 3, s, x, h, w, wo, p0, p1, rows),
+        (3, 16) => body(3, 16, s, x, h, w, wo, p0, p1, rows),
+        (3, 32) => body(3, 32, s, x, h, w, wo, p0, p1, rows),
+        _ => body(k, ci, s, x, h, w, wo, p0, p1, rows),
     }
 }
 

@@ -9,7 +9,7 @@ use super::conv::{
     epilogue, gemm_rows, lane_stats, linear, matmul, normalise, to_channels_last, Conv, Pool, Post,
     UpConv,
 };
-use super::Source;
+use super::{math, Source};
 use crate::error::Result;
 use crate::matchnet::MatchConfig;
 
@@ -196,8 +196,10 @@ fn colour_stats(x: &[f32], h: usize, w: usize) -> Vec<f32> {
 pub(crate) struct MatchContext {
     /// Tokens `T = 2n + 1` (the last is the null token).
     t: usize,
-    /// `[T, d]`, scaled per head by `temperature / sqrt(d / heads)`.
-    keys: Vec<f32>,
+    /// The keys as the scores' GEMM operand: `[d, heads * T]`, block-diagonal (row `h dh + e`,
+    /// column `h T + j` holds element `e` of head `h` of key `j`, scaled per head by
+    /// `temperature / sqrt(d / heads)`; zero across heads).
+    score_w: Vec<f32>,
     /// `[2n, 6]` colour statistics of the patches.
     stats: Vec<f32>,
     /// `[d + heads * T, d]`: the `matched` unit's weights on `F`, then for each (head, token)
@@ -482,6 +484,12 @@ impl FastMatch {
                 row[h * dh..(h + 1) * dh].iter_mut().for_each(|v| *v *= s);
             }
         }
+        let mut score_w = vec![0.0f32; d * heads * t];
+        for (j, key) in keys.chunks_exact(d).enumerate() {
+            for (c, &k) in key.iter().enumerate() {
+                score_w[c * heads * t + (c / dh) * t + j] = k;
+            }
+        }
         let mut values: Vec<Vec<f32>> = tok.iter().map(|v| self.value_proj.apply(v)).collect();
         values.push(self.null_value.clone());
 
@@ -520,7 +528,7 @@ impl FastMatch {
         let b_matched = linear(&self.out_proj.b, wa, &self.matched.conv.b);
         MatchContext {
             t,
-            keys,
+            score_w,
             stats,
             w_matched,
             b_matched,
@@ -655,19 +663,33 @@ fn attend_chunk<'a>(
 ) {
     let (d, heads, t) = (net.d, net.heads, ctx.t);
     let (f, q, cells, prior) = (fe.f, fe.q, fe.cells, fe.prior);
-    let dh = d / heads;
     let kz = d + heads * t;
     let m = mix.len() / d;
     let mut z = vec![0.0f32; m * kz];
     let mut null_w = vec![0.0f32; m];
+    // Every (head, token) score of the chunk in one GEMM, written beside each pixel's features.
+    for (zr, fr) in z
+        .chunks_exact_mut(kz)
+        .zip(f[p0 * d..(p0 + m) * d].chunks_exact(d))
+    {
+        zr[..d].copy_from_slice(fr);
+    }
+    matmul(
+        m,
+        heads * t,
+        d,
+        &q[p0 * d..],
+        d,
+        &ctx.score_w,
+        &mut z[d..],
+        kz,
+        false,
+        Parallelism::None,
+    );
     // Colour distances to the tokens; the null token's stays 0.
     let mut dist = vec![0.0f32; t];
-    for r in 0..m {
-        let p = p0 + r;
-        let zr = &mut z[r * kz..(r + 1) * kz];
-        zr[..d].copy_from_slice(&f[p * d..(p + 1) * d]);
-        let qi = &q[p * d..(p + 1) * d];
-        let cell = &cells[p * 6..(p + 1) * 6];
+    for (r, zr) in z.chunks_exact_mut(kz).enumerate() {
+        let cell = &cells[(p0 + r) * 6..(p0 + r + 1) * 6];
         for (j, dj) in dist.iter_mut().enumerate().take(t - 1) {
             *dj = cell
                 .iter()
@@ -675,17 +697,21 @@ fn attend_chunk<'a>(
                 .map(|(a, b)| (a - b) * (a - b))
                 .sum();
         }
+        let scores = &mut zr[d..];
+        // Softmax per head: shift by the head's largest score, exp over the whole row at once
+        // (it vectorises), then scale by the head's sum.
+        for (hh, sh) in scores.chunks_exact_mut(t).enumerate() {
+            let cs = net.colour_scale[hh];
+            sh.iter_mut().zip(&dist).for_each(|(s, dj)| *s -= cs * dj);
+            let mx = sh.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
+            sh.iter_mut().for_each(|s| *s -= mx);
+        }
+        math::exp_in_place(scores);
         let mut nw = 0.0;
-        for hh in 0..heads {
-            let scores = &mut zr[d + hh * t..d + (hh + 1) * t];
-            let qh = &qi[hh * dh..(hh + 1) * dh];
-            for (j, s) in scores.iter_mut().enumerate() {
-                let kj = &ctx.keys[j * d + hh * dh..j * d + (hh + 1) * dh];
-                let dot: f32 = qh.iter().zip(kj).map(|(a, b)| a * b).sum();
-                *s = dot - net.colour_scale[hh] * dist[j];
-            }
-            softmax_in_place(scores);
-            nw += scores[t - 1];
+        for sh in scores.chunks_exact_mut(t) {
+            let inv = 1.0 / sh.iter().sum::<f32>();
+            sh.iter_mut().for_each(|s| *s *= inv);
+            nw += sh[t - 1];
         }
         null_w[r] = nw / heads as f32;
     }

@@ -26,6 +26,7 @@
 
 pub(crate) mod conv;
 mod matchnet;
+mod math;
 mod unet;
 mod winograd;
 
@@ -469,7 +470,8 @@ impl FastGenerator {
         logits
             .chunks_exact(plane)
             .map(|l| {
-                let cost = l.iter().map(|&x| 1.0 / (1.0 + (-x).exp())).collect();
+                let mut cost = vec![0.0; plane];
+                math::sigmoid_into(l, &mut cost);
                 Ok(Costmap::new(h, w, cost, valid.to_vec())?)
             })
             .collect()
