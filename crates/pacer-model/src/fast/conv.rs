@@ -829,8 +829,75 @@ impl Pool {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
+
+    /// Direct `k x k` convolution (padding `k / 2`, the conv's stride) in f64: the reference.
+    pub(crate) fn direct_conv(x: &[f32], h: usize, w: usize, conv: &Conv) -> Vec<f64> {
+        let (k, s, ci, co) = (conv.k, conv.stride, conv.ci, conv.co);
+        let (ho, wo) = conv.out_size(h, w);
+        let pad = (k / 2) as isize;
+        let mut y = vec![0.0f64; ho * wo * co];
+        for oy in 0..ho {
+            for ox in 0..wo {
+                for o in 0..co {
+                    let mut acc = f64::from(conv.b[o]);
+                    for ky in 0..k {
+                        for kx in 0..k {
+                            let iy = (oy * s) as isize + ky as isize - pad;
+                            let ix = (ox * s) as isize + kx as isize - pad;
+                            if iy < 0 || ix < 0 || iy >= h as isize || ix >= w as isize {
+                                continue;
+                            }
+                            for c in 0..ci {
+                                let tap = ((ky * k + kx) * ci + c) * co + o;
+                                acc += f64::from(x[(iy as usize * w + ix as usize) * ci + c])
+                                    * f64::from(conv.w[tap]);
+                            }
+                        }
+                    }
+                    y[(oy * wo + ox) * co + o] = acc;
+                }
+            }
+        }
+        y
+    }
+
+    /// The im2col path (whole tap rows inside, per tap at the border, the constant channel
+    /// counts and others) against the direct convolution, stride 1 and 2, odd and even sizes.
+    #[test]
+    fn im2col_convolution_matches_the_direct_one() {
+        let mut state = 0x51ed_2701_u32;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 17;
+            state ^= state << 5;
+            (state as f32 / u32::MAX as f32) * 2.0 - 1.0
+        };
+        for (h, w, ci, co, stride) in [
+            (9, 12, 3, 16, 2),
+            (8, 8, 16, 32, 2),
+            (7, 5, 32, 8, 2),
+            (6, 7, 5, 4, 1),
+            (1, 3, 3, 2, 2),
+            (4, 4, 32, 16, 1),
+        ] {
+            let shape = [co, ci, 3, 3];
+            let wt: Vec<f32> = (0..co * ci * 9).map(|_| next() * 0.3).collect();
+            let b: Vec<f32> = (0..co).map(|_| next()).collect();
+            let conv = Conv::from_burn(&wt, &shape, Some(&b), stride);
+            let x: Vec<f32> = (0..h * w * ci).map(|_| next()).collect();
+            let want = direct_conv(&x, h, w, &conv);
+            let mut got = vec![f32::NAN; want.len()];
+            conv.forward(&x, h, w, &mut got, Post::Linear, 1);
+            for (g, r) in got.iter().zip(&want) {
+                assert!(
+                    (f64::from(*g) - r).abs() <= 1e-5,
+                    "{h}x{w} {ci}->{co} s{stride}"
+                );
+            }
+        }
+    }
 
     /// The blocked epilogue gives the per-pixel `norm_relu` bit for bit, on whole blocks and on
     /// the pixels left over, for narrow and wide channel counts.

@@ -383,6 +383,7 @@ fn output_tile(
 
 #[cfg(test)]
 mod tests {
+    use super::super::conv::tests::direct_conv;
     use super::super::conv::Conv;
     use super::*;
 
@@ -394,34 +395,6 @@ mod tests {
             state ^= state << 5;
             (state as f32 / u32::MAX as f32) * 2.0 - 1.0
         }
-    }
-
-    /// Direct 3x3 convolution, padding 1, in f64: the reference.
-    fn direct(x: &[f32], h: usize, w: usize, conv: &Conv) -> Vec<f64> {
-        let (ci, co) = (conv.ci, conv.co);
-        let mut y = vec![0.0f64; h * w * co];
-        for oy in 0..h {
-            for ox in 0..w {
-                for o in 0..co {
-                    let mut s = f64::from(conv.b[o]);
-                    for ky in 0..3 {
-                        for kx in 0..3 {
-                            let (iy, ix) = (oy as isize + ky - 1, ox as isize + kx - 1);
-                            if iy < 0 || ix < 0 || iy >= h as isize || ix >= w as isize {
-                                continue;
-                            }
-                            for c in 0..ci {
-                                let tap = ((ky * 3 + kx) as usize * ci + c) * co + o;
-                                s += f64::from(x[(iy as usize * w + ix as usize) * ci + c])
-                                    * f64::from(conv.w[tap]);
-                            }
-                        }
-                    }
-                    y[(oy * w + ox) * co + o] = s;
-                }
-            }
-        }
-        y
     }
 
     /// Against a direct f64 convolution and the im2col path, on odd and even sizes, channel
@@ -445,7 +418,7 @@ mod tests {
             let b: Vec<f32> = (0..co).map(|_| next()).collect();
             let conv = Conv::from_burn(&wt, &shape, Some(&b), 1);
             let x: Vec<f32> = (0..h * w * ci).map(|_| next()).collect();
-            let want = direct(&x, h, w, &conv);
+            let want = direct_conv(&x, h, w, &conv);
             let wino = Winograd::new(&conv.w, ci, co);
             let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
             for threads in [1, 2] {

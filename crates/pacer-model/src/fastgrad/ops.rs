@@ -8,6 +8,8 @@
 //! All GEMMs run single-threaded: the caller parallelises over samples, which keeps every
 //! sum in a fixed order whatever the thread count (the training run's determinism).
 
+use multiversion::multiversion;
+
 use crate::blocks::NORM_EPS;
 use crate::fast::conv::{dot8, sum8};
 pub(crate) use crate::fast::conv::{Conv, UpConv};
@@ -454,6 +456,7 @@ pub(crate) struct NormCache {
 /// `relu(gamma * (y - mean) / sqrt(var + eps) + beta)` per pixel over channels (without the
 /// ReLU when `!relu`: a layer norm); `y` becomes the output and the cache holds what the
 /// backward needs.
+#[multiversion(targets("x86_64+avx2+fma"))]
 pub(crate) fn norm_forward(y: &mut Act, gamma: &[f32], beta: &[f32], relu: bool) -> NormCache {
     let c = y.c;
     let inv_n = 1.0 / c as f32;
@@ -478,6 +481,7 @@ pub(crate) fn norm_forward(y: &mut Act, gamma: &[f32], beta: &[f32], relu: bool)
 
 /// Backward of [`norm_forward`]: accumulates `dgamma`, `dbeta` and turns `dout` into the
 /// gradient of the pre-norm values, in place.
+#[multiversion(targets("x86_64+avx2+fma"))]
 pub(crate) fn norm_backward(
     cache: &NormCache,
     gamma: &[f32],
