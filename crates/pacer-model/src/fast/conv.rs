@@ -373,6 +373,12 @@ pub(crate) fn normalise(src: &[f32], dst: &mut [f32]) {
     dst.iter_mut().for_each(|d| *d *= inv);
 }
 
+/// The most channel pairs (`ci x co`) a convolution is given Winograd weights for. Beyond
+/// 512 x 512 the transformed weights (16/9 of the direct ones) are most of a network's memory
+/// (the paper-width U-Net's deepest levels hold most of its 2.2 GB), and such layers have few
+/// pixels, so reading 1.8x the weights per frame costs about what the saved multiplies gain.
+const WINOGRAD_MAX_PAIRS: usize = 512 * 512;
+
 /// A convolution with a square `k x k` kernel (1 or 3), padding `k / 2`, and its bias, with the
 /// weights repacked for the GEMM as `[(ky, kx, ci), co]`.
 #[derive(Debug, Clone)]
@@ -381,7 +387,7 @@ pub(crate) struct Conv {
     pub stride: usize,
     pub ci: usize,
     pub co: usize,
-    /// `[k * k * ci, co]` row-major.
+    /// `[k * k * ci, co]` row-major; empty once [`Conv::with_winograd`] replaced it.
     pub w: Vec<f32>,
     /// `[co]`.
     pub b: Vec<f32>,
@@ -418,10 +424,13 @@ impl Conv {
 
     /// For inference: a 3x3 stride-1 convolution gets its Winograd weights, so that
     /// [`Conv::forward`] runs F(2x2, 3x3) instead of im2col (the training path, which builds
-    /// its convolutions afresh every step, keeps im2col and skips the transform).
+    /// its convolutions afresh every step, keeps im2col and skips the transform). The GEMM
+    /// weights `w` are then dropped: nothing reads them, and the paper-width U-Net would hold
+    /// its 2.2 GB of weights twice.
     pub fn with_winograd(mut self) -> Self {
-        if self.k == 3 && self.stride == 1 {
+        if self.k == 3 && self.stride == 1 && self.ci * self.co <= WINOGRAD_MAX_PAIRS {
             self.wino = Some(Winograd::new(&self.w, self.ci, self.co));
+            self.w = Vec::new();
         }
         self
     }

@@ -107,7 +107,7 @@ impl Winograd {
         let run = |i: usize, o: &mut [f32], par: Parallelism| {
             let r0 = i * rows;
             let r1 = (r0 + rows).min(th);
-            self.run_chunk(x, h, w, r0, r1, o, par);
+            SCRATCH.with(|cell| self.run_chunk(x, h, w, r0, r1, o, &mut cell.borrow_mut(), par));
             epilogue(o, co, bias, post);
         };
         let chunk_len = 2 * rows * w * co;
@@ -120,13 +120,17 @@ impl Winograd {
                 .enumerate()
                 .for_each(|(i, o)| run(i, o, Parallelism::None));
         } else {
-            // Few pixels, many channels: one chunk whose GEMMs gemm splits itself.
-            self.run_chunk(x, h, w, 0, th, out, Parallelism::Rayon(threads));
+            // Few pixels, many channels: one chunk whose 16 GEMMs run in parallel. Its buffer
+            // is its own, not the thread's scratch: while this thread waits for the GEMMs,
+            // rayon may hand it other work that uses the scratch.
+            let mut buf = Vec::new();
+            self.run_chunk(x, h, w, 0, th, out, &mut buf, Parallelism::Rayon(threads));
             epilogue(out, co, bias, post);
         }
     }
 
-    /// Tile rows `r0..r1` (output rows `2 r0 .. min(2 r1, h)`) into `out`, without bias.
+    /// Tile rows `r0..r1` (output rows `2 r0 .. min(2 r1, h)`) into `out`, without bias;
+    /// `buf` is scratch. With `Parallelism::Rayon`, the 16 GEMMs are spread over the pool.
     #[allow(clippy::too_many_arguments)]
     fn run_chunk(
         &self,
@@ -136,6 +140,7 @@ impl Winograd {
         r0: usize,
         r1: usize,
         out: &mut [f32],
+        buf: &mut Vec<f32>,
         par: Parallelism,
     ) {
         let (ci, co) = (self.ci, self.co);
@@ -145,34 +150,76 @@ impl Winograd {
         // four input rows, shared by the two tiles each column belongs to.
         let cols = 2 * tw + 2;
         let (nv, nm, nr) = (t * 16 * ci, t * 16 * co, (cols * 4 * ci).max(8 * co));
-        SCRATCH.with(|cell| {
-            let mut buf = cell.borrow_mut();
-            if buf.len() < nv + nm + nr {
-                buf.resize(nv + nm + nr, 0.0);
+        if buf.len() < nv + nm + nr {
+            buf.resize(nv + nm + nr, 0.0);
+        }
+        let (v, rest) = buf.split_at_mut(nv);
+        let (m, rt) = rest.split_at_mut(nm);
+        let rt = &mut rt[..nr];
+        for ty in r0..r1 {
+            let vrow = &mut v[(ty - r0) * tw * 16 * ci..][..tw * 16 * ci];
+            input_row(x, h, w, ci, 2 * ty as isize - 1, cols, rt, vrow);
+        }
+        let v: &[f32] = v;
+        match par {
+            Parallelism::None => {
+                for k in 0..16 {
+                    matmul(
+                        t,
+                        co,
+                        ci,
+                        &v[k * ci..],
+                        16 * ci,
+                        &self.u[k * ci * co..(k + 1) * ci * co],
+                        &mut m[k * co..],
+                        16 * co,
+                        false,
+                        Parallelism::None,
+                    );
+                }
             }
-            let (v, rest) = buf.split_at_mut(nv);
-            let (m, rt) = rest.split_at_mut(nm);
-            let rt = &mut rt[..nr];
-            for ty in r0..r1 {
-                let vrow = &mut v[(ty - r0) * tw * 16 * ci..][..tw * 16 * ci];
-                input_row(x, h, w, ci, 2 * ty as isize - 1, cols, rt, vrow);
+            _ => {
+                // Product `k` writes columns `k co .. (k + 1) co` of every tile's row of `m`:
+                // disjoint across `k`, but interleaved, so the rows are shared by pointer.
+                struct Rows(*mut f32);
+                // SAFETY: the pointer is only used for the disjoint writes described above,
+                // while `m` is borrowed by this call.
+                unsafe impl Sync for Rows {}
+                let rows = Rows(m.as_mut_ptr());
+                assert!(v.len() >= t * 16 * ci && m.len() >= t * 16 * co);
+                (0..16).into_par_iter().for_each(|k| {
+                    let rows = &rows;
+                    // SAFETY: dst element (j, o) is `m[(j * 16 + k) * co + o]` (j < t, o < co),
+                    // lhs (j, c) is `v[(j * 16 + k) * ci + c]`, rhs (c, o) is
+                    // `u[(k * ci + c) * co + o]`: inside the slices (asserted), and no other
+                    // `k` writes the same elements.
+                    unsafe {
+                        gemm::gemm(
+                            t,
+                            co,
+                            ci,
+                            rows.0.add(k * co),
+                            1,
+                            (16 * co) as isize,
+                            false,
+                            v.as_ptr().add(k * ci),
+                            1,
+                            (16 * ci) as isize,
+                            self.u.as_ptr().add(k * ci * co),
+                            1,
+                            co as isize,
+                            1.0,
+                            1.0,
+                            false,
+                            false,
+                            false,
+                            Parallelism::None,
+                        );
+                    }
+                });
             }
-            for k in 0..16 {
-                matmul(
-                    t,
-                    co,
-                    ci,
-                    &v[k * ci..],
-                    16 * ci,
-                    &self.u[k * ci * co..(k + 1) * ci * co],
-                    &mut m[k * co..],
-                    16 * co,
-                    false,
-                    par,
-                );
-            }
-            output_rows(m, co, h, w, r0, r1, &mut rt[..8 * co], out);
-        });
+        }
+        output_rows(m, co, h, w, r0, r1, &mut rt[..8 * co], out);
     }
 }
 
