@@ -119,7 +119,9 @@ fn max_diff(a: &[f32], b: &[f32]) -> f32 {
         .fold(0.0f32, |m, (x, y)| m.max((x - y).abs()))
 }
 
-/// Burn's logits and the fast path's on the same input, on 1 and 2 threads.
+/// Burn's logits and the fast path's on the same input, on 1, 2 and 3 threads; and the fast
+/// path's the same bits whatever the thread count (the benchmark's numbers may not depend on
+/// the machine's cores: every chunking of a layer must give each pixel the same arithmetic).
 fn check(cfg: &ModelConfig, dir: &Path, input: RawInput, what: &str) {
     // Every burn call of this binary runs under the lock: burn's random stream is shared by
     // the process, and a model built here while another test seeds and initialises its own
@@ -137,10 +139,23 @@ fn check(cfg: &ModelConfig, dir: &Path, input: RawInput, what: &str) {
         scale > 0.05,
         "{what}: logits too small to compare ({scale})"
     );
-    for threads in [1, 2] {
+    let mut first: Option<Vec<u32>> = None;
+    for threads in [1, 2, 3] {
         let fast = FastGenerator::load_with_threads(dir, threads).unwrap();
         assert_eq!(fast.config(), cfg);
         let got = fast.logits(&input).unwrap();
+        let bits: Vec<u32> = got.iter().map(|v| v.to_bits()).collect();
+        match &first {
+            None => first = Some(bits),
+            Some(one) => assert!(
+                *one == bits,
+                "{what}: {threads} threads changed the logits' bits (max diff {:e})",
+                max_diff(
+                    &got,
+                    &one.iter().map(|b| f32::from_bits(*b)).collect::<Vec<_>>()
+                )
+            ),
+        }
         let d = max_diff(&got, &want);
         println!("{what}, {threads} threads: max diff {d:.2e}, max |logit| {scale:.2}");
         assert!(

@@ -13,6 +13,12 @@
 //! - **layout**: channels-last activations, so every convolution is a GEMM on contiguous rows
 //!   (`gemm` crate, AVX-512 where the CPU has it) with bias, channel norm and ReLU fused into
 //!   the pass that produces the rows ([`conv`]);
+//! - **fewer multiplies**: the 3x3 stride-1 convolutions run as Winograd F(2x2, 3x3)
+//!   ([`winograd`]: 16 products per 2 x 2 outputs instead of 36, no im2col);
+//! - **SIMD for our own loops**: the per-pixel work (epilogues, transforms, attention,
+//!   full-resolution stage, `exp`) is compiled for AVX2 + FMA beside the x86-64 baseline and
+//!   picked at run time (`multiversion`), the channel norm is an AVX2 kernel, and `exp` is a
+//!   slice function that vectorises ([`math`]);
 //! - **buffers allocated once**: activations come from a pool kept in the generator, im2col
 //!   scratch is per thread;
 //! - **context cached**: [`FastGenerator::encode_context`] runs the patch encoder, the token
