@@ -87,7 +87,7 @@ pub enum SuiteKind {
     Tiny,
     /// About 1.5 minutes on 2 cores with one model and both baselines.
     Quick,
-    /// About 7 minutes on 2 cores with one model and both baselines.
+    /// About 4 minutes on 2 cores with one model and both baselines.
     Full,
 }
 

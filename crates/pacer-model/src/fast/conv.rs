@@ -841,6 +841,18 @@ impl Pool {
 pub(crate) mod tests {
     use super::*;
 
+    /// A xorshift stream of values uniform in `[lo, hi)`: test data without a rand dependency
+    /// in the unit tests, the same on every run.
+    pub(crate) fn uniform(seed: u32, lo: f32, hi: f32) -> impl FnMut() -> f32 {
+        let mut state = seed;
+        move || {
+            state ^= state << 13;
+            state ^= state >> 17;
+            state ^= state << 5;
+            lo + (state as f32 / u32::MAX as f32) * (hi - lo)
+        }
+    }
+
     /// Direct `k x k` convolution (padding `k / 2`, the conv's stride) in f64: the reference.
     pub(crate) fn direct_conv(x: &[f32], h: usize, w: usize, conv: &Conv) -> Vec<f64> {
         let (k, s, ci, co) = (conv.k, conv.stride, conv.ci, conv.co);
@@ -876,13 +888,7 @@ pub(crate) mod tests {
     /// counts and others) against the direct convolution, stride 1 and 2, odd and even sizes.
     #[test]
     fn im2col_convolution_matches_the_direct_one() {
-        let mut state = 0x51ed_2701_u32;
-        let mut next = move || {
-            state ^= state << 13;
-            state ^= state >> 17;
-            state ^= state << 5;
-            (state as f32 / u32::MAX as f32) * 2.0 - 1.0
-        };
+        let mut next = uniform(0x51ed_2701, -1.0, 1.0);
         for (h, w, ci, co, stride) in [
             (9, 12, 3, 16, 2),
             (8, 8, 16, 32, 2),
@@ -912,13 +918,7 @@ pub(crate) mod tests {
     /// the pixels left over, for narrow and wide channel counts.
     #[test]
     fn blocked_norm_relu_is_the_per_pixel_one() {
-        let mut state = 0x2545_f491_u32;
-        let mut next = move || {
-            state ^= state << 13;
-            state ^= state >> 17;
-            state ^= state << 5;
-            (state as f32 / u32::MAX as f32) * 4.0 - 2.0
-        };
+        let mut next = uniform(0x2545_f491, -2.0, 2.0);
         for co in [1, 3, 16, 33] {
             for pixels in [1, 7, 8, 19, 64] {
                 let data: Vec<f32> = (0..co * pixels).map(|_| next()).collect();
@@ -948,13 +948,7 @@ pub(crate) mod tests {
     /// move the bits).
     #[test]
     fn epilogue_norm_matches_f64_and_is_position_free() {
-        let mut state = 0x0bad_5eed_u32;
-        let mut next = move || {
-            state ^= state << 13;
-            state ^= state >> 17;
-            state ^= state << 5;
-            (state as f32 / u32::MAX as f32) * 4.0 - 2.0
-        };
+        let mut next = uniform(0x0bad_5eed, -2.0, 2.0);
         for co in [8, 16, 24, 32, 64] {
             let pixels = 19;
             let data: Vec<f32> = (0..co * pixels).map(|_| next() * 2.0 + 0.5).collect();
@@ -997,13 +991,7 @@ pub(crate) mod tests {
     /// channel counts below, on and off the partial sums' width.
     #[test]
     fn norm_matches_an_f64_norm() {
-        let mut state = 0x2545_f491_u32;
-        let mut next = move || {
-            state ^= state << 13;
-            state ^= state >> 17;
-            state ^= state << 5;
-            (state as f32 / u32::MAX as f32) * 4.0 - 2.0
-        };
+        let mut next = uniform(0x2545_f491, -2.0, 2.0);
         for co in [1, 3, 8, 16, 33, 64] {
             for _ in 0..20 {
                 let px: Vec<f32> = (0..co).map(|_| next() * 3.0 + 1.0).collect();

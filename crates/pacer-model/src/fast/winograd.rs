@@ -430,25 +430,15 @@ fn output_tile(
 
 #[cfg(test)]
 mod tests {
-    use super::super::conv::tests::direct_conv;
+    use super::super::conv::tests::{direct_conv, uniform};
     use super::super::conv::Conv;
     use super::*;
-
-    fn rng(seed: u32) -> impl FnMut() -> f32 {
-        let mut state = seed;
-        move || {
-            state ^= state << 13;
-            state ^= state >> 17;
-            state ^= state << 5;
-            (state as f32 / u32::MAX as f32) * 2.0 - 1.0
-        }
-    }
 
     /// Against a direct f64 convolution and the im2col path, on odd and even sizes, channel
     /// counts on and off the SIMD width, 1 and 2 threads, every epilogue.
     #[test]
     fn winograd_matches_the_direct_convolution() {
-        let mut next = rng(0x9e37_79b9);
+        let mut next = uniform(0x9e37_79b9, -1.0, 1.0);
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(2)
             .build()
@@ -499,7 +489,7 @@ mod tests {
     /// Folding an output scale into the transformed weights is folding it into the weights.
     #[test]
     fn scaled_outputs_are_scaled_weights() {
-        let mut next = rng(0x1234_5679);
+        let mut next = uniform(0x1234_5679, -1.0, 1.0);
         let (ci, co) = (4, 5);
         let shape = [co, ci, 3, 3];
         let wt: Vec<f32> = (0..co * ci * 9).map(|_| next()).collect();
