@@ -578,20 +578,7 @@ fn im2col(
     p1: usize,
     rows: &mut [f32],
 ) {
-    #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    fn body(
-        k: usize,
-        ci: usize,
-        s: usize,
-        x: &[f32],
-        h: usize,
-        w: usize,
-        wo: usize,
-        p0: usize,
-        p1: usize,
-        rows: &mut [f32],
-    ) {
+    specialise!((k, ci) in [(3, 3), (3, 16), (3, 32)] => {
         let kk = k * k * ci;
         let run = k * ci;
         let pad = (k / 2) as isize;
@@ -620,13 +607,7 @@ fn im2col(
                 }
             }
         }
-    }
-    match (k, ci) {
-        (3, 3) => body(3, 3, s, x, h, w, wo, p0, p1, rows),
-        (3, 16) => body(3, 16, s, x, h, w, wo, p0, p1, rows),
-        (3, 32) => body(3, 32, s, x, h, w, wo, p0, p1, rows),
-        _ => body(k, ci, s, x, h, w, wo, p0, p1, rows),
-    }
+    })
 }
 
 /// A 2x2, stride-2 transposed convolution, weights repacked as `[ci, (u, v, co)]`.

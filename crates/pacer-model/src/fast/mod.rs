@@ -30,6 +30,23 @@
 //! Both kinds are supported: `match` (any widths) and `unet` (any widths and depths, both
 //! fusions), on any BEV and patch size the burn networks accept.
 
+/// Runs `$body` with `$v` rebound to the matching constant when it is one of the listed values
+/// (and to itself otherwise): the body is expanded once per constant, so the compiler
+/// specialises its loops for the common channel counts (fixed-size copies, unrolled channel
+/// loops) while other values take the general code.
+macro_rules! specialise {
+    ($v:tt in [$($c:tt),+] => $body:block) => {
+        match $v {
+            $($c => {
+                #[allow(unused_parens)]
+                let $v = $c;
+                $body
+            })+
+            _ => $body,
+        }
+    };
+}
+
 pub(crate) mod conv;
 mod matchnet;
 mod math;

@@ -20,7 +20,7 @@ use gemm::Parallelism;
 use multiversion::multiversion;
 use rayon::prelude::*;
 
-use super::conv::{epilogue, matmul, Post};
+use super::conv::{epilogue, Post};
 
 thread_local! {
     /// Per-thread scratch for a chunk's transformed inputs, products and row transforms.
@@ -150,81 +150,68 @@ impl Winograd {
         // four input rows, shared by the two tiles each column belongs to.
         let cols = 2 * tw + 2;
         let (nv, nm, nr) = (t * 16 * ci, t * 16 * co, (cols * 4 * ci).max(8 * co));
-        if buf.len() < nv + nm + nr {
-            buf.resize(nv + nm + nr, 0.0);
+        if buf.len() < nv + nm + nr + ci {
+            buf.resize(nv + nm + nr + ci, 0.0);
         }
         let (v, rest) = buf.split_at_mut(nv);
-        let (m, rt) = rest.split_at_mut(nm);
-        let rt = &mut rt[..nr];
+        let (m, rest) = rest.split_at_mut(nm);
+        let (rt, zero) = rest.split_at_mut(nr);
+        let zero = &mut zero[..ci];
+        zero.fill(0.0);
         for ty in r0..r1 {
             let vrow = &mut v[(ty - r0) * tw * 16 * ci..][..tw * 16 * ci];
-            input_row(x, h, w, ci, 2 * ty as isize - 1, cols, rt, vrow);
+            input_row(x, h, w, ci, 2 * ty as isize - 1, cols, zero, rt, vrow);
         }
         let v: &[f32] = v;
+        // Product `k` writes columns `k co .. (k + 1) co` of every tile's row of `m`: disjoint
+        // across `k` but interleaved, so when the products run in parallel the rows are shared
+        // by pointer.
+        struct Rows(*mut f32);
+        // SAFETY: the pointer is only used for the disjoint writes described above, while `m`
+        // is borrowed by this call.
+        unsafe impl Sync for Rows {}
+        let rows = Rows(m.as_mut_ptr());
+        assert!(v.len() >= t * 16 * ci && m.len() >= t * 16 * co);
+        assert!(self.u.len() >= 16 * ci * co);
+        let product = |k: usize| {
+            let rows = &rows;
+            // SAFETY: dst element (j, o) is `m[(j * 16 + k) * co + o]` (j < t, o < co), lhs
+            // (j, c) is `v[(j * 16 + k) * ci + c]`, rhs (c, o) is `u[(k * ci + c) * co + o]`:
+            // inside the slices (asserted), and no other `k` writes the same elements.
+            unsafe {
+                gemm::gemm(
+                    t,
+                    co,
+                    ci,
+                    rows.0.add(k * co),
+                    1,
+                    (16 * co) as isize,
+                    false,
+                    v.as_ptr().add(k * ci),
+                    1,
+                    (16 * ci) as isize,
+                    self.u.as_ptr().add(k * ci * co),
+                    1,
+                    co as isize,
+                    1.0,
+                    1.0,
+                    false,
+                    false,
+                    false,
+                    Parallelism::None,
+                );
+            }
+        };
         match par {
-            Parallelism::None => {
-                for k in 0..16 {
-                    matmul(
-                        t,
-                        co,
-                        ci,
-                        &v[k * ci..],
-                        16 * ci,
-                        &self.u[k * ci * co..(k + 1) * ci * co],
-                        &mut m[k * co..],
-                        16 * co,
-                        false,
-                        Parallelism::None,
-                    );
-                }
-            }
-            _ => {
-                // Product `k` writes columns `k co .. (k + 1) co` of every tile's row of `m`:
-                // disjoint across `k`, but interleaved, so the rows are shared by pointer.
-                struct Rows(*mut f32);
-                // SAFETY: the pointer is only used for the disjoint writes described above,
-                // while `m` is borrowed by this call.
-                unsafe impl Sync for Rows {}
-                let rows = Rows(m.as_mut_ptr());
-                assert!(v.len() >= t * 16 * ci && m.len() >= t * 16 * co);
-                (0..16).into_par_iter().for_each(|k| {
-                    let rows = &rows;
-                    // SAFETY: dst element (j, o) is `m[(j * 16 + k) * co + o]` (j < t, o < co),
-                    // lhs (j, c) is `v[(j * 16 + k) * ci + c]`, rhs (c, o) is
-                    // `u[(k * ci + c) * co + o]`: inside the slices (asserted), and no other
-                    // `k` writes the same elements.
-                    unsafe {
-                        gemm::gemm(
-                            t,
-                            co,
-                            ci,
-                            rows.0.add(k * co),
-                            1,
-                            (16 * co) as isize,
-                            false,
-                            v.as_ptr().add(k * ci),
-                            1,
-                            (16 * ci) as isize,
-                            self.u.as_ptr().add(k * ci * co),
-                            1,
-                            co as isize,
-                            1.0,
-                            1.0,
-                            false,
-                            false,
-                            false,
-                            Parallelism::None,
-                        );
-                    }
-                });
-            }
+            Parallelism::None => (0..16).for_each(product),
+            _ => (0..16).into_par_iter().for_each(product),
         }
         output_rows(m, co, h, w, r0, r1, &mut rt[..8 * co], out);
     }
 }
 
-/// The input transforms of one tile row (tiles `[tw, 16, ci]` into `vrow`), with the channel
-/// count a constant where it is a common one so that the compiler unrolls the channel loops.
+/// The input transforms of one tile row (tiles `[tw, 16, ci]` into `vrow`; `zero` is `ci`
+/// zeros, the padding), with the common channel counts as constants ([`specialise!`]).
 #[multiversion(targets("x86_64+avx2+fma"))]
 #[allow(clippy::too_many_arguments)]
 fn input_row(
@@ -234,36 +221,20 @@ fn input_row(
     ci: usize,
     y0: isize,
     cols: usize,
+    zero: &[f32],
     rt: &mut [f32],
     vrow: &mut [f32],
 ) {
-    #[inline(always)]
-    fn body(
-        x: &[f32],
-        h: usize,
-        w: usize,
-        ci: usize,
-        y0: isize,
-        cols: usize,
-        rt: &mut [f32],
-        vrow: &mut [f32],
-    ) {
-        row_transform(x, h, w, ci, y0, cols, rt);
+    specialise!(ci in [8, 16, 32, 64] => {
+        row_transform(x, h, w, ci, y0, cols, zero, rt);
         for (tx, vt) in vrow.chunks_exact_mut(16 * ci).enumerate() {
             column_transform(rt, ci, cols, 2 * tx, vt);
         }
-    }
-    match ci {
-        8 => body(x, h, w, 8, y0, cols, rt, vrow),
-        16 => body(x, h, w, 16, y0, cols, rt, vrow),
-        32 => body(x, h, w, 32, y0, cols, rt, vrow),
-        64 => body(x, h, w, 64, y0, cols, rt, vrow),
-        _ => body(x, h, w, ci, y0, cols, rt, vrow),
-    }
+    })
 }
 
 /// The output transforms of tile rows `r0..r1` (`m: [tiles, 16, co]`) into `out`, which starts
-/// at output row `2 r0`; `s` is scratch of `8 co`. Constant channel counts as in [`input_row`].
+/// at output row `2 r0`; `s` is scratch of `8 co`. Common channel counts as constants.
 #[multiversion(targets("x86_64+avx2+fma"))]
 #[allow(clippy::too_many_arguments)]
 fn output_rows(
@@ -276,33 +247,15 @@ fn output_rows(
     s: &mut [f32],
     out: &mut [f32],
 ) {
-    #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    fn body(
-        m: &[f32],
-        co: usize,
-        h: usize,
-        w: usize,
-        r0: usize,
-        r1: usize,
-        s: &mut [f32],
-        out: &mut [f32],
-    ) {
-        let tw = w.div_ceil(2);
+    let tw = w.div_ceil(2);
+    specialise!(co in [8, 16, 32, 64] => {
         for ty in r0..r1 {
             for tx in 0..tw {
                 let mt = &m[((ty - r0) * tw + tx) * 16 * co..][..16 * co];
                 output_tile(mt, co, h, w, 2 * ty, 2 * tx, 2 * r0, s, out);
             }
         }
-    }
-    match co {
-        8 => body(m, 8, h, w, r0, r1, s, out),
-        16 => body(m, 16, h, w, r0, r1, s, out),
-        32 => body(m, 32, h, w, r0, r1, s, out),
-        64 => body(m, 64, h, w, r0, r1, s, out),
-        _ => body(m, co, h, w, r0, r1, s, out),
-    }
+    })
 }
 
 /// `c = a - b`, `c = a + b` over a pixel's channels (vectorised by the compiler).
@@ -324,17 +277,20 @@ fn add(a: &[f32], b: &[f32], c: &mut [f32]) {
 
 /// `Bᵀ d` down the four input rows `y0..y0 + 4` for every input column `-1..cols - 1`:
 /// `rt[col, i, ci]` with `Bᵀ = [[1, 0, -1, 0], [0, 1, 1, 0], [0, -1, 1, 0], [0, 1, 0, -1]]`;
-/// rows and columns outside the image are zero (the padding).
+/// rows and columns outside the image read `zero` (the padding).
 #[inline(always)]
-fn row_transform(x: &[f32], h: usize, w: usize, ci: usize, y0: isize, cols: usize, rt: &mut [f32]) {
-    let zero = [0.0f32; 64];
-    let mut zeros = Vec::new();
-    let z: &[f32] = if ci <= 64 {
-        &zero[..ci]
-    } else {
-        zeros.resize(ci, 0.0);
-        &zeros
-    };
+#[allow(clippy::too_many_arguments)]
+fn row_transform(
+    x: &[f32],
+    h: usize,
+    w: usize,
+    ci: usize,
+    y0: isize,
+    cols: usize,
+    zero: &[f32],
+    rt: &mut [f32],
+) {
+    let z = &zero[..ci];
     let px = |y: isize, xx: isize| -> &[f32] {
         if y < 0 || xx < 0 || y >= h as isize || xx >= w as isize {
             z
