@@ -577,18 +577,16 @@ impl FastMatch {
         let mut mixed = pool.take(n * d);
         let mut up_tmp = pool.take(n * 4 * dw);
         let mut d1 = pool.take(n2 * dw);
+        let feats = Feats {
+            f: &f,
+            q: &q,
+            cells: &cells,
+            prior: &prior,
+        };
         for (ci, ctx) in contexts.iter().enumerate() {
             // Attention, matched unit and the prior/matched mix, fused per chunk of pixels.
             let chunk = 64usize;
-            let body = |i: usize, mix: &mut [f32]| {
-                let feats = Feats {
-                    f: &f,
-                    q: &q,
-                    cells: &cells,
-                    prior: &prior,
-                };
-                attend_chunk(self, ctx, &feats, i * chunk, mix);
-            };
+            let body = |i: usize, mix: &mut [f32]| attend_chunk(self, ctx, &feats, i * chunk, mix);
             if threads > 1 {
                 mixed
                     .par_chunks_mut(chunk * d)
