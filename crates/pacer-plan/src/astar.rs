@@ -524,7 +524,11 @@ impl Planner {
         queue.reset(f0, span);
         queue.push(f0, start as u32);
 
-        while let Some(entry) = queue.pop() {
+        let live = |nodes: &[Node], e: &crate::queue::Entry| {
+            let n = &nodes[e.node as usize];
+            (n.g + f64::from(n.h)).to_bits() == e.key
+        };
+        while let Some(entry) = queue.pop(|e| live(nodes, e)) {
             let p = entry.node as usize;
             let Node { g, half: hp, h } = nodes[p];
             if (g + f64::from(h)).to_bits() != entry.key {

@@ -47,7 +47,7 @@
 //! (every grid path maps onto lattice edges of finite cost), so `H` is `+inf` there.
 
 use crate::objective::DIAGONAL;
-use crate::queue::{BucketQueue, Entry};
+use crate::queue::{DialQueue, Entry};
 
 /// Log2 of the cells per lattice step of a [`crate::Planner`] unless it is told otherwise (4):
 /// on a fully known terrain-like map a block's least cost is then close to its typical one
@@ -71,6 +71,10 @@ pub(crate) struct CoarseBound {
     /// with no passable cell).
     least: Vec<f32>,
     most: Vec<f32>,
+    /// Per region column, the least and largest half factor over one square row's rows
+    /// (scratch of `all_extremes`).
+    row_least: Vec<f32>,
+    row_most: Vec<f32>,
     /// Whether each square must be recomputed, and the list of those that must.
     dirty: Vec<bool>,
     dirty_list: Vec<u32>,
@@ -82,8 +86,11 @@ pub(crate) struct CoarseBound {
     factors: Vec<f64>,
     /// The square that holds the goal (its corners are the search's sources).
     goal_square: usize,
-    /// The lattice search's open list (the same exact bucket queue as the grid search's).
-    queue: BucketQueue,
+    /// The lattice search's open list (every lattice edge costs at least one block's side, so
+    /// its buckets need no order).
+    queue: DialQueue,
+    /// The bucket the lattice search works on (scratch).
+    bucket: Vec<Entry>,
 }
 
 impl CoarseBound {
@@ -128,8 +135,15 @@ impl CoarseBound {
     pub fn update(&mut self, halves: &[f32], width: usize, goal: (usize, usize)) -> (f32, f32) {
         let b = 1usize << self.shift;
         let height = halves.len() / width;
+        if self.dirty_list.len() == self.least.len() {
+            self.all_extremes(halves, width);
+        }
         for &s in &self.dirty_list {
             let s = s as usize;
+            if !self.dirty[s] {
+                // Done by `all_extremes`.
+                continue;
+            }
             let (i, j) = (s / self.sq_cols, s % self.sq_cols);
             let (r1, c1) = (((i + 1) * b + 1).min(height), ((j + 1) * b + 1).min(width));
             let (mut lo, mut hi) = (f32::INFINITY, 0.0f32);
@@ -152,7 +166,53 @@ impl CoarseBound {
         (lo, hi)
     }
 
-    /// Multi-source Dijkstra on the lattice from the goal square's corners.
+    /// The least and largest finite half factor of every square: what the loop over marked
+    /// squares in [`CoarseBound::update`] computes for all of them, in two passes. That loop
+    /// runs over `block + 1` cells per row of a square, too short to vectorise, and was a
+    /// third of a fresh bound's time. Here the first pass takes each column's extremes over a
+    /// square row's `block + 1` rows (long rows, which vectorise), the second the extremes of
+    /// those over each square's `block + 1` columns. Min and max are exact, so the order of
+    /// the cells makes no difference.
+    fn all_extremes(&mut self, halves: &[f32], width: usize) {
+        let (shift, sc) = (self.shift, self.sq_cols);
+        let b = 1usize << shift;
+        let height = halves.len() / width;
+        let mut lo = std::mem::take(&mut self.row_least);
+        let mut hi = std::mem::take(&mut self.row_most);
+        for i in 0..self.sq_rows {
+            lo.clear();
+            lo.resize(width, f32::INFINITY);
+            hi.clear();
+            hi.resize(width, 0.0);
+            for row in
+                halves[i * b * width..((i + 1) * b + 1).min(height) * width].chunks_exact(width)
+            {
+                for ((l, h), &x) in lo.iter_mut().zip(&mut hi).zip(row) {
+                    // Selects, not f32::min/max: halves are never NaN, and this vectorises.
+                    let finite = x != f32::INFINITY;
+                    *l = if x < *l { x } else { *l };
+                    *h = if finite && x > *h { x } else { *h };
+                }
+            }
+            let (least, most) = (
+                &mut self.least[i * sc..(i + 1) * sc],
+                &mut self.most[i * sc..(i + 1) * sc],
+            );
+            for (j, (l, h)) in least.iter_mut().zip(most).enumerate() {
+                let cols = j * b..((j + 1) * b + 1).min(width);
+                *l = lo[cols.clone()]
+                    .iter()
+                    .fold(f32::INFINITY, |a, &x| if x < a { x } else { a });
+                *h = hi[cols].iter().fold(0.0, |a, &x| if x > a { x } else { a });
+            }
+        }
+        self.dirty.fill(false);
+        self.row_least = lo;
+        self.row_most = hi;
+    }
+
+    /// Multi-source Dijkstra on the lattice from the goal square's corners, with Dial's
+    /// unordered buckets ([`DialQueue`]).
     ///
     /// Both grids are padded so that an edge needs no bounds check: the factors by a ring of
     /// `+inf` squares, the distances by a ring of points that only such squares touch (so no
@@ -165,26 +225,31 @@ impl CoarseBound {
         let mut factors = std::mem::take(&mut self.factors);
         factors.clear();
         factors.resize((sr + 2) * pl, f64::INFINITY);
-        // The largest finite factor bounds the longest edge (below).
-        let mut most = 1.0f64;
+        // The largest finite factor bounds the longest edge, the least one the shortest (below).
+        let (mut cheapest, mut most) = (f64::INFINITY, 1.0f64);
         for (row, least) in self.least.chunks_exact(sc).enumerate() {
             let out = &mut factors[(row + 1) * pl + 1..(row + 1) * pl + 1 + sc];
             for (f, &x) in out.iter_mut().zip(least) {
                 *f = 1.0 + 2.0 * f64::from(x);
                 if f.is_finite() {
+                    cheapest = cheapest.min(*f);
                     most = most.max(*f);
                 }
             }
         }
         let mut phi = std::mem::take(&mut self.phi);
         let mut queue = std::mem::take(&mut self.queue);
+        let mut bucket = std::mem::take(&mut self.bucket);
         phi.clear();
         phi.resize((sr + 3) * pl, f64::INFINITY);
         let straight = (1usize << self.shift) as f64;
         let diagonal = straight * DIAGONAL;
         // The longest edge is a diagonal through the costliest square: no push is further than
-        // that above the last pop.
-        queue.reset(0.0, diagonal * most * (1.0 + 1e-9) + 1e-9);
+        // that above the bucket worked on. The shortest is a side of the cheapest square (every
+        // factor is at least 1; `cheapest` is infinite only when no square is passable, and then
+        // no edge is ever taken).
+        let cheapest = if cheapest.is_finite() { cheapest } else { 1.0 };
+        queue.reset(diagonal * most * (1.0 + 1e-9) + 1e-9, straight * cheapest);
         let (gi, gj) = (goal.0 >> self.shift, goal.1 >> self.shift);
         self.goal_square = gi * sc + gj;
         for (i, j) in [(gi, gj), (gi, gj + 1), (gi + 1, gj), (gi + 1, gj + 1)] {
@@ -207,25 +272,29 @@ impl CoarseBound {
             (1 - pl as isize, [1; 2], diagonal),
             (-1 - pl as isize, [0; 2], diagonal),
         ];
-        while let Some(Entry { key, node }) = queue.pop() {
-            let p = node as usize;
-            if key != phi[p].to_bits() {
-                continue;
-            }
-            let d = f64::from_bits(key);
-            let nw = p - pl - 1;
-            for &(offset, [a, b], len) in &steps {
-                let q = p.wrapping_add_signed(offset);
-                let nd = d + len * factors[nw + a].min(factors[nw + b]);
-                if nd < phi[q] {
-                    phi[q] = nd;
-                    queue.push(nd, q as u32);
+        while queue.take_bucket(&mut bucket) {
+            for &Entry { key, node } in &bucket {
+                let p = node as usize;
+                // Stale: the point was queued again at a smaller distance.
+                if key != phi[p].to_bits() {
+                    continue;
+                }
+                let d = f64::from_bits(key);
+                let nw = p - pl - 1;
+                for &(offset, [a, b], len) in &steps {
+                    let q = p.wrapping_add_signed(offset);
+                    let nd = d + len * factors[nw + a].min(factors[nw + b]);
+                    if nd < phi[q] {
+                        phi[q] = nd;
+                        queue.push(nd, q as u32);
+                    }
                 }
             }
         }
         self.factors = factors;
         self.phi = phi;
         self.queue = queue;
+        self.bucket = bucket;
     }
 
     /// Row length of the padded lattice distances.
@@ -499,6 +568,102 @@ mod tests {
             prop_assert_eq!(&fresh.most, &kept.most);
             let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             prop_assert_eq!(bits(&fresh.phi), bits(&kept.phi));
+        }
+    }
+
+    /// Each square's extremes by brute force over its closed cells, and the lattice
+    /// distances by a Dijkstra that selects the least open distance by scanning: the
+    /// definitions of the module doc, without the padding, the two-pass extremes or Dial's
+    /// buckets.
+    fn reference(
+        shift: u32,
+        halves: &[f32],
+        h: usize,
+        w: usize,
+        goal: (usize, usize),
+    ) -> (Vec<f32>, Vec<f32>, Vec<f64>) {
+        let b = 1usize << shift;
+        let (sr, sc) = ((h - 1) / b + 1, (w - 1) / b + 1);
+        let (mut least, mut most) = (vec![f32::INFINITY; sr * sc], vec![0.0f32; sr * sc]);
+        for i in 0..sr {
+            for j in 0..sc {
+                for r in i * b..=((i + 1) * b).min(h - 1) {
+                    for c in j * b..=((j + 1) * b).min(w - 1) {
+                        let x = halves[r * w + c];
+                        least[i * sc + j] = least[i * sc + j].min(x);
+                        if x.is_finite() {
+                            most[i * sc + j] = most[i * sc + j].max(x);
+                        }
+                    }
+                }
+            }
+        }
+        let factor = |i: isize, j: isize| {
+            if i < 0 || j < 0 || i as usize >= sr || j as usize >= sc {
+                f64::INFINITY
+            } else {
+                1.0 + 2.0 * f64::from(least[i as usize * sc + j as usize])
+            }
+        };
+        let (pr, pc) = (sr + 1, sc + 1);
+        let straight = b as f64;
+        let diagonal = straight * DIAGONAL;
+        let mut phi = vec![f64::INFINITY; pr * pc];
+        let mut done = vec![false; pr * pc];
+        let (gi, gj) = (goal.0 / b, goal.1 / b);
+        for (i, j) in [(gi, gj), (gi, gj + 1), (gi + 1, gj), (gi + 1, gj + 1)] {
+            phi[i * pc + j] = 0.0;
+        }
+        while let Some(p) = (0..pr * pc)
+            .filter(|&p| !done[p] && phi[p].is_finite())
+            .min_by(|&a, &b| phi[a].total_cmp(&phi[b]))
+        {
+            done[p] = true;
+            let (i, j) = ((p / pc) as isize, (p % pc) as isize);
+            // (d_row, d_col, the squares beside or under the edge, its length)
+            let edges = [
+                (0, 1, [(i - 1, j), (i, j)], straight),
+                (0, -1, [(i - 1, j - 1), (i, j - 1)], straight),
+                (1, 0, [(i, j - 1), (i, j)], straight),
+                (-1, 0, [(i - 1, j - 1), (i - 1, j)], straight),
+                (1, 1, [(i, j); 2], diagonal),
+                (1, -1, [(i, j - 1); 2], diagonal),
+                (-1, 1, [(i - 1, j); 2], diagonal),
+                (-1, -1, [(i - 1, j - 1); 2], diagonal),
+            ];
+            for (di, dj, [a, s], len) in edges {
+                let (qi, qj) = (i + di, j + dj);
+                if qi < 0 || qj < 0 || qi as usize >= pr || qj as usize >= pc {
+                    continue;
+                }
+                let q = qi as usize * pc + qj as usize;
+                let nd = phi[p] + len * factor(a.0, a.1).min(factor(s.0, s.1));
+                if nd < phi[q] {
+                    phi[q] = nd;
+                }
+            }
+        }
+        (least, most, phi)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(300))]
+        /// A fresh build's square extremes (the two-pass `all_extremes`) and lattice distances
+        /// (Dial's buckets) are the brute-force ones, bit for bit.
+        #[test]
+        fn fresh_build_matches_the_definitions((b, h, w, halves, goal) in map()) {
+            let mut cb = CoarseBound::default();
+            cb.reset(b, h, w);
+            cb.update(&halves, w, goal);
+            let (least, most, phi) = reference(b, &halves, h, w, goal);
+            prop_assert_eq!(&cb.least, &least);
+            prop_assert_eq!(&cb.most, &most);
+            let pl = cb.phi_width();
+            let pc = cb.sq_cols + 1;
+            for (p, &want) in phi.iter().enumerate() {
+                let got = cb.phi[(p / pc + 1) * pl + p % pc + 1];
+                prop_assert_eq!(got.to_bits(), want.to_bits(), "point {:?}", (p / pc, p % pc));
+            }
         }
     }
 
