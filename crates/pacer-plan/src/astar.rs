@@ -13,8 +13,8 @@
 //! factor), and the map-aware [`crate::coarse::CoarseBound`], a shortest path over the least
 //! costs of 4 x 4 blocks ([`Planner::with_bound_block`] picks another size). The first is the
 //! plain path length wherever some cell costs 0; the second sees the terrain cost a path
-//! cannot avoid: on the benchmark's 1024 x 1024 value-noise map it is 93 % of the optimal cost
-//! at the start (the octile bound: 19 %) and the search reaches a third of the cells, and in
+//! cannot avoid: on the benchmark's 1024 x 1024 value-noise map it is 94 % of the optimal cost
+//! at the start (the octile bound: 19 %) and the search reaches a quarter of the cells, and in
 //! the receding-horizon step (8 x 8 blocks) 98 %, with 2 % of the window reached. It is stored
 //! as `f32`, whose rounding can overestimate by a relative 6e-8, so the returned cost is
 //! optimal to within about 1e-7 relative: far below the `f32` precision of the costs themselves.

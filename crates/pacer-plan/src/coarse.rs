@@ -7,12 +7,20 @@
 //!
 //! # Construction
 //!
-//! Lattice points lie every `block` cells (region-local `(i block, j block)`, also just beyond
-//! the region's last row and column); the closed squares between four of them are the blocks
-//! (a cell on a lattice line belongs to both squares it borders). `F_S = 1 + 2 x` the least
-//! half factor of a passable cell in square `S` is the least cost per unit of length of any
-//! step inside it (a step costs `len x (1 + half_a + half_b)`), and every step of the grid lies
-//! inside one closed square.
+//! Lattice points lie on cell borders every `block` cells (region-local `(i block - 1/2,
+//! j block - 1/2)` in cell-centre coordinates, up to just beyond the region's last row and
+//! column); the squares between four of them are the blocks, and each holds the `block x block`
+//! cells inside it (fewer at the region's far edges). `F_S` is `1 + 2 x` the least half factor
+//! of a passable cell in square `S`. A step from cell `a` to cell `b` costs
+//! `len x (1 + half_a + half_b) = len / 2 x (1 + 2 half_a) + len / 2 x (1 + 2 half_b)`, at least
+//! `len / 2 x F` of `a`'s square plus `len / 2 x F` of `b`'s, and its first half lies in `a`'s
+//! square, its second half in `b`'s (a square reaches half a cell beyond its outer cells).
+//!
+//! The lattice points first lay on cells, and the closed squares between them held their
+//! border cells too, `(block + 1)^2` cells each: a square's least factor came from more cells,
+//! so it was lower. On the benchmark's 1024 x 1024 value-noise map with 4-cell blocks, h(start)
+//! was 92.5 % of the optimal cost and A* reached 32 % of the cells; on cell borders, 94.3 % and
+//! 26 % (2-cell blocks: 98 % and 12.5 %; 8-cell blocks: 88 % and 57 %).
 //!
 //! `phi` is the shortest-path distance on the 8-connected lattice from the goal's square's four
 //! corners: a lattice edge along a square's side costs `block x F` with `F` the smaller factor
@@ -26,9 +34,9 @@
 //! A linear function with gradient `g` changes along a step by at most the step's length times
 //! `max(|gx|, |gy|, (|gx| + |gy|) / sqrt 2)` (the straight and the diagonal steps), so `H` is
 //! consistent where, on every triangle of square `S`, `|gx|, |gy| <= F_S` and
-//! `|gx| + |gy| <= sqrt 2 F_S`: every step lies in one closed square and costs at least its
-//! length times `F_S`, and `H` is continuous, so a step that crosses triangles splits into
-//! pieces with the same bound. On the triangle over a side, `g` has the component
+//! `|gx| + |gy| <= sqrt 2 F_S`: each half of a step lies in one square and is charged at least
+//! its length times that square's `F_S`, and `H` is continuous, so a half step that crosses
+//! triangles splits into pieces with the same bound. On the triangle over a side, `g` has the component
 //! `s = (phi(b) - phi(a)) / block` along the side, at most `F_S` because a shortest-path
 //! distance changes along an edge by at most the edge's cost, and one across the side set by
 //! the centre value `m`: `(2 m - phi(a) - phi(b)) / block`. So `m` must lie within
@@ -51,9 +59,11 @@ use crate::queue::{DialQueue, Entry};
 
 /// Log2 of the cells per lattice step of a [`crate::Planner`] unless it is told otherwise (4):
 /// on a fully known terrain-like map a block's least cost is then close to its typical one
-/// (the benchmark's 1024 x 1024 value-noise map: h(start) 93 % of the optimal cost, against
-/// 86 % with 8-cell blocks, and a third of the cells reached instead of two thirds), and the
-/// lattice search (a sixteenth of the cells) still costs less than it saves.
+/// (the benchmark's 1024 x 1024 value-noise map: h(start) 94 % of the optimal cost, against
+/// 88 % with 8-cell blocks, and a quarter of the cells reached instead of more than half), and
+/// the lattice search (a sixteenth of the cells) still costs less than it saves. 2-cell blocks
+/// reach half as many cells again, but their lattice search (a quarter of the cells) costs as
+/// much as that saves: 34 ms for either on that map.
 pub(crate) const BLOCK_SHIFT: u32 = 2;
 
 /// The largest accepted log2 of the cells per lattice step (64 cells).
@@ -111,21 +121,12 @@ impl CoarseBound {
         self.dirty_list.extend(0..n as u32);
     }
 
-    /// Marks the (one to four) closed squares that hold region cell `(r, c)`.
+    /// Marks the square that holds region cell `(r, c)`.
     #[inline]
     pub fn mark(&mut self, r: usize, c: usize) {
-        let (i, j) = (r >> self.shift, c >> self.shift);
-        let mask = (1 << self.shift) - 1;
-        // A cell on a lattice line also lies in the square above (left of) it.
-        let rows = [Some(i), (r & mask == 0 && i > 0).then(|| i - 1)];
-        let cols = [Some(j), (c & mask == 0 && j > 0).then(|| j - 1)];
-        for y in rows.into_iter().flatten() {
-            for x in cols.into_iter().flatten() {
-                let s = y * self.sq_cols + x;
-                if !std::mem::replace(&mut self.dirty[s], true) {
-                    self.dirty_list.push(s as u32);
-                }
-            }
+        let s = self.square_of(r, c) as usize;
+        if !std::mem::replace(&mut self.dirty[s], true) {
+            self.dirty_list.push(s as u32);
         }
     }
 
@@ -145,7 +146,7 @@ impl CoarseBound {
                 continue;
             }
             let (i, j) = (s / self.sq_cols, s % self.sq_cols);
-            let (r1, c1) = (((i + 1) * b + 1).min(height), ((j + 1) * b + 1).min(width));
+            let (r1, c1) = (((i + 1) * b).min(height), ((j + 1) * b).min(width));
             let (mut lo, mut hi) = (f32::INFINITY, 0.0f32);
             for r in i * b..r1 {
                 for &x in &halves[r * width + j * b..r * width + c1] {
@@ -168,10 +169,10 @@ impl CoarseBound {
 
     /// The least and largest finite half factor of every square: what the loop over marked
     /// squares in [`CoarseBound::update`] computes for all of them, in two passes. That loop
-    /// runs over `block + 1` cells per row of a square, too short to vectorise, and was a
-    /// third of a fresh bound's time. Here the first pass takes each column's extremes over a
-    /// square row's `block + 1` rows (long rows, which vectorise), the second the extremes of
-    /// those over each square's `block + 1` columns. Min and max are exact, so the order of
+    /// runs over `block` cells per row of a square, too short to vectorise, and was a third
+    /// of a fresh bound's time. Here the first pass takes each column's extremes over a square
+    /// row's `block` rows (long rows, which vectorise), the second the extremes of those over
+    /// each square's `block` columns. Min and max are exact, so the order of
     /// the cells makes no difference.
     fn all_extremes(&mut self, halves: &[f32], width: usize) {
         let (shift, sc) = (self.shift, self.sq_cols);
@@ -184,8 +185,7 @@ impl CoarseBound {
             lo.resize(width, f32::INFINITY);
             hi.clear();
             hi.resize(width, 0.0);
-            for row in
-                halves[i * b * width..((i + 1) * b + 1).min(height) * width].chunks_exact(width)
+            for row in halves[i * b * width..((i + 1) * b).min(height) * width].chunks_exact(width)
             {
                 for ((l, h), &x) in lo.iter_mut().zip(&mut hi).zip(row) {
                     // Selects, not f32::min/max: halves are never NaN, and this vectorises.
@@ -199,7 +199,7 @@ impl CoarseBound {
                 &mut self.most[i * sc..(i + 1) * sc],
             );
             for (j, (l, h)) in least.iter_mut().zip(most).enumerate() {
-                let cols = j * b..((j + 1) * b + 1).min(width);
+                let cols = j * b..((j + 1) * b).min(width);
                 *l = lo[cols.clone()]
                     .iter()
                     .fold(f32::INFINITY, |a, &x| if x < a { x } else { a });
@@ -302,15 +302,13 @@ impl CoarseBound {
         self.sq_cols + 3
     }
 
-    /// The number of the square that region cell `(r, c)` is assigned to (for writing the
-    /// bound a square at a time: each cell is assigned to one, the one below and right of it
-    /// when it lies on a lattice line).
+    /// The number of the square that holds region cell `(r, c)`.
     #[inline]
     pub fn square_of(&self, r: usize, c: usize) -> u32 {
         ((r >> self.shift) * self.sq_cols + (c >> self.shift)) as u32
     }
 
-    /// The region cells assigned to square `s` ([`CoarseBound::square_of`]): rows and columns.
+    /// The region cells of square `s`: rows and columns.
     pub fn square_cells(
         &self,
         s: u32,
@@ -378,9 +376,9 @@ impl CoarseBound {
         let inv = 1.0 / b;
         let (r0, c0) = (i << self.shift, j << self.shift);
         for r in rows {
-            let u = (r - r0) as f64 * inv;
+            let u = ((r - r0) as f64 + 0.5) * inv;
             for c in cols.clone() {
-                let v = (c - c0) as f64 * inv;
+                let v = ((c - c0) as f64 + 0.5) * inv;
                 // The four triangles between the square's sides and its centre.
                 let h = if u <= v && u <= 1.0 - v {
                     p00 + (p01 - p00) * v + (2.0 * centre - p00 - p01) * u
@@ -571,7 +569,7 @@ mod tests {
         }
     }
 
-    /// Each square's extremes by brute force over its closed cells, and the lattice
+    /// Each square's extremes by brute force over its cells, and the lattice
     /// distances by a Dijkstra that selects the least open distance by scanning: the
     /// definitions of the module doc, without the padding, the two-pass extremes or Dial's
     /// buckets.
@@ -587,8 +585,8 @@ mod tests {
         let (mut least, mut most) = (vec![f32::INFINITY; sr * sc], vec![0.0f32; sr * sc]);
         for i in 0..sr {
             for j in 0..sc {
-                for r in i * b..=((i + 1) * b).min(h - 1) {
-                    for c in j * b..=((j + 1) * b).min(w - 1) {
+                for r in i * b..((i + 1) * b).min(h) {
+                    for c in j * b..((j + 1) * b).min(w) {
                         let x = halves[r * w + c];
                         least[i * sc + j] = least[i * sc + j].min(x);
                         if x.is_finite() {
