@@ -36,8 +36,8 @@
 //! consistent where, on every triangle of square `S`, `|gx|, |gy| <= F_S` and
 //! `|gx| + |gy| <= sqrt 2 F_S`: each half of a step lies in one square and is charged at least
 //! its length times that square's `F_S`, and `H` is continuous, so a half step that crosses
-//! triangles splits into pieces with the same bound. On the triangle over a side, `g` has the component
-//! `s = (phi(b) - phi(a)) / block` along the side, at most `F_S` because a shortest-path
+//! triangles splits into pieces with the same bound. On the triangle over a side, `g` has the
+//! component `s = (phi(b) - phi(a)) / block` along the side, at most `F_S` because a shortest-path
 //! distance changes along an edge by at most the edge's cost, and one across the side set by
 //! the centre value `m`: `(2 m - phi(a) - phi(b)) / block`. So `m` must lie within
 //! `block x min(F_S, sqrt 2 F_S - |s|) / 2` of the side's mean, for all four sides at once;

@@ -60,16 +60,7 @@ impl BucketQueue {
     pub fn reset(&mut self, first: f64, span: f64) {
         let width = (span / RING).max(1e-9);
         self.inv_width = 1.0 / width;
-        // +1 for the current bucket, +1 for where in its bucket the popped key lies, and slack
-        // for rounding in the span.
-        // A power of two, so the ring position is a mask rather than a 64-bit division.
-        let n = ((span * self.inv_width).ceil() as usize + 4).next_power_of_two();
-        for b in &mut self.buckets {
-            b.clear();
-        }
-        self.buckets
-            .resize_with(n.max(self.buckets.len()), Vec::new);
-        self.buckets.truncate(n);
+        reset_ring(&mut self.buckets, span * self.inv_width);
         self.current.clear();
         self.cur = self.bucket_of(first);
         self.pending = 0;
@@ -105,7 +96,8 @@ impl BucketQueue {
         self.current.last()
     }
 
-    /// The entry of least key, among those pushed and not popped or dropped as stale.
+    /// The entry of least key (least node among equal keys), among those pushed and not
+    /// popped or dropped as stale.
     ///
     /// `live` tells whether an entry still stands for its node (lazy deletion: a node whose key
     /// fell since the push has a newer entry). A bucket's stale entries are dropped when it
@@ -139,6 +131,20 @@ impl BucketQueue {
     }
 }
 
+/// Empties a ring of buckets and sizes it for pushes up to `widths` bucket widths ahead.
+fn reset_ring(buckets: &mut Vec<Vec<Entry>>, widths: f64) {
+    // +1 for the current bucket, +1 for where in its bucket the popped key lies, and slack for
+    // rounding in the span. A power of two, so the ring position is a mask rather than a 64-bit
+    // division.
+    let n = (widths.ceil() as usize + 4).next_power_of_two();
+    for b in buckets.iter_mut() {
+        b.clear();
+    }
+    // Kept buckets keep their capacity: no allocation in steady state.
+    buckets.resize_with(n.max(buckets.len()), Vec::new);
+    buckets.truncate(n);
+}
+
 /// Open list of a Dijkstra search in which every edge costs at least a known `least` (Dial's
 /// buckets): with buckets narrower than that, no entry of a bucket can improve another entry of
 /// the same bucket, so a bucket's nodes are final in any order and it is taken whole, unsorted.
@@ -166,13 +172,7 @@ impl DialQueue {
         // Narrower than the cheapest edge by a margin far above the rounding of the sums.
         let width = least * (1.0 - 1e-6);
         self.inv_width = 1.0 / width;
-        let n = ((span * self.inv_width).ceil() as usize + 4).next_power_of_two();
-        for b in &mut self.buckets {
-            b.clear();
-        }
-        self.buckets
-            .resize_with(n.max(self.buckets.len()), Vec::new);
-        self.buckets.truncate(n);
+        reset_ring(&mut self.buckets, span * self.inv_width);
         self.cur = 0;
         self.pending = 0;
     }
