@@ -38,7 +38,9 @@
 //! - the open list (`crate::queue::BucketQueue`) holds `(f as u64 bits, u32 index)` with lazy
 //!   deletion: an entry is stale when its key no longer equals `g + h` of its cell, which makes
 //!   a separate closed set unnecessary (every push carries a strictly smaller g than the
-//!   previous one for that cell, so only the newest entry can match);
+//!   previous one for that cell, so only the newest entry can match); a bucket's stale entries
+//!   are dropped in one pass when it becomes current, and ties are ordered by cell, so which
+//!   of several equal-cost paths is returned depends on the map alone;
 //! - no hashing at all: a generic planner like `pathfinding`'s pays for a hash map lookup per
 //!   edge, which dominates on grids.
 //!
@@ -529,11 +531,12 @@ impl Planner {
             (n.g + f64::from(n.h)).to_bits() == e.key
         };
         while let Some(entry) = queue.pop(|e| live(nodes, e)) {
-            let p = entry.node as usize;
-            let Node { g, half: hp, h } = nodes[p];
-            if (g + f64::from(h)).to_bits() != entry.key {
+            // The queue drops what was stale when the bucket came up, not what went stale since.
+            if !live(nodes, &entry) {
                 continue;
             }
+            let p = entry.node as usize;
+            let Node { g, half: hp, .. } = nodes[p];
             if p == goal {
                 return true;
             }
