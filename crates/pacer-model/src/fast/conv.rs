@@ -85,6 +85,66 @@ pub(crate) fn matmul(
     }
 }
 
+/// `dst[m, n] (+)= sum_k a[m, k] b[k, n]` over strided operands (row stride `*_rs`, column
+/// stride `*_cs`), single-threaded: the training path's products, and any with a transposed
+/// operand, which [`matmul`] does not take.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn strided_gemm(
+    m: usize,
+    n: usize,
+    k: usize,
+    dst: &mut [f32],
+    dst_rs: usize,
+    a: &[f32],
+    a_rs: usize,
+    a_cs: usize,
+    b: &[f32],
+    b_rs: usize,
+    b_cs: usize,
+    accumulate: bool,
+) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    let last = |rows: usize, rs: usize, cols: usize, cs: usize| (rows - 1) * rs + (cols - 1) * cs;
+    assert!(dst.len() > last(m, dst_rs, n, 1), "dst too short");
+    if k == 0 {
+        if !accumulate {
+            for r in 0..m {
+                dst[r * dst_rs..r * dst_rs + n].fill(0.0);
+            }
+        }
+        return;
+    }
+    assert!(a.len() > last(m, a_rs, k, a_cs), "lhs too short");
+    assert!(b.len() > last(k, b_rs, n, b_cs), "rhs too short");
+    // SAFETY: the asserts bound the last element each operand is read or written at, with the
+    // strides given; `dst` is a unique borrow, so it aliases neither input.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            dst_rs as isize,
+            accumulate,
+            a.as_ptr(),
+            a_cs as isize,
+            a_rs as isize,
+            b.as_ptr(),
+            b_cs as isize,
+            b_rs as isize,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
+    }
+}
+
 /// What follows a convolution, applied per output pixel after the bias.
 #[derive(Debug, Clone, Copy)]
 pub(crate) enum Post<'a> {

@@ -6,8 +6,8 @@ use multiversion::multiversion;
 use rayon::prelude::*;
 
 use super::conv::{
-    epilogue, gemm_rows, lane_stats, linear, matmul, normalise, to_channels_last, Conv, Pool, Post,
-    UpConv,
+    epilogue, gemm_rows, lane_stats, linear, matmul, normalise, strided_gemm, to_channels_last,
+    Conv, Pool, Post, UpConv,
 };
 use super::{math, Source};
 use crate::error::Result;
@@ -767,7 +767,6 @@ fn full_res_rows(
     let w2 = w / 2;
     let plane = h * w;
     let d1row = &d1[i * w2 * dw..][..w2 * dw];
-    assert!(net.dec0_w.len() >= dw * 4 * dh);
     // The pre-activations come out of the GEMM channel-major, `[(v, co), j]` for the children
     // `(2 i + u, 2 j + v)`, so that every step below is a loop over the row's pixels that
     // vectorises (one lane per pixel); only the logits are written interleaved.
@@ -776,32 +775,22 @@ fn full_res_rows(
     let mut rgb = vec![0.0f32; 3 * w2];
     for u in 0..2 {
         let y = 2 * i + u;
-        // SAFETY: dst is `[2 dh, w2]` dense (`pre`); lhs element (m, k) is
-        // `dec0_w[k * 4 dh + 2 u dh + m]` with m < 2 dh, k < dw, inside `[dw, 4 dh]`
-        // (asserted); rhs element (k, n) is `d1row[n * dw + k]`, inside `[w2, dw]`.
-        unsafe {
-            gemm::gemm(
-                2 * dh,
-                w2,
-                dw,
-                pre.as_mut_ptr(),
-                1,
-                w2 as isize,
-                false,
-                net.dec0_w.as_ptr().add(2 * u * dh),
-                (4 * dh) as isize,
-                1,
-                d1row.as_ptr(),
-                dw as isize,
-                1,
-                1.0,
-                1.0,
-                false,
-                false,
-                false,
-                Parallelism::None,
-            );
-        }
+        // `pre[m, n] = sum_k dec0_w[k * 4 dh + 2 u dh + m] d1row[n * dw + k]`: both operands
+        // are read transposed, in place.
+        strided_gemm(
+            2 * dh,
+            w2,
+            dw,
+            &mut pre,
+            w2,
+            &net.dec0_w[2 * u * dh..],
+            1,
+            4 * dh,
+            d1row,
+            1,
+            dw,
+            false,
+        );
         for v in 0..2 {
             for (c, dst) in rgb.chunks_exact_mut(w2).enumerate() {
                 let src = &bev[c * plane + y * w..][..w];

@@ -11,7 +11,7 @@
 use multiversion::multiversion;
 
 use crate::blocks::NORM_EPS;
-use crate::fast::conv::{dot8, sum8};
+use crate::fast::conv::{dot8, strided_gemm, sum8};
 pub(crate) use crate::fast::conv::{Conv, UpConv};
 
 /// One sample's activation, `[h, w, c]` row-major.
@@ -53,65 +53,6 @@ impl Act {
                 out[ch * plane + p] = v;
             }
         }
-    }
-}
-
-/// `dst[m, n] (+)= sum_k a[m, k] b[k, n]` over strided operands (row stride `*_rs`, column
-/// stride `*_cs`), single-threaded.
-#[allow(clippy::too_many_arguments)]
-fn gemm(
-    m: usize,
-    n: usize,
-    k: usize,
-    dst: &mut [f32],
-    dst_rs: usize,
-    a: &[f32],
-    a_rs: usize,
-    a_cs: usize,
-    b: &[f32],
-    b_rs: usize,
-    b_cs: usize,
-    accumulate: bool,
-) {
-    if m == 0 || n == 0 {
-        return;
-    }
-    let last = |rows: usize, rs: usize, cols: usize, cs: usize| (rows - 1) * rs + (cols - 1) * cs;
-    assert!(dst.len() > last(m, dst_rs, n, 1), "dst too short");
-    if k == 0 {
-        if !accumulate {
-            for r in 0..m {
-                dst[r * dst_rs..r * dst_rs + n].fill(0.0);
-            }
-        }
-        return;
-    }
-    assert!(a.len() > last(m, a_rs, k, a_cs), "lhs too short");
-    assert!(b.len() > last(k, b_rs, n, b_cs), "rhs too short");
-    // SAFETY: the asserts bound the last element each operand is read or written at, with the
-    // strides given; `dst` is a unique borrow, so it aliases neither input.
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            dst.as_mut_ptr(),
-            1,
-            dst_rs as isize,
-            accumulate,
-            a.as_ptr(),
-            a_cs as isize,
-            a_rs as isize,
-            b.as_ptr(),
-            b_cs as isize,
-            b_rs as isize,
-            1.0,
-            1.0,
-            false,
-            false,
-            false,
-            gemm::Parallelism::None,
-        );
     }
 }
 
@@ -236,7 +177,7 @@ impl Conv {
         };
         let kk = self.k * self.k * self.ci;
         if self.k == 1 {
-            gemm(
+            strided_gemm(
                 p,
                 co,
                 kk,
@@ -256,7 +197,7 @@ impl Conv {
                 let p1 = (p0 + step).min(p);
                 self.gather_rows(x, wo, p0, p1, col);
                 let out = &mut y.data[p0 * co..p1 * co];
-                gemm(p1 - p0, co, kk, out, co, col, kk, 1, &self.w, co, 1, true);
+                strided_gemm(p1 - p0, co, kk, out, co, col, kk, 1, &self.w, co, 1, true);
             }
         }
         y
@@ -281,7 +222,7 @@ impl Conv {
         let mut dx = need_dx.then(|| Act::zeros(x.h, x.w, x.c));
         if self.k == 1 {
             // dW[kk, co] += x^T [kk, p] dy [p, co]; dx [p, kk] = dy [p, co] W^T [co, kk]
-            gemm(
+            strided_gemm(
                 kk,
                 co,
                 p,
@@ -296,7 +237,7 @@ impl Conv {
                 true,
             );
             if let Some(dx) = &mut dx {
-                gemm(
+                strided_gemm(
                     p,
                     kk,
                     co,
@@ -319,10 +260,10 @@ impl Conv {
             let p1 = (p0 + step).min(p);
             let (m, g) = (p1 - p0, &dy.data[p0 * co..p1 * co]);
             self.gather_rows(x, wo, p0, p1, col);
-            gemm(kk, co, m, &mut grad.w, co, col, 1, kk, g, co, 1, true);
+            strided_gemm(kk, co, m, &mut grad.w, co, col, 1, kk, g, co, 1, true);
             if let Some(dx) = &mut dx {
                 dcol.resize(m * kk, 0.0);
-                gemm(m, kk, co, &mut dcol, kk, g, co, 1, &self.w, 1, co, false);
+                strided_gemm(m, kk, co, &mut dcol, kk, g, co, 1, &self.w, 1, co, false);
                 self.scatter_rows(&dcol, wo, p0, p1, dx);
             }
         }
@@ -357,7 +298,7 @@ impl UpConv {
     pub fn forward_act(&self, x: &Act, z: &mut Vec<f32>) -> Act {
         let (p, co) = (x.pixels(), self.co);
         z.resize(p * 4 * co, 0.0);
-        gemm(
+        strided_gemm(
             p,
             4 * co,
             self.ci,
@@ -411,7 +352,7 @@ impl UpConv {
             }
         }
         // dW[ci, 4co] += x^T [ci, p] dz [p, 4co]
-        gemm(
+        strided_gemm(
             self.ci,
             4 * co,
             p,
@@ -427,7 +368,7 @@ impl UpConv {
         );
         // dx [p, ci] = dz [p, 4co] W^T [4co, ci]
         let mut dx = Act::zeros(x.h, x.w, x.c);
-        gemm(
+        strided_gemm(
             p,
             self.ci,
             4 * co,
