@@ -1,5 +1,6 @@
 // pacer studio page: holds the context (patches + pairs) and asks the server for the costmap
-// and path after every change. Plain JS + canvas, no build step: the server embeds this file.
+// and path after every change. Plain JS + canvas, no build step: the server embeds this file
+// (and map.js, map mode, which uses the helpers defined here).
 "use strict";
 
 const S = {
@@ -11,32 +12,53 @@ const S = {
   patches: [],         // {id, image, crop: [x, y, w, h], terrain}
   pairs: [],           // [preferredId, otherId]
   pending: null,       // patch id clicked first when forming a pair
+  selectedPair: null,  // index into pairs, for the keyboard
+  badPairs: new Set(), // indices the last error named
   start: null,
   goal: null,
   nextClick: "start",
   result: null,        // last costmap response
   inFlight: false,
   dirty: false,
+  gen: 0,              // bumped on every change; see update()
   changedAt: 0,
   patchCounter: 0,
 };
 // Latencies (ms, change -> drawn) for people and for the browser test to read.
-window.studioStats = { updates: [], lastError: null, drawn: 0 };
+window.studioStats = { updates: [], lastError: null, drawn: 0, discarded: 0 };
 window.studioIdle = () => !S.inFlight && !S.dirty;
 
 const $ = (id) => document.getElementById(id);
 
-function showError(msg) {
+// ---- errors: in the banner, and beside the control that caused them ------------------------
+// A user scrolled to an export or map mode button does not see the banner, so each group of
+// controls has its own line (`${slot}-error`). A success clears its own line, and the banner
+// if the banner was showing that group's error.
+let bannerFrom = null;
+
+function fail(slot, msg) {
   window.studioStats.lastError = msg;
   const e = $("error");
-  if (msg) { e.textContent = msg; e.hidden = false; } else { e.hidden = true; e.textContent = ""; }
-  // Mark the pairs a cycle message names ("pair 0 (...)").
-  const bad = new Set();
-  for (const m of (msg || "").matchAll(/pair (\d+)/g)) bad.add(Number(m[1]));
-  [...$("pairs").children].forEach((li, k) => li.classList.toggle("bad", bad.has(k)));
+  e.textContent = msg; e.hidden = false; e.title = "click to dismiss";
+  bannerFrom = slot;
+  const f = $(`${slot}-error`);
+  f.textContent = msg; f.hidden = false;
 }
 
-async function api(path, opts = {}) {
+function ok(slot) {
+  const f = $(`${slot}-error`);
+  f.hidden = true; f.textContent = "";
+  if (bannerFrom === slot) {
+    $("error").hidden = true; $("error").textContent = "";
+    bannerFrom = null;
+    window.studioStats.lastError = null;
+  }
+}
+$("error").addEventListener("click", () => { $("error").hidden = true; bannerFrom = null; });
+
+// `as`: "blob" for the downloads, whatever their content type (path.json is JSON, but the page
+// hands it to the browser as a file, not as an object).
+async function api(path, opts = {}, as = "auto") {
   const r = await fetch(path.startsWith("/") ? path : `/api/sessions/${S.session}/${path}`, opts);
   const type = r.headers.get("content-type") || "";
   if (!r.ok) {
@@ -44,12 +66,13 @@ async function api(path, opts = {}) {
     if (type.includes("json")) msg = (await r.json()).error || msg;
     throw new Error(msg);
   }
+  if (as === "blob") return r.blob();
   return type.includes("json") ? r.json() : r.blob();
 }
 
-const postJson = (path, body) => api(path, {
+const postJson = (path, body, as) => api(path, {
   method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify(body),
-});
+}, as);
 
 function loadImageElement(url) {
   return new Promise((resolve, reject) => {
@@ -63,10 +86,34 @@ function loadImageElement(url) {
 async function addImage(meta, asBev) {
   meta.img = await loadImageElement(`/api/sessions/${S.session}/${meta.url}`);
   S.images[meta.id] = meta;
-  if (asBev) { S.bev = meta.id; S.start = null; S.goal = null; S.nextClick = "start"; }
+  if (asBev) { S.bev = meta.id; S.start = null; S.goal = null; S.nextClick = "start"; clickHint(); }
   S.source = meta.id;
   drawSource();
   changed();
+}
+
+// Canvas pixels per CSS pixel: the canvases are drawn at 768 px and shown smaller on a laptop,
+// so text and marks are scaled by this to keep their size on screen.
+function cssScale(c) {
+  const w = c.getBoundingClientRect().width;
+  return w > 0 ? c.width / w : 1;
+}
+
+// ---- patches: labels, pairs in the page's words ---------------------------------------------
+// The server's messages use the same words: "pair 1: p1 (grass) > p2".
+const label = (p) => (p.terrain && p.terrain.trim() ? `${p.id} (${p.terrain.trim()})` : p.id);
+const patchById = (id) => S.patches.find((p) => p.id === id);
+
+function badge(text) {
+  const b = document.createElement("span");
+  b.className = "badge"; b.textContent = text;
+  return b;
+}
+
+function pairHint() {
+  $("pair-hint").textContent = S.pending === null
+    ? "click the preferred patch, then the other"
+    : `${S.pending} is preferred: now click the other patch (Esc cancels)`;
 }
 
 // ---- source canvas: show an image, cut patches by dragging -------------------------------
@@ -77,18 +124,28 @@ function drawSource(box) {
   g.clearRect(0, 0, c.width, c.height);
   const meta = S.images[S.source];
   if (!meta) return;
-  const k = sourceScale(meta);
+  const k = sourceScale(meta), css = cssScale(c);
   g.imageSmoothingEnabled = false;
   g.drawImage(meta.img, 0, 0, meta.width * k, meta.height * k);
   $("source-name").textContent = `Showing: ${meta.name} (${meta.width} x ${meta.height}).`;
-  g.lineWidth = 2;
-  for (const p of S.patches.filter((p) => p.image === S.source)) {
-    g.strokeStyle = "#0af";
-    g.strokeRect(p.crop[0] * k, p.crop[1] * k, p.crop[2] * k, p.crop[3] * k);
-    g.fillStyle = "#0af";
-    g.fillText(p.id, p.crop[0] * k + 3, p.crop[1] * k + 12);
+  g.font = `bold ${Math.round(12 * css)}px system-ui, sans-serif`;
+  g.textBaseline = "top";
+  for (const p of S.patches.filter((q) => q.image === S.source)) {
+    const [x, y, w, h] = p.crop.map((v) => v * k);
+    const chosen = S.pending === p.id;
+    // A dark rim under a light line: visible on grass, asphalt and snow alike.
+    g.lineWidth = 4 * css; g.strokeStyle = "rgba(0, 0, 0, 0.7)"; g.strokeRect(x, y, w, h);
+    g.lineWidth = 2 * css; g.strokeStyle = chosen ? "#ff9100" : "#ffffff"; g.strokeRect(x, y, w, h);
+    const tw = g.measureText(p.id).width + 8 * css, th = 16 * css;
+    g.fillStyle = chosen ? "#e65100" : "#1d1d2b";
+    g.fillRect(x, y, tw, th);
+    g.fillStyle = "#ffffff";
+    g.fillText(p.id, x + 4 * css, y + 2 * css);
   }
-  if (box) { g.strokeStyle = "#f90"; g.strokeRect(box[0] * k, box[1] * k, box[2] * k, box[3] * k); }
+  if (box) {
+    g.lineWidth = 2 * css; g.strokeStyle = "#ff9100";
+    g.strokeRect(box[0] * k, box[1] * k, box[2] * k, box[3] * k);
+  }
 }
 
 function eventPixel(canvas, ev, meta) {
@@ -152,7 +209,7 @@ function renderPatches() {
     name.placeholder = "terrain";
     name.value = p.terrain || "";
     name.title = "patches with one terrain name are one terrain for the contradiction check";
-    name.addEventListener("change", () => { p.terrain = name.value; changed(); });
+    name.addEventListener("change", () => { p.terrain = name.value; renderPairs(); changed(); });
     const del = document.createElement("button");
     del.textContent = "✕";
     del.title = "delete the patch and its pairs";
@@ -160,24 +217,48 @@ function renderPatches() {
       S.patches = S.patches.filter((q) => q.id !== p.id);
       S.pairs = S.pairs.filter(([a, b]) => a !== p.id && b !== p.id);
       if (S.pending === p.id) S.pending = null;
+      S.selectedPair = null;
       renderPatches(); renderPairs(); drawSource(); changed();
     });
-    const label = document.createElement("span");
-    label.textContent = p.id;
-    d.append(c, label, name, del);
+    const side = document.createElement("div");
+    side.className = "side";
+    const top = document.createElement("div");
+    top.append(badge(p.id), " ", del);
+    side.append(top, name);
+    d.append(c, side);
     box.append(d);
   }
+  pairHint();
 }
 
 function pickForPair(id) {
-  if (S.pending === null) { S.pending = id; renderPatches(); return; }
+  if (S.pending === null) { S.pending = id; renderPatches(); drawSource(); return; }
+  if (S.pending === id) {
+    // Kept pending: the user meant a pair and clicked the same patch again.
+    fail("pairs", `pair not made: ${id} was clicked twice, and a patch cannot be preferred to itself; click a different patch (Esc cancels)`);
+    return;
+  }
   if (S.pairs.length >= S.info.max_pairs) {
-    showError(`contexts hold at most ${S.info.max_pairs} pairs`);
+    fail("pairs", `pair not made: contexts hold at most ${S.info.max_pairs} pairs`);
   } else {
     S.pairs.push([S.pending, id]);
+    S.selectedPair = S.pairs.length - 1;
   }
   S.pending = null;
-  renderPatches(); renderPairs(); changed();
+  renderPatches(); renderPairs(); drawSource(); changed();
+}
+
+function cancelPending() {
+  if (S.pending === null) return false;
+  S.pending = null;
+  renderPatches(); drawSource();
+  return true;
+}
+
+function deletePair(k) {
+  S.pairs.splice(k, 1);
+  S.selectedPair = null;
+  renderPairs(); changed();
 }
 
 function renderPairs() {
@@ -185,25 +266,49 @@ function renderPairs() {
   ol.replaceChildren();
   S.pairs.forEach(([a, b], k) => {
     const li = document.createElement("li");
-    const pa = S.patches.find((p) => p.id === a), pb = S.patches.find((p) => p.id === b);
-    const gt = document.createElement("span");
-    gt.className = "gt"; gt.textContent = ">";
-    const btn = (label, title, f) => {
+    li.dataset.pair = String(k + 1);
+    li.tabIndex = 0;
+    li.classList.toggle("selected", S.selectedPair === k);
+    li.classList.toggle("bad", S.badPairs.has(k));
+    li.title = "click to select; Delete removes the selected pair";
+    const pa = patchById(a), pb = patchById(b);
+    const text = (cls, t) => { const x = document.createElement("span"); x.className = cls; x.textContent = t; return x; };
+    const btn = (glyph, action, f) => {
       const x = document.createElement("button");
-      x.textContent = label; x.title = title; x.dataset.action = title;
+      x.textContent = glyph; x.title = action; x.dataset.action = action;
       x.addEventListener("click", () => { f(); renderPairs(); changed(); });
       return x;
     };
     li.append(
-      patchCanvas(pa), document.createTextNode(a), gt, patchCanvas(pb), document.createTextNode(b),
+      text("num", `pair ${k + 1}:`),
+      patchCanvas(pa), text("name", label(pa)), text("gt", ">"), patchCanvas(pb), text("name", label(pb)),
       btn("⇄", "swap", () => { S.pairs[k] = [b, a]; }),
-      btn("↑", "up", () => { if (k > 0) [S.pairs[k - 1], S.pairs[k]] = [S.pairs[k], S.pairs[k - 1]]; }),
-      btn("↓", "down", () => { if (k + 1 < S.pairs.length) [S.pairs[k + 1], S.pairs[k]] = [S.pairs[k], S.pairs[k + 1]]; }),
-      btn("✕", "delete", () => { S.pairs.splice(k, 1); }),
+      btn("↑", "up", () => { if (k > 0) { [S.pairs[k - 1], S.pairs[k]] = [S.pairs[k], S.pairs[k - 1]]; S.selectedPair = k - 1; } }),
+      btn("↓", "down", () => { if (k + 1 < S.pairs.length) { [S.pairs[k + 1], S.pairs[k]] = [S.pairs[k], S.pairs[k + 1]]; S.selectedPair = k + 1; } }),
+      btn("✕", "delete", () => { S.pairs.splice(k, 1); S.selectedPair = null; }),
     );
+    li.addEventListener("click", (ev) => {
+      if (ev.target.closest("button")) return;
+      S.selectedPair = k;
+      renderPairs();
+    });
     ol.append(li);
   });
 }
+
+document.addEventListener("keydown", (ev) => {
+  if (ev.key === "Escape") {
+    if (cancelPending()) ev.preventDefault();
+    return;
+  }
+  // Delete in a text field edits the text; only elsewhere does it remove a pair.
+  const t = ev.target;
+  if (t && (t.isContentEditable || ["INPUT", "SELECT", "TEXTAREA"].includes(t.tagName))) return;
+  if ((ev.key === "Delete" || ev.key === "Backspace") && S.selectedPair !== null && S.selectedPair < S.pairs.length) {
+    ev.preventDefault();
+    deletePair(S.selectedPair);
+  }
+});
 
 // ---- the costmap: one request in flight, the newest state wins ---------------------------
 function request() {
@@ -226,9 +331,15 @@ function request() {
 
 function changed() {
   S.changedAt = performance.now();
+  S.gen += 1;
   if (S.bev === null || S.pairs.length === 0) {
+    // Nothing to ask for: drop any queued follow-up. The answer still in flight belongs to an
+    // older generation with no follow-up, so update() will not paint it over the empty map.
+    S.dirty = false;
     S.result = null;
+    S.badPairs = new Set();
     drawMap();
+    ok("pairs");
     $("status").textContent = S.bev === null ? "load a BEV" : "form a pair";
     return;
   }
@@ -239,11 +350,16 @@ function changed() {
 async function update() {
   S.inFlight = true;
   S.dirty = false;
-  const t0 = S.changedAt;
+  const t0 = S.changedAt, gen = S.gen;
+  // An answer for an older state is still shown while a follow-up for the newest is queued
+  // (the map keeps up with a dragged slider), but not once the context has been cleared.
+  const stale = () => gen !== S.gen && !S.dirty;
   try {
     const res = await postJson("costmap", request());
+    if (stale()) { window.studioStats.discarded += 1; return; }
     S.result = res;
-    showError(null);
+    ok("pairs");
+    if (S.badPairs.size) { S.badPairs = new Set(); renderPairs(); }
     drawMap();
     const ms = performance.now() - t0;
     window.studioStats.updates.push({ ms, server: res.timing_ms, cached: res.cached });
@@ -251,7 +367,11 @@ async function update() {
     $("status").textContent = `updated in ${ms.toFixed(0)} ms (server ${res.timing_ms.server.toFixed(0)} ms)`;
     if (res.warnings.length) $("status").textContent += " — " + res.warnings.join("; ");
   } catch (e) {
-    showError(e.message);
+    if (stale()) { window.studioStats.discarded += 1; return; }
+    // Messages count pairs from 1, as the list does.
+    S.badPairs = new Set([...e.message.matchAll(/pair (\d+)/g)].map((m) => Number(m[1]) - 1));
+    renderPairs();
+    fail("pairs", e.message);
     $("status").textContent = "not updated";
   } finally {
     S.inFlight = false;
@@ -272,13 +392,21 @@ function heatImage(res) {
   return off;
 }
 
+function drawColorbar() {
+  const c = $("colorbar"), g = c.getContext("2d");
+  const img = new ImageData(1, 256);
+  // Row 0 is the top of the bar: cost 1, least preferred.
+  S.info.colormap.forEach((rgb, i) => img.data.set([rgb[0], rgb[1], rgb[2], 255], 4 * (255 - i)));
+  g.putImageData(img, 0, 0);
+}
+
 function drawMap() {
   const meta = S.images[S.bev];
   for (const id of ["overlay", "heat"]) {
     const c = $(id), g = c.getContext("2d");
     g.clearRect(0, 0, c.width, c.height);
     if (!meta) continue;
-    const k = sourceScale(meta);
+    const k = sourceScale(meta), css = cssScale(c);
     g.imageSmoothingEnabled = false;
     const res = S.result;
     if (id === "overlay") {
@@ -292,15 +420,15 @@ function drawMap() {
       g.drawImage(heatImage(res), 0, 0, res.width * k, res.height * k);
     }
     if (res && res.path) {
-      g.strokeStyle = "#00e5ff"; g.lineWidth = 3;
+      g.strokeStyle = "#00e5ff"; g.lineWidth = Math.max(3, 3 * css);
       g.beginPath();
       res.path.forEach(([r, col], i) => (i ? g.lineTo : g.moveTo).call(g, (col + 0.5) * k, (r + 0.5) * k));
       g.stroke();
     }
     for (const [cell, colour] of [[S.start, "#2f2"], [S.goal, "#f22"]]) {
       if (!cell) continue;
-      g.fillStyle = colour;
-      g.beginPath(); g.arc((cell[1] + 0.5) * k, (cell[0] + 0.5) * k, 6, 0, 2 * Math.PI); g.fill();
+      g.fillStyle = colour; g.strokeStyle = "#000"; g.lineWidth = css;
+      g.beginPath(); g.arc((cell[1] + 0.5) * k, (cell[0] + 0.5) * k, 6 * css, 0, 2 * Math.PI); g.fill(); g.stroke();
     }
   }
   const res = S.result;
@@ -309,23 +437,27 @@ function drawMap() {
     : res.plan_error ? `no path: ${res.plan_error}` : "click the map to set a start and a goal";
 }
 
+function clickHint() { $("click-next").textContent = `click the map to set the ${S.nextClick}`; }
+
 $("overlay").addEventListener("click", (ev) => {
   const meta = S.images[S.bev];
   if (!meta) return;
   const [x, y] = eventPixel($("overlay"), ev, meta);
   const cell = [Math.min(meta.height - 1, Math.floor(y)), Math.min(meta.width - 1, Math.floor(x))];
   if (S.nextClick === "start") { S.start = cell; S.nextClick = "goal"; } else { S.goal = cell; S.nextClick = "start"; }
-  $("click-next").textContent = `click to set the ${S.nextClick}`;
+  clickHint();
   drawMap();
   changed();
 });
 $("clear-path").addEventListener("click", () => {
   S.start = null; S.goal = null; S.nextClick = "start";
-  $("click-next").textContent = "click to set the start";
+  clickHint();
   changed();
 });
 $("opacity").addEventListener("input", drawMap);
 $("lambda").addEventListener("input", () => { $("lambda-value").textContent = $("lambda").value; changed(); });
+// The marks are sized in CSS pixels, so a new canvas size redraws them.
+window.addEventListener("resize", () => { drawSource(); drawMap(); });
 
 // ---- loading images ------------------------------------------------------------------------
 $("upload").addEventListener("change", async (ev) => {
@@ -333,47 +465,51 @@ $("upload").addEventListener("change", async (ev) => {
   if (!f) return;
   try {
     await addImage(await api("images", { method: "POST", body: f }), true);
-    showError(null);
-  } catch (e) { showError(`${f.name}: ${e.message}`); }
+    ok("load");
+  } catch (e) { fail("load", `${f.name}: ${e.message}`); }
   ev.target.value = "";
 });
 $("load-world").addEventListener("click", async () => {
   $("status").textContent = "generating the world…";
   try {
     await addImage(await postJson("images/world", { seed: Number($("seed").value) }), true);
-    showError(null);
-  } catch (e) { showError(e.message); }
+    ok("load");
+  } catch (e) { fail("load", e.message); }
 });
 $("load-example").addEventListener("click", async () => {
   try {
     await addImage(await postJson("images/example", { name: $("example").value }), true);
-    showError(null);
-  } catch (e) { showError(e.message); }
+    ok("load");
+  } catch (e) { fail("load", e.message); }
 });
 $("show-gallery").addEventListener("click", async () => {
   const g = $("gallery");
   g.hidden = !g.hidden;
   if (g.children.length) return;
-  const list = (await api("/api/terrains")).terrains;
-  for (const t of list) {
-    const img = document.createElement("img");
-    img.src = t.url; img.title = `${t.class}/${t.file}`; img.loading = "lazy";
-    img.addEventListener("click", async () => {
-      try { await addImage(await postJson("images/terrain", { index: t.index }), false); } catch (e) { showError(e.message); }
-    });
-    g.append(img);
-  }
+  try {
+    const list = (await api("/api/terrains")).terrains;
+    for (const t of list) {
+      const img = document.createElement("img");
+      img.src = t.url; img.title = `${t.class}/${t.file}`; img.loading = "lazy";
+      img.addEventListener("click", async () => {
+        try { await addImage(await postJson("images/terrain", { index: t.index }), false); ok("load"); } catch (e) { fail("load", e.message); }
+      });
+      g.append(img);
+    }
+  } catch (e) { fail("load", `terrain gallery: ${e.message}`); }
 });
 
 // ---- export and import ---------------------------------------------------------------------
 document.querySelectorAll("[data-export]").forEach((b) => b.addEventListener("click", async () => {
   const kind = b.dataset.export;
+  const slot = kind === "context.zip" ? "context" : "export";
   try {
-    const blob = await postJson(`export/${kind}`, request());
+    const blob = await postJson(`export/${kind}`, request(), "blob");
     const a = document.createElement("a");
     a.href = URL.createObjectURL(blob); a.download = kind; a.click();
     setTimeout(() => URL.revokeObjectURL(a.href), 10000);
-  } catch (e) { showError(`${kind}: ${e.message}`); }
+    ok(slot);
+  } catch (e) { fail(slot, `${kind}: ${e.message}`); }
 }));
 $("import").addEventListener("change", async (ev) => {
   const f = ev.target.files[0];
@@ -381,113 +517,25 @@ $("import").addEventListener("change", async (ev) => {
   try {
     const res = await api("import", { method: "POST", body: f });
     for (const m of res.images) { m.img = await loadImageElement(`/api/sessions/${S.session}/${m.url}`); S.images[m.id] = m; }
-    S.patches = S.patches.concat(res.context.patches.map((p) => ({ ...p, terrain: p.terrain || "" })));
-    S.pairs = res.context.pairs;
-    renderPatches(); renderPairs(); drawSource(); changed();
-    showError(null);
-  } catch (e) { showError(`${f.name}: ${e.message}`); }
-  ev.target.value = "";
-});
-
-// ---- map mode: a world, the robot driven through it with the current context ---------------
-const M = { map: null, meta: null, start: null, goal: null, next: "start", result: null, running: false };
-window.studioMap = () => ({ running: M.running, result: M.result, map: M.map });
-
-function drawWorld() {
-  const c = $("world"), g = c.getContext("2d");
-  g.clearRect(0, 0, c.width, c.height);
-  if (!M.meta) return;
-  const k = Math.min(c.width / M.meta.width, c.height / M.meta.height);
-  g.imageSmoothingEnabled = true;
-  g.drawImage(M.meta.img, 0, 0, M.meta.width * k, M.meta.height * k);
-  const line = (path, colour, dash) => {
-    g.strokeStyle = colour; g.lineWidth = 3; g.setLineDash(dash);
-    g.beginPath();
-    path.forEach(([r, col], i) => (i ? g.lineTo : g.moveTo).call(g, (col + 0.5) * k, (r + 0.5) * k));
-    g.stroke(); g.setLineDash([]);
-  };
-  if (M.result) {
-    line(M.result.ground_truth.path, "#ffffff", [6, 4]);
-    line(M.result.executed.path, "#00e5ff", []);
-  }
-  for (const [cell, colour] of [[M.start, "#2f2"], [M.goal, "#f22"]]) {
-    if (!cell) continue;
-    g.fillStyle = colour;
-    g.beginPath(); g.arc((cell[1] + 0.5) * k, (cell[0] + 0.5) * k, 7, 0, 2 * Math.PI); g.fill();
-  }
-}
-
-async function setWorld(res) {
-  M.map = res.map; M.start = null; M.goal = null; M.next = "start"; M.result = null;
-  M.meta = res.image;
-  M.meta.img = await loadImageElement(`/api/sessions/${S.session}/${res.image.url}`);
-  $("world-info").textContent = `${res.name}: ${res.width} x ${res.height} px at ${res.resolution} m/px; terrains: ${res.terrains.join(", ")}`;
-  $("world-click").textContent = "click to set the start";
-  $("world-run").disabled = true;
-  drawWorld();
-}
-
-$("world").addEventListener("click", (ev) => {
-  if (!M.meta) return;
-  const c = $("world"), r = c.getBoundingClientRect();
-  const k = Math.min(c.width / M.meta.width, c.height / M.meta.height) * r.width / c.width;
-  const cell = [Math.min(M.meta.height - 1, Math.floor((ev.clientY - r.top) / k)), Math.min(M.meta.width - 1, Math.floor((ev.clientX - r.left) / k))];
-  if (M.next === "start") { M.start = cell; M.next = "goal"; } else { M.goal = cell; M.next = "start"; }
-  $("world-click").textContent = `click to set the ${M.next}`;
-  $("world-run").disabled = !(M.start && M.goal);
-  M.result = null;
-  drawWorld();
-});
-$("world-generate").addEventListener("click", async () => {
-  $("world-info").textContent = "generating the world…";
-  try {
-    await setWorld(await postJson("maps/world", { seed: Number($("world-seed").value), style: $("world-style").value, size: Number($("world-size").value) }));
-    showError(null);
-  } catch (e) { showError(e.message); }
-});
-$("world-folder-load").addEventListener("click", async () => {
-  try { await setWorld(await postJson("maps/folder", { name: $("world-folder").value })); showError(null); } catch (e) { showError(e.message); }
-});
-$("world-upload").addEventListener("change", async (ev) => {
-  const f = ev.target.files[0];
-  if (!f) return;
-  try { await setWorld(await api("maps/upload", { method: "POST", body: f })); showError(null); } catch (e) { showError(`${f.name}: ${e.message}`); }
-  ev.target.value = "";
-});
-const pct = (x) => `${(100 * x).toFixed(1)} %`;
-$("world-run").addEventListener("click", async () => {
-  const ctx = request().context;
-  M.running = true; M.result = null; drawWorld();
-  $("world-run").disabled = true;
-  try {
-    const { job } = await postJson(`maps/${M.map}/run`, {
-      context: ctx, start: M.start, goal: M.goal, lambda: Number($("lambda").value), preference: $("world-pref").value,
+    // A bundle is a whole context: it replaces the patches as well as the pairs, and its
+    // patches are labelled afresh, so no import can repeat an id the page holds.
+    S.patchCounter = 0;
+    const rename = new Map();
+    S.patches = res.context.patches.map((p) => {
+      S.patchCounter += 1;
+      rename.set(p.id, `p${S.patchCounter}`);
+      return { ...p, id: `p${S.patchCounter}`, terrain: p.terrain || "" };
     });
-    for (;;) {
-      const st = await api(`jobs/${job}`);
-      $("world-progress").max = st.max_steps; $("world-progress").value = st.steps;
-      $("world-info").textContent = `driving: step ${st.steps} of at most ${st.max_steps}`;
-      if (st.state === "failed") throw new Error(st.error);
-      if (st.state === "done") { M.result = st.result; break; }
-      await new Promise((r) => setTimeout(r, 200));
-    }
-    const r = M.result, e = r.executed, gt = r.ground_truth;
-    $("world-info").textContent =
-      `${e.reached ? "reached the goal" : "stopped short"} in ${e.steps} steps. ` +
-      `Executed (cyan): low ${pct(e.shares[0])}, medium ${pct(e.shares[1])}, high ${pct(e.shares[2])}, regret ${e.regret.toFixed(3)}. ` +
-      `Ground Truth (white, ${r.preference}): low ${pct(gt.shares[0])}, medium ${pct(gt.shares[1])}, high ${pct(gt.shares[2])}. ` +
-      `Tiers: low = ${r.tiers.low.join(", ")}; medium = ${r.tiers.medium.join(", ")}; high = ${r.tiers.high.join(", ")}.`;
-    showError(null);
-  } catch (e) {
-    showError(`map mode: ${e.message}`);
-  } finally {
-    M.running = false;
-    $("world-run").disabled = !(M.start && M.goal);
-    drawWorld();
-  }
+    S.pairs = res.context.pairs.map(([a, b]) => [rename.get(a), rename.get(b)]);
+    S.pending = null; S.selectedPair = null; S.badPairs = new Set();
+    renderPatches(); renderPairs(); drawSource(); changed();
+    ok("context");
+  } catch (e) { fail("context", `${f.name}: ${e.message}`); }
+  ev.target.value = "";
 });
 
-(async function main() {
+// Started once map.js has run too: both scripts are parsed before DOMContentLoaded.
+window.addEventListener("DOMContentLoaded", async function main() {
   try {
     S.info = await api("/api/info");
     S.session = (await postJson("/api/sessions", {})).session;
@@ -496,15 +544,11 @@ $("world-run").addEventListener("click", async () => {
     $("load-world").disabled = !S.info.worlds;
     $("show-gallery").disabled = !S.info.worlds;
     $("status").textContent = "load a BEV";
+    drawColorbar();
     for (const n of (await api("/api/examples")).examples) {
       const o = document.createElement("option"); o.textContent = n; $("example").append(o);
     }
-    const folders = (await api("/api/worlds")).worlds;
-    if (folders.length) {
-      $("world-folder-box").hidden = false;
-      for (const n of folders) { const o = document.createElement("option"); o.textContent = n; $("world-folder").append(o); }
-    }
-    $("world-generate").disabled = !S.info.worlds;
+    await window.studioMapInit();
     document.body.dataset.ready = "1";
-  } catch (e) { showError(`cannot reach the studio server: ${e.message}`); }
-})();
+  } catch (e) { fail("load", `cannot reach the studio server: ${e.message}`); }
+});

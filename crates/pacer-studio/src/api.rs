@@ -31,6 +31,7 @@ use crate::Studio;
 
 const INDEX_HTML: &str = include_str!("../assets/index.html");
 const APP_JS: &str = include_str!("../assets/app.js");
+const MAP_JS: &str = include_str!("../assets/map.js");
 const STYLE_CSS: &str = include_str!("../assets/style.css");
 
 /// The shipped example BEV frames and their masks (`examples/bev`, made by the
@@ -59,6 +60,10 @@ pub fn router(studio: Arc<Studio>) -> Router {
         .route(
             "/app.js",
             get(|| async { page(APP_JS, "text/javascript; charset=utf-8") }),
+        )
+        .route(
+            "/map.js",
+            get(|| async { page(MAP_JS, "text/javascript; charset=utf-8") }),
         )
         .route(
             "/style.css",
@@ -608,7 +613,7 @@ async fn costmap(
     let mut v = json!({
         "width": out.map.width(),
         "height": out.map.height(),
-        "resolution": out.map.resolution,
+        "resolution": crate::as_written(f64::from(out.map.resolution)),
         "costs": costs,
         "cached": {"context": out.context_cached, "costmap": out.costmap_cached},
         "warnings": out.warnings,
@@ -698,11 +703,13 @@ async fn import(
                 let stored = StoredImage {
                     valid: Arc::new(vec![true; (w * h) as usize]),
                     rgb: Arc::new(img),
-                    name: format!("imported pair {k} {side}"),
+                    name: format!("imported pair {} {side}", k + 1),
                 };
                 let id = sess.add(stored.clone())?;
                 images.push(image_json(id, &stored));
-                let pid = format!("imported{k}{}", &side[..1]);
+                // Named after the session image, which is never reused, so a second import of
+                // one bundle cannot repeat an id the page may still hold.
+                let pid = format!("imported{id}");
                 spec.patches.push(crate::spec::PatchSpec {
                     id: pid.clone(),
                     image: id,

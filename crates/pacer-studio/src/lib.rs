@@ -159,6 +159,14 @@ impl Studio {
     }
 }
 
+/// A length that was stored as `f32` (a costmap's or a world's metres per pixel), as the
+/// decimal it was written as: widening 0.05f32 to f64 gives 0.05000000074505806, which the
+/// page would print as is.
+pub(crate) fn as_written(x: f64) -> f64 {
+    let narrow = x as f32;
+    narrow.to_string().parse().unwrap_or(x)
+}
+
 /// Whether `addr` can only be reached from this machine.
 pub fn is_loopback(addr: &SocketAddr) -> bool {
     addr.ip().is_loopback()
@@ -184,4 +192,14 @@ pub async fn serve(
     }
     on_ready(bound);
     axum::serve(listener, router(studio)).await.map_err(io)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn f32_lengths_are_served_as_written() {
+        assert_eq!(super::as_written(f64::from(0.05f32)), 0.05);
+        assert_eq!(super::as_written(f64::from(0.1f32)), 0.1);
+        assert_eq!(super::as_written(0.25), 0.25);
+    }
 }

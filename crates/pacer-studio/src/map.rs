@@ -58,7 +58,7 @@ impl MapEntry {
     pub fn describe(&self, id: u32) -> Value {
         let w = &self.world;
         json!({"map": id, "name": self.name, "width": w.width(), "height": w.height(),
-               "resolution": w.resolution(), "env": self.env.name(),
+               "resolution": crate::as_written(w.resolution()), "env": self.env.name(),
                "terrains": w.legend.entries.iter().map(|e| e.name.clone()).collect::<Vec<_>>()})
     }
 }

@@ -56,7 +56,8 @@ impl ContextSpec {
     }
 
     /// The checks that need no pixels: pair count, known ids, cycles. Errors are what the
-    /// page shows; a cycle is described as the CLI describes one.
+    /// page shows, in its words: pairs counted from 1, patches by their labels
+    /// ("pair 1: p1 (grass) > p2").
     pub fn check(&self) -> ApiResult<()> {
         if self.pairs.is_empty() {
             return Err(ApiError::Unprocessable(
@@ -70,22 +71,50 @@ impl ContextSpec {
             )));
         }
         let by_id = self.by_id()?;
-        let mut named = Vec::with_capacity(self.pairs.len());
+        let mut sides = Vec::with_capacity(self.pairs.len());
         for (k, [a, b]) in self.pairs.iter().enumerate() {
-            let identity = |id: &String| -> ApiResult<String> {
-                let p = by_id.get(id.as_str()).ok_or_else(|| {
+            let get = |id: &String| -> ApiResult<&PatchSpec> {
+                by_id.get(id.as_str()).copied().ok_or_else(|| {
                     ApiError::BadRequest(format!(
-                        "pair {k} names patch `{id}`, which is not in `patches`"
+                        "pair {} names patch `{id}`, which is not in `patches`",
+                        k + 1
                     ))
-                })?;
-                Ok(identity(p))
+                })
             };
-            named.push((identity(a)?, identity(b)?));
+            sides.push((get(a)?, get(b)?));
         }
-        match find_cycle(&named) {
-            Some(problem) => Err(ApiError::Unprocessable(problem)),
-            None => Ok(()),
+        // find_cycle names pairs by 0-based index and nodes by whatever strings it is given;
+        // handing it bare node numbers makes its message unambiguous to read back, so the
+        // page's wording can be rebuilt from the pairs it lists.
+        let mut nodes: Vec<String> = Vec::new();
+        let mut node = |p: &PatchSpec| {
+            let id = identity(p);
+            let i = nodes.iter().position(|n| *n == id).unwrap_or_else(|| {
+                nodes.push(id);
+                nodes.len() - 1
+            });
+            format!("n{i}")
+        };
+        let numbered: Vec<(String, String)> =
+            sides.iter().map(|&(a, b)| (node(a), node(b))).collect();
+        let Some(problem) = find_cycle(&numbered) else {
+            return Ok(());
+        };
+        let listed = cycle_pairs(&problem);
+        if listed.is_empty() || listed.iter().any(|&k| k >= sides.len()) {
+            return Err(ApiError::Unprocessable(problem));
         }
+        let desc: Vec<String> = listed
+            .iter()
+            .map(|&k| {
+                let (a, b) = sides[k];
+                format!("pair {}: {} > {}", k + 1, page_name(a), page_name(b))
+            })
+            .collect();
+        Err(ApiError::Unprocessable(format!(
+            "contradictory pairs form a cycle: {}",
+            desc.join("; ")
+        )))
     }
 
     /// A canonical text of the parts that decide the context's tensor (pairs resolved to
@@ -116,9 +145,9 @@ impl ContextSpec {
         let mut pairs = Vec::with_capacity(self.pairs.len());
         for (k, [a, b]) in self.pairs.iter().enumerate() {
             let cut = |id: &String, side: &str| -> ApiResult<Patch> {
-                let p = by_id
-                    .get(id.as_str())
-                    .ok_or_else(|| ApiError::BadRequest(format!("pair {k}: no patch `{id}`")))?;
+                let p = by_id.get(id.as_str()).ok_or_else(|| {
+                    ApiError::BadRequest(format!("pair {}: no patch `{id}`", k + 1))
+                })?;
                 let img = image(p.image)?;
                 crop_patch(
                     &img,
@@ -127,7 +156,7 @@ impl ContextSpec {
                     &format!("image {}", p.image),
                 )
                 .map_err(|e| {
-                    ApiError::Unprocessable(format!("pair {k} {side} (patch `{id}`): {e}"))
+                    ApiError::Unprocessable(format!("pair {} {side} (patch `{id}`): {e}", k + 1))
                 })
             };
             pairs.push(PreferencePair {
@@ -137,6 +166,29 @@ impl ContextSpec {
         }
         PreferenceContext::new(pairs).map_err(|e| ApiError::Unprocessable(e.to_string()))
     }
+}
+
+/// A patch as the page labels it: its id, and its terrain name when it has one.
+fn page_name(p: &PatchSpec) -> String {
+    match &p.terrain {
+        Some(t) if !t.trim().is_empty() => format!("{} ({})", p.id, t.trim()),
+        _ => p.id.clone(),
+    }
+}
+
+/// The 0-based pair indices `find_cycle`'s message lists ("pair 3 (n0 > n1), ...").
+fn cycle_pairs(problem: &str) -> Vec<usize> {
+    problem
+        .match_indices("pair ")
+        .filter_map(|(at, m)| {
+            let rest = &problem[at + m.len()..];
+            let digits = rest.bytes().take_while(u8::is_ascii_digit).count();
+            rest[digits..]
+                .starts_with(" (")
+                .then(|| rest[..digits].parse().ok())
+                .flatten()
+        })
+        .collect()
 }
 
 /// The terrain a patch stands for in the cycle check: its name, or else its image and box
@@ -317,11 +369,9 @@ mod tests {
         let e = spec.check().unwrap_err();
         assert!(matches!(e, ApiError::Unprocessable(_)), "{e:?}");
         let m = e.to_string();
-        assert!(
-            m.starts_with("contradictory pairs form a cycle")
-                && m.contains("pair 0")
-                && m.contains("pair 2"),
-            "{m}"
+        assert_eq!(
+            m,
+            "contradictory pairs form a cycle: pair 1: a > b; pair 2: b > c; pair 3: c > a"
         );
         spec.pairs = vec![["a".into(), "zz".into()]];
         assert!(spec.check().unwrap_err().to_string().contains("`zz`"));
@@ -335,11 +385,25 @@ mod tests {
             ],
             pairs: vec![["a".into(), "b".into()], ["b2".into(), "a2".into()]],
         };
-        assert!(spec
-            .check()
-            .unwrap_err()
-            .to_string()
-            .contains("terrain `grass`"));
+        assert_eq!(
+            spec.check().unwrap_err().to_string(),
+            "contradictory pairs form a cycle: pair 1: a (grass) > b (mud); pair 2: b2 (mud) > a2 (grass)"
+        );
+        // Names that look like find_cycle's own words do not confuse the read-back.
+        let spec = ContextSpec {
+            patches: vec![
+                patch("pair 7 (x", 1, 0, Some("pair 9 (y")),
+                patch("q", 1, 32, None),
+            ],
+            pairs: vec![
+                ["pair 7 (x".into(), "q".into()],
+                ["q".into(), "pair 7 (x".into()],
+            ],
+        };
+        assert_eq!(
+            spec.check().unwrap_err().to_string(),
+            "contradictory pairs form a cycle: pair 1: pair 7 (x (pair 9 (y) > q; pair 2: q > pair 7 (x (pair 9 (y)"
+        );
     }
 
     #[test]

@@ -64,6 +64,11 @@ fn costmap_equals_pacer_costmap_on_the_exported_context() {
             (v["width"].as_u64(), v["height"].as_u64()),
             (Some(256), Some(128))
         );
+        assert_eq!(
+            v["resolution"],
+            json!(0.05),
+            "the f32 resolution as written, not widened to 0.05000000074505806"
+        );
         let (costs, valid) = costs_of(&v);
         assert_eq!(
             valid, ex.valid,
@@ -199,11 +204,10 @@ fn contradictions_are_reported_with_their_pairs() {
         .await;
         assert_eq!(r.status, StatusCode::UNPROCESSABLE_ENTITY);
         let e = r.error();
-        assert!(
-            e.starts_with("contradictory pairs form a cycle: pair 0"),
-            "{e}"
+        assert_eq!(
+            e, "contradictory pairs form a cycle: pair 1: a > b; pair 2: b > c; pair 3: c > a",
+            "pairs counted from 1 and patches named as the page labels them"
         );
-        assert!(e.contains("pair 1") && e.contains("pair 2"), "{e}");
         for (ctx, want) in [
             (json!({"patches": [], "pairs": []}), "no pairs yet"),
             (
@@ -327,13 +331,20 @@ fn sessions_are_apart_and_a_bundle_imports() {
         let ctx = json!({"patches": [p("grass", 0), p("mud", 64)], "pairs": [["grass", "mud"]]});
         let zip = post_json(&st, &format!("{a}/export/context.zip"), &json!({"bev": id, "context": ctx})).await;
         assert_eq!(zip.status, StatusCode::OK, "{}", String::from_utf8_lossy(&zip.body));
-        let r = send(&st, "POST", &format!("{b}/import"), zip.body).await;
+        let r = send(&st, "POST", &format!("{b}/import"), zip.body.clone()).await;
         assert_eq!(r.status, StatusCode::OK, "{}", String::from_utf8_lossy(&r.body));
         let v = r.json();
         assert_eq!(v["context"]["pairs"].as_array().unwrap().len(), 1);
         assert_eq!(v["context"]["patches"][0]["terrain"], json!("grass"));
         let new_id = v["images"][0]["id"].as_u64().unwrap();
         assert_eq!(send(&st, "GET", &format!("{b}/images/{new_id}"), Vec::new()).await.status, StatusCode::OK);
+        // The same bundle again: patch ids of its own, never those of the first import.
+        let again = send(&st, "POST", &format!("{b}/import"), zip.body.clone()).await.json();
+        let ids = |v: &serde_json::Value| -> Vec<String> {
+            v["context"]["patches"].as_array().unwrap().iter().map(|p| p["id"].as_str().unwrap().to_string()).collect()
+        };
+        let (first, second) = (ids(&v), ids(&again));
+        assert!(first.iter().all(|i| !second.contains(i)), "{first:?} then {second:?}");
     });
 }
 
@@ -378,6 +389,8 @@ fn map_mode_runs_the_robot_and_scores_it() {
         assert_eq!(w.status, StatusCode::OK, "{}", String::from_utf8_lossy(&w.body));
         let w = w.json();
         assert_eq!((w["width"].as_u64(), w["env"].as_str()), (Some(512), Some("seen")));
+        let res = w["resolution"].to_string();
+        assert!(res.len() <= 6, "the world's resolution as written: {res}");
         let (map, image) = (w["map"].as_u64().unwrap(), w["image"]["id"].as_u64().unwrap());
         let p = |id: &str, x: u32| json!({"id": id, "image": image, "crop": [x, 200, 32, 32]});
         let ctx = json!({"patches": [p("a", 100), p("b", 300)], "pairs": [["a", "b"]]});
@@ -430,5 +443,68 @@ fn map_mode_runs_the_robot_and_scores_it() {
         assert!(r.error().contains("no labels.png"), "{}", r.error());
         let r = post_json(&st, &format!("{s}/maps/folder"), &json!({"name": "../../etc"})).await;
         assert_eq!(r.status, StatusCode::NOT_FOUND);
+    });
+}
+
+/// docs/STUDIO.md's example costmap request, sent as written to a session whose image 1 is
+/// `examples/bev/campus_a`: both crops lie on valid ground, and the path is found.
+#[test]
+fn the_documented_request_crops_valid_ground() {
+    rt().block_on(async {
+        let doc =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs/STUDIO.md"))
+                .unwrap();
+        let block = doc
+            .split("A costmap request:\n\n```json\n")
+            .nth(1)
+            .and_then(|rest| rest.split("\n```").next())
+            .expect("STUDIO.md has the example request");
+        let req: serde_json::Value = serde_json::from_str(block).expect("the example is JSON");
+        let st = studio();
+        let s = session(&st).await;
+        let img = post_json(
+            &st,
+            &format!("{s}/images/example"),
+            &json!({"name": "campus_a"}),
+        )
+        .await
+        .json();
+        assert_eq!(
+            img["id"], req["bev"],
+            "the example's image is the session's first"
+        );
+        let r = post_json(&st, &format!("{s}/costmap"), &req).await;
+        assert_eq!(
+            r.status,
+            StatusCode::OK,
+            "{}",
+            String::from_utf8_lossy(&r.body)
+        );
+        let v = r.json();
+        let (costs, valid) = costs_of(&v);
+        let w = v["width"].as_u64().unwrap() as usize;
+        for p in req["context"]["patches"].as_array().unwrap() {
+            let c: Vec<usize> = p["crop"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_u64().unwrap() as usize)
+                .collect();
+            let masked = (c[1]..c[1] + c[3])
+                .flat_map(|y| (c[0]..c[0] + c[2]).map(move |x| y * w + x))
+                .filter(|&i| !valid[i])
+                .count();
+            assert_eq!(
+                masked, 0,
+                "patch {}: {masked} of its pixels are masked",
+                p["id"]
+            );
+        }
+        assert!(
+            v["path"].as_array().is_some_and(|p| p.len() > 50),
+            "{}",
+            v["path"]
+        );
+        assert!(costs.iter().all(|c| c.is_finite()));
     });
 }

@@ -1,17 +1,24 @@
 //! The page in a real browser: Debian's headless Chromium, driven by chromedriver over
-//! WebDriver (fantoccini). Loads a world view, cuts four patches by mouse drags, forms two
-//! pairs, reads the heatmap canvas over a block of each terrain, swaps the pairs and sees the
-//! costs flip, then clicks a start and a goal and sees the path drawn.
+//! WebDriver (fantoccini). This module holds the harness and the main interaction test (a world
+//! view, four patches cut by mouse drags, two pairs, the heatmap read over a block of each
+//! terrain, swaps that flip the costs, a path, a cycle, the keyboard, map mode);
+//! `browser_fixes` has one test per fixed bug and `browser_layout` the geometry at laptop and
+//! desktop sizes.
 //!
-//! Where no Chromium is installed it says so and returns, except under CI (`CI` set), where
+//! Where no Chromium is installed each says so and returns, except under CI (`CI` set), where
 //! `.ci/run` installs it and its absence is a failure.
 
+use std::future::Future;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
+use std::sync::{Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
-use fantoccini::actions::{InputSource, MouseActions, PointerAction, MOUSE_BUTTON_LEFT};
+use fantoccini::actions::{
+    InputSource, KeyAction, KeyActions, MouseActions, PointerAction, MOUSE_BUTTON_LEFT,
+};
+use fantoccini::key::Key;
 use fantoccini::{Client, ClientBuilder, Locator};
 use serde_json::{json, Value};
 
@@ -62,7 +69,13 @@ fn start_driver(driver: &PathBuf) -> (Driver, u16) {
     (d, port)
 }
 
-/// The studio on a loopback port of its own thread.
+/// The studio on a loopback port of its own thread, one for all browser tests (each page
+/// opens its own session).
+fn studio_addr() -> SocketAddr {
+    static A: OnceLock<SocketAddr> = OnceLock::new();
+    *A.get_or_init(start_studio)
+}
+
 fn start_studio() -> SocketAddr {
     let (tx, rx) = std::sync::mpsc::channel();
     let st = studio();
@@ -85,13 +98,13 @@ fn start_studio() -> SocketAddr {
         .expect("the studio starts")
 }
 
-async fn js(c: &Client, script: &str) -> Value {
+pub async fn js(c: &Client, script: &str) -> Value {
     c.execute(script, Vec::new())
         .await
         .unwrap_or_else(|e| panic!("{script}: {e}"))
 }
 
-async fn wait_js(c: &Client, cond: &str, what: &str, secs: u64) {
+pub async fn wait_js(c: &Client, cond: &str, what: &str, secs: u64) {
     let t = Instant::now();
     loop {
         if js(c, &format!("return !!({cond});")).await == json!(true) {
@@ -111,7 +124,7 @@ async fn wait_js(c: &Client, cond: &str, what: &str, secs: u64) {
 
 /// Viewport position of image pixel `(x, y)` (plus a third of a pixel, so rounding lands on
 /// the pixel) of canvas `id`, which shows its image at `scale` canvas pixels per pixel.
-async fn at(c: &Client, id: &str, x: f64, y: f64, scale: f64) -> (i64, i64) {
+pub async fn at(c: &Client, id: &str, x: f64, y: f64, scale: f64) -> (i64, i64) {
     let r = js(
         c,
         &format!(
@@ -128,7 +141,7 @@ async fn at(c: &Client, id: &str, x: f64, y: f64, scale: f64) -> (i64, i64) {
     )
 }
 
-async fn drag(c: &Client, id: &str, from: (f64, f64), to: (f64, f64)) {
+pub async fn drag(c: &Client, id: &str, from: (f64, f64), to: (f64, f64)) {
     let (x0, y0) = at(c, id, from.0, from.1, 3.0).await;
     let (x1, y1) = at(c, id, to.0, to.1, 3.0).await;
     let mouse = MouseActions::new("mouse".into())
@@ -156,7 +169,7 @@ async fn drag(c: &Client, id: &str, from: (f64, f64), to: (f64, f64)) {
     c.perform_actions(mouse).await.unwrap();
 }
 
-async fn click_at(c: &Client, id: &str, x: f64, y: f64, scale: f64) {
+pub async fn click_at(c: &Client, id: &str, x: f64, y: f64, scale: f64) {
     let (vx, vy) = at(c, id, x, y, scale).await;
     let mouse = MouseActions::new("mouse".into())
         .then(PointerAction::MoveTo {
@@ -175,7 +188,7 @@ async fn click_at(c: &Client, id: &str, x: f64, y: f64, scale: f64) {
 
 /// Mean luminance of the heatmap canvas over a 32 x 32 block: inferno's lightness rises with
 /// cost, so this orders blocks by cost.
-async fn block_luma(c: &Client, b: [u32; 2]) -> f64 {
+pub async fn block_luma(c: &Client, b: [u32; 2]) -> f64 {
     js(c, &format!(
         "const d = document.getElementById('heat').getContext('2d').getImageData({}, {}, 96, 96).data;
          let s = 0; for (let i = 0; i < d.length; i += 4) s += 0.299 * d[i] + 0.587 * d[i + 1] + 0.114 * d[i + 2];
@@ -186,14 +199,14 @@ async fn block_luma(c: &Client, b: [u32; 2]) -> f64 {
     .unwrap()
 }
 
-async fn drawn(c: &Client) -> u64 {
+pub async fn drawn(c: &Client) -> u64 {
     js(c, "return window.studioStats.drawn;")
         .await
         .as_u64()
         .unwrap()
 }
 
-async fn settle(c: &Client, before: u64, what: &str) {
+pub async fn settle(c: &Client, before: u64, what: &str) {
     wait_js(
         c,
         &format!("window.studioIdle() && window.studioStats.drawn > {before}"),
@@ -203,8 +216,99 @@ async fn settle(c: &Client, before: u64, what: &str) {
     .await;
 }
 
-#[test]
-fn the_page_cuts_pairs_flips_costs_and_draws_a_path() {
+/// Presses and releases `key` in the page (at the focused element, or the document).
+pub async fn press(c: &Client, key: Key) {
+    let k: char = key.into();
+    let keys = KeyActions::new("keyboard".into())
+        .then(KeyAction::Down { value: k })
+        .then(KeyAction::Up { value: k });
+    c.perform_actions(keys).await.unwrap();
+}
+
+/// Clicks the element `css` selects.
+pub async fn click(c: &Client, css: &str) {
+    c.find(Locator::Css(css))
+        .await
+        .unwrap_or_else(|e| panic!("{css}: {e}"))
+        .click()
+        .await
+        .unwrap_or_else(|e| panic!("{css}: {e}"));
+}
+
+/// Resizes the window so that the page's viewport is `w` x `h` CSS pixels, whatever the
+/// window's decorations take.
+pub async fn viewport(c: &Client, w: u32, h: u32) {
+    let mut size = (w, h);
+    for _ in 0..3 {
+        c.set_window_size(size.0, size.1).await.unwrap();
+        let inner = js(c, "return [window.innerWidth, window.innerHeight];").await;
+        let (iw, ih) = (inner[0].as_i64().unwrap(), inner[1].as_i64().unwrap());
+        if (iw, ih) == (i64::from(w), i64::from(h)) {
+            return;
+        }
+        size = (
+            (i64::from(size.0) + i64::from(w) - iw) as u32,
+            (i64::from(size.1) + i64::from(h) - ih) as u32,
+        );
+    }
+    panic!("cannot make the viewport {w} x {h}");
+}
+
+/// The page's current viewport as a PNG, also written to `CARGO_TARGET_TMPDIR/name`.
+pub async fn screenshot(c: &Client, name: &str) -> Vec<u8> {
+    let shot = c.screenshot().await.unwrap();
+    let out = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(name);
+    std::fs::write(&out, &shot).unwrap();
+    eprintln!("screenshot: {}", out.display());
+    shot
+}
+
+/// Loads `examples/bev/campus_a` (embedded in the server, so quick) as the BEV.
+pub async fn load_example(c: &Client) {
+    js(
+        c,
+        "document.getElementById('example').value = 'campus_a'; return true;",
+    )
+    .await;
+    click(c, "#load-example").await;
+    wait_js(
+        c,
+        "document.getElementById('source-name').textContent.includes('campus_a')",
+        "the example BEV",
+        60,
+    )
+    .await;
+}
+
+/// Cuts a 32 px patch at image pixel `(x, y)` of the source canvas by a mouse drag.
+pub async fn cut(c: &Client, x: f64, y: f64) {
+    drag(c, "source", (x, y), (x + 32.0, y + 32.0)).await;
+}
+
+/// Clicks patch `a`, then patch `b`: the pair a > b.
+pub async fn pair(c: &Client, a: &str, b: &str) {
+    for id in [a, b] {
+        click(c, &format!("div.patch[data-patch='{id}'] canvas")).await;
+    }
+}
+
+/// Whole 32 px blocks of `examples/bev/campus_a` on valid ground: two of the grey gravel on
+/// the left and two of the grass on the right (`[x, y]` top-left corners).
+pub const CAMPUS_A_GRAVEL: [[f64; 2]; 2] = [[40.0, 8.0], [64.0, 16.0]];
+/// See [`CAMPUS_A_GRAVEL`].
+pub const CAMPUS_A_GRASS: [[f64; 2]; 2] = [[192.0, 0.0], [184.0, 4.0]];
+
+/// Serialises the browser tests: each runs its own Chromium, and the interaction test's
+/// latency figure should not include another page's inference.
+static ONE_BROWSER: Mutex<()> = Mutex::new(());
+
+/// Runs `body` on a fresh headless Chromium showing the studio's page at a `w` x `h`
+/// viewport; without Chromium, says so and returns (a failure under CI).
+pub fn with_page<F, Fut>(w: u32, h: u32, body: F)
+where
+    F: FnOnce(Client) -> Fut,
+    Fut: Future<Output = Client>,
+{
     let (Some(chromium), Some(driver)) = (
         tool("CHROMIUM", "/usr/bin/chromium"),
         tool("CHROMEDRIVER", "/usr/bin/chromedriver"),
@@ -214,11 +318,11 @@ fn the_page_cuts_pairs_flips_costs_and_draws_a_path() {
             std::env::var_os("CI").is_none(),
             "{msg}; CI must have them (.ci/run installs them)"
         );
-        eprintln!("SKIPPED the browser test: {msg}");
+        eprintln!("SKIPPED a browser test: {msg}");
         return;
     };
-    let (ex, blocks) = demo_view();
-    let addr = start_studio();
+    let _one = ONE_BROWSER.lock().unwrap_or_else(|p| p.into_inner());
+    let addr = studio_addr();
     let (_driver, port) = start_driver(&driver);
     let profile = tempfile::tempdir().unwrap();
     let rt = tokio::runtime::Builder::new_current_thread()
@@ -232,8 +336,9 @@ fn the_page_cuts_pairs_flips_costs_and_draws_a_path() {
                 "binary": chromium,
                 "args": ["--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
                          "--disable-background-networking", "--disable-component-update",
-                         "--disable-sync", "--disable-quic", "--no-first-run",
-                         "--window-size=1700,1150", format!("--user-data-dir={}", profile.path().display())],
+                         "--disable-sync", "--disable-quic", "--no-first-run", "--hide-scrollbars",
+                         format!("--window-size={w},{h}"),
+                         format!("--user-data-dir={}", profile.path().display())],
             }
         });
         let caps = caps.as_object().unwrap().clone().into_iter().collect();
@@ -242,42 +347,107 @@ fn the_page_cuts_pairs_flips_costs_and_draws_a_path() {
             .connect(&format!("http://127.0.0.1:{port}"))
             .await
             .expect("chromedriver gives a session");
+        viewport(&c, w, h).await;
         c.goto(&format!("http://{addr}/")).await.unwrap();
-        wait_js(&c, "document.body.dataset.ready === '1'", "the page to start", 30).await;
+        wait_js(
+            &c,
+            "document.body.dataset.ready === '1'",
+            "the page to start",
+            30,
+        )
+        .await;
+        let c = body(c).await;
+        c.close().await.unwrap();
+    });
+}
 
-        c.find(Locator::Id("seed")).await.unwrap().clear().await.unwrap();
-        c.find(Locator::Id("seed")).await.unwrap().send_keys("0").await.unwrap();
-        c.find(Locator::Id("load-world")).await.unwrap().click().await.unwrap();
-        wait_js(&c, "document.getElementById('source-name').textContent.includes('world seed 0')", "the world view", 120).await;
+/// Ids of the patches in the list, in order.
+pub async fn patch_ids(c: &Client) -> Value {
+    js(
+        c,
+        "return [...document.querySelectorAll('#patches .patch')].map(d => d.dataset.patch);",
+    )
+    .await
+}
+
+/// The text of each pair row.
+pub async fn pair_rows(c: &Client) -> Vec<String> {
+    let v = js(c, "return [...document.querySelectorAll('#pairs li')].map(li => li.querySelector('.num').textContent + ' ' + [...li.querySelectorAll('.name')].map(n => n.textContent).join(' > '));").await;
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_str().unwrap().to_string())
+        .collect()
+}
+
+/// The interaction test, at the 1366 x 768 of most laptops: its screenshot is
+/// docs/img/studio.png (`PACER_STUDIO_SCREENSHOT=docs/img/studio.png` writes it there).
+#[test]
+fn the_page_cuts_pairs_flips_costs_and_draws_a_path() {
+    let (ex, blocks) = demo_view();
+    with_page(1366, 768, |c| async move {
+        c.find(Locator::Id("seed"))
+            .await
+            .unwrap()
+            .clear()
+            .await
+            .unwrap();
+        c.find(Locator::Id("seed"))
+            .await
+            .unwrap()
+            .send_keys("0")
+            .await
+            .unwrap();
+        click(&c, "#load-world").await;
+        wait_js(
+            &c,
+            "document.getElementById('source-name').textContent.includes('world seed 0')",
+            "the world view",
+            120,
+        )
+        .await;
 
         // Four patches by mouse drags: blocks 0 and 1 of terrain A and of terrain B.
         let cuts = [blocks[0][0], blocks[1][0], blocks[0][1], blocks[1][1]];
         for b in cuts {
-            let (x, y) = (f64::from(b[0]), f64::from(b[1]));
-            drag(&c, "source", (x, y), (x + 32.0, y + 32.0)).await;
+            cut(&c, f64::from(b[0]), f64::from(b[1])).await;
         }
-        let crops = js(&c, "return [...document.querySelectorAll('#patches .patch')].map(d => d.dataset.patch);").await;
-        assert_eq!(crops, json!(["p1", "p2", "p3", "p4"]));
+        assert_eq!(patch_ids(&c).await, json!(["p1", "p2", "p3", "p4"]));
 
-        // Two pairs: A > B twice.
+        // Two pairs: A > B twice, numbered from 1 in the list.
         let before = drawn(&c).await;
-        for id in ["p1", "p2", "p3", "p4"] {
-            c.find(Locator::Css(&format!("div.patch[data-patch='{id}'] canvas"))).await.unwrap().click().await.unwrap();
-        }
+        pair(&c, "p1", "p2").await;
+        pair(&c, "p3", "p4").await;
         settle(&c, before, "the first costmap").await;
-        assert_eq!(js(&c, "return document.querySelectorAll('#pairs li').length;").await, json!(2));
+        assert_eq!(pair_rows(&c).await, ["pair 1: p1 > p2", "pair 2: p3 > p4"]);
         let probe = [blocks[0][2], blocks[1][2]];
-        let (a, b) = (block_luma(&c, probe[0]).await, block_luma(&c, probe[1]).await);
-        assert!(a < b, "preferred terrain A should be darker (cheaper) than B: {a:.1} vs {b:.1}");
+        let (a, b) = (
+            block_luma(&c, probe[0]).await,
+            block_luma(&c, probe[1]).await,
+        );
+        assert!(
+            a < b,
+            "preferred terrain A should be darker (cheaper) than B: {a:.1} vs {b:.1}"
+        );
 
         // Swap both pairs: B > A.
         for k in 1..=2 {
             let before = drawn(&c).await;
-            c.find(Locator::Css(&format!("#pairs li:nth-child({k}) button[data-action='swap']"))).await.unwrap().click().await.unwrap();
+            click(
+                &c,
+                &format!("#pairs li:nth-child({k}) button[data-action='swap']"),
+            )
+            .await;
             settle(&c, before, "the costmap after a swap").await;
         }
-        let (a2, b2) = (block_luma(&c, probe[0]).await, block_luma(&c, probe[1]).await);
-        assert!(a2 > b2, "after the swap A should be brighter (costlier) than B: {a2:.1} vs {b2:.1}");
+        let (a2, b2) = (
+            block_luma(&c, probe[0]).await,
+            block_luma(&c, probe[1]).await,
+        );
+        assert!(
+            a2 > b2,
+            "after the swap A should be brighter (costlier) than B: {a2:.1} vs {b2:.1}"
+        );
 
         // A start and a goal: the path is drawn in cyan on the overlay.
         let (start, goal) = pacer_eval::demo::bev_endpoints(&ex.valid, 128, 256).unwrap();
@@ -285,23 +455,149 @@ fn the_page_cuts_pairs_flips_costs_and_draws_a_path() {
         click_at(&c, "overlay", start.1 as f64, start.0 as f64, 3.0).await;
         click_at(&c, "overlay", goal.1 as f64, goal.0 as f64, 3.0).await;
         settle(&c, before, "the path").await;
-        let info = c.find(Locator::Id("path-info")).await.unwrap().text().await.unwrap();
+        let info = c
+            .find(Locator::Id("path-info"))
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap();
         assert!(info.starts_with("path:"), "{info}");
         let cyan = js(&c, "const d = document.getElementById('overlay').getContext('2d').getImageData(0, 0, 768, 384).data;
             let n = 0; for (let i = 0; i < d.length; i += 4) if (d[i] < 40 && d[i + 1] > 200 && d[i + 2] > 230) n++; return n;").await;
-        assert!(cyan.as_u64().unwrap() > 100, "path pixels on the overlay: {cyan}");
+        assert!(
+            cyan.as_u64().unwrap() > 100,
+            "path pixels on the overlay: {cyan}"
+        );
 
-        // A contradiction is shown with its pairs: a third pair p1 > p2 reverses the (swapped)
-        // pair 0, p2 > p1.
-        c.find(Locator::Css("div.patch[data-patch='p1'] canvas")).await.unwrap().click().await.unwrap();
-        c.find(Locator::Css("div.patch[data-patch='p2'] canvas")).await.unwrap().click().await.unwrap();
-        wait_js(&c, "window.studioIdle() && !document.getElementById('error').hidden", "the cycle message", 30).await;
-        let err = c.find(Locator::Id("error")).await.unwrap().text().await.unwrap();
-        assert!(err.contains("contradictory pairs form a cycle") && err.contains("pair 2"), "{err}");
+        // A contradiction is shown with its pairs, in the list's words: a third pair p1 > p2
+        // reverses the (swapped) pair 1, p2 > p1.
+        pair(&c, "p1", "p2").await;
+        wait_js(
+            &c,
+            "window.studioIdle() && !document.getElementById('error').hidden",
+            "the cycle message",
+            30,
+        )
+        .await;
+        let err = c
+            .find(Locator::Id("error"))
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap();
+        assert_eq!(
+            err,
+            "contradictory pairs form a cycle: pair 1: p2 > p1; pair 3: p1 > p2"
+        );
+        let beside = c
+            .find(Locator::Id("pairs-error"))
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap();
+        assert_eq!(beside, err, "the error is also shown beside the pairs");
         let marked = js(&c, "return [...document.querySelectorAll('#pairs li')].map(li => li.classList.contains('bad'));").await;
-        assert_eq!(marked, json!([true, false, true]), "the page marks the pairs of the cycle");
-        c.find(Locator::Css("#pairs li:nth-child(3) button[data-action='delete']")).await.unwrap().click().await.unwrap();
-        wait_js(&c, "window.studioIdle() && document.getElementById('error').hidden", "the cycle to clear", 30).await;
+        assert_eq!(
+            marked,
+            json!([true, false, true]),
+            "the page marks the pairs of the cycle"
+        );
+
+        // The keyboard: the new pair is selected, and Delete removes it.
+        assert_eq!(
+            js(
+                &c,
+                "return document.querySelector('#pairs li.selected').dataset.pair;"
+            )
+            .await,
+            json!("3")
+        );
+        press(&c, Key::Delete).await;
+        wait_js(
+            &c,
+            "window.studioIdle() && document.getElementById('error').hidden",
+            "the cycle to clear",
+            30,
+        )
+        .await;
+        assert_eq!(pair_rows(&c).await, ["pair 1: p2 > p1", "pair 2: p4 > p3"]);
+
+        // One patch clicked twice is refused at the click, with the reason beside the pairs;
+        // Escape cancels the half-made pair.
+        pair(&c, "p1", "p1").await;
+        let why = c
+            .find(Locator::Id("pairs-error"))
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap();
+        assert!(why.contains("p1 was clicked twice"), "{why}");
+        assert_eq!(pair_rows(&c).await.len(), 2, "no self-pair was made");
+        assert_eq!(
+            js(
+                &c,
+                "return document.querySelector('#patches .patch.selected').dataset.patch;"
+            )
+            .await,
+            json!("p1")
+        );
+        press(&c, Key::Escape).await;
+        assert_eq!(
+            js(
+                &c,
+                "return document.querySelectorAll('#patches .patch.selected').length;"
+            )
+            .await,
+            json!(0)
+        );
+        // A row clicked is selected; Delete with the focus in a terrain name edits the name.
+        click(&c, "#pairs li:nth-child(2) .num").await;
+        c.find(Locator::Css("div.patch[data-patch='p1'] input"))
+            .await
+            .unwrap()
+            .click()
+            .await
+            .unwrap();
+        press(&c, Key::Delete).await;
+        assert_eq!(
+            pair_rows(&c).await.len(),
+            2,
+            "Delete in a text field keeps the pairs"
+        );
+        // Terrain names show in the rows: p1 gets its true name.
+        let a0 = blocks[0][0];
+        let name =
+            &ex.terrains[usize::from(ex.labels[(a0[1] * ex.dimensions().0 + a0[0]) as usize])];
+        let before = drawn(&c).await;
+        c.find(Locator::Css("div.patch[data-patch='p1'] input"))
+            .await
+            .unwrap()
+            .send_keys(&format!("{name}\n"))
+            .await
+            .unwrap();
+        js(&c, "document.querySelector(\"div.patch[data-patch='p1'] input\").dispatchEvent(new Event('change')); return true;").await;
+        settle(&c, before, "the costmap after naming a terrain").await;
+        assert_eq!(
+            pair_rows(&c).await,
+            [
+                "pair 1: p2 > p1 (".to_string() + name + ")",
+                "pair 2: p4 > p3".into()
+            ]
+        );
+        click(&c, "#pairs li:nth-child(2) .num").await;
+        assert_eq!(
+            js(
+                &c,
+                "return document.querySelector('#pairs li.selected').dataset.pair;"
+            )
+            .await,
+            json!("2")
+        );
+        js(&c, "document.activeElement.blur(); return true;").await;
 
         let stats = js(&c, "return window.studioStats.updates;").await;
         let mut fresh: Vec<f64> = stats
@@ -319,28 +615,81 @@ fn the_page_cuts_pairs_flips_costs_and_draws_a_path() {
             fresh.last().unwrap()
         );
 
-        let shot = c.screenshot().await.unwrap();
-        let out = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("studio.png");
-        std::fs::write(&out, &shot).unwrap();
+        let shot = screenshot(&c, "studio.png").await;
         if let Some(p) = std::env::var_os("PACER_STUDIO_SCREENSHOT") {
             std::fs::write(&p, &shot).unwrap();
         }
-        eprintln!("screenshot: {}", out.display());
 
-        // Map mode: a 512 px world, start and goal clicked, the robot run with the context.
-        js(&c, "document.getElementById('world-size').value = '512'; return true;").await;
-        c.find(Locator::Id("world-generate")).await.unwrap().click().await.unwrap();
-        wait_js(&c, "window.studioMap().map !== null", "the generated world", 120).await;
+        // Map mode, in its own section, collapsed until opened: a 512 px world, start and
+        // goal clicked, the robot run with the context.
+        assert_eq!(
+            js(&c, "return document.getElementById('world-panel').open;").await,
+            json!(false)
+        );
+        click(&c, "#world-panel summary").await;
+        js(
+            &c,
+            "document.getElementById('world-size').value = '512'; return true;",
+        )
+        .await;
+        click(&c, "#world-generate").await;
+        wait_js(
+            &c,
+            "window.studioMap().map !== null",
+            "the generated world",
+            120,
+        )
+        .await;
+        let info = c
+            .find(Locator::Id("world-info"))
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap();
+        let res = info
+            .split(" at ")
+            .nth(1)
+            .and_then(|t| t.split(" m/px").next())
+            .unwrap_or_else(|| panic!("{info}"));
+        assert!(
+            res.parse::<f64>().is_ok() && res.len() <= 6,
+            "the resolution as written: {info}"
+        );
         click_at(&c, "world", 40.0, 470.0, 1.5).await;
         click_at(&c, "world", 470.0, 40.0, 1.5).await;
-        c.find(Locator::Id("world-run")).await.unwrap().click().await.unwrap();
-        wait_js(&c, "!window.studioMap().running && window.studioMap().result !== null", "the simulation", 300).await;
-        let info = c.find(Locator::Id("world-info")).await.unwrap().text().await.unwrap();
-        assert!(info.contains("regret") && info.contains("Ground Truth"), "{info}");
+        click(&c, "#world-run").await;
+        wait_js(
+            &c,
+            "!window.studioMap().running && window.studioMap().result !== null",
+            "the simulation",
+            300,
+        )
+        .await;
+        let info = c
+            .find(Locator::Id("world-info"))
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap();
+        assert!(
+            info.contains("regret") && info.contains("Ground Truth"),
+            "{info}"
+        );
         let start = js(&c, "return window.studioMap().result.executed.path[0];").await;
-        assert_eq!(start, json!([470, 40]), "the clicked start is where the robot starts");
-        let shot = c.screenshot().await.unwrap();
-        std::fs::write(PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("studio_map.png"), &shot).unwrap();
-        c.close().await.unwrap();
+        assert_eq!(
+            start,
+            json!([470, 40]),
+            "the clicked start is where the robot starts"
+        );
+        let bar = js(&c, "const p = document.getElementById('world-progress'); return [p.value, p.max, window.studioMap().result.executed.steps];").await;
+        assert_eq!(
+            bar[0], bar[1],
+            "the progress bar is full when the run ends (after {} steps)",
+            bar[2]
+        );
+        screenshot(&c, "studio_map.png").await;
+        c
     });
 }

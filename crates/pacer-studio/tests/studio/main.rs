@@ -3,4 +3,6 @@
 
 mod api;
 mod browser;
+mod browser_fixes;
+mod browser_layout;
 mod common;
