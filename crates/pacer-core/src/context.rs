@@ -27,15 +27,26 @@ pub struct Patch {
     pub image: RgbImage,
     /// Where it came from (a file, a crop of a file, a terrain bank), for messages.
     pub source: String,
+    /// Which terrain it shows, where known (a context file's `terrain`, else its file; a
+    /// bank's terrain name). Patches with the same name are one terrain to the context's
+    /// implied order ([`crate::implied`]); a patch without one is a terrain of its own.
+    pub terrain: Option<String>,
 }
 
 impl Patch {
-    /// Wraps an image.
+    /// Wraps an image (terrain unknown).
     pub fn new(image: RgbImage, source: impl Into<String>) -> Self {
         Patch {
             image,
             source: source.into(),
+            terrain: None,
         }
+    }
+
+    /// The same patch, naming its terrain.
+    pub fn with_terrain(mut self, terrain: impl Into<String>) -> Self {
+        self.terrain = Some(terrain.into());
+        self
     }
 
     /// `(width, height)`.
@@ -304,8 +315,10 @@ impl PreferenceContext {
         file.check(base).map_err(ctx_err)?;
         let mut pairs = Vec::with_capacity(file.pairs.len());
         for (i, entry) in file.pairs.iter().enumerate() {
+            // The identity the cycle check uses also groups the patches into terrains.
             let load = |side: &str, e: &PatchEntry| {
                 load_patch(base, e, file.patch_size, limits)
+                    .map(|p| p.with_terrain(e.identity(base)))
                     .map_err(|p| ctx_err(format!("pair {i} {side}: {p}")))
             };
             pairs.push(PreferencePair {

@@ -25,6 +25,7 @@ pub mod error;
 #[cfg(feature = "figure")]
 pub mod figure;
 pub mod font;
+pub mod implied;
 pub mod limits;
 pub mod metrics;
 pub mod png;

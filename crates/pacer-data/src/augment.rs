@@ -139,7 +139,10 @@ impl Augment {
                 *g *= extra;
             }
             j.apply(&mut img);
-            Patch::new(img, p.source.clone())
+            Patch {
+                image: img,
+                ..p.clone()
+            }
         };
         let pairs: Vec<PreferencePair> = context
             .pairs()

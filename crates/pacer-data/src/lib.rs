@@ -15,6 +15,7 @@ pub mod dataset;
 pub mod error;
 pub mod import;
 mod ordering;
+pub mod posterior;
 pub mod preview;
 pub mod source;
 pub mod world_source;

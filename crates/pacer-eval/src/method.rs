@@ -182,6 +182,30 @@ impl PacerMethod {
         }
     }
 
+    /// The same model read out with `readout` ([`pacer_model::readout`]), its name suffixed
+    /// (`pacer:default+pairs`). The pairs readout runs on the fast path only.
+    pub fn with_readout(mut self, readout: pacer_model::Readout) -> Result<Self> {
+        if readout == pacer_model::Readout::Network {
+            return Ok(self);
+        }
+        let fast = self.fast.take().ok_or_else(|| {
+            EvalError::Scenario(format!(
+                "{}: the {readout:?} readout runs on the fast inference path only",
+                self.name
+            ))
+        })?;
+        self.fast = Some(fast.with_readout(readout)?);
+        self.name += readout.suffix();
+        Ok(self)
+    }
+
+    /// How its costs are read out of the network.
+    pub fn readout(&self) -> pacer_model::Readout {
+        self.fast
+            .as_ref()
+            .map_or(pacer_model::Readout::Network, FastGenerator::readout)
+    }
+
     /// The network (for the margin ranking error).
     pub fn model(&self) -> &PacerModel {
         &self.model

@@ -1,178 +1,124 @@
-//! What a preference context alone says about the costs of a world's terrains: the posterior
-//! mean cost of each terrain under a prior over orderings, given the context's named pairs.
+//! What a preference context alone says about the costs of a world's terrains, and how far a
+//! costmap is from it.
 //!
-//! This is the best any costmap model can do with perfect recognition of the terrains and a
-//! prior that matches its training data, so it separates two causes of a model's regret: the
-//! information its context carries (this module, the suite's `context_oracle` row) and how
-//! well the network reads the views and the context (the model's own row).
+//! The posterior mean cost of each terrain under a prior over orderings, given the context's
+//! named pairs ([`posterior_costs`], computed in `pacer_data::posterior` and shared with the
+//! posterior training target), is the best any costmap model can do with perfect recognition
+//! of the terrains and a prior that matches its training data. It separates two causes of a
+//! model's regret: the information its context carries (the suite's `context_oracle` row) and
+//! how well the network reads the views and the context (the model's own row).
 //!
-//! The prior mixes *families* (fixed orderings with a weight each: the realistic ordering and
-//! its inversion, as D_real and D_shuffled draw them) with a *uniform* weight spread over every
-//! strict ordering of the terrains (the random permutations of D_shuffled and D_synthetic).
-//! Costs are `H = (l-1)/(L-1)` over the world's terrains, as the ground truth's are. The
-//! context's `k` distinct pairs are taken as drawn uniformly without replacement from the strict
-//! pairs of the true ordering, so an ordering with `P` strict pairs that agrees with all of them
-//! has likelihood `1 / C(P, k)` and any other has 0.
-//!
-//! The uniform part is exact without listing the `n!` orderings: the orderings that agree with
-//! the pairs are the linear extensions of a partial order, counted per (terrain, position) by a
-//! dynamic programme over subsets (`2^n n` steps; [`MAX_TERRAINS`] bounds `n`).
+//! [`view_gap`] measures a costmap's distance to that limit per pixel: the *posterior gap*,
+//! the mean `|cost - context-oracle cost|` over a view's valid cells, which the suite reports
+//! for every method row under the informative context.
 
-use pacer_data::Ordering;
+pub use pacer_core::implied::linear_extension_costs;
+use pacer_core::Costmap;
+pub use pacer_data::posterior::{posterior_costs, OrderingPrior, MAX_TERRAINS};
 
-use crate::error::{EvalError, Result};
+use crate::tiers::TierMap;
 
-/// Most terrains the exact uniform part handles (2^20 subsets).
-pub const MAX_TERRAINS: usize = 20;
-
-/// A prior over the orderings of a world's terrains.
-#[derive(Debug, Clone, PartialEq)]
-pub struct OrderingPrior {
-    /// Fixed orderings and their prior weights (need not cover every terrain; each is
-    /// restricted to the world's terrains, a terrain it lacks makes it impossible).
-    pub families: Vec<(f64, Ordering)>,
-    /// Prior weight of the uniform distribution over strict orderings.
-    pub uniform: f64,
-}
-
-/// Posterior mean cost of each of `terrains` given the context `pairs` (preferred, other).
+/// Sum of per-cell `|cost - posterior cost|` and the number of cells summed.
 ///
-/// Pairs that name a terrain outside `terrains` are ignored (they constrain nothing here).
-/// Fails on more than [`MAX_TERRAINS`] terrains, on a repeated terrain, and when no part of the
-/// prior agrees with the pairs (e.g. a cyclic context with no uniform weight).
-pub fn posterior_costs(
-    terrains: &[String],
-    pairs: &[(String, String)],
-    prior: &OrderingPrior,
-) -> Result<Vec<f64>> {
-    let n = terrains.len();
-    if n > MAX_TERRAINS {
-        return Err(EvalError::Scenario(format!(
-            "{n} terrains: the context posterior handles at most {MAX_TERRAINS}"
-        )));
-    }
-    if (1..n).any(|i| terrains[..i].contains(&terrains[i])) {
-        return Err(EvalError::Scenario("a terrain listed twice".into()));
-    }
-    let index = |t: &str| terrains.iter().position(|x| x == t);
-    // A pair named twice says nothing new (a world of two terrains has one pair, which a
-    // context of three repeats); counted twice it would make every ordering impossible.
-    let mut pairs: Vec<(usize, usize)> = pairs
-        .iter()
-        .filter_map(|(a, b)| Some((index(a)?, index(b)?)))
-        .collect();
-    pairs.sort_unstable();
-    pairs.dedup();
-    let k = pairs.len();
-    let mut weight_sum = 0.0;
-    let mut cost_sum = vec![0.0; n];
-    for (w, family) in &prior.families {
-        let Some(o) = family.restrict(|t| terrains.iter().any(|x| x == t)) else {
-            continue;
-        };
-        if *w <= 0.0 || o.num_terrains() != n {
-            continue;
-        }
-        let agrees = pairs
-            .iter()
-            .all(|&(a, b)| o.compare(&terrains[a], &terrains[b]) == Some(std::cmp::Ordering::Less));
-        if !agrees {
-            continue;
-        }
-        let post = w / binomial(o.num_pairs(), k);
-        weight_sum += post;
-        for (sum, t) in cost_sum.iter_mut().zip(terrains) {
-            *sum += post * f64::from(o.cost(t).unwrap_or(0.5));
-        }
-    }
-    if prior.uniform > 0.0 && n > 0 {
-        let (extensions, mean) = linear_extension_costs(n, &pairs);
-        if extensions > 0.0 {
-            let post = prior.uniform * extensions / factorial(n) / binomial(n * (n - 1) / 2, k);
-            weight_sum += post;
-            for (sum, m) in cost_sum.iter_mut().zip(&mean) {
-                *sum += post * m;
-            }
-        }
-    }
-    if weight_sum <= 0.0 {
-        return Err(EvalError::Scenario(
-            "no ordering of the prior agrees with the context's pairs".into(),
-        ));
-    }
-    Ok(cost_sum.into_iter().map(|s| s / weight_sum).collect())
+/// Kept as a sum, not a mean, so views and runs pool by cell count: a view that sees
+/// little ground weighs little.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct GapSum {
+    /// Sum of absolute differences.
+    pub abs_sum: f64,
+    /// Cells counted.
+    pub cells: usize,
 }
 
-/// Number of strict orderings of `n` items in which each `(a, b)` has `a` before `b`, and each
-/// item's mean cost `position / (n - 1)` over them (0.5 each if there is none).
-pub fn linear_extension_costs(n: usize, pairs: &[(usize, usize)]) -> (f64, Vec<f64>) {
-    if n == 1 {
-        return (1.0, vec![0.0]);
+impl GapSum {
+    /// Adds another sum.
+    pub fn add(&mut self, other: GapSum) {
+        self.abs_sum += other.abs_sum;
+        self.cells += other.cells;
     }
-    let full = (1usize << n) - 1;
-    let mut preds = vec![0usize; n];
-    for &(a, b) in pairs {
-        preds[b] |= 1 << a;
+
+    /// Mean absolute difference per cell; `None` when no cell was counted.
+    pub fn mean(&self) -> Option<f64> {
+        (self.cells > 0).then(|| self.abs_sum / self.cells as f64)
     }
-    // first[s]: orderings of the items of `s` as a prefix (every predecessor of an item inside
-    // `s` comes before it); rest[s]: orderings of the other items after a prefix `s`.
-    let mut first = vec![0.0f64; full + 1];
-    first[0] = 1.0;
-    for s in 0..=full {
-        if first[s] == 0.0 {
-            continue;
-        }
-        for (t, &p) in preds.iter().enumerate() {
-            if s & (1 << t) == 0 && p & !s == 0 {
-                first[s | (1 << t)] += first[s];
-            }
-        }
-    }
-    let mut rest = vec![0.0f64; full + 1];
-    rest[full] = 1.0;
-    for s in (0..full).rev() {
-        let mut ways = 0.0;
-        for (t, &p) in preds.iter().enumerate() {
-            if s & (1 << t) == 0 && p & !s == 0 {
-                ways += rest[s | (1 << t)];
-            }
-        }
-        rest[s] = ways;
-    }
-    let total = first[full];
-    if total == 0.0 {
-        return (0.0, vec![0.5; n]);
-    }
-    let mut pos_sum = vec![0.0f64; n];
-    for s in 0..full {
-        if first[s] == 0.0 {
-            continue;
-        }
-        let position = s.count_ones() as f64;
-        for (t, &p) in preds.iter().enumerate() {
-            if s & (1 << t) == 0 && p & !s == 0 {
-                pos_sum[t] += position * first[s] * rest[s | (1 << t)];
-            }
-        }
-    }
-    let top = (n - 1) as f64;
-    (total, pos_sum.iter().map(|p| p / total / top).collect())
 }
 
-fn factorial(n: usize) -> f64 {
-    (1..=n).map(|i| i as f64).product()
-}
-
-fn binomial(n: usize, k: usize) -> f64 {
-    if k > n {
-        return f64::INFINITY;
+/// The posterior gap of one view's costmap: `|map - posterior|` summed over the cells valid
+/// both in the view and in `map`, where a cell's posterior cost is its true terrain's cost in
+/// `posterior` (the context oracle's map, [`crate::suite::context_oracle_tiers`]).
+///
+/// `labels` and `valid` are the view's row-major labels and mask, of `map`'s size.
+pub fn view_gap(map: &Costmap, labels: &[u16], valid: &[bool], posterior: &TierMap) -> GapSum {
+    let mut gap = GapSum::default();
+    for (((&c, &ok_map), &l), &ok_view) in map.costs().iter().zip(map.mask()).zip(labels).zip(valid)
+    {
+        if ok_map && ok_view {
+            gap.abs_sum += f64::from((c - posterior.cost(l)).abs());
+            gap.cells += 1;
+        }
     }
-    (0..k).map(|i| (n - i) as f64 / (i + 1) as f64).product()
+    gap
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A posterior map of three terrains (labels 1, 2, 3) costing 0, 0.5 and 1.
+    fn three_terrains() -> TierMap {
+        let ordering = Ordering::strict(["a", "b", "c"]).unwrap();
+        let labels = [(1, "a", 0.0), (2, "b", 0.5), (3, "c", 1.0)]
+            .into_iter()
+            .map(|(l, n, c)| (l, (n.to_owned(), crate::tiers::Tier::Low, c)))
+            .collect();
+        TierMap { ordering, labels }
+    }
+
+    #[test]
+    fn view_gap_is_zero_for_the_posterior_itself_and_an_offset_for_an_offset_map() {
+        let post = three_terrains();
+        // A 2 x 3 view; the last cell is outside the camera, the one before masked by the map.
+        let labels = vec![1, 2, 3, 3, 1, 2];
+        let valid = vec![true, true, true, true, true, false];
+        let perfect: Vec<f32> = labels.iter().map(|&l| post.cost(l)).collect();
+        let mut map_valid = vec![true; 6];
+        map_valid[4] = false;
+        let map = Costmap::new(2, 3, perfect.clone(), map_valid.clone()).unwrap();
+        let gap = view_gap(&map, &labels, &valid, &post);
+        assert_eq!(gap.cells, 4);
+        assert_eq!(gap.mean(), Some(0.0));
+
+        // Every counted cell off by 0.2 in either direction (costs stay in [0, 1]).
+        let shifted: Vec<f32> = perfect
+            .iter()
+            .map(|&c| if c < 0.5 { c + 0.2 } else { c - 0.2 })
+            .collect();
+        let map = Costmap::new(2, 3, shifted, map_valid).unwrap();
+        let gap = view_gap(&map, &labels, &valid, &post);
+        assert_eq!(gap.cells, 4);
+        assert!((gap.mean().unwrap() - 0.2).abs() < 1e-6, "{gap:?}");
+
+        // A hand-computed mix: costs 0.1, 0.5, 0.6, 1.0 against 0, 0.5, 1, 1.
+        let map = Costmap::new(
+            2,
+            3,
+            vec![0.1, 0.5, 0.6, 1.0, 0.0, 0.0],
+            vec![true, true, true, true, false, true],
+        )
+        .unwrap();
+        let gap = view_gap(&map, &labels, &valid, &post);
+        assert_eq!(gap.cells, 4);
+        assert!((gap.mean().unwrap() - 0.5 / 4.0).abs() < 1e-6, "{gap:?}");
+
+        let mut pooled = GapSum::default();
+        assert_eq!(pooled.mean(), None);
+        pooled.add(gap);
+        pooled.add(GapSum {
+            abs_sum: 0.5,
+            cells: 1,
+        });
+        assert!((pooled.mean().unwrap() - 1.0 / 5.0).abs() < 1e-6);
+    }
 
     fn names(v: &[&str]) -> Vec<String> {
         v.iter().map(|s| (*s).to_owned()).collect()

@@ -34,20 +34,22 @@ fn pct(x: f64) -> String {
 fn row_line(label: &str, r: Option<(&ScenarioRow, &RowDetail)>) -> String {
     match r {
         Some((r, d)) => format!(
-            "| {label} | {} | {} | {} | {:.3} | {:.3} | {}/{} |\n",
+            "| {label} | {} | {} | {} | {:.3} | {:.3} | {} | {}/{} |\n",
             pct(r.low),
             pct(r.medium),
             pct(r.high),
             r.regret,
             d.regret_p90,
+            r.posterior_gap
+                .map_or_else(|| "n/a".to_owned(), |g| format!("{g:.4}")),
             d.reached,
             r.runs
         ),
-        None => format!("| {label} | n/a | n/a | n/a | n/a | n/a | 0 |\n"),
+        None => format!("| {label} | n/a | n/a | n/a | n/a | n/a | n/a | 0 |\n"),
     }
 }
 
-const HEADER: &str = "| Method | Low (%) | Medium (%) | High (%) | Regret (mean) | Regret (p90) | Reached/runs |\n|---|---|---|---|---|---|---|\n";
+const HEADER: &str = "| Method | Low (%) | Medium (%) | High (%) | Regret (mean) | Regret (p90) | Posterior gap | Reached/runs |\n|---|---|---|---|---|---|---|---|\n";
 
 fn nav_table(out: &SuiteOutput, env: Env, pref: PreferenceKind) -> String {
     let mut s = String::from(HEADER);
@@ -100,7 +102,7 @@ fn nav_table(out: &SuiteOutput, env: Env, pref: PreferenceKind) -> String {
 fn ablation_table(out: &SuiteOutput, env: Env) -> String {
     let mut s = String::from(HEADER);
     for pref in PreferenceKind::ALL {
-        let _ = writeln!(s, "| **{} preference** | | | | | | |", pref.name());
+        let _ = writeln!(s, "| **{} preference** | | | | | | | |", pref.name());
         for (m, _) in &out.models {
             s += &row_line(
                 &format!("`{m}`"),
@@ -315,7 +317,9 @@ pub fn markdown(out: &SuiteOutput) -> String {
           recognises every terrain too, but costs each one by what the context's pairs imply \
           under the training data's prior over orderings (its posterior mean): its gap to the \
           local oracle is what the context leaves open, and a model's gap to it is the model's \
-          own.\n\n";
+          own. The posterior gap measures that gap per pixel: the mean |cost - context-oracle \
+          cost| over every cell of every view the row's drives costed (informative context; \
+          0 for a perfect reader of the context).\n\n";
     for (n, env) in [("I", Env::Seen), ("II", Env::Unseen)] {
         for pref in PreferenceKind::ALL {
             let _ = writeln!(

@@ -362,8 +362,8 @@ pub fn make_context(
             return Ok(None);
         };
         pairs.push(PreferencePair {
-            preferred: pa.clone(),
-            other: pb.clone(),
+            preferred: pa.clone().with_terrain(a.clone()),
+            other: pb.clone().with_terrain(b.clone()),
         });
     }
     Ok(Some(ScenarioContext {

@@ -35,7 +35,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{EvalError, Result};
 use crate::method::{CostmapMethod, PacerMethod, PreferenceSpec};
 use crate::mre::{held_out_examples, ranking_errors, MreConfig};
-use crate::posterior::{posterior_costs, OrderingPrior};
+use crate::posterior::{posterior_costs, view_gap, GapSum, OrderingPrior};
 use crate::scenario::{
     ContextKind, Env, EvalWorld, NamedPairs, Orderings, PreferenceKind, ScenarioConfig, Scenarios,
 };
@@ -196,6 +196,11 @@ pub struct ScenarioRow {
     pub regret: f64,
     /// Runs averaged.
     pub runs: usize,
+    /// Posterior gap: mean `|cost - context-oracle cost|` over the cells of every view the
+    /// row's drives costed ([`crate::posterior::view_gap`]); methods that cost views, receding
+    /// mode, informative context only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub posterior_gap: Option<f64>,
 }
 
 /// One row of the JSON `margin_ranking_error` list.
@@ -327,13 +332,15 @@ struct Acc {
     scores: Vec<RunScore>,
     steps: usize,
     blind: usize,
+    gap: GapSum,
 }
 
 impl Acc {
-    fn push(&mut self, run: &RunResult, score: RunScore) {
+    fn push(&mut self, run: &RunResult, score: RunScore, gap: GapSum) {
         self.scores.push(score);
         self.steps += run.steps;
         self.blind += run.blind_steps;
+        self.gap.add(gap);
     }
 }
 
@@ -429,22 +436,42 @@ struct Job<'a> {
     pair: usize,
     sim: SimConfig,
     perception: Perception<'a>,
+    /// The context oracle's map, where the run's views' posterior gap is measured.
+    gap: Option<Arc<TierMap>>,
 }
 
-/// Runs `job` on world `w` and scores it against the ground truth.
+/// Runs `job` on world `w` and scores it against the ground truth; with [`Job::gap`], also
+/// the posterior gap of every view a method costs.
 fn simulate(
     job: &Job<'_>,
     w: &EvalWorld,
     truth: &Truth<'_>,
     gt_costs: &[f64],
     planners: &mut Planners,
-) -> Result<(RunResult, RunScore)> {
+) -> Result<(RunResult, RunScore, GapSum)> {
     let (world, renderer) = (w.world(), w.source.renderer());
     let (s, g) = w.pairs[job.pair];
+    let mut gap = GapSum::default();
     let run = match &job.perception {
-        Perception::Method(m) => {
-            receding_horizon(world, renderer, *m, s, g, &job.sim, &mut planners.robot)?
-        }
+        Perception::Method(m) => match &job.gap {
+            None => receding_horizon(world, renderer, *m, s, g, &job.sim, &mut planners.robot)?,
+            Some(post) => {
+                let mut local = |v: &pacer_data::BevView| {
+                    let map = m.costmap(&v.rgb, &v.valid)?;
+                    gap.add(view_gap(&map, &v.labels, &v.valid, post));
+                    Ok(map)
+                };
+                receding_horizon_with(
+                    world,
+                    renderer,
+                    &mut local,
+                    s,
+                    g,
+                    &job.sim,
+                    &mut planners.robot,
+                )?
+            }
+        },
         Perception::Tiled(map) => {
             let plan = job
                 .sim
@@ -467,7 +494,7 @@ fn simulate(
         }
     };
     let score = score_run(&run, g, truth, gt_costs[job.pair], &mut planners.truth)?;
-    Ok((run, score))
+    Ok((run, score, gap))
 }
 
 /// Where the runs of a suite go: per-row accumulators (in order of first use), the path
@@ -493,13 +520,13 @@ impl Recorder<'_, '_> {
     }
 
     /// Adds `run` and its score to the row `key`; `figure` also keeps it for the path figures.
-    fn add(&mut self, key: Key, run: &RunResult, score: RunScore, figure: bool) {
+    fn add(&mut self, key: Key, run: &RunResult, score: RunScore, gap: GapSum, figure: bool) {
         if figure {
             self.figure_runs
                 .push(FigureRun::of(key.0, key.1, key.2, &key.3, run));
         }
         let i = self.slot(key);
-        self.acc[i].1.push(run, score);
+        self.acc[i].1.push(run, score, gap);
     }
 
     /// Counts one simulated run done, with what it was.
@@ -525,7 +552,7 @@ impl Recorder<'_, '_> {
             || Planners::new(&sim),
             |job, p| simulate(job, w, truth, gt_costs, p),
         )?;
-        for (job, (run, score)) in jobs.into_iter().zip(results) {
+        for (job, (run, score, gap)) in jobs.into_iter().zip(results) {
             let (env, pref, ctx, name) = &job.key;
             let what = match job.perception {
                 Perception::Oracle { .. } => format!("{} world {} {name}", env.name(), w.index),
@@ -537,7 +564,7 @@ impl Recorder<'_, '_> {
                     ctx.name()
                 ),
             };
-            self.add(job.key, &run, score, w.index == 0 && job.pair == 0);
+            self.add(job.key, &run, score, gap, w.index == 0 && job.pair == 0);
             self.tick(&what);
         }
         Ok(())
@@ -602,7 +629,7 @@ fn ground_truth_runs(
         // Both context kinds share the ground truth; the progress counts it once.
         for ctx in ContextKind::ALL {
             let key = (w.env, pref, ctx, GROUND_TRUTH.to_owned());
-            rec.add(key, &run, score, w.index == 0 && j == 0);
+            rec.add(key, &run, score, GapSum::default(), w.index == 0 && j == 0);
         }
         rec.tick(&format!("{} world {} ground truth", w.env.name(), w.index));
     }
@@ -626,6 +653,7 @@ fn oracle_jobs(cfg: &SuiteConfig, w: &EvalWorld, pref: PreferenceKind) -> Vec<Jo
                     costs: oracle,
                     tiers: None,
                 },
+                gap: None,
             });
         }
     }
@@ -670,16 +698,15 @@ pub fn context_oracle_tiers(
     Ok(map)
 }
 
-/// The context oracle's runs on every pair of a world (receding mode, informative context).
+/// The context oracle's runs on every pair of a world (receding mode, informative context),
+/// on its map ([`context_oracle_tiers`]).
 fn context_oracle_jobs(
     cfg: &SuiteConfig,
     w: &EvalWorld,
     pref: PreferenceKind,
-    truth: &TierMap,
-    pairs: &[(String, String)],
-) -> Result<Vec<Job<'static>>> {
-    let map = Arc::new(context_oracle_tiers(w, truth, pairs)?);
-    Ok((0..w.pairs.len())
+    map: &Arc<TierMap>,
+) -> Vec<Job<'static>> {
+    (0..w.pairs.len())
         .map(|pair| Job {
             key: (
                 w.env,
@@ -691,20 +718,24 @@ fn context_oracle_jobs(
             sim: cfg.sim,
             perception: Perception::Oracle {
                 costs: oracle_costmap,
-                tiers: Some(Arc::clone(&map)),
+                tiers: Some(Arc::clone(map)),
             },
+            gap: None,
         })
-        .collect())
+        .collect()
 }
 
 /// One method's runs on every pair of a world: receding horizon through the method, or in
 /// full mode one plan per pair on the method's tiled map of the world (made here, once).
+/// `gap` is the context oracle's map where the runs' posterior gap is measured (receding
+/// mode only: a tiled map has no views).
 fn method_jobs<'a>(
     cfg: &SuiteConfig,
     sim: &SimConfig,
     w: &EvalWorld,
     key: &Key,
     m: &'a dyn CostmapMethod,
+    gap: Option<&Arc<TierMap>>,
 ) -> Result<Vec<Job<'a>>> {
     let perception = match cfg.mode {
         SimMode::Full => {
@@ -719,6 +750,7 @@ fn method_jobs<'a>(
             pair,
             sim: *sim,
             perception: perception.clone(),
+            gap: gap.filter(|_| cfg.mode == SimMode::Receding).cloned(),
         })
         .collect())
 }
@@ -746,6 +778,7 @@ fn rows(acc: &mut [(Key, Acc)], order: &[String]) -> (Vec<ScenarioRow>, Vec<RowD
             high: mean(&|s| s.shares[2]),
             regret: mean(&|s| s.regret),
             runs: n,
+            posterior_gap: a.gap.mean(),
         });
         details.push(RowDetail {
             regret_p90: percentile90(&regrets),
@@ -900,9 +933,14 @@ pub fn run_suite(
                     patches: &w.bank,
                 };
                 let mut jobs = std::mem::take(&mut oracles);
-                if cfg.mode == SimMode::Receding && ctx == ContextKind::Informative {
-                    jobs.extend(context_oracle_jobs(cfg, w, pref, tiers, &sc.pairs)?);
-                }
+                let posterior = if cfg.mode == SimMode::Receding && ctx == ContextKind::Informative
+                {
+                    let map = Arc::new(context_oracle_tiers(w, tiers, &sc.pairs)?);
+                    jobs.extend(context_oracle_jobs(cfg, w, pref, &map));
+                    Some(map)
+                } else {
+                    None
+                };
                 let runs = |m: &dyn CostmapMethod| {
                     m.supports(w.env) && (m.uses_context() || ctx == ContextKind::Informative)
                 };
@@ -913,7 +951,14 @@ pub fn run_suite(
                 }
                 for m in methods.iter().filter(|m| runs(&***m)) {
                     let key = (w.env, pref, ctx, m.name());
-                    jobs.extend(method_jobs(cfg, &cfg.sim, w, &key, &**m)?);
+                    jobs.extend(method_jobs(
+                        cfg,
+                        &cfg.sim,
+                        w,
+                        &key,
+                        &**m,
+                        posterior.as_ref(),
+                    )?);
                 }
                 // The headline model again with the other fusion rules (informative context,
                 // receding mode): what fusing views brings, see [`Fusion`].
@@ -925,7 +970,7 @@ pub fn run_suite(
                             ..cfg.sim
                         };
                         let key = (w.env, pref, ctx, name.clone());
-                        jobs.extend(method_jobs(cfg, &sim, w, &key, m)?);
+                        jobs.extend(method_jobs(cfg, &sim, w, &key, m, posterior.as_ref())?);
                     }
                 }
                 rec.run(w, &truth, &gt_costs, jobs)?;
@@ -965,7 +1010,12 @@ pub fn run_suite(
             "margin ranking error: held-out examples",
         );
         let examples = held_out_examples(lib, &cfg.mre, cfg.scenario.seed)?;
-        for p in pacer.iter() {
+        // The ranking errors are the network's: a readout changes costmaps, not the logits
+        // the training-time validation scores, so its rows would repeat the model's.
+        for p in pacer
+            .iter()
+            .filter(|p| p.readout() == pacer_model::Readout::Network)
+        {
             report_runs(
                 progress,
                 done,

@@ -340,7 +340,7 @@ pub(crate) fn bev_dims(bev: &RgbImage, valid: &[bool]) -> Result<(usize, usize)>
 }
 
 /// A BEV's pixels normalised to `[0, 1]`, as three planar channels into `out` (`3 h w`).
-pub(crate) fn write_planar_rgb(bev: &RgbImage, out: &mut [f32]) {
+pub fn write_planar_rgb(bev: &RgbImage, out: &mut [f32]) {
     let plane = out.len() / 3;
     for (q, px) in bev.pixels().enumerate() {
         for c in 0..3 {
@@ -350,7 +350,7 @@ pub(crate) fn write_planar_rgb(bev: &RgbImage, out: &mut [f32]) {
 }
 
 /// A validity mask as 0 / 1 floats into `out`.
-pub(crate) fn write_mask(valid: &[bool], out: &mut [f32]) {
+pub fn write_mask(valid: &[bool], out: &mut [f32]) {
     for (m, &v) in out.iter_mut().zip(valid) {
         *m = f32::from(u8::from(v));
     }

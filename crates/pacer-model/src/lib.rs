@@ -53,6 +53,7 @@ pub mod input;
 mod loss;
 mod matchnet;
 mod model;
+pub mod readout;
 pub mod schedule;
 pub mod store;
 mod unet;
@@ -66,6 +67,7 @@ pub use input::{
 pub use loss::{cost_levels, level_rank_hinge, soft_bce_with_logits};
 pub use matchnet::{MatchConfig, MatchOutput, PrefMatchNet};
 pub use model::{ModelConfig, PacerModel};
+pub use readout::Readout;
 pub use store::{
     load_config, load_model, load_weights, load_weights_from, model_paths, save_model,
 };

@@ -443,6 +443,8 @@ pub(crate) struct Attended {
     pub null_weight: Tensor<4>,
     /// With `context_prior`: the prior's per-channel `(scale - 1, shift)`, `[B, d, 1, 1]` each.
     pub film: Option<(Tensor<4>, Tensor<4>)>,
+    /// `[B, heads, H/4 * W/4, T]`: the attention weights (the null token's last).
+    pub weights: Tensor<4>,
 }
 
 /// What [`PrefMatchNet::forward_parts`] returns besides the logits.
@@ -453,6 +455,9 @@ pub struct MatchOutput {
     /// `[B, 1, H/4, W/4]` attention mass on the null token: 1 = "no context patch looks like
     /// this", where the output is the BEV-only prior.
     pub null_weight: Tensor<4>,
+    /// `[B, heads, H/4 * W/4, T]` cross-attention weights, `T = 2P + 1` tokens in (pair, side)
+    /// order and the null token last (what the pairs readout reads, [`crate::readout`]).
+    pub attention: Tensor<4>,
 }
 
 impl PrefMatchNet {
@@ -493,10 +498,12 @@ impl PrefMatchNet {
         let tk = self.context_tokens(bev.clone(), emb, patches, pair_mask);
         let a = self.cross_attend(f.clone(), tk);
         let null_weight = a.null_weight.clone();
+        let attention = a.weights.clone();
         let x = self.mix(f, a);
         MatchOutput {
             logits: self.decode(x, s1, bev) * mask, // [B, 1, H, W]
             null_weight,
+            attention,
         }
     }
 
@@ -635,6 +642,7 @@ impl PrefMatchNet {
             .swap_dims(1, 2)
             .reshape([b, d, h4, w4]);
         let null_weight = weights
+            .clone()
             .narrow(3, t, 1) // [B, heads, N, 1]
             .mean_dim(1)
             .reshape([b, 1, h4, w4]);
@@ -644,6 +652,7 @@ impl PrefMatchNet {
             evidence,
             null_weight,
             film: tk.film,
+            weights,
         }
     }
 

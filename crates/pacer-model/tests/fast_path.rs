@@ -380,3 +380,125 @@ fn bad_inputs_and_weights_are_errors() {
     std::fs::write(dir.path().join("config.json"), unet.to_json().unwrap()).unwrap();
     assert!(FastGenerator::load(dir.path()).is_err());
 }
+
+/// The pairs readout ([`pacer_model::readout`]) on the fast path against the same readout
+/// built from burn's attention weights and logits: the fused per-chunk sums of the fast path
+/// against [`pacer_model::readout::cells_from_attention`], then the same composition.
+#[test]
+fn pairs_readout_matches_burn_attention_and_logits() {
+    use pacer_model::readout::{cells_from_attention, compose, context_readout, tile_patch};
+    use pacer_model::{PacerModel, Readout};
+    for (i, mc) in [MatchConfig::default(), match_configs()[2].clone()]
+        .into_iter()
+        .enumerate()
+    {
+        let cfg = ModelConfig::Match(mc.clone());
+        let dir = tempfile::tempdir().unwrap();
+        random_model(&cfg, dir.path(), 700 + i as u64);
+        let mut rng = ChaCha8Rng::seed_from_u64(70 + i as u64);
+        // Three pairs over four named terrains (a > b, b > c, d > c): the chain shows in the
+        // implied costs, and a shared name groups two patches.
+        let names = [("a", "b"), ("b", "c"), ("d", "c")];
+        let pairs = names
+            .iter()
+            .map(|(a, b)| PreferencePair {
+                preferred: Patch::new(noise_image(&mut rng, 32, 32), "p").with_terrain(*a),
+                other: Patch::new(noise_image(&mut rng, 32, 32), "o").with_terrain(*b),
+            })
+            .collect();
+        let ctx = PreferenceContext::new(pairs).unwrap();
+        let plain = FastGenerator::load_with_threads(dir.path(), 2).unwrap();
+        // The network's cost of each patch, as the readout asks for it.
+        let plain_ctx = plain.encode_context(&ctx).unwrap();
+        let patch_costs: Vec<f32> = ctx
+            .pairs()
+            .iter()
+            .flat_map(|p| [&p.preferred, &p.other])
+            .map(|p| {
+                let m = plain
+                    .costmap(
+                        &tile_patch(&p.image, 128, 256),
+                        &vec![true; 128 * 256],
+                        &plain_ctx,
+                    )
+                    .unwrap();
+                m.costs().iter().sum::<f32>() / m.costs().len() as f32
+            })
+            .collect();
+        let (costs, trust) = context_readout(&ctx, &patch_costs);
+        assert!(costs[0] < costs[1] && costs[1] == costs[2] && costs[3] > costs[2]);
+        // The composition is checked at a trust strictly inside (0, 1) whatever the random
+        // network thinks of the patches, and at the generator's own.
+        let mixed_trust = 0.35;
+        let bev = noise_image(&mut rng, 256, 128);
+        let valid: Vec<bool> = (0..256 * 128).map(|q| q % 11 != 0).collect();
+
+        let (h, w) = (128usize, 256usize);
+        let want = {
+            let _guard = INIT.lock().unwrap_or_else(|e| e.into_inner());
+            let dev = Device::flex();
+            let (model, _) = load_model(dir.path(), &dev).unwrap();
+            let PacerModel::Match(net) = model.valid() else {
+                panic!("a match config built another network")
+            };
+            let mut raw_bev = vec![0.0f32; 3 * h * w];
+            pacer_model::input::write_planar_rgb(&bev, &mut raw_bev);
+            let mut mask = vec![0.0f32; h * w];
+            pacer_model::input::write_mask(&valid, &mut mask);
+            let input = RawInput {
+                batch: 1,
+                n_pairs: 3,
+                bev_size: [h, w],
+                patch_size: [32, 32],
+                bev: raw_bev,
+                mask: mask.clone(),
+                context: pacer_model::input::context_pairs(&ctx),
+                pair_mask: None,
+            };
+            let x = ModelInput::from_raw(input, &dev).unwrap();
+            let out = net.forward_parts(x.bev, x.mask, x.context, x.pair_mask);
+            let mut logits: Vec<f32> = out.logits.into_data().try_to_vec().unwrap();
+            let att: Vec<f32> = out.attention.into_data().try_to_vec().unwrap();
+            let cells = cells_from_attention(&att, mc.heads, &costs);
+            [trust, mixed_trust].map(|t| {
+                let mut l = logits.clone();
+                compose(&mut l, &mask, h, w, &cells, t);
+                l.iter()
+                    .map(|l| 1.0 / (1.0 + (-l).exp()))
+                    .collect::<Vec<f32>>()
+            })
+        };
+        let fast = FastGenerator::load_with_threads(dir.path(), 2)
+            .unwrap()
+            .with_readout(Readout::Pairs)
+            .unwrap();
+        let got = fast.costmaps(&bev, &valid, &[&ctx]).unwrap().remove(0);
+        let d = max_diff(got.costs(), &want[0]);
+        assert!(
+            d <= TOLERANCE,
+            "{mc:?} trust {trust}: max |fast - burn| {d:e}"
+        );
+        let explicit = plain
+            .encode_pairs_with(
+                &pacer_model::input::context_pairs(&ctx),
+                &[1.0; 3],
+                [32, 32],
+                Some((&costs, mixed_trust)),
+            )
+            .unwrap();
+        let got = plain.costmap(&bev, &valid, &explicit).unwrap();
+        let d = max_diff(got.costs(), &want[1]);
+        assert!(
+            d <= TOLERANCE,
+            "{mc:?} trust {mixed_trust}: max |fast - burn| {d:e}"
+        );
+        // The readout changes the costs (a no-op would pass the comparison above only if
+        // burn's side were a no-op too).
+        let own = plain.costmap(&bev, &valid, &plain_ctx).unwrap();
+        let moved = max_diff(got.costs(), own.costs());
+        assert!(
+            moved > 1e-3,
+            "{mc:?}: the readout left the costs as they were"
+        );
+    }
+}

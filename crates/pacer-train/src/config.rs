@@ -98,6 +98,8 @@ pub struct DataConfig {
     /// before the option train as they did), `"context"` (one cost per terrain for the
     /// whole ordering, [`pacer_data::dataset::TargetRule::Context`]) or `"implied"` (levels of
     /// the order the context's pairs imply, [`pacer_data::dataset::TargetRule::Implied`]; needs
+    /// `min_pairs = pairs`) or `"posterior"` (the context's posterior mean cost under the
+    /// batch's prior, [`pacer_data::dataset::TargetRule::Posterior`]; needs
     /// `min_pairs = pairs`).
     pub target: TargetRule,
     /// Appearance augmentation ([`pacer_data::augment`]); absent = none.
@@ -371,11 +373,21 @@ impl TrainConfig {
                 self.pairs, self.min_pairs
             ));
         }
-        if self.data.target == TargetRule::Implied && self.min_pairs != self.pairs {
+        if matches!(
+            self.data.target,
+            TargetRule::Implied | TargetRule::Posterior
+        ) && self.min_pairs != self.pairs
+        {
             return bad(format!(
-                "data.target = \"implied\" needs min_pairs = pairs ({}), got {}: the target \
+                "data.target = \"{}\" needs min_pairs = pairs ({}), got {}: the target \
                  follows the pairs an example was made with, so none may be dropped",
-                self.pairs, self.min_pairs
+                if self.data.target == TargetRule::Implied {
+                    "implied"
+                } else {
+                    "posterior"
+                },
+                self.pairs,
+                self.min_pairs
             ));
         }
         if self.phases.is_empty() {

@@ -12,7 +12,7 @@ use pacer_eval::baselines::{ClassifierMethod, SterlingMethod};
 use pacer_eval::scenario::Orderings;
 use pacer_eval::suite::{run_suite, SimMode, SuiteConfig, SuiteKind};
 use pacer_eval::{figures, report, CostmapMethod, Inference, PacerMethod};
-use pacer_model::bundled_model_dir;
+use pacer_model::{bundled_model_dir, Readout};
 
 use pacer_eval::sim::Replanning;
 
@@ -59,6 +59,11 @@ pub struct Args {
     /// Network implementation: `fast` (the CPU inference path) or `burn` (the reference).
     #[arg(long, value_enum, default_value = "fast")]
     pub inference: Inference,
+    /// How costs are read out of each model: `network` (as trained) or `pairs` (named
+    /// terrains cost what the context's pairs imply; fast path only). Repeat for rows of
+    /// both, named `pacer:NAME` and `pacer:NAME+pairs`.
+    #[arg(long, value_enum, default_values_t = [Readout::Network])]
+    pub readout: Vec<Readout>,
     /// Planner weight of terrain cost against path length.
     #[arg(long, default_value_t = pacer_plan::DEFAULT_LAMBDA)]
     pub lambda: f32,
@@ -246,10 +251,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let mut models = Vec::new();
     for p in &paths {
-        models.push(
-            PacerMethod::load(p, &device, args.inference)
-                .with_context(|| format!("{}: cannot load the model", p.display()))?,
-        );
+        for &readout in &args.readout {
+            models.push(
+                PacerMethod::load(p, &device, args.inference)
+                    .and_then(|m| m.with_readout(readout))
+                    .with_context(|| format!("{}: cannot load the model", p.display()))?,
+            );
+        }
     }
     let mut others = baselines(&args, &device)?;
 

@@ -139,7 +139,7 @@ impl ExampleEngine {
             ));
         }
         for _ in 0..self.config.max_tries.max(1) {
-            if let Some(mut ex) = self.try_example(kind, index, &mut rng)? {
+            if let Some(mut ex) = self.try_example(kind, index, mix, &mut rng)? {
                 if let Some(aug) = &self.config.augment {
                     let mut rng = derive_rng(seed, DOMAIN_AUGMENT, index);
                     aug.apply(&mut ex.bev, &mut ex.context, &mut rng)?;
@@ -151,6 +151,24 @@ impl ExampleEngine {
             "example {index}: no view with at least {} terrains in {} tries",
             self.config.min_terrains, self.config.max_tries
         )))
+    }
+
+    /// The prior over orderings that a batch drawn uniformly from `mix` samples from: the
+    /// realistic ordering with D_real's share, its inversion and uniformly random orderings
+    /// with D_shuffled's two parts, uniformly random ones with D_synthetic's.
+    fn mix_prior(&self, mix: &[DatasetKind]) -> OrderingPrior {
+        let share = |k: DatasetKind| {
+            mix.iter().filter(|&&m| m == k).count() as f64 / mix.len().max(1) as f64
+        };
+        let inv = self.config.inverted_probability.clamp(0.0, 1.0);
+        let shuffled = share(DatasetKind::Shuffled);
+        OrderingPrior {
+            families: vec![
+                (share(DatasetKind::Real), self.config.realistic.clone()),
+                (shuffled * inv, self.config.realistic.inverted()),
+            ],
+            uniform: shuffled * (1.0 - inv) + share(DatasetKind::Synthetic),
+        }
     }
 
     /// A random ordering of `base`'s terrains, see [`ExampleConfig::random_ties`].
@@ -167,6 +185,7 @@ impl ExampleEngine {
         &self,
         kind: DatasetKind,
         index: u64,
+        mix: &[DatasetKind],
         rng: &mut ChaCha8Rng,
     ) -> Result<Option<Example>> {
         let key = self.source.sample_key(rng)?;
@@ -182,6 +201,9 @@ impl ExampleEngine {
         // do not, and costing draws nothing from the stream).
         let terrain_costs = match self.config.target_rule {
             TargetRule::Implied => implied_costs(&ordering, &pairs, &labelled.terrains),
+            TargetRule::Posterior => {
+                posterior_targets(&self.mix_prior(mix), &ordering, &pairs, &labelled.terrains)?
+            }
             rule => terrain_targets(rule, &ordering, &labelled.terrains)?,
         };
         let target = labelled
@@ -492,6 +514,28 @@ pub fn implied_costs(
         .collect()
 }
 
+/// Costs of `terrains` under [`TargetRule::Posterior`]: the posterior mean cost of each, given
+/// the context's `pairs` and `prior`, over the terrains `ordering` holds (the example's
+/// ordered terrains; a terrain of the view it lacks costs 0.5).
+pub fn posterior_targets(
+    prior: &OrderingPrior,
+    ordering: &Ordering,
+    pairs: &[(String, String)],
+    terrains: &[String],
+) -> Result<Vec<f32>> {
+    let ordered: Vec<String> = ordering.terrains().map(str::to_owned).collect();
+    let costs = posterior_costs(&ordered, pairs, prior)?;
+    Ok(terrains
+        .iter()
+        .map(|t| {
+            ordered
+                .iter()
+                .position(|o| o == t)
+                .map_or(0.5, |i| costs[i] as f32)
+        })
+        .collect())
+}
+
 /// Target cost of each of a view's `terrains` (distinct names) under `rule` and the example's
 /// `ordering`, see the module docs. Under [`TargetRule::Context`] a terrain's cost depends on
 /// the ordering only, never on the other terrains of the view. A terrain the ordering does
@@ -513,9 +557,11 @@ pub fn terrain_targets(
                 .map(|t| restricted.cost(t).unwrap_or(0.0))
                 .collect()
         }
-        TargetRule::Implied => {
+        TargetRule::Implied | TargetRule::Posterior => {
             return Err(DataError::Invalid(
-                "the implied target needs the context's pairs: use `implied_costs`".into(),
+                "the implied and posterior targets need the context's pairs: use \
+                 `implied_costs` or `posterior_targets`"
+                    .into(),
             ))
         }
         TargetRule::FullStretched | TargetRule::Context => terrains

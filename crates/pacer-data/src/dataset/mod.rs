@@ -75,6 +75,7 @@ use crate::bank::{BankConfig, PatchBank};
 use crate::bev::Pose;
 use crate::error::{DataError, Result};
 use crate::ordering::{contrast_stretch, Ordering};
+use crate::posterior::{posterior_costs, OrderingPrior};
 use crate::source::{derive_rng, LabelNames, ViewSource};
 
 const DOMAIN_EXAMPLE: u64 = 0xe8a3_0001;
@@ -193,6 +194,15 @@ pub enum TargetRule {
     /// a random ordering of nine terrains is not, from a few pairs). Computed from the pairs the
     /// example was made with, so training must not drop pairs (`min_pairs = pairs`).
     Implied,
+    /// The posterior mean of each terrain's consistent cost given the context's pairs, under
+    /// the prior the batch's dataset mix draws orderings from (`target = "posterior"`):
+    /// realistic with the mix's D_real share, inverted and uniformly random with D_shuffled's
+    /// two parts, uniformly random with D_synthetic's ([`crate::posterior::posterior_costs`]
+    /// over the example's ordered terrains). It is what the benchmark's context oracle costs a
+    /// terrain by, and what a network trained on [`TargetRule::Context`] can at best learn in
+    /// expectation; as a target it takes the draw of the hidden ordering out of the loss's
+    /// noise. Like [`TargetRule::Implied`] it needs the example's pairs (`min_pairs = pairs`).
+    Posterior,
 }
 
 /// Parameters of example generation.

@@ -196,6 +196,38 @@ fn context_target_hand_computed_ties_and_terrains_out_of_view() {
 }
 
 #[test]
+fn posterior_target_by_hand() {
+    let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    let ord = Ordering::strict(["a", "b", "c"]).unwrap();
+    let pair = |x: &str, y: &str| (x.to_owned(), y.to_owned());
+    // A prior of the realistic family alone: the realistic costs, whatever the pairs say.
+    let real = OrderingPrior {
+        families: vec![(1.0, ord.clone())],
+        uniform: 0.0,
+    };
+    let t = posterior_targets(&real, &ord, &[pair("a", "c")], &names(&["c", "b", "a"])).unwrap();
+    assert_eq!(t, vec![1.0, 0.5, 0.0]);
+    // Uniform alone, one pair a > b among three: abc, acb, cab, so a costs 1/6, b 5/6 and c
+    // 1/2; a view terrain outside the ordering costs 0.5.
+    let uniform = OrderingPrior {
+        families: vec![],
+        uniform: 1.0,
+    };
+    let t = posterior_targets(
+        &uniform,
+        &ord,
+        &[pair("a", "b")],
+        &names(&["a", "b", "c", "zz"]),
+    )
+    .unwrap();
+    for (g, w) in t.iter().zip([1.0 / 6.0, 5.0 / 6.0, 0.5, 0.5]) {
+        assert!((g - w).abs() < 1e-6, "{t:?}");
+    }
+    // Pairs that contradict the only family leave no ordering: an error, not a guess.
+    assert!(posterior_targets(&real, &ord, &[pair("c", "a")], &names(&["a"])).is_err());
+}
+
+#[test]
 fn context_target_agrees_across_views_and_contexts() {
     // grass is in two of the three scenes; its cost must not depend on the view nor on
     // whether the context names it (once, twice or not at all).

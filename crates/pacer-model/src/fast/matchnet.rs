@@ -211,6 +211,9 @@ pub(crate) struct MatchContext {
     /// The context's modulation of the prior (`context_prior`): per-channel gain
     /// (`1 + scale`) and shift.
     prior_film: Option<(Vec<f32>, Vec<f32>)>,
+    /// The pairs readout ([`crate::readout`]): each real token's implied cost, `[2n]`, and
+    /// the trust in the network.
+    readout: Option<(Vec<f32>, f32)>,
 }
 
 /// The fast match network.
@@ -368,12 +371,16 @@ impl FastMatch {
 
     /// Patch tokens, keys and the folded matrices of one context (`pairs: [P, 2, 3, ph, pw]`;
     /// pairs whose mask is 0 are left out, which is what the burn network's -1e9 bias does).
+    /// `readout` (`[P, 2]`, the implied cost of every patch, and the trust in the network)
+    /// turns the pairs readout on.
+    #[allow(clippy::too_many_arguments)]
     pub fn encode_context(
         &self,
         pairs: &[f32],
         mask: &[f32],
         ph: usize,
         pw: usize,
+        readout: Option<(&[f32], f32)>,
         threads: usize,
     ) -> MatchContext {
         let (d, heads) = (self.d, self.heads);
@@ -526,6 +533,13 @@ impl FastMatch {
             }
         }
         let b_matched = linear(&self.out_proj.b, wa, &self.matched.conv.b);
+        let readout = readout.map(|(c, trust)| {
+            let real_costs = real
+                .iter()
+                .flat_map(|&k| [c[2 * k], c[2 * k + 1]])
+                .collect();
+            (real_costs, trust)
+        });
         MatchContext {
             t,
             score_w,
@@ -533,6 +547,7 @@ impl FastMatch {
             w_matched,
             b_matched,
             prior_film,
+            readout,
         }
     }
 
@@ -575,6 +590,8 @@ impl FastMatch {
             dst[dw..].copy_from_slice(src);
         }
         let mut mixed = pool.take(n * d);
+        // Per 1/4-resolution cell: attention-weighted implied cost and null mass (readout).
+        let mut named = pool.take(n * 2);
         let mut up_tmp = pool.take(n * 4 * dw);
         let mut d1 = pool.take(n2 * dw);
         let feats = Feats {
@@ -586,15 +603,19 @@ impl FastMatch {
         for (ci, ctx) in contexts.iter().enumerate() {
             // Attention, matched unit and the prior/matched mix, fused per chunk of pixels.
             let chunk = 64usize;
-            let body = |i: usize, mix: &mut [f32]| attend_chunk(self, ctx, &feats, i * chunk, mix);
+            let body = |i: usize, (mix, rd): (&mut [f32], &mut [f32])| {
+                attend_chunk(self, ctx, &feats, i * chunk, mix, rd)
+            };
             if threads > 1 {
                 mixed
                     .par_chunks_mut(chunk * d)
+                    .zip(named.par_chunks_mut(chunk * 2))
                     .enumerate()
                     .for_each(|(i, m)| body(i, m));
             } else {
                 mixed
                     .chunks_mut(chunk * d)
+                    .zip(named.chunks_mut(chunk * 2))
                     .enumerate()
                     .for_each(|(i, m)| body(i, m));
             }
@@ -603,8 +624,11 @@ impl FastMatch {
             self.dec1.forward(&cat1, h2, w2, &mut d1, threads);
             let logits = &mut out[ci * plane..(ci + 1) * plane];
             self.full_res(&d1, bev, mask, h, w, logits, threads);
+            if let Some((_, trust)) = &ctx.readout {
+                crate::readout::compose(logits, mask, h, w, &named, *trust);
+            }
         }
-        pool.give([x, f, s1, qhat, q, prior, cat1, mixed, up_tmp, d1]);
+        pool.give([x, f, s1, qhat, q, prior, cat1, mixed, named, up_tmp, d1]);
     }
 
     /// `up0 -> dec0 -> head`, folded: one GEMM per row of 1/2-resolution pixels gives the
@@ -650,7 +674,9 @@ struct Feats<'a> {
 }
 
 /// Attention, `matched` unit and the prior/matched mix for the pixels `p0..` of `mix`
-/// (`[m, d]`), fused while they are in cache.
+/// (`[m, d]`), fused while they are in cache. With the pairs readout, `rd` (`[m, 2]`) gets
+/// each pixel's attention-weighted implied cost (mean over heads, null token excluded) and
+/// its null mass.
 #[multiversion(targets("x86_64+avx2+fma"))]
 fn attend_chunk<'a>(
     net: &FastMatch,
@@ -658,6 +684,7 @@ fn attend_chunk<'a>(
     fe: &Feats<'a>,
     p0: usize,
     mix: &mut [f32],
+    rd: &mut [f32],
 ) {
     let (d, heads, t) = (net.d, net.heads, ctx.t);
     let (f, q, cells, prior) = (fe.f, fe.q, fe.cells, fe.prior);
@@ -712,6 +739,14 @@ fn attend_chunk<'a>(
             nw += sh[t - 1];
         }
         null_w[r] = nw / heads as f32;
+        if let Some((costs, _)) = &ctx.readout {
+            let named: f32 = scores
+                .chunks_exact(t)
+                .map(|sh| sh.iter().zip(costs).map(|(w, c)| w * c).sum::<f32>())
+                .sum();
+            rd[2 * r] = named / heads as f32;
+            rd[2 * r + 1] = null_w[r];
+        }
     }
     matmul(
         m,

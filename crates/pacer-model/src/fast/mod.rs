@@ -63,6 +63,7 @@ use pacer_core::{Costmap, PreferenceContext};
 use crate::error::{ModelError, Result};
 use crate::input::{context_pairs, RawInput};
 use crate::model::ModelConfig;
+use crate::readout::Readout;
 use crate::store::{load_config, model_paths, read_weight_file, WeightFile};
 
 use conv::Pool;
@@ -242,6 +243,7 @@ pub struct FastGenerator {
     pool: rayon::ThreadPool,
     threads: usize,
     buffers: Mutex<Pool>,
+    readout: Readout,
 }
 
 impl std::fmt::Debug for FastGenerator {
@@ -303,7 +305,25 @@ impl FastGenerator {
             pool: build_pool(threads)?,
             threads,
             buffers: Mutex::new(Pool::default()),
+            readout: Readout::Network,
         })
+    }
+
+    /// How the costs are read out of the network ([`crate::readout`]); contexts encoded from
+    /// then on use it. The pairs readout needs the match network's attention.
+    pub fn with_readout(mut self, readout: Readout) -> Result<Self> {
+        if readout == Readout::Pairs && !matches!(self.net, FastNet::Match(_)) {
+            return Err(ModelError::Config(
+                "the pairs readout needs a match network (it reads the attention)".into(),
+            ));
+        }
+        self.readout = readout;
+        Ok(self)
+    }
+
+    /// The readout contexts are encoded with.
+    pub fn readout(&self) -> Readout {
+        self.readout
     }
 
     /// The model's config.
@@ -321,7 +341,29 @@ impl FastGenerator {
         let (pw, ph) = ctx.patch_size();
         let pairs = context_pairs(ctx);
         let mask = vec![1.0; ctx.len()];
-        self.encode_pairs(&pairs, &mask, [ph as usize, pw as usize])
+        let size = [ph as usize, pw as usize];
+        let plain = self.encode_pairs_with(&pairs, &mask, size, None)?;
+        if self.readout == Readout::Network {
+            return Ok(plain);
+        }
+        // The network's cost of each patch, on a view tiled from it, under this context.
+        let patch_costs = ctx
+            .pairs()
+            .iter()
+            .flat_map(|p| [&p.preferred, &p.other])
+            .map(|patch| {
+                let tile = crate::readout::tile_patch(
+                    &patch.image,
+                    crate::input::BEV_HEIGHT,
+                    crate::input::BEV_WIDTH,
+                );
+                let valid = vec![true; crate::input::BEV_HEIGHT * crate::input::BEV_WIDTH];
+                let map = self.costmap(&tile, &valid, &plain)?;
+                Ok(map.costs().iter().sum::<f32>() / map.costs().len() as f32)
+            })
+            .collect::<Result<Vec<f32>>>()?;
+        let (costs, trust) = crate::readout::context_readout(ctx, &patch_costs);
+        self.encode_pairs_with(&pairs, &mask, size, Some((&costs, trust)))
     }
 
     /// Encodes a context given as buffers: `pairs` `[P, 2, 3, h, w]` (as [`RawInput`]'s
@@ -332,7 +374,27 @@ impl FastGenerator {
         pair_mask: &[f32],
         patch_size: [usize; 2],
     ) -> Result<EncodedContext> {
+        self.encode_pairs_with(pairs, pair_mask, patch_size, None)
+    }
+
+    /// [`Self::encode_pairs`] with the pairs readout: the implied cost of every patch
+    /// (`[P, 2]`) and the trust in the network ([`crate::readout`]); `None`: the network's own
+    /// costs.
+    pub fn encode_pairs_with(
+        &self,
+        pairs: &[f32],
+        pair_mask: &[f32],
+        patch_size: [usize; 2],
+        readout: Option<(&[f32], f32)>,
+    ) -> Result<EncodedContext> {
         let [ph, pw] = patch_size;
+        if let Some((c, _)) = readout.filter(|(c, _)| c.len() != 2 * pair_mask.len()) {
+            return Err(ModelError::Input(format!(
+                "{} implied costs for {} pairs (expected two a pair)",
+                c.len(),
+                pair_mask.len()
+            )));
+        }
         let p = pair_mask.len();
         if p == 0 || pairs.len() != p * 6 * ph * pw {
             return Err(ModelError::Input(format!(
@@ -355,6 +417,7 @@ impl FastGenerator {
                     pair_mask,
                     ph,
                     pw,
+                    readout,
                     self.threads,
                 )))
             }
