@@ -382,9 +382,10 @@ async function update() {
 function heatImage(res) {
   const lut = S.info.colormap;
   const img = new ImageData(res.width, res.height);
+  const d = img.data, masked = [128, 128, 128];
   res.costs.forEach((c, i) => {
-    const rgb = c === null ? [128, 128, 128] : lut[Math.max(0, Math.min(255, Math.round(c * 255)))];
-    img.data.set([rgb[0], rgb[1], rgb[2], 255], 4 * i);
+    const rgb = c === null ? masked : lut[Math.max(0, Math.min(255, Math.round(c * 255)))];
+    d[4 * i] = rgb[0]; d[4 * i + 1] = rgb[1]; d[4 * i + 2] = rgb[2]; d[4 * i + 3] = 255;
   });
   const off = document.createElement("canvas");
   off.width = res.width; off.height = res.height;
@@ -402,6 +403,7 @@ function drawColorbar() {
 
 function drawMap() {
   const meta = S.images[S.bev];
+  const heat = meta && S.result ? heatImage(S.result) : null;
   for (const id of ["overlay", "heat"]) {
     const c = $(id), g = c.getContext("2d");
     g.clearRect(0, 0, c.width, c.height);
@@ -413,11 +415,11 @@ function drawMap() {
       g.drawImage(meta.img, 0, 0, meta.width * k, meta.height * k);
       if (res) {
         g.globalAlpha = Number($("opacity").value) / 100;
-        g.drawImage(heatImage(res), 0, 0, res.width * k, res.height * k);
+        g.drawImage(heat, 0, 0, res.width * k, res.height * k);
         g.globalAlpha = 1;
       }
     } else if (res) {
-      g.drawImage(heatImage(res), 0, 0, res.width * k, res.height * k);
+      g.drawImage(heat, 0, 0, res.width * k, res.height * k);
     }
     if (res && res.path) {
       g.strokeStyle = "#00e5ff"; g.lineWidth = Math.max(3, 3 * css);

@@ -122,8 +122,12 @@ pub async fn wait_js(c: &Client, cond: &str, what: &str, secs: u64) {
     }
 }
 
-/// Viewport position of image pixel `(x, y)` (plus a third of a pixel, so rounding lands on
-/// the pixel) of canvas `id`, which shows its image at `scale` canvas pixels per pixel.
+/// Viewport position, to the nearest whole CSS pixel, of image point `(x, y)` of canvas `id`,
+/// which shows its image at `scale` canvas pixels per pixel. On a laptop-sized page a canvas
+/// is shown smaller than it is drawn, so an image pixel can be as little as 2.2 CSS pixels and
+/// the whole-pixel rounding moves the point by up to a quarter of an image pixel: callers aim
+/// at a pixel's centre where the page floors (clicks) and at its corner where it rounds (the
+/// corners of a dragged box).
 pub async fn at(c: &Client, id: &str, x: f64, y: f64, scale: f64) -> (i64, i64) {
     let r = js(
         c,
@@ -135,10 +139,7 @@ pub async fn at(c: &Client, id: &str, x: f64, y: f64, scale: f64) -> (i64, i64) 
     .await;
     let f = |i: usize| r[i].as_f64().unwrap();
     let k = scale * f(2);
-    (
-        (f(0) + (x + 0.33) * k).round() as i64,
-        (f(1) + (y + 0.33) * k).round() as i64,
-    )
+    ((f(0) + x * k).round() as i64, (f(1) + y * k).round() as i64)
 }
 
 pub async fn drag(c: &Client, id: &str, from: (f64, f64), to: (f64, f64)) {
@@ -170,7 +171,7 @@ pub async fn drag(c: &Client, id: &str, from: (f64, f64), to: (f64, f64)) {
 }
 
 pub async fn click_at(c: &Client, id: &str, x: f64, y: f64, scale: f64) {
-    let (vx, vy) = at(c, id, x, y, scale).await;
+    let (vx, vy) = at(c, id, x + 0.5, y + 0.5, scale).await;
     let mouse = MouseActions::new("mouse".into())
         .then(PointerAction::MoveTo {
             duration: None,
