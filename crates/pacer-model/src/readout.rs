@@ -5,16 +5,20 @@
 //! orderings) where it should follow the context. This readout gives the network one job
 //! only for the terrains the context names: deciding which context patch a pixel matches.
 //! Each patch costs its terrain's implied cost, its mean place in the orderings that agree
-//! with the pairs ([`pacer_core::implied`]), and under the pairs alone a pixel costs
+//! with the pairs ([`pacer_core::implied`]). With `a_j` the cross-attention weights of the
+//! match network on the context's patches (mean over heads) and `a_null` the weight on its
+//! null token, two readouts are built on that:
 //!
-//! `pairs(pixel) = sum_j a_j c_j + a_null * 0.5`
+//! - [`Readout::Pairs`]: `cost(pixel) = sum_j a_j c_j + a_null * network(pixel)`; where no
+//!   patch matches, the network's own cost.
+//! - [`Readout::Posterior`]: the context oracle's mixture, below.
 //!
-//! with `a_j` the cross-attention weights of the match network on the context's patches (mean
-//! over heads) and `a_null` the weight on its null token: where no patch matches, the pixel
-//! is a terrain the context does not name, whose mean place among equally likely orderings
-//! is the middle. The attention lives at 1/4 resolution; both terms are upsampled
-//! bilinearly to the costmap's pixels.
+//! The attention lives at 1/4 resolution; its terms are upsampled bilinearly to the costmap's
+//! pixels.
 //!
+//! Under the pairs alone a pixel costs `pairs(pixel) = sum_j a_j c_j + a_null * 0.5`: where no
+//! patch matches, the pixel is a terrain the context does not name, whose mean place among
+//! equally likely orderings is the middle.
 //! The context oracle's prior has a second part besides the equally likely orderings: fixed
 //! families (the realistic ordering and its inversion), which the network has learnt from
 //! appearance. Its counterpart here is the network's own reading: the readout asks the
@@ -25,9 +29,9 @@
 //!
 //! `cost(pixel) = trust * network(pixel) + (1 - trust) * pairs(pixel)`
 //!
-//! `trust = 0` when the network puts any pair the wrong way round: then the network cannot
-//! override the order of the named terrains, and a pixel fully matched to a patch costs
-//! exactly that patch's implied cost.
+//! `trust = 0` when the network puts any pair the wrong way round. In both readouts a pixel
+//! fully matched to a patch then costs exactly that patch's implied cost: the network cannot
+//! override the order of the terrains the context names.
 
 use pacer_core::implied::{agreeing_share, implied_costs, ContextGraph};
 use pacer_core::PreferenceContext;
@@ -41,9 +45,12 @@ pub enum Readout {
     /// The network's output as trained.
     #[default]
     Network,
-    /// Named terrains cost what the pairs imply; the network decides which patch a pixel
-    /// matches (see the module docs).
+    /// Named terrains cost what the pairs imply, unmatched pixels the network's cost; the
+    /// network decides which patch a pixel matches (see the module docs).
     Pairs,
+    /// Like `pairs` with unmatched pixels at the middle, mixed with the network's own costs
+    /// by the trust the pairs give its reading (see the module docs).
+    Posterior,
 }
 
 impl Readout {
@@ -52,7 +59,13 @@ impl Readout {
         match self {
             Readout::Network => "",
             Readout::Pairs => "+pairs",
+            Readout::Posterior => "+posterior",
         }
+    }
+
+    /// Whether it reads the attention (and the context's implied costs).
+    pub fn reads_attention(self) -> bool {
+        self != Readout::Network
     }
 }
 
@@ -71,8 +84,8 @@ pub fn token_costs(ctx: &PreferenceContext) -> Vec<f32> {
     graph.patch_terrain.iter().map(|&t| costs[t]).collect()
 }
 
-/// What the readout needs of a context: [`token_costs`] and the [`trust`] in the network,
-/// given the network's cost of each patch in token order.
+/// What [`Readout::Posterior`] needs of a context: [`token_costs`] and the [`trust`] in the
+/// network, given the network's cost of each patch in token order.
 pub fn context_readout(ctx: &PreferenceContext, patch_costs: &[f32]) -> (Vec<f32>, f32) {
     let graph = ContextGraph::of(ctx);
     let unnamed = ASSUMED_TERRAINS.saturating_sub(graph.terrains);
@@ -129,12 +142,37 @@ pub fn trust(graph: &ContextGraph, patch_costs: &[f32], agree: f64) -> f32 {
     (NETWORK_PRIOR / (NETWORK_PRIOR + (1.0 - NETWORK_PRIOR) * agree)) as f32
 }
 
-/// Rewrites the logits `[h, w]` of one costmap as the pairs readout's:
-/// `logit(trust * sigmoid(logit) + (1 - trust) * (named + null * UNNAMED_COST))`, where
-/// `cells` (`[h/4, w/4, 2]`) holds each 1/4-resolution cell's attention-weighted implied cost
-/// and null mass, sampled bilinearly at each pixel's centre (edges clamped). Pixels whose
-/// `mask` is 0 keep logit 0, as the network leaves them.
-pub fn compose(logits: &mut [f32], mask: &[f32], h: usize, w: usize, cells: &[f32], trust: f32) {
+/// How [`compose`] mixes the network with the pairs: `cost = trust * network + (1 - trust) *
+/// (named + null * unnamed)`, with `unnamed` the network's cost where it is `None`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Mix {
+    /// Weight of the network's own cost.
+    pub trust: f32,
+    /// Cost of a pixel no patch matches; `None`: the network's.
+    pub unnamed: Option<f32>,
+}
+
+impl Mix {
+    /// [`Readout::Pairs`]: no trust, unmatched pixels at the network's cost.
+    pub const PAIRS: Mix = Mix {
+        trust: 0.0,
+        unnamed: None,
+    };
+
+    /// [`Readout::Posterior`] with `trust`.
+    pub fn posterior(trust: f32) -> Mix {
+        Mix {
+            trust,
+            unnamed: Some(UNNAMED_COST),
+        }
+    }
+}
+
+/// Rewrites the logits `[h, w]` of one costmap as a readout's, mixed by `mix`, where `cells`
+/// (`[h/4, w/4, 2]`) holds each 1/4-resolution cell's attention-weighted implied cost and null
+/// mass, sampled bilinearly at each pixel's centre (edges clamped). Pixels whose `mask` is 0
+/// keep logit 0, as the network leaves them.
+pub fn compose(logits: &mut [f32], mask: &[f32], h: usize, w: usize, cells: &[f32], mix: Mix) {
     let (h4, w4) = (h / 4, w / 4);
     debug_assert_eq!(cells.len(), h4 * w4 * 2);
     let axis = |i: usize, n: usize| -> (usize, usize, f32) {
@@ -159,9 +197,10 @@ pub fn compose(logits: &mut [f32], mask: &[f32], h: usize, w: usize, cells: &[f3
                 let bottom = at(r1, c0, k) * (1.0 - fx) + at(r1, c1, k) * fx;
                 top * (1.0 - fy) + bottom * fy
             };
-            let pairs = lerp(0) + lerp(1) * UNNAMED_COST;
             let own = 1.0 / (1.0 + (-logits[i]).exp());
-            let cost = (trust * own + (1.0 - trust) * pairs).clamp(COST_EPS, 1.0 - COST_EPS);
+            let pairs = lerp(0) + lerp(1) * mix.unnamed.unwrap_or(own);
+            let cost =
+                (mix.trust * own + (1.0 - mix.trust) * pairs).clamp(COST_EPS, 1.0 - COST_EPS);
             logits[i] = (cost / (1.0 - cost)).ln();
         }
     }
@@ -251,8 +290,9 @@ mod tests {
         let mut mask = vec![1.0f32; h * w];
         mask[5] = 0.0;
         let mut logits = own.clone();
-        let trust = 0.3;
-        compose(&mut logits, &mask, h, w, &cells, trust);
+        compose(&mut logits, &mask, h, w, &cells, Mix::posterior(0.3));
+        let mut pairs_logits = own.clone();
+        compose(&mut pairs_logits, &mask, h, w, &cells, Mix::PAIRS);
         // Brute force: every pixel's bilinear weights written out from the pixel centre.
         for y in 0..h {
             for x in 0..w {
@@ -273,10 +313,16 @@ mod tests {
                         }
                     }
                 }
-                let pairs = v[0] + v[1] * 0.5;
-                let want = 0.3 * f64::from(sigmoid(own[i])) + 0.7 * pairs;
+                let net = f64::from(sigmoid(own[i]));
+                let want = 0.3 * net + 0.7 * (v[0] + v[1] * 0.5);
                 let got = f64::from(sigmoid(logits[i]));
                 assert!((got - want).abs() < 1e-5, "({y}, {x}): {got} vs {want}");
+                let want = v[0] + v[1] * net;
+                let got = f64::from(sigmoid(pairs_logits[i]));
+                assert!(
+                    (got - want).abs() < 1e-5,
+                    "pairs ({y}, {x}): {got} vs {want}"
+                );
             }
         }
     }
@@ -284,15 +330,35 @@ mod tests {
     #[test]
     fn without_trust_a_matched_pixel_costs_its_patch_and_with_full_trust_the_network() {
         let (h, w) = (4, 4);
+        for mix in [Mix::posterior(0.0), Mix::PAIRS] {
+            let mut logits = vec![2.0f32; 16];
+            compose(&mut logits, &[1.0; 16], h, w, &[0.25, 0.0], mix);
+            assert!(logits.iter().all(|&l| (sigmoid(l) - 0.25).abs() < 1e-6));
+        }
+        // Unmatched, no trust: the middle under the posterior readout, the network's own
+        // under the pairs readout.
         let mut logits = vec![2.0f32; 16];
-        compose(&mut logits, &[1.0; 16], h, w, &[0.25, 0.0], 0.0);
-        assert!(logits.iter().all(|&l| (sigmoid(l) - 0.25).abs() < 1e-6));
-        // Unmatched, no trust: the middle.
-        let mut logits = vec![2.0f32; 16];
-        compose(&mut logits, &[1.0; 16], h, w, &[0.0, 1.0], 0.0);
+        compose(
+            &mut logits,
+            &[1.0; 16],
+            h,
+            w,
+            &[0.0, 1.0],
+            Mix::posterior(0.0),
+        );
         assert!(logits.iter().all(|&l| l.abs() < 1e-5), "{logits:?}");
+        let mut logits = vec![2.0f32; 16];
+        compose(&mut logits, &[1.0; 16], h, w, &[0.0, 1.0], Mix::PAIRS);
+        assert!(logits.iter().all(|&l| (l - 2.0).abs() < 1e-4), "{logits:?}");
         let mut logits = vec![-1.5f32; 16];
-        compose(&mut logits, &[1.0; 16], h, w, &[0.25, 0.0], 1.0);
+        compose(
+            &mut logits,
+            &[1.0; 16],
+            h,
+            w,
+            &[0.25, 0.0],
+            Mix::posterior(1.0),
+        );
         assert!(logits.iter().all(|&l| (l + 1.5).abs() < 1e-4), "{logits:?}");
     }
 

@@ -386,7 +386,9 @@ fn bad_inputs_and_weights_are_errors() {
 /// against [`pacer_model::readout::cells_from_attention`], then the same composition.
 #[test]
 fn pairs_readout_matches_burn_attention_and_logits() {
-    use pacer_model::readout::{cells_from_attention, compose, context_readout, tile_patch};
+    use pacer_model::readout::{
+        cells_from_attention, compose, context_readout, tile_patch, token_costs, Mix,
+    };
     use pacer_model::{PacerModel, Readout};
     for (i, mc) in [MatchConfig::default(), match_configs()[2].clone()]
         .into_iter()
@@ -460,30 +462,38 @@ fn pairs_readout_matches_burn_attention_and_logits() {
             let mut logits: Vec<f32> = out.logits.into_data().try_to_vec().unwrap();
             let att: Vec<f32> = out.attention.into_data().try_to_vec().unwrap();
             let cells = cells_from_attention(&att, mc.heads, &costs);
-            [trust, mixed_trust].map(|t| {
+            [
+                Mix::posterior(trust),
+                Mix::posterior(mixed_trust),
+                Mix::PAIRS,
+            ]
+            .map(|m| {
                 let mut l = logits.clone();
-                compose(&mut l, &mask, h, w, &cells, t);
+                compose(&mut l, &mask, h, w, &cells, m);
                 l.iter()
                     .map(|l| 1.0 / (1.0 + (-l).exp()))
                     .collect::<Vec<f32>>()
             })
         };
-        let fast = FastGenerator::load_with_threads(dir.path(), 2)
-            .unwrap()
-            .with_readout(Readout::Pairs)
-            .unwrap();
-        let got = fast.costmaps(&bev, &valid, &[&ctx]).unwrap().remove(0);
-        let d = max_diff(got.costs(), &want[0]);
-        assert!(
-            d <= TOLERANCE,
-            "{mc:?} trust {trust}: max |fast - burn| {d:e}"
-        );
+        assert_eq!(costs, token_costs(&ctx));
+        for (readout, want) in [(Readout::Posterior, &want[0]), (Readout::Pairs, &want[2])] {
+            let fast = FastGenerator::load_with_threads(dir.path(), 2)
+                .unwrap()
+                .with_readout(readout)
+                .unwrap();
+            let got = fast.costmaps(&bev, &valid, &[&ctx]).unwrap().remove(0);
+            let d = max_diff(got.costs(), want);
+            assert!(
+                d <= TOLERANCE,
+                "{mc:?} {readout:?} (trust {trust}): max |fast - burn| {d:e}"
+            );
+        }
         let explicit = plain
             .encode_pairs_with(
                 &pacer_model::input::context_pairs(&ctx),
                 &[1.0; 3],
                 [32, 32],
-                Some((&costs, mixed_trust)),
+                Some((&costs, Mix::posterior(mixed_trust))),
             )
             .unwrap();
         let got = plain.costmap(&bev, &valid, &explicit).unwrap();

@@ -12,6 +12,7 @@ use super::conv::{
 use super::{math, Source};
 use crate::error::Result;
 use crate::matchnet::MatchConfig;
+use crate::readout::Mix;
 
 /// Conv + channel norm + ReLU.
 struct Cna {
@@ -211,9 +212,9 @@ pub(crate) struct MatchContext {
     /// The context's modulation of the prior (`context_prior`): per-channel gain
     /// (`1 + scale`) and shift.
     prior_film: Option<(Vec<f32>, Vec<f32>)>,
-    /// The pairs readout ([`crate::readout`]): each real token's implied cost, `[2n]`, and
-    /// the trust in the network.
-    readout: Option<(Vec<f32>, f32)>,
+    /// A readout ([`crate::readout`]): each real token's implied cost, `[2n]`, and how it is
+    /// mixed with the network's costs.
+    readout: Option<(Vec<f32>, Mix)>,
 }
 
 /// The fast match network.
@@ -371,8 +372,8 @@ impl FastMatch {
 
     /// Patch tokens, keys and the folded matrices of one context (`pairs: [P, 2, 3, ph, pw]`;
     /// pairs whose mask is 0 are left out, which is what the burn network's -1e9 bias does).
-    /// `readout` (`[P, 2]`, the implied cost of every patch, and the trust in the network)
-    /// turns the pairs readout on.
+    /// `readout` (`[P, 2]`, the implied cost of every patch, and its mix with the network)
+    /// turns a readout on.
     #[allow(clippy::too_many_arguments)]
     pub fn encode_context(
         &self,
@@ -380,7 +381,7 @@ impl FastMatch {
         mask: &[f32],
         ph: usize,
         pw: usize,
-        readout: Option<(&[f32], f32)>,
+        readout: Option<(&[f32], Mix)>,
         threads: usize,
     ) -> MatchContext {
         let (d, heads) = (self.d, self.heads);
@@ -533,12 +534,12 @@ impl FastMatch {
             }
         }
         let b_matched = linear(&self.out_proj.b, wa, &self.matched.conv.b);
-        let readout = readout.map(|(c, trust)| {
+        let readout = readout.map(|(c, mix)| {
             let real_costs = real
                 .iter()
                 .flat_map(|&k| [c[2 * k], c[2 * k + 1]])
                 .collect();
-            (real_costs, trust)
+            (real_costs, mix)
         });
         MatchContext {
             t,
@@ -624,8 +625,8 @@ impl FastMatch {
             self.dec1.forward(&cat1, h2, w2, &mut d1, threads);
             let logits = &mut out[ci * plane..(ci + 1) * plane];
             self.full_res(&d1, bev, mask, h, w, logits, threads);
-            if let Some((_, trust)) = &ctx.readout {
-                crate::readout::compose(logits, mask, h, w, &named, *trust);
+            if let Some((_, mix)) = &ctx.readout {
+                crate::readout::compose(logits, mask, h, w, &named, *mix);
             }
         }
         pool.give([x, f, s1, qhat, q, prior, cat1, mixed, named, up_tmp, d1]);

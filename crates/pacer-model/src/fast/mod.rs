@@ -63,7 +63,7 @@ use pacer_core::{Costmap, PreferenceContext};
 use crate::error::{ModelError, Result};
 use crate::input::{context_pairs, RawInput};
 use crate::model::ModelConfig;
-use crate::readout::Readout;
+use crate::readout::{Mix, Readout};
 use crate::store::{load_config, model_paths, read_weight_file, WeightFile};
 
 use conv::Pool;
@@ -310,12 +310,13 @@ impl FastGenerator {
     }
 
     /// How the costs are read out of the network ([`crate::readout`]); contexts encoded from
-    /// then on use it. The pairs readout needs the match network's attention.
+    /// then on use it. The readouts other than the network's own need the match network's
+    /// attention.
     pub fn with_readout(mut self, readout: Readout) -> Result<Self> {
-        if readout == Readout::Pairs && !matches!(self.net, FastNet::Match(_)) {
-            return Err(ModelError::Config(
-                "the pairs readout needs a match network (it reads the attention)".into(),
-            ));
+        if readout.reads_attention() && !matches!(self.net, FastNet::Match(_)) {
+            return Err(ModelError::Config(format!(
+                "the {readout:?} readout needs a match network (it reads the attention)"
+            )));
         }
         self.readout = readout;
         Ok(self)
@@ -343,9 +344,14 @@ impl FastGenerator {
         let mask = vec![1.0; ctx.len()];
         let size = [ph as usize, pw as usize];
         let plain = self.encode_pairs_with(&pairs, &mask, size, None)?;
-        if self.readout == Readout::Network {
-            return Ok(plain);
-        }
+        let mix = match self.readout {
+            Readout::Network => return Ok(plain),
+            Readout::Pairs => {
+                let costs = crate::readout::token_costs(ctx);
+                return self.encode_pairs_with(&pairs, &mask, size, Some((&costs, Mix::PAIRS)));
+            }
+            Readout::Posterior => Mix::posterior,
+        };
         // The network's cost of each patch, on a view tiled from it, under this context.
         let patch_costs = ctx
             .pairs()
@@ -363,7 +369,7 @@ impl FastGenerator {
             })
             .collect::<Result<Vec<f32>>>()?;
         let (costs, trust) = crate::readout::context_readout(ctx, &patch_costs);
-        self.encode_pairs_with(&pairs, &mask, size, Some((&costs, trust)))
+        self.encode_pairs_with(&pairs, &mask, size, Some((&costs, mix(trust))))
     }
 
     /// Encodes a context given as buffers: `pairs` `[P, 2, 3, h, w]` (as [`RawInput`]'s
@@ -377,15 +383,14 @@ impl FastGenerator {
         self.encode_pairs_with(pairs, pair_mask, patch_size, None)
     }
 
-    /// [`Self::encode_pairs`] with the pairs readout: the implied cost of every patch
-    /// (`[P, 2]`) and the trust in the network ([`crate::readout`]); `None`: the network's own
-    /// costs.
+    /// [`Self::encode_pairs`] with a readout: the implied cost of every patch (`[P, 2]`) and
+    /// its mix with the network ([`crate::readout`]); `None`: the network's own costs.
     pub fn encode_pairs_with(
         &self,
         pairs: &[f32],
         pair_mask: &[f32],
         patch_size: [usize; 2],
-        readout: Option<(&[f32], f32)>,
+        readout: Option<(&[f32], Mix)>,
     ) -> Result<EncodedContext> {
         let [ph, pw] = patch_size;
         if let Some((c, _)) = readout.filter(|(c, _)| c.len() != 2 * pair_mask.len()) {
