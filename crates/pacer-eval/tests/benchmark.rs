@@ -340,6 +340,15 @@ fn tiny_suite_rows_are_complete_consistent_and_deterministic() {
                     } else {
                         assert!(row.regret >= -1e-9);
                     }
+                    // The posterior gap is the method's: measured on its informative views,
+                    // absent where there is no context oracle or no costmap of views.
+                    match (m, ctx) {
+                        ("pacer:random", ContextKind::Informative) => {
+                            let g = row.posterior_gap.expect("a PACER row without a gap");
+                            assert!((0.0..=1.0).contains(&g) && g > 0.0, "{row:?}");
+                        }
+                        _ => assert_eq!(row.posterior_gap, None, "{row:?}"),
+                    }
                 }
             }
         }
@@ -365,6 +374,7 @@ fn tiny_suite_rows_are_complete_consistent_and_deterministic() {
             "low",
             "medium",
             "method",
+            "posterior_gap",
             "preference",
             "regret",
             "runs"
