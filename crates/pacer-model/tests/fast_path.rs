@@ -459,7 +459,7 @@ fn pairs_readout_matches_burn_attention_and_logits() {
             };
             let x = ModelInput::from_raw(input, &dev).unwrap();
             let out = net.forward_parts(x.bev, x.mask, x.context, x.pair_mask);
-            let mut logits: Vec<f32> = out.logits.into_data().try_to_vec().unwrap();
+            let logits: Vec<f32> = out.logits.into_data().try_to_vec().unwrap();
             let att: Vec<f32> = out.attention.into_data().try_to_vec().unwrap();
             let cells = cells_from_attention(&att, mc.heads, &costs);
             [
@@ -470,9 +470,13 @@ fn pairs_readout_matches_burn_attention_and_logits() {
             .map(|m| {
                 let mut l = logits.clone();
                 compose(&mut l, &mask, h, w, &cells, m);
-                l.iter()
-                    .map(|l| 1.0 / (1.0 + (-l).exp()))
-                    .collect::<Vec<f32>>()
+                // Through a costmap, as the fast path's come: cells outside the mask as it
+                // stores them.
+                let cost = l.iter().map(|l| 1.0 / (1.0 + (-l).exp())).collect();
+                pacer_core::Costmap::new(h, w, cost, valid.clone())
+                    .unwrap()
+                    .costs()
+                    .to_vec()
             })
         };
         assert_eq!(costs, token_costs(&ctx));
