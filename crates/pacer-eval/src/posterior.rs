@@ -63,6 +63,7 @@ pub fn view_gap(map: &Costmap, labels: &[u16], valid: &[bool], posterior: &TierM
 #[cfg(test)]
 mod tests {
     use super::*;
+    use pacer_data::Ordering;
 
     /// A posterior map of three terrains (labels 1, 2, 3) costing 0, 0.5 and 1.
     fn three_terrains() -> TierMap {
