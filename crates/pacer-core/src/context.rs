@@ -279,6 +279,7 @@ impl PreferenceContext {
             path: path.to_path_buf(),
             problem,
         };
+        crate::limits::require_regular_file(path)?;
         let len = std::fs::metadata(path)
             .map_err(|e| CoreError::io(path, e))?
             .len();

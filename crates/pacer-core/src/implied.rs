@@ -83,13 +83,7 @@ pub fn implied_costs(graph: &ContextGraph, unnamed: usize) -> Vec<f32> {
     if n < 2 {
         return vec![0.5; graph.terrains];
     }
-    let pairs: Vec<(usize, usize)> = graph
-        .pairs
-        .iter()
-        .copied()
-        .filter(|&(a, b)| a < named && b < named)
-        .collect();
-    let (count, mean) = linear_extension_costs(n, &pairs);
+    let (count, mean) = linear_extension_costs(n, &ordered_pairs(graph, named));
     let mut out: Vec<f32> = mean[..named].iter().map(|&m| m as f32).collect();
     if count == 0.0 {
         out.iter_mut().for_each(|c| *c = 0.5);
@@ -107,14 +101,18 @@ pub fn agreeing_share(graph: &ContextGraph, unnamed: usize) -> f64 {
     if n < 2 {
         return 1.0;
     }
-    let pairs: Vec<(usize, usize)> = graph
+    let (count, _) = linear_extension_costs(n, &ordered_pairs(graph, named));
+    count / (1..=n).map(|i| i as f64).product::<f64>()
+}
+
+/// The pairs between the first `named` terrains (those [`MAX_ORDERED`] leaves in).
+fn ordered_pairs(graph: &ContextGraph, named: usize) -> Vec<(usize, usize)> {
+    graph
         .pairs
         .iter()
         .copied()
         .filter(|&(a, b)| a < named && b < named)
-        .collect();
-    let (count, _) = linear_extension_costs(n, &pairs);
-    count / (1..=n).map(|i| i as f64).product::<f64>()
+        .collect()
 }
 
 /// Number of strict orderings of `n` items in which each `(a, b)` has `a` before `b`, and each
@@ -245,6 +243,41 @@ mod tests {
         let mut out = Vec::new();
         go(n, &mut (0..n).collect(), &mut out);
         out
+    }
+
+    #[test]
+    fn extensions_match_listing_every_permutation() {
+        let cases: Vec<(usize, Vec<(usize, usize)>)> = vec![
+            (3, vec![(0, 1)]),
+            (4, vec![(0, 1), (2, 1), (3, 0)]),
+            (5, vec![(0, 4), (1, 4), (2, 3)]),
+            (6, vec![(5, 0), (0, 1), (1, 2), (3, 4)]),
+            (4, vec![(0, 1), (1, 0)]),
+            (5, vec![]),
+        ];
+        for (n, pairs) in cases {
+            let mut count = 0.0;
+            let mut pos = vec![0.0; n];
+            for order in permutations(n) {
+                // order[p] = item at position p
+                let mut at = vec![0; n];
+                for (p, &t) in order.iter().enumerate() {
+                    at[t] = p;
+                }
+                if pairs.iter().all(|&(a, b)| at[a] < at[b]) {
+                    count += 1.0;
+                    for t in 0..n {
+                        pos[t] += at[t] as f64 / (n - 1) as f64;
+                    }
+                }
+            }
+            let (c, mean) = linear_extension_costs(n, &pairs);
+            assert_eq!(c, count, "n {n} pairs {pairs:?}");
+            for t in 0..n {
+                let want = if count > 0.0 { pos[t] / count } else { 0.5 };
+                assert!((mean[t] - want).abs() < 1e-12, "{t}: {} vs {want}", mean[t]);
+            }
+        }
     }
 
     #[test]

@@ -80,6 +80,7 @@ impl InputLimits {
             path: path.to_path_buf(),
             source,
         };
+        require_regular_file(path)?;
         let reader = ImageReader::open(path)
             .map_err(|e| CoreError::io(path, e))?
             .with_guessed_format()
@@ -154,9 +155,56 @@ enum Decode {
     Dims(String),
 }
 
+/// Fails unless `path` names a regular file (links followed). Opening a FIFO blocks until a
+/// writer comes, and a device can be read for ever, so every file an input names (by a user,
+/// or by a message over the network) is checked before it is opened.
+pub fn require_regular_file(path: &Path) -> Result<()> {
+    let meta = std::fs::metadata(path).map_err(|e| CoreError::io(path, e))?;
+    if meta.is_file() {
+        return Ok(());
+    }
+    let kind = if meta.is_dir() {
+        "a folder"
+    } else {
+        "not a regular file (a FIFO, socket or device)"
+    };
+    Err(CoreError::format(
+        path,
+        format!("is {kind}; inputs are read from regular files only"),
+    ))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A FIFO with no writer would block `open` for ever: refused at once, by name.
+    #[cfg(unix)]
+    #[test]
+    fn a_fifo_is_refused_without_blocking() {
+        let dir = tempfile::tempdir().unwrap();
+        let fifo = dir.path().join("patch.png");
+        let made = std::process::Command::new("mkfifo").arg(&fifo).status();
+        assert!(made.is_ok_and(|s| s.success()), "mkfifo failed");
+        let (tx, rx) = std::sync::mpsc::channel();
+        let path = fifo.clone();
+        std::thread::spawn(move || {
+            let _ = tx.send(InputLimits::default().read_image(&path, "patch image"));
+        });
+        let got = rx
+            .recv_timeout(std::time::Duration::from_secs(5))
+            .expect("reading a FIFO blocked");
+        let err = got.unwrap_err().to_string();
+        assert!(
+            err.contains("patch.png") && err.contains("regular file"),
+            "{err}"
+        );
+        let err = InputLimits::default()
+            .read_image(dir.path(), "BEV")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("a folder"), "{err}");
+    }
 
     /// A valid PNG whose IHDR claims `w x h`, with almost no data: what a decompression bomb
     /// or a forged header looks like to the reader.

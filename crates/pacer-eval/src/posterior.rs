@@ -129,59 +129,6 @@ mod tests {
         (a.to_owned(), b.to_owned())
     }
 
-    /// Every permutation of `0..n`, by swapping (Heap's algorithm).
-    fn permutations(n: usize) -> Vec<Vec<usize>> {
-        fn go(k: usize, a: &mut Vec<usize>, out: &mut Vec<Vec<usize>>) {
-            if k <= 1 {
-                out.push(a.clone());
-                return;
-            }
-            for i in 0..k {
-                go(k - 1, a, out);
-                let j = if k.is_multiple_of(2) { i } else { 0 };
-                a.swap(j, k - 1);
-            }
-        }
-        let mut out = Vec::new();
-        go(n, &mut (0..n).collect(), &mut out);
-        out
-    }
-
-    #[test]
-    fn extensions_match_listing_every_permutation() {
-        let cases: Vec<(usize, Vec<(usize, usize)>)> = vec![
-            (3, vec![(0, 1)]),
-            (4, vec![(0, 1), (2, 1), (3, 0)]),
-            (5, vec![(0, 4), (1, 4), (2, 3)]),
-            (6, vec![(5, 0), (0, 1), (1, 2), (3, 4)]),
-            (4, vec![(0, 1), (1, 0)]),
-            (5, vec![]),
-        ];
-        for (n, pairs) in cases {
-            let mut count = 0.0;
-            let mut pos = vec![0.0; n];
-            for order in permutations(n) {
-                // order[p] = item at position p
-                let mut at = vec![0; n];
-                for (p, &t) in order.iter().enumerate() {
-                    at[t] = p;
-                }
-                if pairs.iter().all(|&(a, b)| at[a] < at[b]) {
-                    count += 1.0;
-                    for t in 0..n {
-                        pos[t] += at[t] as f64 / (n - 1) as f64;
-                    }
-                }
-            }
-            let (c, mean) = linear_extension_costs(n, &pairs);
-            assert_eq!(c, count, "n {n} pairs {pairs:?}");
-            for t in 0..n {
-                let want = if count > 0.0 { pos[t] / count } else { 0.5 };
-                assert!((mean[t] - want).abs() < 1e-12, "{t}: {} vs {want}", mean[t]);
-            }
-        }
-    }
-
     #[test]
     fn one_pair_of_three_by_hand() {
         // a before b: abc, acb, cab. a at 0, 0, 1; b at 1, 2, 2; c at 2, 1, 0 (of 2).

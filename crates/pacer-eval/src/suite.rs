@@ -40,8 +40,8 @@ use crate::scenario::{
     ContextKind, Env, EvalWorld, NamedPairs, Orderings, PreferenceKind, ScenarioConfig, Scenarios,
 };
 use crate::sim::{
-    oracle_costmap, oracle_costmap_in_view, receding_horizon, receding_horizon_with, score_run,
-    tiled_map, Fusion, RunResult, RunScore, SimConfig, Truth,
+    oracle_costmap, oracle_costmap_in_view, receding_horizon_with, score_run, tiled_map, Fusion,
+    RunResult, RunScore, SimConfig, Truth,
 };
 use crate::tiers::{ground_truth_costmap, TierMap};
 
@@ -452,26 +452,19 @@ fn simulate(
     let (world, renderer) = (w.world(), w.source.renderer());
     let (s, g) = w.pairs[job.pair];
     let mut gap = GapSum::default();
+    // Every receding run goes through one local-costmap closure: a method's costmap (its
+    // posterior gap measured on the way) or an oracle's.
+    let mut drive = |local: &mut dyn FnMut(&pacer_data::BevView) -> Result<Costmap>| {
+        receding_horizon_with(world, renderer, local, s, g, &job.sim, &mut planners.robot)
+    };
     let run = match &job.perception {
-        Perception::Method(m) => match &job.gap {
-            None => receding_horizon(world, renderer, *m, s, g, &job.sim, &mut planners.robot)?,
-            Some(post) => {
-                let mut local = |v: &pacer_data::BevView| {
-                    let map = m.costmap(&v.rgb, &v.valid)?;
-                    gap.add(view_gap(&map, &v.labels, &v.valid, post));
-                    Ok(map)
-                };
-                receding_horizon_with(
-                    world,
-                    renderer,
-                    &mut local,
-                    s,
-                    g,
-                    &job.sim,
-                    &mut planners.robot,
-                )?
+        Perception::Method(m) => drive(&mut |v| {
+            let map = m.costmap(&v.rgb, &v.valid)?;
+            if let Some(post) = &job.gap {
+                gap.add(view_gap(&map, &v.labels, &v.valid, post));
             }
-        },
+            Ok(map)
+        })?,
         Perception::Tiled(map) => {
             let plan = job
                 .sim
@@ -481,16 +474,7 @@ fn simulate(
         }
         Perception::Oracle { costs, tiers } => {
             let tiers = tiers.as_deref().unwrap_or(truth.tiers);
-            let mut local = |v: &pacer_data::BevView| costs(v, tiers, renderer);
-            receding_horizon_with(
-                world,
-                renderer,
-                &mut local,
-                s,
-                g,
-                &job.sim,
-                &mut planners.robot,
-            )?
+            drive(&mut |v| costs(v, tiers, renderer))?
         }
     };
     let score = score_run(&run, g, truth, gt_costs[job.pair], &mut planners.truth)?;
