@@ -73,6 +73,11 @@ async function api(path, opts = {}, as = "auto") {
 const postJson = (path, body, as) => api(path, {
   method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify(body),
 }, as);
+// An uploaded file goes as bytes, whatever the browser takes its type for: the server refuses
+// state-changing requests without a JSON or upload content type (docs/STUDIO.md, "Security").
+const postFile = (path, file) => api(path, {
+  method: "POST", headers: { "content-type": "application/octet-stream" }, body: file,
+});
 
 function loadImageElement(url) {
   return new Promise((resolve, reject) => {
@@ -466,7 +471,7 @@ $("upload").addEventListener("change", async (ev) => {
   const f = ev.target.files[0];
   if (!f) return;
   try {
-    await addImage(await api("images", { method: "POST", body: f }), true);
+    await addImage(await postFile("images", f), true);
     ok("load");
   } catch (e) { fail("load", `${f.name}: ${e.message}`); }
   ev.target.value = "";
@@ -517,7 +522,7 @@ $("import").addEventListener("change", async (ev) => {
   const f = ev.target.files[0];
   if (!f) return;
   try {
-    const res = await api("import", { method: "POST", body: f });
+    const res = await postFile("import", f);
     for (const m of res.images) { m.img = await loadImageElement(`/api/sessions/${S.session}/${m.url}`); S.images[m.id] = m; }
     // A bundle is a whole context: it replaces the patches as well as the pairs, and its
     // patches are labelled afresh, so no import can repeat an id the page holds.

@@ -74,7 +74,7 @@ $("world-folder-load").addEventListener("click", () => loadWorld(() => postJson(
 $("world-upload").addEventListener("change", async (ev) => {
   const f = ev.target.files[0];
   if (!f) return;
-  await loadWorld(() => api("maps/upload", { method: "POST", body: f }));
+  await loadWorld(() => postFile("maps/upload", f));
   ev.target.value = "";
 });
 

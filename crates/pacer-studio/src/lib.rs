@@ -11,6 +11,7 @@
 
 mod api;
 pub mod error;
+mod guard;
 pub mod map;
 mod session;
 pub mod spec;
@@ -24,6 +25,9 @@ use pacer_model::fast::FastGenerator;
 
 pub use api::router;
 pub use error::{ApiError, ApiResult};
+pub use guard::{
+    ServeLimits, DEFAULT_BODY_TIMEOUT, DEFAULT_HEADER_TIMEOUT, DEFAULT_MAX_CONNECTIONS,
+};
 
 /// Largest request body: an uploaded 8-bit RGBA BEV of 4096 x 2048 compresses far below this.
 pub const DEFAULT_MAX_BODY: usize = 16 << 20;
@@ -173,10 +177,23 @@ pub fn is_loopback(addr: &SocketAddr) -> bool {
 }
 
 /// Serves `studio` on `addr` until the process ends; `on_ready` gets the bound address (port
-/// 0 picks a free one) once it accepts connections.
+/// 0 picks a free one) once it accepts connections. The default [`ServeLimits`].
 pub async fn serve(
     studio: Arc<Studio>,
     addr: SocketAddr,
+    on_ready: impl FnOnce(SocketAddr),
+) -> Result<(), StudioError> {
+    serve_with(studio, addr, ServeLimits::default(), on_ready).await
+}
+
+/// [`serve`] with other timeouts and connection cap. Every request is guarded (docs/STUDIO.md,
+/// "Security"): its `Host` must be the address it came in on or `localhost`, its `Origin`, if
+/// any, this page's, a state-changing request must say it is JSON (or an upload), and its body
+/// must arrive within `limits.body_timeout`.
+pub async fn serve_with(
+    studio: Arc<Studio>,
+    addr: SocketAddr,
+    limits: ServeLimits,
     on_ready: impl FnOnce(SocketAddr),
 ) -> Result<(), StudioError> {
     let io = |source| StudioError::Io {
@@ -191,7 +208,10 @@ pub async fn serve(
         );
     }
     on_ready(bound);
-    axum::serve(listener, router(studio)).await.map_err(io)
+    let max_body = studio.max_body;
+    guard::accept_loop(listener, router(studio), max_body, limits)
+        .await
+        .map_err(io)
 }
 
 #[cfg(test)]

@@ -1,6 +1,8 @@
 //! One browser test per bug fixed in the page, each written against what a user does and
 //! sees, so that it fails on the page before its fix: the path.json export, a stale costmap
-//! painted after the last pair is deleted mid-request, and a context imported twice.
+//! painted after the last pair is deleted mid-request, a context imported twice, and an
+//! upload the browser gives no type (refused by the server's content-type rule before the page
+//! sent its uploads as `application/octet-stream`).
 
 use fantoccini::Client;
 use serde_json::{json, Value};
@@ -211,6 +213,43 @@ fn importing_one_context_twice_replaces_the_patches_and_pairs() {
                 status.as_str().unwrap().starts_with("updated in"),
                 "import {round}: {status}"
             );
+        }
+        c
+    });
+}
+
+/// Bug: the page uploaded a file with the type the browser gave it, which is none for a file
+/// without a known extension, and the server refuses a POST without a JSON or upload content
+/// type (docs/STUDIO.md, "Security"). A PNG named `bev` (no type) and one the browser takes for
+/// text both load.
+#[test]
+fn an_untyped_upload_loads() {
+    with_page(1366, 768, |c| async move {
+        for (name, ty) in [("bev", ""), ("bev.txt", "text/plain")] {
+            let n = js(&c, "return Object.keys(S.images).length;").await;
+            js(
+                &c,
+                &format!(
+                    "fetch('/api/terrains/0').then(r => r.blob()).then(b => {{
+                         const dt = new DataTransfer();
+                         dt.items.add(new File([b], '{name}', {{ type: '{ty}' }}));
+                         const input = document.getElementById('upload');
+                         input.files = dt.files;
+                         input.dispatchEvent(new Event('change', {{ bubbles: true }}));
+                     }});
+                     return true;"
+                ),
+            )
+            .await;
+            wait_js(
+                &c,
+                &format!("Object.keys(S.images).length > {n} || window.studioStats.lastError"),
+                name,
+                60,
+            )
+            .await;
+            let err = js(&c, "return window.studioStats.lastError;").await;
+            assert_eq!(err, Value::Null, "{name}: the page shows an error");
         }
         c
     });

@@ -6,3 +6,4 @@ mod browser;
 mod browser_fixes;
 mod browser_layout;
 mod common;
+mod security;
