@@ -371,7 +371,9 @@ fn studio_serves_and_refuses_a_taken_port() {
     let page = url.as_deref().map(|u| {
         let addr = u.trim_start_matches("http://").trim_end_matches('/');
         let mut s = std::net::TcpStream::connect(addr).unwrap();
-        std::io::Write::write_all(&mut s, b"GET / HTTP/1.0\r\n\r\n").unwrap();
+        // The studio answers only requests addressed to it by name (its Host check).
+        let request = format!("GET / HTTP/1.0\r\nHost: {addr}\r\n\r\n");
+        std::io::Write::write_all(&mut s, request.as_bytes()).unwrap();
         let mut body = String::new();
         std::io::Read::read_to_string(&mut s, &mut body).unwrap();
         body

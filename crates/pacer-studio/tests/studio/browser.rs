@@ -363,6 +363,29 @@ where
 }
 
 /// Ids of the patches in the list, in order.
+/// The text of the element with id `id`.
+pub async fn text(c: &Client, id: &str) -> String {
+    c.find(Locator::Id(id)).await.unwrap().text().await.unwrap()
+}
+
+/// The example view with two gravel and two grass patches cut, paired p1 > p2 and p3 > p4,
+/// and its costmap drawn.
+pub async fn two_pairs(c: &Client, what: &str) {
+    load_example(c).await;
+    for b in [
+        CAMPUS_A_GRAVEL[0],
+        CAMPUS_A_GRASS[0],
+        CAMPUS_A_GRAVEL[1],
+        CAMPUS_A_GRASS[1],
+    ] {
+        cut(c, b[0], b[1]).await;
+    }
+    let before = drawn(c).await;
+    pair(c, "p1", "p2").await;
+    pair(c, "p3", "p4").await;
+    settle(c, before, what).await;
+}
+
 pub async fn patch_ids(c: &Client) -> Value {
     js(
         c,
@@ -456,13 +479,7 @@ fn the_page_cuts_pairs_flips_costs_and_draws_a_path() {
         click_at(&c, "overlay", start.1 as f64, start.0 as f64, 3.0).await;
         click_at(&c, "overlay", goal.1 as f64, goal.0 as f64, 3.0).await;
         settle(&c, before, "the path").await;
-        let info = c
-            .find(Locator::Id("path-info"))
-            .await
-            .unwrap()
-            .text()
-            .await
-            .unwrap();
+        let info = text(&c, "path-info").await;
         assert!(info.starts_with("path:"), "{info}");
         let cyan = js(&c, "const d = document.getElementById('overlay').getContext('2d').getImageData(0, 0, 768, 384).data;
             let n = 0; for (let i = 0; i < d.length; i += 4) if (d[i] < 40 && d[i + 1] > 200 && d[i + 2] > 230) n++; return n;").await;
@@ -481,24 +498,12 @@ fn the_page_cuts_pairs_flips_costs_and_draws_a_path() {
             30,
         )
         .await;
-        let err = c
-            .find(Locator::Id("error"))
-            .await
-            .unwrap()
-            .text()
-            .await
-            .unwrap();
+        let err = text(&c, "error").await;
         assert_eq!(
             err,
             "contradictory pairs form a cycle: pair 1: p2 > p1; pair 3: p1 > p2"
         );
-        let beside = c
-            .find(Locator::Id("pairs-error"))
-            .await
-            .unwrap()
-            .text()
-            .await
-            .unwrap();
+        let beside = text(&c, "pairs-error").await;
         assert_eq!(beside, err, "the error is also shown beside the pairs");
         let marked = js(&c, "return [...document.querySelectorAll('#pairs li')].map(li => li.classList.contains('bad'));").await;
         assert_eq!(
@@ -529,13 +534,7 @@ fn the_page_cuts_pairs_flips_costs_and_draws_a_path() {
         // One patch clicked twice is refused at the click, with the reason beside the pairs;
         // Escape cancels the half-made pair.
         pair(&c, "p1", "p1").await;
-        let why = c
-            .find(Locator::Id("pairs-error"))
-            .await
-            .unwrap()
-            .text()
-            .await
-            .unwrap();
+        let why = text(&c, "pairs-error").await;
         assert!(why.contains("p1 was clicked twice"), "{why}");
         assert_eq!(pair_rows(&c).await.len(), 2, "no self-pair was made");
         assert_eq!(
@@ -641,13 +640,7 @@ fn the_page_cuts_pairs_flips_costs_and_draws_a_path() {
             120,
         )
         .await;
-        let info = c
-            .find(Locator::Id("world-info"))
-            .await
-            .unwrap()
-            .text()
-            .await
-            .unwrap();
+        let info = text(&c, "world-info").await;
         let res = info
             .split(" at ")
             .nth(1)
@@ -667,13 +660,7 @@ fn the_page_cuts_pairs_flips_costs_and_draws_a_path() {
             300,
         )
         .await;
-        let info = c
-            .find(Locator::Id("world-info"))
-            .await
-            .unwrap()
-            .text()
-            .await
-            .unwrap();
+        let info = text(&c, "world-info").await;
         assert!(
             info.contains("regret") && info.contains("Ground Truth"),
             "{info}"

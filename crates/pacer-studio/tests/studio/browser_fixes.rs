@@ -149,19 +149,7 @@ fn deleting_the_last_pair_mid_request_paints_no_stale_costmap() {
 #[test]
 fn importing_one_context_twice_replaces_the_patches_and_pairs() {
     with_page(1366, 768, |c| async move {
-        load_example(&c).await;
-        for b in [
-            CAMPUS_A_GRAVEL[0],
-            CAMPUS_A_GRASS[0],
-            CAMPUS_A_GRAVEL[1],
-            CAMPUS_A_GRASS[1],
-        ] {
-            cut(&c, b[0], b[1]).await;
-        }
-        let before = drawn(&c).await;
-        pair(&c, "p1", "p2").await;
-        pair(&c, "p3", "p4").await;
-        settle(&c, before, "the first costmap").await;
+        two_pairs(&c, "the first costmap").await;
         catch_downloads(&c).await;
         let d = export(&c, "context.zip").await;
         let script = format!("return fetch({}).then(r => r.blob()).then(b => {{ window.contextZip = b; return b.size; }});", d["href"]);

@@ -14,19 +14,7 @@ const PANELS: [&str; 6] = ["source", "patches", "pairs", "overlay", "heat", "leg
 #[test]
 fn the_source_pairs_and_costmap_are_in_view_at_laptop_and_desktop_sizes() {
     with_page(1366, 768, |c| async move {
-        load_example(&c).await;
-        for b in [
-            CAMPUS_A_GRAVEL[0],
-            CAMPUS_A_GRASS[0],
-            CAMPUS_A_GRAVEL[1],
-            CAMPUS_A_GRASS[1],
-        ] {
-            cut(&c, b[0], b[1]).await;
-        }
-        let before = drawn(&c).await;
-        pair(&c, "p1", "p2").await;
-        pair(&c, "p3", "p4").await;
-        settle(&c, before, "the costmap").await;
+        two_pairs(&c, "the costmap").await;
         let before = drawn(&c).await;
         click_at(&c, "overlay", 40.0, 12.0, 3.0).await;
         click_at(&c, "overlay", 210.0, 12.0, 3.0).await;
@@ -108,13 +96,7 @@ fn the_source_pairs_and_costmap_are_in_view_at_laptop_and_desktop_sizes() {
             top > bottom + 100.0,
             "the colour bar: top {top:.0}, bottom {bottom:.0}"
         );
-        let legend = c
-            .find(Locator::Id("legend"))
-            .await
-            .unwrap()
-            .text()
-            .await
-            .unwrap();
+        let legend = text(&c, "legend").await;
         for word in [
             "0 preferred",
             "1 least preferred",
