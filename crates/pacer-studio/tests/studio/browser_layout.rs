@@ -3,7 +3,6 @@
 //! without scrolling, side by side, and map mode waits collapsed below. Screenshots at the
 //! smallest and largest sizes land in `CARGO_TARGET_TMPDIR`.
 
-use fantoccini::Locator;
 use serde_json::{json, Value};
 
 use crate::browser::*;
