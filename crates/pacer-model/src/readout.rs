@@ -78,19 +78,26 @@ pub const ASSUMED_TERRAINS: usize = 9;
 /// The implied cost of every patch of `ctx` in token order (`[P, 2]`: pair `k`'s preferred
 /// patch, then its other one), patches grouped into terrains by their names.
 pub fn token_costs(ctx: &PreferenceContext) -> Vec<f32> {
-    let graph = ContextGraph::of(ctx);
-    let unnamed = ASSUMED_TERRAINS.saturating_sub(graph.terrains);
-    let costs = implied_costs(&graph, unnamed);
+    graph_token_costs(&ContextGraph::of(ctx))
+}
+
+/// [`token_costs`] of a context's graph.
+fn graph_token_costs(graph: &ContextGraph) -> Vec<f32> {
+    let costs = implied_costs(graph, unnamed(graph));
     graph.patch_terrain.iter().map(|&t| costs[t]).collect()
+}
+
+/// Terrains the world is taken to hold besides those `graph` names.
+fn unnamed(graph: &ContextGraph) -> usize {
+    ASSUMED_TERRAINS.saturating_sub(graph.terrains)
 }
 
 /// What [`Readout::Posterior`] needs of a context: [`token_costs`] and the [`trust`] in the
 /// network, given the network's cost of each patch in token order.
 pub fn context_readout(ctx: &PreferenceContext, patch_costs: &[f32]) -> (Vec<f32>, f32) {
     let graph = ContextGraph::of(ctx);
-    let unnamed = ASSUMED_TERRAINS.saturating_sub(graph.terrains);
-    let agree = agreeing_share(&graph, unnamed);
-    (token_costs(ctx), trust(&graph, patch_costs, agree))
+    let agree = agreeing_share(&graph, unnamed(&graph));
+    (graph_token_costs(&graph), trust(&graph, patch_costs, agree))
 }
 
 /// A `h x w` view tiled from `patch` by mirroring (no seams), as the network sees a terrain

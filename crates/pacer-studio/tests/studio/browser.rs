@@ -77,6 +77,12 @@ fn studio_addr() -> SocketAddr {
 }
 
 fn start_studio() -> SocketAddr {
+    spawn_studio(pacer_studio::ServeLimits::default())
+}
+
+/// A studio of the test data served with `limits` on a free port of 127.0.0.1, on a runtime of
+/// its own thread; returns its address once it listens.
+pub fn spawn_studio(limits: pacer_studio::ServeLimits) -> SocketAddr {
     let (tx, rx) = std::sync::mpsc::channel();
     let st = studio();
     std::thread::spawn(move || {
@@ -85,16 +91,15 @@ fn start_studio() -> SocketAddr {
             .enable_all()
             .build()
             .unwrap();
-        rt.block_on(pacer_studio::serve(
+        rt.block_on(pacer_studio::serve_with(
             st,
             "127.0.0.1:0".parse().unwrap(),
-            move |a| {
-                tx.send(a).unwrap();
-            },
+            limits,
+            move |a| tx.send(a).unwrap(),
         ))
         .unwrap();
     });
-    rx.recv_timeout(Duration::from_secs(30))
+    rx.recv_timeout(std::time::Duration::from_secs(60))
         .expect("the studio starts")
 }
 
@@ -240,9 +245,19 @@ pub async fn click(c: &Client, css: &str) {
 /// window's decorations take.
 pub async fn viewport(c: &Client, w: u32, h: u32) {
     let mut size = (w, h);
-    for _ in 0..3 {
+    // Chromium applies a resize asynchronously, and on a loaded machine the first read can
+    // still see the old size: each try waits for the size to settle before correcting it.
+    for _ in 0..10 {
         c.set_window_size(size.0, size.1).await.unwrap();
-        let inner = js(c, "return [window.innerWidth, window.innerHeight];").await;
+        let mut inner = js(c, "return [window.innerWidth, window.innerHeight];").await;
+        for _ in 0..20 {
+            tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+            let again = js(c, "return [window.innerWidth, window.innerHeight];").await;
+            if again == inner {
+                break;
+            }
+            inner = again;
+        }
         let (iw, ih) = (inner[0].as_i64().unwrap(), inner[1].as_i64().unwrap());
         if (iw, ih) == (i64::from(w), i64::from(h)) {
             return;
@@ -384,6 +399,20 @@ pub async fn two_pairs(c: &Client, what: &str) {
     pair(c, "p1", "p2").await;
     pair(c, "p3", "p4").await;
     settle(c, before, what).await;
+}
+
+/// Gives the page's import input one file, `name` with the bytes of the JS expression
+/// `blob` and MIME type `mime`, as a user's file choice does.
+pub async fn import_file(c: &Client, blob: &str, name: &str, mime: &str) {
+    let script = format!(
+        "const dt = new DataTransfer();
+         dt.items.add(new File([{blob}], '{name}', {{ type: '{mime}' }}));
+         const input = document.getElementById('import');
+         input.files = dt.files;
+         input.dispatchEvent(new Event('change', {{ bubbles: true }}));
+         return true;"
+    );
+    js(c, &script).await;
 }
 
 pub async fn patch_ids(c: &Client) -> Value {

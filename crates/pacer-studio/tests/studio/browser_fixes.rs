@@ -158,16 +158,7 @@ fn importing_one_context_twice_replaces_the_patches_and_pairs() {
         cut(&c, 136.0, 24.0).await;
         for round in 1..=2 {
             let before = drawn(&c).await;
-            js(
-                &c,
-                "const dt = new DataTransfer();
-                 dt.items.add(new File([window.contextZip], 'context.zip', { type: 'application/zip' }));
-                 const input = document.getElementById('import');
-                 input.files = dt.files;
-                 input.dispatchEvent(new Event('change', { bubbles: true }));
-                 return true;",
-            )
-            .await;
+            import_file(&c, "window.contextZip", "context.zip", "application/zip").await;
             wait_js(
                 &c,
                 &format!("(window.studioIdle() && window.studioStats.drawn > {before}) || window.studioStats.lastError"),

@@ -110,16 +110,7 @@ fn the_source_pairs_and_costmap_are_in_view_at_laptop_and_desktop_sizes() {
         // An error is shown beside the control that caused it, in view, as well as in the
         // banner: a file that is no zip, imported.
         viewport(&c, 1366, 768).await;
-        js(
-            &c,
-            "const dt = new DataTransfer();
-             dt.items.add(new File(['not a zip'], 'notes.zip', { type: 'application/zip' }));
-             const input = document.getElementById('import');
-             input.files = dt.files;
-             input.dispatchEvent(new Event('change', { bubbles: true }));
-             return true;",
-        )
-        .await;
+        import_file(&c, "'not a zip'", "notes.zip", "application/zip").await;
         wait_js(
             &c,
             "!document.getElementById('context-error').hidden",

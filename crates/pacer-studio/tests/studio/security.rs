@@ -10,8 +10,6 @@ use std::time::{Duration, Instant};
 use pacer_studio::ServeLimits;
 use serde_json::Value;
 
-use crate::common::studio;
-
 const HEADER_TIMEOUT: Duration = Duration::from_secs(1);
 const BODY_TIMEOUT: Duration = Duration::from_secs(2);
 /// Slack on a timeout for a loaded CI machine.
@@ -21,29 +19,11 @@ const MARGIN: Duration = Duration::from_secs(4);
 fn addr() -> SocketAddr {
     static A: OnceLock<SocketAddr> = OnceLock::new();
     *A.get_or_init(|| {
-        let (tx, rx) = std::sync::mpsc::channel();
-        let st = studio();
-        std::thread::spawn(move || {
-            let rt = tokio::runtime::Builder::new_multi_thread()
-                .worker_threads(2)
-                .enable_all()
-                .build()
-                .unwrap();
-            let limits = ServeLimits {
-                header_timeout: HEADER_TIMEOUT,
-                body_timeout: BODY_TIMEOUT,
-                max_connections: 16,
-            };
-            rt.block_on(pacer_studio::serve_with(
-                st,
-                "127.0.0.1:0".parse().unwrap(),
-                limits,
-                move |a| tx.send(a).unwrap(),
-            ))
-            .unwrap();
-        });
-        rx.recv_timeout(Duration::from_secs(60))
-            .expect("the studio starts")
+        crate::browser::spawn_studio(ServeLimits {
+            header_timeout: HEADER_TIMEOUT,
+            body_timeout: BODY_TIMEOUT,
+            max_connections: 16,
+        })
     })
 }
 
