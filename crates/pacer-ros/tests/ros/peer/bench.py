@@ -6,6 +6,7 @@ newest) have no grid and count as dropped.
 usage: bench.py BEV.rgb WIDTH HEIGHT [RATE] [SECONDS]
 """
 
+import os
 import statistics
 import sys
 import time
@@ -27,7 +28,8 @@ def main():
     rate = float(sys.argv[4]) if len(sys.argv) > 4 else 30.0
     seconds = float(sys.argv[5]) if len(sys.argv) > 5 else 60.0
     data = list(open(bev, "rb").read())
-    dp = DomainParticipant(0)
+    # The node reads ROS_DOMAIN_ID too, so tests run side by side on separate domains.
+    dp = DomainParticipant(int(os.environ.get("ROS_DOMAIN_ID", "0")))
     w = DataWriter(dp, Topic(dp, "rt/pacer/bev", Image), qos=Qos(Policy.Reliability.BestEffort, XCDR1))
     r = DataReader(dp, Topic(dp, "rt/pacer/costmap", OccupancyGrid),
                    qos=Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.Durability.TransientLocal,

@@ -9,6 +9,7 @@ usage: peer.py BEV.rgb WIDTH HEIGHT CONTEXT_B.yaml OUT.json
 """
 
 import json
+import os
 import sys
 import time
 
@@ -28,7 +29,8 @@ def main():
     bev_path, width, height, ctx_b, out = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4], sys.argv[5]
     rgb = open(bev_path, "rb").read()
     assert len(rgb) == width * height * 3
-    dp = DomainParticipant(0)
+    # The node reads ROS_DOMAIN_ID too, so tests run side by side on separate domains.
+    dp = DomainParticipant(int(os.environ.get("ROS_DOMAIN_ID", "0")))
     reliable = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepLast(8), XCDR1)
     bev_w = DataWriter(dp, Topic(dp, "rt/pacer/bev", Image), qos=Qos(Policy.Reliability.BestEffort, XCDR1))
     ctx_w = DataWriter(dp, Topic(dp, "rt/pacer/context", String), qos=reliable)
