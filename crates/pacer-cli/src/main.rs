@@ -14,6 +14,7 @@ mod cmd;
 // buffers above the mmap threshold go back to the OS on free and are faulted in again (zeroed
 // pages, TLB shootdowns) on the next op: a quarter of a training step was in the kernel.
 // mimalloc keeps them. Measured by `pacer bench --only train` (see docs/PERFORMANCE.md).
+#[cfg(feature = "mimalloc")]
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 

@@ -27,6 +27,24 @@ pub fn find<'a>(
     })
 }
 
+/// `path` as a reader of the report can use it: relative to the working directory or to the
+/// checkout (the bundled weights), so that reports carry no paths of the machine they ran on.
+pub fn shown_path(path: &std::path::Path) -> String {
+    let abs = path.canonicalize().unwrap_or_else(|_| path.to_path_buf());
+    let checkout = pacer_model::bundled_model_dir().join("../..");
+    let bases = [std::env::current_dir().ok(), Some(checkout)];
+    for base in bases.into_iter().flatten() {
+        if let Ok(base) = base.canonicalize() {
+            if let Ok(rel) = abs.strip_prefix(&base) {
+                if !rel.as_os_str().is_empty() {
+                    return rel.display().to_string();
+                }
+            }
+        }
+    }
+    path.display().to_string()
+}
+
 fn pct(x: f64) -> String {
     format!("{:.2}%", 100.0 * x)
 }
@@ -294,7 +312,7 @@ pub fn markdown(out: &SuiteOutput) -> String {
     );
     s += "Models:\n\n";
     for (m, path) in &out.models {
-        let _ = writeln!(s, "- `{m}`: `{}`", path.display());
+        let _ = writeln!(s, "- `{m}`: `{}`", shown_path(path));
     }
     s += "\nWorlds (terrains per realistic tier: low / medium / high):\n\n| Env | Seed | Scene | Low | Medium | High |\n|---|---|---|---|---|---|\n";
     for w in &out.worlds {
@@ -371,4 +389,21 @@ pub fn markdown(out: &SuiteOutput) -> String {
     s += "\n## Reading\n\n";
     s += &reading(out);
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn report_paths_are_relative_to_the_checkout_or_the_working_directory() {
+        let bundled = pacer_model::bundled_model_dir();
+        assert_eq!(shown_path(&bundled), "models/default");
+        let cwd = std::env::current_dir().unwrap();
+        let here = cwd.join("Cargo.toml");
+        assert_eq!(shown_path(&here), "Cargo.toml");
+        // Outside both, and not there: as given.
+        let elsewhere = std::path::Path::new("/nonexistent-pacer/model");
+        assert_eq!(shown_path(elsewhere), "/nonexistent-pacer/model");
+    }
 }

@@ -381,6 +381,40 @@ fn bad_inputs_and_weights_are_errors() {
     assert!(FastGenerator::load(dir.path()).is_err());
 }
 
+/// Callers on several threads at once (the benchmark's simulator threads) share one
+/// generator: its buffers stay at one set per concurrent caller, however many calls overlap,
+/// and the costmaps are those of one caller alone.
+#[test]
+fn concurrent_callers_keep_one_buffer_set_each() {
+    let cfg = ModelConfig::Match(MatchConfig::default());
+    let dir = tempfile::tempdir().unwrap();
+    random_model(&cfg, dir.path(), 41);
+    let fast = FastGenerator::load_with_threads(dir.path(), 2).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(41);
+    let ctx = fast.encode_context(&context(&mut rng, 3, 32)).unwrap();
+    let bev = noise_image(&mut rng, 256, 128);
+    let valid = vec![true; 256 * 128];
+    let alone = fast.costmap(&bev, &valid, &ctx).unwrap();
+    let one_set = fast.buffer_bytes();
+    assert!(one_set > 0, "a call leaves its buffers for the next");
+    let callers = 3;
+    std::thread::scope(|scope| {
+        for _ in 0..callers {
+            scope.spawn(|| {
+                for _ in 0..8 {
+                    let map = fast.costmap(&bev, &valid, &ctx).unwrap();
+                    assert_eq!(map.costs(), alone.costs());
+                }
+            });
+        }
+    });
+    let held = fast.buffer_bytes();
+    assert!(
+        held <= callers * one_set,
+        "{held} bytes held after {callers} concurrent callers; one set is {one_set}"
+    );
+}
+
 /// The pairs readout ([`pacer_model::readout`]) on the fast path against the same readout
 /// built from burn's attention weights and logits: the fused per-chunk sums of the fast path
 /// against [`pacer_model::readout::cells_from_attention`], then the same composition.

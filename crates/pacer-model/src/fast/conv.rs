@@ -867,9 +867,9 @@ impl Pool {
         v
     }
 
-    /// Empties the pool, handing out every free buffer.
-    pub fn drain(&mut self) -> Vec<Vec<f32>> {
-        std::mem::take(&mut self.free)
+    /// Floats the free buffers can hold.
+    pub fn capacity_floats(&self) -> usize {
+        self.free.iter().map(Vec::capacity).sum()
     }
 
     /// Returns buffers for reuse.

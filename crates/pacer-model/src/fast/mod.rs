@@ -242,7 +242,11 @@ pub struct FastGenerator {
     config: ModelConfig,
     pool: rayon::ThreadPool,
     threads: usize,
-    buffers: Mutex<Pool>,
+    /// One buffer pool per call in flight: a call pops one (or starts an empty one) and pushes
+    /// it back, so the pools number at most the callers that ever ran at once. One shared pool
+    /// that concurrent callers each took whole and merged back grew by a full set of
+    /// activations at every overlap (2.3 GB of the quick suite's heap, measured with heaptrack).
+    buffers: Mutex<Vec<Pool>>,
     readout: Readout,
 }
 
@@ -304,8 +308,16 @@ impl FastGenerator {
             config,
             pool: build_pool(threads)?,
             threads,
-            buffers: Mutex::new(Pool::default()),
+            buffers: Mutex::new(Vec::new()),
             readout: Readout::Network,
+        })
+    }
+
+    /// Bytes of activation buffers kept for reuse between calls: one set per call that ran at
+    /// the same time as others, at most.
+    pub fn buffer_bytes(&self) -> usize {
+        self.buffers.lock().map_or(0, |pools| {
+            pools.iter().map(Pool::capacity_floats).sum::<usize>() * std::mem::size_of::<f32>()
         })
     }
 
@@ -456,12 +468,12 @@ impl FastGenerator {
         }
         let mut out = vec![0.0; contexts.len() * h * w];
         // The pool moves into the worker pool's closure and back (a guard cannot cross threads).
-        let mut pool = std::mem::take(
-            &mut *self
-                .buffers
-                .lock()
-                .map_err(|_| ModelError::Input("buffer pool poisoned by a panic".into()))?,
-        );
+        let mut pool = self
+            .buffers
+            .lock()
+            .map_err(|_| ModelError::Input("buffer pool poisoned by a panic".into()))?
+            .pop()
+            .unwrap_or_default();
         let result = self.pool.install(|| match &self.net {
             FastNet::Match(m) => {
                 if !h.is_multiple_of(8) || !w.is_multiple_of(8) {
@@ -494,8 +506,8 @@ impl FastGenerator {
                 u.forward(bev, mask, h, w, &ctxs, &mut out, &mut pool, self.threads)
             }
         });
-        if let Ok(mut slot) = self.buffers.lock() {
-            slot.give(pool.drain());
+        if let Ok(mut pools) = self.buffers.lock() {
+            pools.push(pool);
         }
         result?;
         Ok(out)
