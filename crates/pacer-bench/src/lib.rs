@@ -5,8 +5,13 @@
 //! kernels on the *current* rayon pool (`rayon::current_num_threads()`, and gemm's
 //! `Parallelism::Rayon(0)`), so burn on N threads is burn called inside
 //! `ThreadPool::install` of an N-thread pool.
+//!
+//! [`report`] owns the JSON a run writes (and the figures of other commands the docs quote);
+//! [`docs`] generates the docs' result and performance tables from the committed JSON files.
 
+pub mod docs;
 mod flops;
+pub mod report;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -23,7 +28,7 @@ use pacer_model::{
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Errors of the benchmark setup (a measured call that fails is an error too).
 #[derive(Debug, thiserror::Error)]
@@ -52,7 +57,7 @@ pub enum BenchError {
 pub type Result<T> = std::result::Result<T, BenchError>;
 
 /// One measured item.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Figure {
     /// Item name, e.g. `infer/fast/2t/cached`.
     pub name: String,
@@ -71,7 +76,8 @@ pub struct Figure {
 }
 
 impl Figure {
-    fn new(name: impl Into<String>, times_ms: &[f64]) -> Self {
+    /// The median and minimum of `times_ms`.
+    pub fn new(name: impl Into<String>, times_ms: &[f64]) -> Self {
         let mut v = times_ms.to_vec();
         v.sort_by(f64::total_cmp);
         Figure {

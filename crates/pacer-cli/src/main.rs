@@ -50,6 +50,8 @@ enum Command {
     Bench(cmd::bench::Args),
     /// Navigation benchmark (paper section VI): tier shares, regret, margin ranking error.
     Eval(cmd::eval::Args),
+    /// Regenerate the docs' result and performance tables from the committed JSON files.
+    Report(cmd::report::Args),
     /// Train a baseline of the paper's evaluation (semantic classifier or STERLING).
     TrainBaseline(cmd::train_baseline::Args),
     /// Serve the preference studio: pick patch pairs in a browser, see the costmap and path.
@@ -81,6 +83,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Train(args) => cmd::train::run(args),
         Command::Bench(args) => cmd::bench::run(args),
         Command::Eval(args) => cmd::eval::run(args),
+        Command::Report(args) => cmd::report::run(args),
         Command::TrainBaseline(args) => cmd::train_baseline::run(args),
         Command::Studio(args) => cmd::studio::run(args, &limits),
     }

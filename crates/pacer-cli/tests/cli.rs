@@ -4,6 +4,7 @@ use std::path::{Path, PathBuf};
 
 use assert_cmd::Command;
 
+mod docs;
 mod errors;
 mod fuzz;
 mod terrain;
@@ -22,7 +23,7 @@ fn stderr_of(out: &std::process::Output) -> String {
 
 #[test]
 fn every_subcommand_has_help() {
-    let subs: [&[&str]; 14] = [
+    let subs: [&[&str]; 15] = [
         &["demo"],
         &["costmap"],
         &["plan"],
@@ -35,6 +36,7 @@ fn every_subcommand_has_help() {
         &["train"],
         &["bench"],
         &["eval"],
+        &["report"],
         &["train-baseline"],
         &["studio"],
     ];

@@ -1,7 +1,8 @@
 //! PACER training (paper section V-C): three phases on D_real, D_real + D_shuffled and all
 //! three datasets, each starting from the previous phase's weights.
 //!
-//! - [`config`]: [`TrainConfig`] (TOML), presets (`smoke`, `default`, `unet`), CLI overrides;
+//! - [`config`]: [`TrainConfig`] (TOML), presets (`default`, `consistent`, `finetune`, `unet`,
+//!   `smoke`), CLI overrides;
 //! - [`batcher`]: [`Example`](pacer_data::Example)s to [`ModelInput`](pacer_model::ModelInput)
 //!   tensors (the only place that knows both);
 //! - [`validate`]: validation BCE and margin ranking error on a fixed held-out set;

@@ -10,10 +10,10 @@ use std::process::Command;
 
 use anyhow::{bail, Context, Result};
 use burn::prelude::Device;
+use pacer_bench::report::BenchReport;
 use pacer_bench::{Figure, Frame};
 use pacer_model::fastgrad::GradPath;
 use pacer_model::{ModelConfig, UnetConfig};
-use serde::Serialize;
 
 /// Arguments of `pacer bench`.
 #[derive(Debug, clap::Args)]
@@ -36,16 +36,6 @@ pub struct Args {
     /// Runs one peak-memory item and prints its figure as JSON (used by `pacer bench` itself).
     #[arg(long, hide = true)]
     child: Option<String>,
-}
-
-#[derive(Debug, Serialize)]
-struct Report {
-    load_before: [f64; 3],
-    load_after: [f64; 3],
-    training_running: bool,
-    model: String,
-    trained_weights: bool,
-    figures: Vec<Figure>,
 }
 
 fn training_running() -> bool {
@@ -93,19 +83,7 @@ fn in_child(item: &str, model: &std::path::Path) -> Result<Figure> {
             String::from_utf8_lossy(&out.stderr).trim()
         );
     }
-    serde_json::from_slice::<serde_json::Value>(&out.stdout)
-        .ok()
-        .and_then(|v| {
-            Some(Figure {
-                name: v["name"].as_str()?.to_string(),
-                median_ms: v["median_ms"].as_f64()?,
-                min_ms: v["min_ms"].as_f64()?,
-                samples: v["samples"].as_u64()? as usize,
-                rate: v["rate"].as_f64(),
-                rate_unit: v["rate_unit"].as_str().map(String::from),
-                note: v["note"].as_str().map(String::from),
-            })
-        })
+    serde_json::from_slice::<Figure>(&out.stdout)
         .with_context(|| format!("child {item} printed no figure"))
 }
 
@@ -242,12 +220,17 @@ pub fn run(args: Args) -> Result<()> {
     if want(Group::PaperBurn) {
         emit(in_child("paper-burn", &model)?, &mut figures)?;
     }
-    let report = Report {
+    let report = BenchReport {
         load_before,
         load_after: pacer_bench::load_average(),
         training_running: busy,
         model: model.display().to_string(),
         trained_weights: trained,
+        cpu: pacer_bench::report::cpu_name(),
+        cores: std::thread::available_parallelism().map_or(0, usize::from),
+        unix_time: std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_secs()),
         figures,
     };
     say!(

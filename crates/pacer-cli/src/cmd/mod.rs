@@ -40,6 +40,7 @@ pub mod data_world;
 pub mod demo;
 pub mod eval;
 pub mod plan;
+pub mod report;
 pub mod studio;
 pub mod train;
 pub mod train_baseline;
