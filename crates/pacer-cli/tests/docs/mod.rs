@@ -177,7 +177,7 @@ fn readme_commands_run_and_the_example_context_orders_its_terrains() {
     let cm = pacer_core::Costmap::read_npy(&scratch.path().join("ctx_out/costmap.npy")).unwrap();
     let mean = |x: usize, y: usize| {
         let v: Vec<f32> = (y..y + 32)
-            .flat_map(|r| (x..x + 32).filter_map(move |c| Some((r, c))))
+            .flat_map(|r| (x..x + 32).map(move |c| (r, c)))
             .filter_map(|cell| cm.get(cell))
             .collect();
         v.iter().sum::<f32>() / v.len() as f32
@@ -190,7 +190,7 @@ fn readme_commands_run_and_the_example_context_orders_its_terrains() {
         .lines()
         .filter(|l| !l.trim_start().starts_with('#'))
         .filter_map(|l| l.split("terrain: ").nth(1))
-        .map(|t| t.trim_end_matches(|c| c == '}' || c == ' '))
+        .map(|t| t.trim_end_matches(['}', ' ']))
         .collect();
     assert_eq!(terrains.len(), 2 * ctx.len(), "{yaml}");
     let cost = |t: &str| {
