@@ -32,7 +32,7 @@ def main(out: Path):
                 origin=Pose(position=T["geometry_msgs/msg/Point"](x=0.4, y=-6.4, z=0.0),
                             orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)),
             ),
-            data=np.array([-1, 0, 20, 40, 59, 99], dtype=np.int8),
+            data=np.array([-1, 0, 20, 39, 59, 98], dtype=np.int8),
         )
         text = T["std_msgs/msg/String"](data="pairs:\n  - preferred: {file: a.png}\n    other: {file: b.png}\n")
         for name, msg, typ in [("image", image, "sensor_msgs/msg/Image"),

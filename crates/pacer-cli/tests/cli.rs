@@ -322,6 +322,38 @@ fn costmap_command_writes_all_formats_and_reports_bad_context() {
     assert_eq!((map.height(), map.width()), (128, 256));
     assert!(pacer_core::Costmap::read_nav2(&out.join("costmap.yaml")).is_ok());
     assert!(out.join("costmap.png").is_file());
+    // The PGM holds round(98 c) by default; --max-value and --lethal-above change it.
+    let pgm_of = |out: &std::path::Path| {
+        let b = std::fs::read(out.join("costmap.pgm")).unwrap();
+        b[b.len() - 256 * 128..].to_vec()
+    };
+    let want = |scale: pacer_core::costmap_io::OccupancyScale| -> Vec<u8> {
+        map.costs().iter().map(|&c| scale.value(c)).collect()
+    };
+    assert_eq!(pgm_of(&out), want(Default::default()));
+    let (lo, hi) = map
+        .costs()
+        .iter()
+        .fold((1f32, 0f32), |(a, b), &c| (a.min(c), b.max(c)));
+    let mid = 0.5 * (lo + hi);
+    let o = pacer()
+        .arg("costmap")
+        .arg("--bev")
+        .arg(dir.path().join("bev.png"))
+        .arg("--context")
+        .arg(dir.path().join("ctx.yaml"))
+        .arg("--model")
+        .arg(&model)
+        .arg("--out")
+        .arg(dir.path().join("scaled"))
+        .args(["--max-value", "60", "--lethal-above", &mid.to_string()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr_of(&o));
+    let scaled = pgm_of(&dir.path().join("scaled"));
+    let scale = pacer_core::costmap_io::OccupancyScale::new(60, Some(mid)).unwrap();
+    assert_eq!(scaled, want(scale));
+    assert!(scaled.contains(&100) && scaled.iter().all(|&v| v <= 60 || v == 100));
 
     std::fs::write(dir.path().join("bad.yaml"), "pairs: []\n").unwrap();
     let o = costmap("bad.yaml");

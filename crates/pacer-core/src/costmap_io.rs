@@ -8,19 +8,27 @@
 //! ## Nav2 `map_server` YAML + PGM
 //! Nav2's `scale` mode can mark a cell unknown only through an alpha channel, which PGM does not
 //! have. We therefore write `mode: raw`, in which `map_server` loads each pixel value as the
-//! occupancy value itself. The value mapping is
+//! occupancy value itself. The value mapping ([`OccupancyScale`], the same for the ROS node's
+//! grid) is
 //!
 //! | pacer | PGM pixel = occupancy value |
 //! |---|---|
-//! | cost `c` in `[0, 1]` | `round(99 c)`, i.e. 0..=99 (the graded range `scale` mode produces) |
+//! | cost `c` in `[0, 1]` | `round(M c)`, `M` = 98 by default (`--max-value`, 1..=99) |
+//! | cost above `X`, only with `--lethal-above X` | 100 (lethal) |
 //! | masked / unknown | 255, which `map_server` reads as -1 (unknown) |
 //!
-//! 100 (lethal) is never written: terrain preference is not an obstacle, and costmap_2d's
-//! static layer then maps 0..=99 to costs 0..=251, below Nav2's inscribed (253) and lethal
-//! (254), so the map merges with obstacle layers as expected. Reading back gives
-//! `c = value / 99`, within 1/198 of the original. The YAML `origin` is the world position of
-//! the lower-left corner of the lower-left cell; the PGM's first row is the map's top row
-//! (row 0 of [`Costmap`]), which is the image orientation `map_server` expects.
+//! Why 98 and not 99: since Nav2 PR #5781 costmap_2d's `StaticLayer` reads occupancy **99** as
+//! INSCRIBED_INFLATED_OBSTACLE (253) (`inscribed_obstacle_cost_value`, default 99), and 100
+//! is lethal on every Nav2. Terrain preference is a cost, not an obstacle, so by default the
+//! least preferred terrain is 98, which every Nav2 (`trinary_costmap: false`) reads as a graded
+//! cost below inscribed (253) and lethal (254); docs/ROS2.md gives the exact costs.
+//!
+//! Reading back gives `c = value / M`, within `1 / (2 M)` of the original, and 100 reads as
+//! cost 1. `M` is the YAML's `pacer_max_value` key (which `map_server` ignores); a file without
+//! it is read with 98, or 99 if it holds a 99 (files of earlier versions wrote `round(99 c)`).
+//! The YAML `origin` is the world position of the lower-left corner of the lower-left cell;
+//! the PGM's first row is the map's top row (row 0 of [`Costmap`]), which is the image
+//! orientation `map_server` expects.
 //!
 //! costmap_2d's `StaticLayer` keeps the grades only with `trinary_costmap: false`: with Nav2's
 //! default `true`, every value below `lethal_cost_threshold` becomes FREE_SPACE and the whole
@@ -41,8 +49,79 @@ use crate::png::{png_bytes, write_png};
 
 /// Pixel value meaning "unknown" in the Nav2 raw-mode PGM.
 pub const NAV2_UNKNOWN: u8 = 255;
-/// Largest occupancy value we write (cost 1).
-pub const NAV2_MAX_OCCUPANCY: u8 = 99;
+/// Occupancy value of cost 1 by default: below 99, which Nav2 after PR #5781 reads as
+/// inscribed, and 100, lethal.
+pub const NAV2_DEFAULT_MAX_VALUE: u8 = 98;
+/// The lethal occupancy value, written only under [`OccupancyScale::lethal_above`].
+pub const NAV2_LETHAL: u8 = 100;
+
+/// How costs in `[0, 1]` become occupancy values 0..=100 (the PGM export and the ROS node's
+/// grids), see the module doc.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OccupancyScale {
+    max_value: u8,
+    lethal_above: Option<f32>,
+}
+
+impl Default for OccupancyScale {
+    fn default() -> Self {
+        OccupancyScale {
+            max_value: NAV2_DEFAULT_MAX_VALUE,
+            lethal_above: None,
+        }
+    }
+}
+
+impl OccupancyScale {
+    /// Cost 1 at `max_value` (1..=99; 99 is inscribed on Nav2 after PR #5781), and, only if
+    /// `lethal_above` is given, every cost above it lethal (100). The error is the problem.
+    pub fn new(max_value: u8, lethal_above: Option<f32>) -> std::result::Result<Self, String> {
+        if !(1..=99).contains(&max_value) {
+            return Err(format!(
+                "max value {max_value} is not 1..=99 (100 is lethal; use --lethal-above for that)"
+            ));
+        }
+        if let Some(x) = lethal_above {
+            if !(0.0..1.0).contains(&x) {
+                return Err(format!(
+                    "lethal-above cost {x} is not in [0, 1) (no cost is above 1)"
+                ));
+            }
+        }
+        Ok(OccupancyScale {
+            max_value,
+            lethal_above,
+        })
+    }
+
+    /// The value of cost 1 when not lethal.
+    pub fn max_value(&self) -> u8 {
+        self.max_value
+    }
+
+    /// Costs above this are lethal, if set.
+    pub fn lethal_above(&self) -> Option<f32> {
+        self.lethal_above
+    }
+
+    /// The occupancy value of cost `c` (clamped to `[0, 1]`; NaN reads as 0).
+    pub fn value(&self, c: f32) -> u8 {
+        let c = if c.is_nan() { 0.0 } else { c.clamp(0.0, 1.0) };
+        match self.lethal_above {
+            Some(x) if c > x => NAV2_LETHAL,
+            _ => (c * f32::from(self.max_value)).round() as u8,
+        }
+    }
+
+    /// The cost of occupancy value `v`: `v / max` for 0..=max, 1 for lethal, else `None`.
+    pub fn cost(&self, v: u8) -> Option<f32> {
+        match v {
+            NAV2_LETHAL => Some(1.0),
+            v if v <= self.max_value => Some(f32::from(v) / f32::from(self.max_value)),
+            _ => None,
+        }
+    }
+}
 
 /// The `map_server` YAML we write and read.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -61,6 +140,10 @@ pub struct Nav2MapYaml {
     pub occupied_thresh: f64,
     /// Ignored in raw mode, written for tools that expect it.
     pub free_thresh: f64,
+    /// The occupancy value of cost 1 ([`OccupancyScale::max_value`]); `map_server` ignores
+    /// the key. Absent in files of earlier versions.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pacer_max_value: Option<u8>,
 }
 
 impl Costmap {
@@ -154,10 +237,19 @@ impl Costmap {
     /// The `(yaml, pgm)` bytes of [`Self::write_nav2`]; `pgm_name` is what the YAML's `image`
     /// says.
     pub fn nav2_bytes(&self, pgm_name: &str) -> Result<(Vec<u8>, Vec<u8>)> {
+        self.nav2_bytes_with(pgm_name, &OccupancyScale::default())
+    }
+
+    /// [`Self::nav2_bytes`] with the values of `scale`.
+    pub fn nav2_bytes_with(
+        &self,
+        pgm_name: &str,
+        scale: &OccupancyScale,
+    ) -> Result<(Vec<u8>, Vec<u8>)> {
         let mut pgm = format!("P5\n{} {}\n255\n", self.width(), self.height()).into_bytes();
         pgm.extend(self.costs().iter().zip(self.mask()).map(|(&c, &v)| {
             if v {
-                cost_to_occupancy(c)
+                scale.value(c)
             } else {
                 NAV2_UNKNOWN
             }
@@ -170,6 +262,7 @@ impl Costmap {
             negate: 0,
             occupied_thresh: 0.65,
             free_thresh: 0.25,
+            pacer_max_value: Some(scale.max_value()),
         };
         let text = serde_yaml::to_string(&yaml).map_err(|e| CoreError::Invalid(e.to_string()))?;
         Ok((text.into_bytes(), pgm))
@@ -192,11 +285,21 @@ impl Costmap {
     /// set: either all four are replaced or, if any of them cannot be written, none is; returns
     /// the paths written.
     pub fn write_all_formats(&self, dir: &Path, stem: &str) -> Result<Vec<PathBuf>> {
+        self.write_all_formats_with(dir, stem, &OccupancyScale::default())
+    }
+
+    /// [`Self::write_all_formats`] with the PGM values of `scale`.
+    pub fn write_all_formats_with(
+        &self,
+        dir: &Path,
+        stem: &str,
+        scale: &OccupancyScale,
+    ) -> Result<Vec<PathBuf>> {
         let png = dir.join(format!("{stem}.png"));
         let npy = dir.join(format!("{stem}.npy"));
         let yaml = dir.join(format!("{stem}.yaml"));
         let pgm = dir.join(format!("{stem}.pgm"));
-        let (yaml_bytes, pgm_bytes) = self.nav2_bytes(&format!("{stem}.pgm"))?;
+        let (yaml_bytes, pgm_bytes) = self.nav2_bytes_with(&format!("{stem}.pgm"), scale)?;
         let files = vec![
             (png, png_bytes(&heatmap_image(self))?),
             (npy, self.npy_bytes()?),
@@ -264,23 +367,27 @@ pub fn costmap_from_pgm(
     limits: &InputLimits,
 ) -> std::result::Result<Costmap, String> {
     let (w, h, pixels) = parse_pgm(bytes, limits)?;
+    let max = match yaml.pacer_max_value {
+        Some(m) => m,
+        // Earlier versions wrote round(99 c) without the key.
+        None if pixels.contains(&99) => 99,
+        None => NAV2_DEFAULT_MAX_VALUE,
+    };
+    let scale = OccupancyScale::new(max, None)
+        .map_err(|e| format!("pacer_max_value in the YAML: {e}"))?;
     let mut cost = Vec::with_capacity(w * h);
     let mut valid = Vec::with_capacity(w * h);
     for &p in pixels {
-        match p {
-            NAV2_UNKNOWN => {
-                cost.push(0.0);
-                valid.push(false);
-            }
-            0..=NAV2_MAX_OCCUPANCY => {
-                cost.push(occupancy_to_cost(p));
-                valid.push(true);
-            }
-            other => {
-                return Err(format!(
-                    "pixel value {other} is neither 0..=99 nor 255 (unknown)"
-                ))
-            }
+        if p == NAV2_UNKNOWN {
+            cost.push(0.0);
+            valid.push(false);
+        } else if let Some(c) = scale.cost(p) {
+            cost.push(c);
+            valid.push(true);
+        } else {
+            return Err(format!(
+                "pixel value {p} is neither 0..={max} (the map's max value), 100 (lethal) nor 255 (unknown)"
+            ));
         }
     }
     Ok(Costmap::new(h, w, cost, valid)
@@ -292,16 +399,6 @@ pub fn costmap_from_pgm(
 /// that `f64::from` gives, which is the f32's exact binary value printed in full.
 pub fn f32_shortest(x: f32) -> f64 {
     x.to_string().parse().unwrap_or(f64::from(x))
-}
-
-/// Cost in `[0, 1]` to the occupancy value 0..=99 written to the PGM.
-pub fn cost_to_occupancy(c: f32) -> u8 {
-    (c.clamp(0.0, 1.0) * f32::from(NAV2_MAX_OCCUPANCY)).round() as u8
-}
-
-/// Occupancy value 0..=99 back to a cost.
-pub fn occupancy_to_cost(o: u8) -> f32 {
-    f32::from(o.min(NAV2_MAX_OCCUPANCY)) / f32::from(NAV2_MAX_OCCUPANCY)
 }
 
 /// Parses a binary (P5) 8-bit PGM: returns (width, height, pixels).
@@ -404,13 +501,15 @@ mod tests {
         let r = Costmap::read_nav2(&p).unwrap();
         assert_eq!(r.mask(), m.mask());
         for (a, b) in r.costs().iter().zip(m.costs()) {
-            assert!((a - b).abs() <= 0.5 / 99.0 + 1e-6, "{a} vs {b}");
+            assert!((a - b).abs() <= 0.5 / 98.0 + 1e-6, "{a} vs {b}");
         }
         assert_eq!(r.origin, [2.0, -3.5]);
         assert!((r.resolution - 0.1).abs() < 1e-9);
         let yaml = std::fs::read_to_string(&p).unwrap();
         assert!(
-            yaml.contains("image: map.pgm") && yaml.contains("mode: raw"),
+            yaml.contains("image: map.pgm")
+                && yaml.contains("mode: raw")
+                && yaml.contains("pacer_max_value: 98"),
             "{yaml}"
         );
     }
@@ -428,8 +527,80 @@ mod tests {
         .unwrap();
         m.write_nav2(&p).unwrap();
         let bytes = std::fs::read(dir.path().join("m.pgm")).unwrap();
-        // Header "P5\n2 2\n255\n" then row 0 (top) first.
-        assert_eq!(&bytes[bytes.len() - 4..], &[0, 99, 50, 255]);
+        // Header "P5\n2 2\n255\n" then row 0 (top) first: 98 c rounded, masked 255.
+        assert_eq!(&bytes[bytes.len() - 4..], &[0, 98, 49, 255]);
+        let r = Costmap::read_nav2(&p).unwrap();
+        assert_eq!(r.costs()[..3], [0.0, 1.0, 0.5]);
+
+        // Max 60 and lethal above 0.8: 1.0 -> 100 (lethal), 0.5 -> 30, 0.3 -> 18.
+        let scale = OccupancyScale::new(60, Some(0.8)).unwrap();
+        let m = Costmap::new(2, 2, vec![0.0, 1.0, 0.5, 0.3], vec![true; 4]).unwrap();
+        m.write_all_formats_with(dir.path(), "s", &scale).unwrap();
+        let bytes = std::fs::read(dir.path().join("s.pgm")).unwrap();
+        assert_eq!(&bytes[bytes.len() - 4..], &[0, 100, 30, 18]);
+        let r = Costmap::read_nav2(&dir.path().join("s.yaml")).unwrap();
+        assert_eq!(r.costs(), &[0.0, 1.0, 0.5, 0.3]);
+        assert!(r.mask().iter().all(|&v| v));
+    }
+
+    #[test]
+    fn pgm_of_earlier_versions_and_bad_values_are_read_right() {
+        // No pacer_max_value key and a 99: the earlier round(99 c) scale.
+        let yaml = parse_nav2_yaml(
+            "image: m.pgm\nmode: raw\nresolution: 0.05\norigin: [0, 0, 0]\nnegate: 0\n\
+             occupied_thresh: 0.65\nfree_thresh: 0.25\n",
+        )
+        .unwrap();
+        let pgm = |px: &[u8]| {
+            let mut b = format!("P5\n{} 1\n255\n", px.len()).into_bytes();
+            b.extend_from_slice(px);
+            b
+        };
+        let l = InputLimits::default();
+        let m = costmap_from_pgm(&pgm(&[99, 33, 255]), &yaml, &l).unwrap();
+        assert_eq!(m.costs()[..2], [1.0, 33.0 / 99.0]);
+        let m = costmap_from_pgm(&pgm(&[98, 49]), &yaml, &l).unwrap();
+        assert_eq!(m.costs(), &[1.0, 0.5]);
+        let with_max = Nav2MapYaml {
+            pacer_max_value: Some(50),
+            ..yaml.clone()
+        };
+        let e = costmap_from_pgm(&pgm(&[51]), &with_max, &l).unwrap_err();
+        assert!(e.contains("pixel value 51") && e.contains("0..=50"), "{e}");
+        let bad = Nav2MapYaml {
+            pacer_max_value: Some(0),
+            ..yaml
+        };
+        assert!(costmap_from_pgm(&pgm(&[0]), &bad, &l)
+            .unwrap_err()
+            .contains("pacer_max_value"));
+        assert!(OccupancyScale::new(100, None).is_err());
+        assert!(OccupancyScale::new(98, Some(1.0)).is_err());
+        assert!(OccupancyScale::new(98, Some(f32::NAN)).is_err());
+    }
+
+    /// The default scale never writes 99 (inscribed after Nav2 PR #5781) or 100 (lethal): a
+    /// sweep of every millionth of [0, 1], the floats around 1 and the edges, and any f32 at
+    /// all in the property below. (The value is monotone in the cost, so the sweep's top is
+    /// the maximum.)
+    #[test]
+    fn the_default_scale_never_writes_inscribed_or_lethal() {
+        let s = OccupancyScale::default();
+        let mut top = 0;
+        for i in 0..=1_000_000u32 {
+            let v = s.value(i as f32 / 1e6);
+            assert!(v >= top, "monotone at {i}");
+            top = v;
+        }
+        assert_eq!(top, 98);
+        let mut c = 1.0f32;
+        for _ in 0..1000 {
+            c = f32::from_bits(c.to_bits() - 1);
+            assert!(s.value(c) <= 98);
+        }
+        for c in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, -1.0, 2.0, f32::MAX] {
+            assert!(s.value(c) <= 98, "{c}");
+        }
     }
 
     #[test]
@@ -443,9 +614,15 @@ mod tests {
 
     proptest! {
         #[test]
-        fn occupancy_mapping_round_trips(c in 0.0f32..=1.0) {
-            let back = occupancy_to_cost(cost_to_occupancy(c));
-            prop_assert!((back - c).abs() <= 0.5 / 99.0 + 1e-6);
+        fn occupancy_mapping_round_trips(c in 0.0f32..=1.0, max in 1u8..=99) {
+            let s = OccupancyScale::new(max, None).unwrap();
+            let back = s.cost(s.value(c)).unwrap();
+            prop_assert!((back - c).abs() <= 0.5 / f32::from(max) + 1e-6);
+        }
+
+        #[test]
+        fn no_f32_is_inscribed_or_lethal_by_default(bits in any::<u32>()) {
+            prop_assert!(OccupancyScale::default().value(f32::from_bits(bits)) <= 98);
         }
     }
 }

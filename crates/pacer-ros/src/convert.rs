@@ -3,7 +3,7 @@
 //! wire-level mistake is an error message, never a panic.
 
 use image::RgbImage;
-use pacer_core::costmap_io::cost_to_occupancy;
+use pacer_core::costmap_io::OccupancyScale;
 use pacer_core::{Costmap, InputLimits};
 use pacer_data::BevCamera;
 
@@ -107,6 +107,8 @@ pub struct GridGeometry {
     pub origin_y: f64,
     /// Metres per cell.
     pub resolution: f32,
+    /// Costs to occupancy values (0..=98 by default, as the map_server export).
+    pub scale: OccupancyScale,
 }
 
 impl Default for GridGeometry {
@@ -117,14 +119,16 @@ impl Default for GridGeometry {
             origin_x: cam.near_m,
             origin_y: -0.5 * cam.width as f64 * cam.cell_m,
             resolution: cam.cell_m as f32,
+            scale: OccupancyScale::default(),
         }
     }
 }
 
 /// The costmap as an occupancy grid in the robot's frame: grid x runs forward (BEV rows, far
 /// row last), grid y to the left (BEV columns, right column first), so the grid needs no
-/// rotation (costmap_2d ignores an origin's orientation). Costs are graded `round(99 c)`
-/// exactly as the map_server export, masked cells -1 (unknown).
+/// rotation (costmap_2d ignores an origin's orientation). Costs are graded by the geometry's
+/// [`OccupancyScale`] (`round(98 c)` by default) exactly as the map_server export, masked
+/// cells -1 (unknown).
 pub fn occupancy_grid(map: &Costmap, stamp: Time, geo: &GridGeometry) -> OccupancyGrid {
     let (h, w) = (map.height(), map.width());
     let mut data = vec![-1i8; h * w];
@@ -134,7 +138,7 @@ pub fn occupancy_grid(map: &Costmap, stamp: Time, geo: &GridGeometry) -> Occupan
         for i in 0..h {
             let k = (h - 1 - i) * w + (w - 1 - j);
             if mask[k] {
-                data[j * h + i] = cost_to_occupancy(costs[k]) as i8;
+                data[j * h + i] = geo.scale.value(costs[k]) as i8;
             }
         }
     }
@@ -219,9 +223,10 @@ mod tests {
         let g = occupancy_grid(&map, Time { sec: 5, nanosec: 6 }, &geo);
         assert_eq!((g.info.width, g.info.height), (2, 3));
         // Grid (i, j) = data[j * 2 + i] is BEV (row 1 - i, col 2 - j).
-        // j = 0 (right column, col 2): near (row 1) 1.0 -> 99, far (row 0) 0.4 -> 40.
-        // j = 1 (col 1): near masked -> -1, far 0.2 -> 20. j = 2 (col 0): 0.6 -> 59, 0.0 -> 0.
-        assert_eq!(g.data, vec![99, 40, -1, 20, 59, 0]);
+        // round(98 c): j = 0 (right column, col 2): near (row 1) 1.0 -> 98, far (row 0) 0.4 ->
+        // 39.2 -> 39. j = 1 (col 1): near masked -> -1, far 0.2 -> 19.6 -> 20. j = 2 (col 0):
+        // 0.6 -> 58.8 -> 59, 0.0 -> 0.
+        assert_eq!(g.data, vec![98, 39, -1, 20, 59, 0]);
         assert_eq!(g.header.stamp, Time { sec: 5, nanosec: 6 });
         assert_eq!(g.header.frame_id, "base_link");
         assert!((g.info.origin.position.x - 0.40).abs() < 1e-9);
@@ -230,5 +235,12 @@ mod tests {
             "{}",
             g.info.origin.position.y
         );
+        // --max-value 50 --lethal-above 0.9: 1.0 -> 100, 0.4 -> 20, 0.2 -> 10, 0.6 -> 30.
+        let geo = GridGeometry {
+            scale: OccupancyScale::new(50, Some(0.9)).unwrap(),
+            ..geo
+        };
+        let g = occupancy_grid(&map, Time::default(), &geo);
+        assert_eq!(g.data, vec![100, 20, -1, 10, 30, 0]);
     }
 }

@@ -30,6 +30,13 @@ pub struct Args {
     /// Network implementation: `fast` (the CPU inference path) or `burn` (the reference).
     #[arg(long, value_enum, default_value = "fast")]
     pub inference: Inference,
+    /// PGM value of cost 1 (1..=99): cost c is written round(MAX c). 98 keeps every cost a
+    /// graded cost on every Nav2 (99 is inscribed since Nav2 PR #5781, 100 lethal).
+    #[arg(long, default_value_t = pacer_core::costmap_io::NAV2_DEFAULT_MAX_VALUE)]
+    pub max_value: u8,
+    /// Opt-in: costs above this (in [0, 1)) are written 100, lethal (an obstacle).
+    #[arg(long)]
+    pub lethal_above: Option<f32>,
 }
 
 /// Runs `pacer costmap`.
@@ -37,6 +44,8 @@ pub struct Args {
 /// Everything is read and checked before anything is written, and the four outputs are
 /// written as one set, so a failed run leaves an earlier run's files as they were.
 pub fn run(args: Args, limits: &InputLimits) -> anyhow::Result<()> {
+    let scale = pacer_core::costmap_io::OccupancyScale::new(args.max_value, args.lethal_above)
+        .map_err(|e| anyhow::anyhow!("--max-value / --lethal-above: {e}"))?;
     let ctx = PreferenceContext::load_yaml_limited(&args.context, limits)?;
     let model_dir = args.model.clone().unwrap_or_else(bundled_model_dir);
     let gen = load_costmap_model(&model_dir, args.inference, &burn::prelude::Device::flex())
@@ -67,7 +76,7 @@ pub fn run(args: Args, limits: &InputLimits) -> anyhow::Result<()> {
             )
         })?;
     let ms = t.elapsed().as_secs_f64() * 1e3;
-    let written = map.write_all_formats(&args.out, "costmap")?;
+    let written = map.write_all_formats_with(&args.out, "costmap", &scale)?;
     say!(
         "costmap of {w} x {h} (width x height, {} m per cell) from {} pairs in {ms:.1} ms",
         pacer_core::costmap_io::f32_shortest(map.resolution),

@@ -278,6 +278,18 @@ fn costmap_bad_inputs_fail_with_one_line_naming_the_input() {
             &["max-image-side"],
         ),
         case(
+            "max_value_100_is_lethal_not_a_grade",
+            f.costmap("bev.png", "ok.yaml", &["--max-value", "100"]),
+            1,
+            &["--max-value", "1..=99", "--lethal-above"],
+        ),
+        case(
+            "lethal_above_one_is_no_cost",
+            f.costmap("bev.png", "ok.yaml", &["--lethal-above", "1.5"]),
+            1,
+            &["--lethal-above", "1.5", "[0, 1)"],
+        ),
+        case(
             "missing_required_flag",
             vec!["costmap".into(), "--bev".into(), f.p("bev.png")],
             2,

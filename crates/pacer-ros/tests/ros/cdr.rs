@@ -78,7 +78,7 @@ fn messages_match_rosbags_byte_for_byte() {
                     orientation: Quaternion::default(),
                 },
             },
-            data: vec![-1, 0, 20, 40, 59, 99],
+            data: vec![-1, 0, 20, 39, 59, 98],
         },
         "occupancy_grid",
     );
