@@ -20,7 +20,7 @@ pub mod preview;
 pub mod source;
 pub mod world_source;
 
-pub use pacer_world::{bev, layout, samples, splits, texture, world};
+pub use pacer_world::{bev, fusion, layout, samples, splits, texture, world};
 
 pub use bank::{BankConfig, PatchBank};
 pub use bev::{render_bev, render_bev_with, BevCamera, BevRenderer, BevView, Pose};
@@ -28,6 +28,7 @@ pub use dataset::{
     DatasetKind, Example, ExampleConfig, ExampleEngine, ExampleSet, ExampleStream, Phase,
 };
 pub use error::{DataError, Result};
+pub use fusion::{FusedMap, Fusion, RobotRect};
 pub use layout::{Layout, WorldStyle};
 pub use ordering::Ordering;
 pub use source::{FrameSource, ViewSource};

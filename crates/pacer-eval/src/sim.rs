@@ -45,7 +45,7 @@
 use std::f64::consts::{FRAC_PI_2, PI};
 
 use pacer_core::{Cell, Costmap};
-use pacer_data::{BevCamera, BevRenderer, BevView, Pose, World};
+use pacer_data::{BevRenderer, BevView, Pose, World};
 use pacer_plan::{path_cost, IncrementalPlanner, Plan, Planner, PlannerConfig, Region, Unknown};
 use serde::{Deserialize, Serialize};
 
@@ -53,32 +53,9 @@ use crate::error::Result;
 use crate::method::CostmapMethod;
 use crate::tiers::{tier_shares, TierMap};
 
-/// How successive local costmaps are combined into the global one ([`GlobalMap::observe`]).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Fusion {
-    /// Each world cell keeps its newest observation (the default).
-    #[default]
-    Latest,
-    /// Each world cell keeps the mean of all its observations. Meaningful only when a terrain
-    /// gets one cost in every view (the consistent target); under per-view targets it mixes
-    /// costs of different scales.
-    Mean,
-    /// No memory: the robot plans on the current view alone, everything else at the prior.
-    /// The baseline that shows what fusion brings.
-    None,
-}
-
-impl Fusion {
-    /// `latest`, `mean`, `none`.
-    pub fn name(self) -> &'static str {
-        match self {
-            Fusion::Latest => "latest",
-            Fusion::Mean => "mean",
-            Fusion::None => "none",
-        }
-    }
-}
+/// How successive local costmaps are combined into the global one ([`GlobalMap::observe`]);
+/// the rule lives in `pacer_world::fusion`, shared with the ROS node's rolling map.
+pub use pacer_data::{FusedMap, Fusion, RobotRect};
 
 /// Which planner the simulated robot replans with at every step ([`receding_horizon`]).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -294,188 +271,75 @@ impl Window {
     }
 }
 
-/// A world-sized costmap filled from local observations.
+/// A world-sized costmap filled from local observations: a [`FusedMap`] of the world's
+/// pixels (lower-left corner at the world's origin), which it dereferences to.
 #[derive(Debug, Clone)]
 pub struct GlobalMap {
-    /// The map (cells of the world's pixels; unobserved cells invalid).
-    pub map: Costmap,
-    /// Observations per cell since the last [`GlobalMap::clear`] (for [`Fusion::Mean`]).
-    counts: Vec<u32>,
-    /// How observations combine.
-    fusion: Fusion,
-    /// Rows and columns `[row0, row1) x [col0, col1)` that `observe` or `clear` wrote since
-    /// the last [`GlobalMap::take_changed`]; `None` if none.
-    changed: Option<[usize; 4]>,
+    fused: FusedMap,
 }
 
-/// A rectangle in the robot frame: `(fwd_min, fwd_max, left_min, left_max)`, metres.
-pub type RobotRect = (f64, f64, f64, f64);
+impl std::ops::Deref for GlobalMap {
+    type Target = FusedMap;
+    fn deref(&self) -> &FusedMap {
+        &self.fused
+    }
+}
+
+impl std::ops::DerefMut for GlobalMap {
+    fn deref_mut(&mut self) -> &mut FusedMap {
+        &mut self.fused
+    }
+}
 
 impl GlobalMap {
     /// Nothing observed yet.
     pub fn new(world: &World) -> Result<Self> {
-        let (h, w) = (world.height(), world.width());
-        let map = Costmap::new(h, w, vec![0.0; h * w], vec![false; h * w])?
-            .with_geometry(world.legend.resolution_m_per_px, [0.0, 0.0]);
-        Ok(GlobalMap {
-            map,
-            counts: vec![0; h * w],
-            fusion: Fusion::Latest,
-            changed: None,
-        })
+        let fused = FusedMap::new(
+            world.height(),
+            world.width(),
+            world.legend.resolution_m_per_px,
+            [0, 0],
+        )?;
+        Ok(GlobalMap { fused })
     }
 
     /// The same map fusing with `fusion`.
     pub fn with_fusion(mut self, fusion: Fusion) -> Self {
-        self.fusion = fusion;
+        self.fused = self.fused.with_fusion(fusion);
         self
     }
 
-    /// The rectangle of cells that [`GlobalMap::observe`] and [`GlobalMap::clear`] wrote since
-    /// the last call (`None` if none), for [`Window::plan_observed`]; changes made through the public
-    /// `map` field are not tracked.
+    /// The costmap alone.
+    pub fn into_map(self) -> Costmap {
+        self.fused.map
+    }
+
+    /// The rectangle of cells that [`GlobalMap::observe`] and [`FusedMap::clear`] wrote since
+    /// the last call (`None` if none), for [`Window::plan_observed`]; changes made through the
+    /// public `map` field are not tracked.
     pub fn take_changed(&mut self) -> Option<Region> {
-        self.changed.take().map(|[row0, row1, col0, col1]| Region {
-            row0,
-            col0,
-            height: row1 - row0,
-            width: col1 - col0,
-        })
-    }
-
-    /// Grows the changed rectangle by `rows x cols` (non-empty).
-    fn mark_changed(&mut self, rows: std::ops::Range<usize>, cols: std::ops::Range<usize>) {
-        let [r0, r1, c0, c1] = self.changed.unwrap_or([usize::MAX, 0, usize::MAX, 0]);
-        self.changed = Some([
-            r0.min(rows.start),
-            r1.max(rows.end),
-            c0.min(cols.start),
-            c1.max(cols.end),
-        ]);
-    }
-
-    /// Forgets every observation.
-    pub fn clear(&mut self) {
-        let (h, w) = (self.map.height(), self.map.width());
-        self.mark_changed(0..h, 0..w);
-        for (i, n) in self.counts.iter_mut().enumerate() {
-            if *n > 0 {
-                let w = self.map.width();
-                self.map.invalidate((i / w, i % w));
-                *n = 0;
-            }
-        }
-    }
-
-    /// Writes one observation `v` of `cell` under the fusion rule.
-    fn write(&mut self, cell: Cell, v: f32) {
-        let i = cell.0 * self.map.width() + cell.1;
-        let n = self.counts[i];
-        let fused = match (self.fusion, self.map.get(cell)) {
-            (Fusion::Mean, Some(old)) if n > 0 => (old * n as f32 + v) / (n + 1) as f32,
-            _ => v,
-        };
-        self.map.set(cell, fused);
-        self.counts[i] = n.saturating_add(1);
+        self.fused
+            .take_changed()
+            .map(|[row0, row1, col0, col1]| Region {
+                row0,
+                col0,
+                height: row1 - row0,
+                width: col1 - col0,
+            })
     }
 
     /// Writes `local` (the costmap of the BEV seen from `pose`) into the map: each world pixel
-    /// whose centre lies in a valid local cell (and inside `clip`, if given) takes its cost.
-    /// Returns the number of pixels written.
+    /// whose centre lies in a valid local cell (and inside `clip`, if given) takes its cost
+    /// ([`FusedMap::observe`]). Returns the number of pixels written.
     pub fn observe(
         &mut self,
-        world: &World,
+        _world: &World,
         renderer: &BevRenderer,
         pose: &Pose,
         local: &Costmap,
         clip: Option<RobotRect>,
     ) -> usize {
-        let cam = renderer.camera();
-        let (bh, bw) = (cam.height, cam.width);
-        if local.height() != bh || local.width() != bw {
-            return 0;
-        }
-        let res = world.resolution();
-        let wh = world.height();
-        let (s, c) = pose.yaw.sin_cos();
-        let [row0, row1, col0, col1] = view_pixel_box(world, cam, pose);
-        let far = cam.near_m + bh as f64 * cam.cell_m;
-        let half = bw as f64 * 0.5 * cam.cell_m;
-        let mut written = 0;
-        let (lcost, lmask) = (local.costs(), local.mask());
-        // BEV cell (row-major index) of each pixel of a row; OUTSIDE where the pixel's centre
-        // is outside the view (or the clip).
-        const OUTSIDE: u32 = u32::MAX;
-        let mut cells: Vec<u32> = Vec::new();
-        // Per row, the BEV rectangle covers one interval of columns: fwd and left are affine in
-        // x there. Only that interval, grown by a pixel and a BEV cell of slack, is visited; the
-        // per-pixel test below is the exact one, so the slack only costs a few pixels. (The
-        // whole bounding box of a view at 45 degrees is twice the rectangle's area.)
-        let (lo_f, hi_f) = (cam.near_m - cam.cell_m, far + cam.cell_m);
-        let (lo_l, hi_l) = (-half - cam.cell_m, half + cam.cell_m);
-        let span = |k: f64, a: f64, b: f64| -> (f64, f64) {
-            // {dx : a <= k dx <= b}; unbounded when k is (nearly) zero.
-            if k.abs() < 1e-9 {
-                (f64::NEG_INFINITY, f64::INFINITY)
-            } else if k > 0.0 {
-                (a / k, b / k)
-            } else {
-                (b / k, a / k)
-            }
-        };
-        for row in row0..row1 {
-            let y = (wh - row) as f64 * res - 0.5 * res;
-            let dy = y - pose.y;
-            // fwd = dx c + dy s, left = dy c - dx s.
-            let (f0, f1) = span(c, lo_f - dy * s, hi_f - dy * s);
-            let (l0, l1) = span(-s, lo_l - dy * c, hi_l - dy * c);
-            let (dx0, dx1) = (f0.max(l0), f1.min(l1));
-            if dx0 > dx1 {
-                continue;
-            }
-            let first = ((dx0 + pose.x) / res - 1.5).floor().max(col0 as f64);
-            let last = ((dx1 + pose.x) / res + 0.5).ceil().min(col1 as f64);
-            if first >= last {
-                continue;
-            }
-            // Two passes: the projection of the row's pixels into BEV cells (arithmetic only,
-            // the same expressions as before, so the same cells), then the writes. Interleaved,
-            // the loop's codegen spilled its vector registers and ran 2-3x slower.
-            cells.clear();
-            cells.extend((first as usize..last as usize).map(|col| {
-                let x = (col as f64 + 0.5) * res;
-                let (dx, dy) = (x - pose.x, y - pose.y);
-                let fwd = dx * c + dy * s;
-                let left = -dx * s + dy * c;
-                if let Some((f0, f1, l0, l1)) = clip {
-                    if fwd < f0 || fwd >= f1 || left < l0 || left >= l1 {
-                        return OUTSIDE;
-                    }
-                }
-                // floor(t) < 0 iff t < 0, floor(t) >= n iff t >= n for whole n, and for t >= 0
-                // truncation is floor: the same cells as flooring first, without a libm call
-                // per pixel (no SSE4.1 rounding in the baseline target).
-                let bc = bw as f64 * 0.5 - left / cam.cell_m;
-                let up = (fwd - cam.near_m) / cam.cell_m;
-                if !(bc >= 0.0 && up >= 0.0 && bc < bw as f64 && up < bh as f64) {
-                    return OUTSIDE;
-                }
-                ((bh - 1 - up as usize) * bw + bc as usize) as u32
-            }));
-            let (mut lo, mut hi) = (usize::MAX, 0);
-            for (col, &at) in (first as usize..).zip(&cells) {
-                let at = at as usize;
-                if at != OUTSIDE as usize && lmask[at] {
-                    self.write((row, col), lcost[at]);
-                    written += 1;
-                    (lo, hi) = (lo.min(col), col + 1);
-                }
-            }
-            if lo < hi {
-                self.mark_changed(row..row + 1, lo..hi);
-            }
-        }
-        written
+        self.fused.observe(renderer.camera(), pose, local, clip)
     }
 }
 
@@ -750,161 +614,9 @@ pub fn score_run(
     })
 }
 
-/// World pixel rows and columns `[row0, row1, col0, col1]` (half-open, clipped to the world)
-/// of the bounding box of the BEV rectangle seen from `pose`.
-fn view_pixel_box(world: &World, cam: &BevCamera, pose: &Pose) -> [usize; 4] {
-    let res = world.resolution();
-    let (wh, ww) = (world.height(), world.width());
-    let (s, c) = pose.yaw.sin_cos();
-    let far = cam.near_m + cam.height as f64 * cam.cell_m;
-    let half = cam.width as f64 * 0.5 * cam.cell_m;
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for (f, l) in [
-        (cam.near_m, -half),
-        (cam.near_m, half),
-        (far, -half),
-        (far, half),
-    ] {
-        let (x, y) = (pose.x + f * c - l * s, pose.y + f * s + l * c);
-        x0 = x0.min(x);
-        x1 = x1.max(x);
-        y0 = y0.min(y);
-        y1 = y1.max(y);
-    }
-    [
-        (wh as f64 - y1 / res).floor().max(0.0) as usize,
-        ((wh as f64 - y0 / res).ceil().max(0.0) as usize).min(wh),
-        (x0 / res).floor().max(0.0) as usize,
-        ((x1 / res).ceil().max(0.0) as usize).min(ww),
-    ]
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// The observation loop as first written: every pixel of the view's bounding box, cells
-    /// found by flooring. The reference for [`GlobalMap::observe`]'s row intervals.
-    fn observe_reference(
-        g: &mut GlobalMap,
-        world: &World,
-        renderer: &BevRenderer,
-        pose: &Pose,
-        local: &Costmap,
-        clip: Option<RobotRect>,
-    ) -> usize {
-        let cam = renderer.camera();
-        let (bh, bw) = (cam.height, cam.width);
-        let res = world.resolution();
-        let wh = world.height();
-        let (s, c) = pose.yaw.sin_cos();
-        let [row0, row1, col0, col1] = view_pixel_box(world, cam, pose);
-        let mut written = 0;
-        for row in row0..row1 {
-            let y = (wh - row) as f64 * res - 0.5 * res;
-            for col in col0..col1 {
-                let x = (col as f64 + 0.5) * res;
-                let (dx, dy) = (x - pose.x, y - pose.y);
-                let fwd = dx * c + dy * s;
-                let left = -dx * s + dy * c;
-                if let Some((f0, f1, l0, l1)) = clip {
-                    if fwd < f0 || fwd >= f1 || left < l0 || left >= l1 {
-                        continue;
-                    }
-                }
-                let bc = (bw as f64 * 0.5 - left / cam.cell_m).floor();
-                let up = ((fwd - cam.near_m) / cam.cell_m).floor();
-                if bc < 0.0 || up < 0.0 || bc >= bw as f64 || up >= bh as f64 {
-                    continue;
-                }
-                if let Some(v) = local.get((bh - 1 - up as usize, bc as usize)) {
-                    g.write((row, col), v);
-                    written += 1;
-                }
-            }
-        }
-        written
-    }
-
-    #[test]
-    fn observe_writes_what_the_whole_bounding_box_loop_writes() {
-        use pacer_data::{Legend, LegendEntry};
-        let renderer = BevRenderer::new(&BevCamera::default()).unwrap();
-        let cam = renderer.camera();
-        let (bh, bw) = (cam.height, cam.width);
-        // A local costmap where every cell has its own cost and a patterned mask, so a cell
-        // read from the wrong place shows.
-        let n = bh * bw;
-        let local = Costmap::new(
-            bh,
-            bw,
-            (0..n).map(|i| i as f32 / n as f32).collect(),
-            (0..n).map(|i| i % 7 != 3).collect(),
-        )
-        .unwrap();
-        // World resolutions at, below and above the BEV's 5 cm, views from inside the world and
-        // hanging over its edges, headings on and between the axes.
-        for res in [0.05f32, 0.03, 0.08] {
-            let side = 400usize;
-            let legend = Legend {
-                resolution_m_per_px: res,
-                entries: vec![LegendEntry {
-                    index: 0,
-                    name: "grass".into(),
-                    group: pacer_core::TerrainGroup::Campus,
-                    texture: "campus/grass/x.png".into(),
-                }],
-                world: None,
-            };
-            let rgb = image::RgbImage::new(side as u32, side as u32);
-            let world = World::new(rgb, vec![0; side * side], legend).unwrap();
-            let yaws = [
-                0.0, FRAC_PI_2, PI, -FRAC_PI_2, 0.3, 1.0, 2.5, -2.2, 0.79, 3.0,
-            ];
-            for (k, &yaw) in yaws.iter().enumerate() {
-                for cell in [(200, 200), (10, 390), (390, 5), (120 + 7 * k, 260 - 9 * k)] {
-                    for clip in [None, Some((2.6, 6.6, -2.0, 2.0))] {
-                        let pose = pose_of(&world, cell, yaw);
-                        let mut a = GlobalMap::new(&world).unwrap();
-                        let mut b = GlobalMap::new(&world).unwrap();
-                        let na = a.observe(&world, &renderer, &pose, &local, clip);
-                        let nb = observe_reference(&mut b, &world, &renderer, &pose, &local, clip);
-                        assert_eq!(na, nb, "res {res} yaw {yaw} at {cell:?}");
-                        assert_eq!(a.map.costs(), b.map.costs());
-                        assert_eq!(a.map.mask(), b.map.mask());
-                        assert_eq!(a.counts, b.counts);
-                        // The changed rectangle is the bounding box of the written cells.
-                        let written: Vec<Cell> = (0..side * side)
-                            .filter(|&i| b.map.mask()[i])
-                            .map(|i| (i / side, i % side))
-                            .collect();
-                        let bbox = (!written.is_empty()).then(|| {
-                            let r0 = written.iter().map(|c| c.0).min().unwrap();
-                            let r1 = written.iter().map(|c| c.0).max().unwrap() + 1;
-                            let c0 = written.iter().map(|c| c.1).min().unwrap();
-                            let c1 = written.iter().map(|c| c.1).max().unwrap() + 1;
-                            Region {
-                                row0: r0,
-                                col0: c0,
-                                height: r1 - r0,
-                                width: c1 - c0,
-                            }
-                        });
-                        assert_eq!(a.take_changed(), bbox, "res {res} yaw {yaw} at {cell:?}");
-                        assert_eq!(a.take_changed(), None);
-                        a.clear();
-                        let whole = Region {
-                            row0: 0,
-                            col0: 0,
-                            height: side,
-                            width: side,
-                        };
-                        assert_eq!(a.take_changed(), Some(whole));
-                    }
-                }
-            }
-        }
-    }
 
     #[test]
     fn advance_index_walks_path_length() {

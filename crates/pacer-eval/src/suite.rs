@@ -723,7 +723,9 @@ fn method_jobs<'a>(
 ) -> Result<Vec<Job<'a>>> {
     let perception = match cfg.mode {
         SimMode::Full => {
-            let tiled = tiled_map(w.world(), w.source.renderer(), m, sim)?.0.map;
+            let tiled = tiled_map(w.world(), w.source.renderer(), m, sim)?
+                .0
+                .into_map();
             Perception::Tiled(Arc::new(tiled))
         }
         SimMode::Receding => Perception::Method(m),

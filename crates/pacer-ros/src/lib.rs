@@ -6,11 +6,16 @@
 //! - [`msg`]: the message types, CDR-compatible with ROS's;
 //! - [`convert`]: messages to BEVs and masks, costmaps to grids in the robot's frame;
 //! - [`pipeline`]: the context in force and what is done with each message;
-//! - [`node`]: the DDS participant, QoS, latest-frame-wins loop.
+//! - [`node`]: the DDS participant, QoS, latest-frame-wins loop;
+//! - [`fused`]: with `--fuse`, the frames' costs fused into a rolling map in `odom`, and the
+//!   speed zones made from it; [`fuse_node`] its topics; [`nav_msg`] their message types.
 //!
 //! Its own crate, so that the `pacer` CLI does not carry a DDS stack.
 
 pub mod convert;
+pub mod fuse_node;
+pub mod fused;
 pub mod msg;
+pub mod nav_msg;
 pub mod node;
 pub mod pipeline;

@@ -31,6 +31,8 @@ pub struct Topics {
     pub costmap: String,
     /// DDS domain (ROS_DOMAIN_ID).
     pub domain: u16,
+    /// With `--fuse`: the fused map's settings ([`crate::fuse_node`]).
+    pub fuse: Option<crate::fuse_node::FuseSettings>,
 }
 
 impl Default for Topics {
@@ -41,6 +43,7 @@ impl Default for Topics {
             context: "/pacer/context".into(),
             costmap: "/pacer/costmap".into(),
             domain: 0,
+            fuse: None,
         }
     }
 }
@@ -94,8 +97,10 @@ pub struct Stats {
     pub dropped: u64,
     /// Messages refused (bad encoding, size, context...).
     pub rejected: u64,
-    /// Per-frame processing times, ms (the last 1000).
+    /// Per-frame processing times, ms (the last 1000); with `--fuse`, fusing included.
     pub ms: std::collections::VecDeque<f64>,
+    /// The fused map's counters, with `--fuse`.
+    pub fuse: Option<crate::fuse_node::FuseStats>,
 }
 
 /// Takes every sample waiting on `sub`: the newest, and how many older ones it replaced.
@@ -185,16 +190,28 @@ pub fn run(
         topics.context,
         pipeline.pairs()
     );
+    let mut fuser = match topics.fuse.clone() {
+        Some(f) => Some(crate::fuse_node::FuseOutput::new(&mut node, f)?),
+        None => None,
+    };
     let mut stats = Stats::default();
     let mut last_log = Instant::now();
     while !stop() {
         let mut idle = true;
+        if let Some(f) = &mut fuser {
+            idle &= !f.poll_odometry();
+        }
         // The newest context wins; a bad one is logged and the old one stays.
         let (newest_ctx, _) = newest(&ctx_sub, &topics.context, &mut stats.rejected);
         if let Some(m) = newest_ctx {
             idle = false;
             match pipeline.set_context_yaml(&m.data) {
-                Ok(n) => tracing::info!("{}: new context of {n} pairs in force", topics.context),
+                Ok(n) => {
+                    tracing::info!("{}: new context of {n} pairs in force", topics.context);
+                    if let Some(f) = &mut fuser {
+                        f.reset("a new context");
+                    }
+                }
                 Err(e) => {
                     stats.rejected += 1;
                     tracing::error!(
@@ -233,14 +250,20 @@ pub fn run(
                             frame.height
                         );
                     }
-                    if let Err(e) = publisher.publish(p.grid) {
+                    let published = publisher.publish(p.grid);
+                    // After the per-frame grid is out, so that its latency stays; the fused
+                    // map's work counts in the frame's processing time.
+                    let fuse_ms = fuser
+                        .as_mut()
+                        .map_or(0.0, |f| f.frame(frame.header.stamp, &p.costmap));
+                    if let Err(e) = published {
                         tracing::error!("{}: cannot publish: {e:?}", topics.costmap);
                     } else {
                         stats.published += 1;
                         if stats.ms.len() == 1000 {
                             stats.ms.pop_front();
                         }
-                        stats.ms.push_back(p.ms);
+                        stats.ms.push_back(p.ms + fuse_ms);
                         tracing::debug!("frame costed in {:.1} ms", p.ms);
                     }
                 }
@@ -266,5 +289,6 @@ pub fn run(
             std::thread::sleep(Duration::from_millis(1));
         }
     }
+    stats.fuse = fuser.map(|f| f.stats);
     Ok(stats)
 }

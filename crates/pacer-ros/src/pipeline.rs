@@ -29,6 +29,8 @@ pub struct Pipeline {
 pub struct Processed {
     /// The grid to publish.
     pub grid: OccupancyGrid,
+    /// The costmap it was made of (BEV layout), for the fused map.
+    pub costmap: pacer_core::Costmap,
     /// Wall time of conversion + inference + grid, ms.
     pub ms: f64,
     /// Whether the BEV was resized to the network's size.
@@ -106,6 +108,7 @@ impl Pipeline {
         let grid = occupancy_grid(&map, msg.header.stamp, &self.geometry);
         Ok(Processed {
             grid,
+            costmap: map,
             ms: t.elapsed().as_secs_f64() * 1e3,
             resized,
         })

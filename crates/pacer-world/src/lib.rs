@@ -6,13 +6,15 @@
 //! -> [`texture`] (real photographs tiled over the layout, shading) -> [`world`] (an aerial map
 //! with exact per-pixel labels, saved as `world.png` + `labels.png` + `legend.json`) ->
 //! [`bev`] (what a robot at a [`Pose`] sees ahead of it) and [`samples`] (views written for a
-//! person to look at).
+//! person to look at), and [`fusion`], how views seen from poses fill one map (the benchmark's
+//! simulator and the ROS node share it).
 //!
 //! This crate knows nothing about training examples, networks or planning: `pacer-data`
 //! builds its patch banks and examples on top of it.
 
 pub mod bev;
 pub mod error;
+pub mod fusion;
 pub mod layout;
 pub(crate) mod noise;
 pub mod samples;
@@ -22,6 +24,7 @@ pub mod world;
 
 pub use bev::{render_bev, render_bev_with, BevCamera, BevRenderer, BevView, Pose};
 pub use error::{Result, WorldError};
+pub use fusion::{FusedMap, Fusion, RobotRect};
 pub use layout::{Layout, WorldStyle};
 pub use splits::{Split, SplitRole, TerrainSplits, SPLIT_VERSION};
 pub use texture::{PreparedTexture, TexParams};

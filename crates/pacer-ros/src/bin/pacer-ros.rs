@@ -9,6 +9,8 @@ use anyhow::Context as _;
 use clap::Parser;
 use pacer_core::{InputLimits, PreferenceContext};
 use pacer_ros::convert::GridGeometry;
+use pacer_ros::fuse_node::FuseSettings;
+use pacer_ros::fused::{FuseConfig, RollingMap};
 use pacer_ros::node::{run, Topics};
 use pacer_ros::pipeline::Pipeline;
 
@@ -45,6 +47,51 @@ struct Args {
     /// y of the BEV's right edge in that frame (m); default: centred on the robot.
     #[arg(long, allow_hyphen_values = true)]
     origin_y: Option<f64>,
+    /// Grid value of cost 1 (1..=99): cost c is published round(MAX c). 98 keeps every cost a
+    /// graded cost on every Nav2 (99 is inscribed since Nav2 PR #5781, 100 lethal).
+    #[arg(long, default_value_t = pacer_core::costmap_io::NAV2_DEFAULT_MAX_VALUE)]
+    max_value: u8,
+    /// Opt-in: costs above this (in [0, 1)) are published 100, lethal (an obstacle).
+    #[arg(long)]
+    lethal_above: Option<f32>,
+    /// Also fuse every frame into a rolling map centred on the robot in the odometry frame,
+    /// published on --fused-topic (full grids) and <--fused-topic>_updates (changed windows).
+    #[arg(long)]
+    fuse: bool,
+    /// nav_msgs/Odometry topic placing the frames (with --fuse).
+    #[arg(long, default_value = "/odom")]
+    odom_topic: String,
+    /// Fused nav_msgs/OccupancyGrid topic (with --fuse).
+    #[arg(long, default_value = "/pacer/costmap_fused")]
+    fused_topic: String,
+    /// Frame of the odometry and of the fused grid.
+    #[arg(long, default_value = "odom")]
+    odom_frame: String,
+    /// Side of the fused square window, metres.
+    #[arg(long, default_value_t = 20.0)]
+    fuse_size_m: f64,
+    /// Metres per cell of the fused window.
+    #[arg(long, default_value_t = 0.05)]
+    fuse_resolution: f32,
+    /// Full fused grids per second.
+    #[arg(long, default_value_t = 5.0)]
+    fuse_rate_hz: f64,
+    /// Fused-grid updates per second at most.
+    #[arg(long, default_value_t = 30.0)]
+    fuse_update_hz: f64,
+    /// Odometry moving more than this between two frames resets the fused map, metres.
+    #[arg(long, default_value_t = 2.0)]
+    fuse_max_jump_m: f64,
+    /// With --fuse: publish Nav2 speed zones, a speed mask (100 % on cost 0 down to this
+    /// percent on cost 1) and its nav2_msgs/CostmapFilterInfo.
+    #[arg(long)]
+    speed_zones_min_percent: Option<u8>,
+    /// Speed mask topic.
+    #[arg(long, default_value = "/pacer/speed_mask")]
+    speed_mask_topic: String,
+    /// CostmapFilterInfo topic.
+    #[arg(long, default_value = "/pacer/costmap_filter_info")]
+    filter_info_topic: String,
     /// DDS domain (default: $ROS_DOMAIN_ID, else 0).
     #[arg(long)]
     domain_id: Option<u16>,
@@ -84,6 +131,8 @@ fn main() -> ExitCode {
 }
 
 fn go(args: Args) -> anyhow::Result<()> {
+    let scale = pacer_core::costmap_io::OccupancyScale::new(args.max_value, args.lethal_above)
+        .map_err(|e| anyhow::anyhow!("--max-value / --lethal-above: {e}"))?;
     let limits = InputLimits::with_max_side(args.max_image_side)?;
     let ctx = PreferenceContext::load_yaml_limited(&args.context, &limits)?;
     let model_dir = args
@@ -94,6 +143,7 @@ fn go(args: Args) -> anyhow::Result<()> {
         .with_context(|| format!("{}: cannot load the model", model_dir.display()))?;
     let mut geo = GridGeometry {
         frame_id: args.frame_id.clone(),
+        scale,
         ..GridGeometry::default()
     };
     if let Some(x) = args.origin_x {
@@ -107,6 +157,7 @@ fn go(args: Args) -> anyhow::Result<()> {
         .parent()
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from("."));
+    let fuse = fuse_settings(&args, scale, &geo, &limits)?;
     let pipeline = Pipeline::new(model, &ctx, geo, limits, dir)
         .map_err(|e| anyhow::anyhow!("{}: {e}", args.context.display()))?;
     let domain = match args.domain_id {
@@ -124,6 +175,7 @@ fn go(args: Args) -> anyhow::Result<()> {
         context: args.context_topic.clone(),
         costmap: args.costmap_topic.clone(),
         domain,
+        fuse,
     };
     let t0 = Instant::now();
     let until = args.duration_s.map(Duration::from_secs_f64);
@@ -135,8 +187,14 @@ fn go(args: Args) -> anyhow::Result<()> {
         ms.get(((ms.len().max(1) - 1) as f64 * p).round() as usize)
             .copied()
     };
+    let fused = stats.fuse.as_ref().map_or(String::new(), |f| {
+        format!(
+            ", \"fused\": {}, \"fuse_dropped\": {}, \"fuse_resets\": {}, \"bad_odometry\": {}, \"fused_grids\": {}, \"fused_updates\": {}",
+            f.fused, f.dropped, f.resets, f.bad_odometry, f.grids, f.updates
+        )
+    });
     println!(
-        "{{\"published\": {}, \"dropped\": {}, \"rejected\": {}, \"processing_ms_p50\": {}, \"processing_ms_p99\": {}}}",
+        "{{\"published\": {}, \"dropped\": {}, \"rejected\": {}, \"processing_ms_p50\": {}, \"processing_ms_p99\": {}{fused}}}",
         stats.published,
         stats.dropped,
         stats.rejected,
@@ -144,4 +202,56 @@ fn go(args: Args) -> anyhow::Result<()> {
         q(0.99).map_or("null".into(), |v| format!("{v:.2}"))
     );
     Ok(())
+}
+
+/// The `--fuse` settings, checked before the node starts (a window over `--max-image-side`,
+/// bad rates); `None` without `--fuse`.
+fn fuse_settings(
+    args: &Args,
+    scale: pacer_core::costmap_io::OccupancyScale,
+    geo: &GridGeometry,
+    limits: &InputLimits,
+) -> anyhow::Result<Option<FuseSettings>> {
+    if !args.fuse {
+        if args.speed_zones_min_percent.is_some() {
+            anyhow::bail!(
+                "--speed-zones-min-percent needs --fuse (the zones come from the fused map)"
+            );
+        }
+        return Ok(None);
+    }
+    for (name, hz) in [
+        ("--fuse-rate-hz", args.fuse_rate_hz),
+        ("--fuse-update-hz", args.fuse_update_hz),
+    ] {
+        if !(hz.is_finite() && hz > 0.0) {
+            anyhow::bail!("{name} {hz} is not a positive rate");
+        }
+    }
+    if let Some(p) = args.speed_zones_min_percent {
+        if !(1..=100).contains(&p) {
+            anyhow::bail!("--speed-zones-min-percent {p} is not 1..=100");
+        }
+    }
+    let settings = FuseSettings {
+        map: FuseConfig {
+            size_m: args.fuse_size_m,
+            resolution: args.fuse_resolution,
+            frame_id: args.odom_frame.clone(),
+            max_jump_m: args.fuse_max_jump_m,
+            min_speed_percent: args.speed_zones_min_percent,
+            ..FuseConfig::default()
+        },
+        odom_topic: args.odom_topic.clone(),
+        fused_topic: args.fused_topic.clone(),
+        rate_hz: args.fuse_rate_hz,
+        update_hz: args.fuse_update_hz,
+        speed_mask_topic: args.speed_mask_topic.clone(),
+        filter_info_topic: args.filter_info_topic.clone(),
+        scale,
+        geometry: geo.clone(),
+        limits: *limits,
+    };
+    RollingMap::new(settings.map.clone(), limits).map_err(|e| anyhow::anyhow!("--fuse: {e}"))?;
+    Ok(Some(settings))
 }

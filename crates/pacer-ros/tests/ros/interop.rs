@@ -17,7 +17,10 @@ use pacer_ros::convert::{occupancy_grid, GridGeometry};
 use pacer_ros::msg::Time;
 use serde_json::Value;
 
-fn skip_or_fail(why: &str) {
+/// The interop tests share the DDS domain and topic names, so they take turns.
+pub(crate) static ONE_NODE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+pub(crate) fn skip_or_fail(why: &str) {
     assert!(
         std::env::var_os("CI").is_none(),
         "{why}; CI must provide it (.ci/run does)"
@@ -25,7 +28,7 @@ fn skip_or_fail(why: &str) {
     eprintln!("SKIPPED the ROS 2 interop test: {why}");
 }
 
-fn netns() -> Option<String> {
+pub(crate) fn netns() -> Option<String> {
     let ns = std::env::var("PACER_ROS_NETNS").unwrap_or_else(|_| "pacer-ros".into());
     let out = Command::new("ip").args(["netns", "list"]).output().ok()?;
     String::from_utf8_lossy(&out.stdout)
@@ -34,7 +37,7 @@ fn netns() -> Option<String> {
         .then_some(ns)
 }
 
-fn python() -> Option<PathBuf> {
+pub(crate) fn python() -> Option<PathBuf> {
     let p = PathBuf::from(std::env::var_os("PACER_ROS_PYTHON")?);
     let ok = Command::new(&p)
         .args(["-c", "import cyclonedds"])
@@ -44,7 +47,7 @@ fn python() -> Option<PathBuf> {
     ok.then_some(p)
 }
 
-fn context_yaml(dir: &Path, name: &str, pairs: &[([u32; 2], [u32; 2])]) -> PathBuf {
+pub(crate) fn context_yaml(dir: &Path, name: &str, pairs: &[([u32; 2], [u32; 2])]) -> PathBuf {
     let mut y = String::from("pairs:\n");
     for (a, b) in pairs {
         y.push_str(&format!(
@@ -89,6 +92,7 @@ fn the_node_answers_a_cyclone_dds_peer_and_swaps_the_context_live() {
     let Some(py) = python() else {
         return skip_or_fail("no PACER_ROS_PYTHON with the `cyclonedds` package");
     };
+    let _turn = ONE_NODE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     // The demo's view of world seed 7 (= examples/bev/campus_a.png), two terrains' blocks.
     let lib = TerrainLibrary::load(&pacer_core::terrain::bundled_terrain_dir()).unwrap();
     let cfg = pacer_eval::demo::DemoConfig {
@@ -202,7 +206,7 @@ fn the_node_answers_a_cyclone_dds_peer_and_swaps_the_context_live() {
     );
 }
 
-trait OutputLossy {
+pub(crate) trait OutputLossy {
     fn wait_with_output_lossy(self) -> String;
 }
 

@@ -1,6 +1,9 @@
 //! The node's tests, in one binary: CDR bytes against the `rosbags` serialiser, the pipeline
-//! without DDS, and the node end to end against Eclipse Cyclone DDS in a network namespace.
+//! without DDS, the node's fused map against the benchmark's, and the node end to end against
+//! Eclipse Cyclone DDS in a network namespace (per-frame grids; the fused map and speed zones).
 
 mod cdr;
+mod fuse_interop;
+mod fusion;
 mod interop;
 mod pipeline;
