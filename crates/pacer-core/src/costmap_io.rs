@@ -373,8 +373,8 @@ pub fn costmap_from_pgm(
         None if pixels.contains(&99) => 99,
         None => NAV2_DEFAULT_MAX_VALUE,
     };
-    let scale = OccupancyScale::new(max, None)
-        .map_err(|e| format!("pacer_max_value in the YAML: {e}"))?;
+    let scale =
+        OccupancyScale::new(max, None).map_err(|e| format!("pacer_max_value in the YAML: {e}"))?;
     let mut cost = Vec::with_capacity(w * h);
     let mut valid = Vec::with_capacity(w * h);
     for &p in pixels {
@@ -598,7 +598,14 @@ mod tests {
             c = f32::from_bits(c.to_bits() - 1);
             assert!(s.value(c) <= 98);
         }
-        for c in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, -1.0, 2.0, f32::MAX] {
+        for c in [
+            f32::NAN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            -1.0,
+            2.0,
+            f32::MAX,
+        ] {
             assert!(s.value(c) <= 98, "{c}");
         }
     }
