@@ -81,6 +81,9 @@ pub struct FuseStats {
     pub grids: u64,
     /// Updates published.
     pub updates: u64,
+    /// Per-frame time of the fused map (fusing, and publishing what is due), ms (the last
+    /// 1000).
+    pub ms: std::collections::VecDeque<f64>,
 }
 
 fn odom_qos() -> QosPolicies {
@@ -252,7 +255,12 @@ impl FuseOutput {
             }
         }
         self.publish(stamp);
-        t0.elapsed().as_secs_f64() * 1e3
+        let ms = t0.elapsed().as_secs_f64() * 1e3;
+        if self.stats.ms.len() == 1000 {
+            self.stats.ms.pop_front();
+        }
+        self.stats.ms.push_back(ms);
+        ms
     }
 
     fn due(last: Option<Instant>, hz: f64) -> bool {

@@ -188,9 +188,15 @@ fn go(args: Args) -> anyhow::Result<()> {
             .copied()
     };
     let fused = stats.fuse.as_ref().map_or(String::new(), |f| {
+        let mut ms: Vec<f64> = f.ms.iter().copied().collect();
+        ms.sort_by(f64::total_cmp);
+        let q = |p: f64| {
+            ms.get(((ms.len().max(1) - 1) as f64 * p).round() as usize)
+                .map_or("null".into(), |v| format!("{v:.2}"))
+        };
         format!(
-            ", \"fused\": {}, \"fuse_dropped\": {}, \"fuse_resets\": {}, \"bad_odometry\": {}, \"fused_grids\": {}, \"fused_updates\": {}",
-            f.fused, f.dropped, f.resets, f.bad_odometry, f.grids, f.updates
+            ", \"fused\": {}, \"fuse_dropped\": {}, \"fuse_resets\": {}, \"bad_odometry\": {}, \"fused_grids\": {}, \"fused_updates\": {}, \"fuse_ms_p50\": {}, \"fuse_ms_p99\": {}",
+            f.fused, f.dropped, f.resets, f.bad_odometry, f.grids, f.updates, q(0.5), q(0.99)
         )
     });
     println!(
