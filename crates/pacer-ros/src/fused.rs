@@ -116,7 +116,7 @@ impl OdomBuffer {
     /// The newest pose stamped at or before `t`, else the oldest; `None` if empty.
     pub fn at(&self, t: i64) -> Option<Pose> {
         let i = self.poses.partition_point(|&(s, _)| s <= t);
-        let k = i.checked_sub(1).unwrap_or(0);
+        let k = i.saturating_sub(1);
         self.poses.get(k).map(|&(_, p)| p)
     }
 
