@@ -9,13 +9,23 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+# Not in rosbags' stores: registered from their .msg definitions (map_msgs, nav2_msgs).
+EXTRA = {
+    "map_msgs/msg/OccupancyGridUpdate": "std_msgs/Header header\nint32 x\nint32 y\nuint32 width\n"
+                                        "uint32 height\nint8[] data\n",
+    "nav2_msgs/msg/CostmapFilterInfo": "std_msgs/Header header\nuint8 type\nstring filter_mask_topic\n"
+                                       "float32 base\nfloat32 multiplier\n",
+}
 
 
 def main(out: Path):
     out.mkdir(parents=True, exist_ok=True)
     for store, suffix in [(Stores.ROS2_JAZZY, "jazzy"), (Stores.ROS2_HUMBLE, "humble")]:
         ts = get_typestore(store)
+        for name, text in EXTRA.items():
+            ts.register(get_types_from_msg(text, name))
         T = ts.types
         Time = T["builtin_interfaces/msg/Time"]
         Header = T["std_msgs/msg/Header"]
@@ -34,10 +44,31 @@ def main(out: Path):
             ),
             data=np.array([-1, 0, 20, 39, 59, 98], dtype=np.int8),
         )
+        cov = np.arange(36, dtype=np.float64) * 0.5
+        odom = T["nav_msgs/msg/Odometry"](
+            header=Header(stamp=Time(sec=7, nanosec=8), frame_id="odom"), child_frame_id="base_link",
+            pose=T["geometry_msgs/msg/PoseWithCovariance"](
+                pose=Pose(position=T["geometry_msgs/msg/Point"](x=1.5, y=-2.25, z=0.0),
+                          orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.6, w=0.8)),
+                covariance=cov),
+            twist=T["geometry_msgs/msg/TwistWithCovariance"](
+                twist=T["geometry_msgs/msg/Twist"](linear=T["geometry_msgs/msg/Vector3"](x=1.0, y=0.0, z=0.0),
+                                                   angular=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.3)),
+                covariance=cov[::-1].copy()),
+        )
+        update = T["map_msgs/msg/OccupancyGridUpdate"](
+            header=Header(stamp=Time(sec=9, nanosec=10), frame_id="odom"), x=3, y=5, width=2, height=2,
+            data=np.array([49, 49, 98, -1], dtype=np.int8))
+        info = T["nav2_msgs/msg/CostmapFilterInfo"](
+            header=Header(stamp=Time(sec=0, nanosec=0), frame_id="odom"), type=1,
+            filter_mask_topic="/pacer/speed_mask", base=np.float32(0.0), multiplier=np.float32(1.0))
         text = T["std_msgs/msg/String"](data="pairs:\n  - preferred: {file: a.png}\n    other: {file: b.png}\n")
         for name, msg, typ in [("image", image, "sensor_msgs/msg/Image"),
                                ("occupancy_grid", grid, "nav_msgs/msg/OccupancyGrid"),
-                               ("string", text, "std_msgs/msg/String")]:
+                               ("string", text, "std_msgs/msg/String"),
+                               ("odometry", odom, "nav_msgs/msg/Odometry"),
+                               ("occupancy_grid_update", update, "map_msgs/msg/OccupancyGridUpdate"),
+                               ("costmap_filter_info", info, "nav2_msgs/msg/CostmapFilterInfo")]:
             (out / f"{name}_{suffix}.cdr").write_bytes(bytes(ts.serialize_cdr(msg, typ)))
 
 

@@ -1,10 +1,12 @@
 //! Our CDR bytes of each message equal those of `rosbags` (an implementation we did not
-//! write; `tools/reference/ros_cdr.py` made the fixtures), for both distros, and read back.
+//! write; `tools/reference/ros_cdr.py` made the fixtures, registering map_msgs' and nav2_msgs'
+//! two types from their .msg text), for both distros, and read back.
 //! Serialised with `cdr-encoding`, the serializer RustDDS's `DataWriterCdr` uses, after the
 //! 4-byte CDR_LE encapsulation header it writes.
 
 use byteorder::LittleEndian;
 use pacer_ros::msg::*;
+use pacer_ros::nav_msg::*;
 use serde::{de::DeserializeOwned, Serialize};
 
 fn fixture(name: &str) -> Vec<u8> {
@@ -81,6 +83,83 @@ fn messages_match_rosbags_byte_for_byte() {
             data: vec![-1, 0, 20, 39, 59, 98],
         },
         "occupancy_grid",
+    );
+    let cov: Vec<f64> = (0..36).map(|i| f64::from(i) * 0.5).collect();
+    let cov36 = |v: &[f64]| Covariance36 {
+        head: v[..18].try_into().unwrap(),
+        tail: v[18..].try_into().unwrap(),
+    };
+    let reversed: Vec<f64> = cov.iter().rev().copied().collect();
+    check(
+        &Odometry {
+            header: Header {
+                stamp: Time { sec: 7, nanosec: 8 },
+                frame_id: "odom".into(),
+            },
+            child_frame_id: "base_link".into(),
+            pose: PoseWithCovariance {
+                pose: Pose {
+                    position: Point {
+                        x: 1.5,
+                        y: -2.25,
+                        z: 0.0,
+                    },
+                    orientation: Quaternion {
+                        x: 0.0,
+                        y: 0.0,
+                        z: 0.6,
+                        w: 0.8,
+                    },
+                },
+                covariance: cov36(&cov),
+            },
+            twist: TwistWithCovariance {
+                twist: Twist {
+                    linear: Point {
+                        x: 1.0,
+                        y: 0.0,
+                        z: 0.0,
+                    },
+                    angular: Point {
+                        x: 0.0,
+                        y: 0.0,
+                        z: 0.3,
+                    },
+                },
+                covariance: cov36(&reversed),
+            },
+        },
+        "odometry",
+    );
+    check(
+        &OccupancyGridUpdate {
+            header: Header {
+                stamp: Time {
+                    sec: 9,
+                    nanosec: 10,
+                },
+                frame_id: "odom".into(),
+            },
+            x: 3,
+            y: 5,
+            width: 2,
+            height: 2,
+            data: vec![49, 49, 98, -1],
+        },
+        "occupancy_grid_update",
+    );
+    check(
+        &CostmapFilterInfo {
+            header: Header {
+                stamp: Time::default(),
+                frame_id: "odom".into(),
+            },
+            filter_type: SPEED_FILTER_PERCENT,
+            filter_mask_topic: "/pacer/speed_mask".into(),
+            base: 0.0,
+            multiplier: 1.0,
+        },
+        "costmap_filter_info",
     );
     check(
         &StringMsg {
