@@ -279,16 +279,19 @@ impl PreferenceContext {
             path: path.to_path_buf(),
             problem,
         };
-        crate::limits::require_regular_file(path)?;
-        let len = std::fs::metadata(path)
-            .map_err(|e| CoreError::io(path, e))?
-            .len();
+        let file = crate::limits::open_regular_file(path)?;
+        let len = file.metadata().map_err(|e| CoreError::io(path, e))?.len();
         if len > MAX_CONTEXT_FILE_BYTES {
             return Err(ctx_err(format!(
                 "the file is {len} bytes; a context YAML is a few KiB (limit {MAX_CONTEXT_FILE_BYTES})"
             )));
         }
-        let text = std::fs::read_to_string(path).map_err(|e| CoreError::io(path, e))?;
+        let mut text = String::new();
+        std::io::Read::read_to_string(
+            &mut std::io::Read::take(file, MAX_CONTEXT_FILE_BYTES + 1),
+            &mut text,
+        )
+        .map_err(|e| CoreError::io(path, e))?;
         let base = path.parent().unwrap_or(std::path::Path::new("."));
         Self::from_yaml_text(&text, base, path, limits)
     }
@@ -300,6 +303,19 @@ impl PreferenceContext {
         base: &std::path::Path,
         path: &std::path::Path,
         limits: &InputLimits,
+    ) -> Result<Self> {
+        Self::from_yaml_text_resolved(text, base, path, limits, &|p| Ok(base.join(p)))
+    }
+
+    /// [`Self::from_yaml_text`] whose patch files are found by `resolve` (a path as the YAML
+    /// writes it to the file to open, or why it may not be opened): how a server confines the
+    /// files a message may name to one folder.
+    pub fn from_yaml_text_resolved(
+        text: &str,
+        base: &std::path::Path,
+        path: &std::path::Path,
+        limits: &InputLimits,
+        resolve: &PatchResolver<'_>,
     ) -> Result<Self> {
         let ctx_err = |problem: String| CoreError::Context {
             path: path.to_path_buf(),
@@ -318,7 +334,7 @@ impl PreferenceContext {
         for (i, entry) in file.pairs.iter().enumerate() {
             // The identity the cycle check uses also groups the patches into terrains.
             let load = |side: &str, e: &PatchEntry| {
-                load_patch(base, e, file.patch_size, limits)
+                load_patch(resolve, e, file.patch_size, limits)
                     .map(|p| p.with_terrain(e.identity(base)))
                     .map_err(|p| ctx_err(format!("pair {i} {side}: {p}")))
             };
@@ -354,18 +370,24 @@ impl ContextFile {
     }
 }
 
+/// Finds the file a patch entry names: the path as written to the path to open, or the reason
+/// it may not be opened.
+pub type PatchResolver<'a> =
+    dyn Fn(&std::path::Path) -> std::result::Result<std::path::PathBuf, String> + 'a;
+
 fn load_patch(
-    base: &std::path::Path,
+    resolve: &PatchResolver<'_>,
     e: &PatchEntry,
     size: u32,
     limits: &InputLimits,
 ) -> std::result::Result<Patch, String> {
-    let (img_path, crop) = match (&e.file, &e.image, e.crop) {
-        (Some(f), None, None) => (base.join(f), None),
-        (None, Some(i), Some(c)) => (base.join(i), Some(c)),
-        (None, Some(i), None) => (base.join(i), None),
+    let (named, crop) = match (&e.file, &e.image, e.crop) {
+        (Some(f), None, None) => (f, None),
+        (None, Some(i), Some(c)) => (i, Some(c)),
+        (None, Some(i), None) => (i, None),
         _ => return Err("give either `file`, or `image` with an optional `crop`".into()),
     };
+    let img_path = resolve(named)?;
     let full = limits
         .read_rgb(&img_path, "patch image")
         .map_err(|err| err.to_string())?;

@@ -80,9 +80,12 @@ impl InputLimits {
             path: path.to_path_buf(),
             source,
         };
-        require_regular_file(path)?;
-        let reader = ImageReader::open(path)
-            .map_err(|e| CoreError::io(path, e))?
+        let file = open_regular_file(path)?;
+        let mut reader = ImageReader::new(std::io::BufReader::new(file));
+        if let Ok(format) = image::ImageFormat::from_path(path) {
+            reader.set_format(format);
+        }
+        let reader = reader
             .with_guessed_format()
             .map_err(|e| CoreError::io(path, e))?;
         self.decode(reader, what).map_err(|e| match e {
@@ -155,6 +158,38 @@ enum Decode {
     Dims(String),
 }
 
+/// Opens `path` for reading if it is a regular file (links followed), else fails naming it.
+/// The open itself does not block (`O_NONBLOCK`, which regular files ignore) and the check is
+/// made on the opened handle, so a file swapped for a FIFO between a check and the open cannot
+/// freeze the reader either.
+pub fn open_regular_file(path: &Path) -> Result<std::fs::File> {
+    let mut options = std::fs::OpenOptions::new();
+    options.read(true);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::OpenOptionsExt;
+        options.custom_flags(libc::O_NONBLOCK | libc::O_NOCTTY);
+    }
+    let file = options.open(path).map_err(|e| CoreError::io(path, e))?;
+    let meta = file.metadata().map_err(|e| CoreError::io(path, e))?;
+    if meta.is_file() {
+        return Ok(file);
+    }
+    Err(not_regular(path, &meta))
+}
+
+fn not_regular(path: &Path, meta: &std::fs::Metadata) -> CoreError {
+    let kind = if meta.is_dir() {
+        "a folder"
+    } else {
+        "not a regular file (a FIFO, socket or device)"
+    };
+    CoreError::format(
+        path,
+        format!("is {kind}; inputs are read from regular files only"),
+    )
+}
+
 /// Fails unless `path` names a regular file (links followed). Opening a FIFO blocks until a
 /// writer comes, and a device can be read for ever, so every file an input names (by a user,
 /// or by a message over the network) is checked before it is opened.
@@ -163,15 +198,7 @@ pub fn require_regular_file(path: &Path) -> Result<()> {
     if meta.is_file() {
         return Ok(());
     }
-    let kind = if meta.is_dir() {
-        "a folder"
-    } else {
-        "not a regular file (a FIFO, socket or device)"
-    };
-    Err(CoreError::format(
-        path,
-        format!("is {kind}; inputs are read from regular files only"),
-    ))
+    Err(not_regular(path, &meta))
 }
 
 #[cfg(test)]

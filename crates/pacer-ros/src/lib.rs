@@ -6,11 +6,17 @@
 //! - [`msg`]: the message types, CDR-compatible with ROS's;
 //! - [`convert`]: messages to BEVs and masks, costmaps to grids in the robot's frame;
 //! - [`pipeline`]: the context in force and what is done with each message;
-//! - [`node`]: the DDS participant, QoS, latest-frame-wins loop.
+//! - [`node`]: the DDS participant, QoS, latest-frame-wins loop;
+//! - [`context_dir`]: the folder a context received over DDS may read patches from;
+//! - [`mask`]: the mask in force and the size rule for replacing it;
+//! - [`watch`]: frames that never arrived whole, and rate-limited complaints.
 //!
 //! Its own crate, so that the `pacer` CLI does not carry a DDS stack.
 
+pub mod context_dir;
 pub mod convert;
+pub mod mask;
 pub mod msg;
 pub mod node;
 pub mod pipeline;
+pub mod watch;

@@ -4,7 +4,9 @@
 //! One loop thread polls the subscriptions: contexts and masks first (so a frame that arrives
 //! with a context change is costed under the new one), then it drains the BEV reader and keeps
 //! only the newest frame, counting the others as dropped. The BEV reader keeps at most
-//! [`BEV_DEPTH`] samples, so nothing queues without bound while a frame is processed.
+//! [`BEV_DEPTH`] samples, so nothing queues without bound while a frame is processed. Frames
+//! that never arrived whole show as gaps in their writer's numbering and are counted as lost
+//! ([`crate::watch`]); complaints about bad input are logged at a rate limit.
 
 use std::time::{Duration, Instant};
 
@@ -13,6 +15,10 @@ use ros2_client::{Context, ContextOptions, MessageTypeName, Name, Node, NodeName
 
 use crate::msg::{Image, OccupancyGrid, StringMsg};
 use crate::pipeline::Pipeline;
+use crate::watch::{Complaints, Gaps};
+
+/// The shortest interval between two log lines about the same kind of bad input.
+pub const COMPLAINT_INTERVAL: Duration = Duration::from_secs(5);
 
 /// Samples the BEV reader holds: frames beyond it are overwritten by DDS, the rest are
 /// drained and all but the newest counted as dropped.
@@ -94,29 +100,39 @@ pub struct Stats {
     pub dropped: u64,
     /// Messages refused (bad encoding, size, context...).
     pub rejected: u64,
+    /// Frames that never arrived whole (gaps in their writer's numbering): lost in transport,
+    /// as a frame of many megabytes is, or overwritten in the reader's queue.
+    pub lost: u64,
     /// Per-frame processing times, ms (the last 1000).
     pub ms: std::collections::VecDeque<f64>,
 }
 
-/// Takes every sample waiting on `sub`: the newest, and how many older ones it replaced.
-/// Unreadable samples are logged and counted in `rejected`.
+/// Takes every sample waiting on `sub`: the newest, how many older ones it replaced, and how
+/// many never arrived (gaps in the numbering, recorded in `gaps`). Unreadable samples are
+/// logged and counted in `rejected`.
 fn newest<T: serde::de::DeserializeOwned + 'static>(
     sub: &ros2_client::Subscription<T>,
     topic: &str,
     rejected: &mut u64,
-) -> (Option<T>, u64) {
-    let (mut last, mut skipped) = (None, 0);
+    gaps: &mut Gaps,
+    complaints: &mut Complaints,
+) -> (Option<T>, u64, u64) {
+    let (mut last, mut skipped, mut lost) = (None, 0, 0);
     loop {
         match sub.take() {
-            Ok(Some((m, _))) => {
+            Ok(Some((m, info))) => {
+                let id = info.sample_identity();
+                lost += gaps.record(id.writer_guid, id.sequence_number.into());
                 if last.replace(m).is_some() {
                     skipped += 1;
                 }
             }
-            Ok(None) => return (last, skipped),
+            Ok(None) => return (last, skipped, lost),
             Err(e) => {
                 *rejected += 1;
-                tracing::error!("{topic}: unreadable message: {e:?}");
+                complaints.warn("unreadable", || {
+                    format!("{topic}: unreadable message: {e:?}")
+                });
             }
         }
     }
@@ -186,21 +202,31 @@ pub fn run(
         pipeline.pairs()
     );
     let mut stats = Stats::default();
+    let mut complaints = Complaints::new(COMPLAINT_INTERVAL);
+    let (mut ctx_gaps, mut bev_gaps) = (Gaps::default(), Gaps::default());
     let mut last_log = Instant::now();
     while !stop() {
         let mut idle = true;
         // The newest context wins; a bad one is logged and the old one stays.
-        let (newest_ctx, _) = newest(&ctx_sub, &topics.context, &mut stats.rejected);
+        let (newest_ctx, _, _) = newest(
+            &ctx_sub,
+            &topics.context,
+            &mut stats.rejected,
+            &mut ctx_gaps,
+            &mut complaints,
+        );
         if let Some(m) = newest_ctx {
             idle = false;
             match pipeline.set_context_yaml(&m.data) {
                 Ok(n) => tracing::info!("{}: new context of {n} pairs in force", topics.context),
                 Err(e) => {
                     stats.rejected += 1;
-                    tracing::error!(
-                        "{}: context refused, the old one stays: {e}",
-                        topics.context
-                    );
+                    complaints.warn("context", || {
+                        format!(
+                            "{}: context refused, the old one stays: {e}",
+                            topics.context
+                        )
+                    });
                 }
             }
         }
@@ -214,17 +240,35 @@ pub fn run(
                     Ok(()) => tracing::info!("new mask in force"),
                     Err(e) => {
                         stats.rejected += 1;
-                        tracing::error!("mask refused: {e}");
+                        complaints.warn("mask", || format!("mask refused: {e}"));
                     }
                 }
             }
         }
-        let (frame, skipped) = newest(&bev_sub, &topics.bev, &mut stats.rejected);
+        let (frame, skipped, lost) = newest(
+            &bev_sub,
+            &topics.bev,
+            &mut stats.rejected,
+            &mut bev_gaps,
+            &mut complaints,
+        );
         stats.dropped += skipped;
+        if lost > 0 {
+            stats.lost += lost;
+            complaints.warn("lost", || {
+                format!(
+                    "{}: {} frames in all never arrived whole (a frame of many MB sent best                      effort loses UDP fragments; send BEVs of the network's size)",
+                    topics.bev, stats.lost
+                )
+            });
+        }
         if let Some(frame) = frame {
             idle = false;
             match pipeline.process(&frame) {
                 Ok(p) => {
+                    if let Some(why) = &p.unmasked {
+                        complaints.warn("unmasked", || format!("{}: {why}", topics.bev));
+                    }
                     if p.resized {
                         tracing::warn!(
                             "{}: the BEV is {} x {}, resized to the network's size",
@@ -246,7 +290,7 @@ pub fn run(
                 }
                 Err(e) => {
                     stats.rejected += 1;
-                    tracing::error!("{}: frame refused: {e}", topics.bev);
+                    complaints.warn("frame", || format!("{}: frame refused: {e}", topics.bev));
                 }
             }
         }
@@ -254,10 +298,11 @@ pub fn run(
             let mut ms: Vec<f64> = stats.ms.iter().copied().collect();
             ms.sort_by(f64::total_cmp);
             tracing::info!(
-                "{} published, {} dropped, {} refused; processing median {:.1} ms",
+                "{} published, {} dropped, {} refused, {} lost; processing median {:.1} ms",
                 stats.published,
                 stats.dropped,
                 stats.rejected,
+                stats.lost,
                 ms[ms.len() / 2]
             );
             last_log = Instant::now();

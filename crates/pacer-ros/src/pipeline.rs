@@ -1,9 +1,14 @@
 //! [`Pipeline`]: what the node does with each message, without DDS: a BEV frame becomes a
 //! costmap grid under the context in force; a context message replaces the context only if it
 //! is valid (else the old one stays, and the reason is returned); a mask message replaces the
-//! mask. The context is encoded once per change (the fast path's cached context).
+//! mask if it has the frames' size ([`MaskSlot`]). The patches a context message names are read
+//! only inside the [`ContextDir`]. The context is encoded once per change (the fast path's
+//! cached context).
 
 use std::path::PathBuf;
+
+use crate::context_dir::ContextDir;
+use crate::mask::{MaskFor, MaskSlot};
 use std::time::Instant;
 
 use pacer_core::{InputLimits, PreferenceContext};
@@ -18,10 +23,10 @@ pub struct Pipeline {
     model: FastGenerator,
     context: EncodedContext,
     pairs: usize,
-    mask: Option<(u32, u32, Vec<bool>)>,
+    mask: MaskSlot,
     geometry: GridGeometry,
     limits: InputLimits,
-    context_dir: PathBuf,
+    context_dir: ContextDir,
 }
 
 /// One processed frame.
@@ -33,11 +38,13 @@ pub struct Processed {
     pub ms: f64,
     /// Whether the BEV was resized to the network's size.
     pub resized: bool,
+    /// Why the mask in force was not applied (its size differs from the frame's).
+    pub unmasked: Option<String>,
 }
 
 impl Pipeline {
     /// A pipeline of `model` with `context` in force; patch paths of contexts that arrive as
-    /// text are relative to `context_dir`.
+    /// text are relative to `context_dir` and must lie inside it.
     pub fn new(
         model: FastGenerator,
         context: &PreferenceContext,
@@ -45,12 +52,13 @@ impl Pipeline {
         limits: InputLimits,
         context_dir: PathBuf,
     ) -> Result<Self, String> {
+        let context_dir = ContextDir::new(&context_dir)?;
         let encoded = encode(&model, context)?;
         Ok(Pipeline {
             model,
             context: encoded,
             pairs: context.len(),
-            mask: None,
+            mask: MaskSlot::default(),
             geometry,
             limits,
             context_dir,
@@ -65,11 +73,13 @@ impl Pipeline {
     /// Replaces the context with the YAML `text` (paths relative to the context folder); on
     /// any problem the old context stays and the reason comes back.
     pub fn set_context_yaml(&mut self, text: &str) -> Result<usize, String> {
-        let ctx = PreferenceContext::from_yaml_text(
+        let dir = &self.context_dir;
+        let ctx = PreferenceContext::from_yaml_text_resolved(
             text,
-            &self.context_dir,
+            dir.root(),
             std::path::Path::new("<context message>"),
             &self.limits,
+            &|p| dir.resolve(p),
         )
         .map_err(|e| e.to_string())?;
         self.context = encode(&self.model, &ctx)?;
@@ -77,14 +87,14 @@ impl Pipeline {
         Ok(self.pairs)
     }
 
-    /// Replaces the mask (mono8, non-zero = valid) used for the BEVs of its size.
+    /// Replaces the mask (mono8, non-zero = valid) if it has the frames' size; else the old
+    /// mask stays and the reason comes back.
     pub fn set_mask(&mut self, msg: &Image) -> Result<(), String> {
         let m = mask_of(msg, &self.limits)?;
         if let Some(p) = pacer_model::fit::mask_problem(&m) {
             return Err(p);
         }
-        self.mask = Some((msg.width, msg.height, m));
-        Ok(())
+        self.mask.offer(msg.width, msg.height, m)
     }
 
     /// The costmap grid of one BEV frame, stamped with the frame's stamp.
@@ -93,9 +103,10 @@ impl Pipeline {
         let bev = bev_of(msg, &self.limits)?;
         let (w, h) = bev.dimensions();
         let resized = pacer_model::fit::size_rule(w, h)?;
-        let valid = match &self.mask {
-            Some((mw, mh, m)) if (*mw, *mh) == (w, h) => m.clone(),
-            _ => vec![true; (w * h) as usize],
+        let (valid, unmasked) = match self.mask.for_frame(w, h) {
+            MaskFor::Mask(m) => (m.to_vec(), None),
+            MaskFor::None => (vec![true; (w * h) as usize], None),
+            MaskFor::Mismatch(why) => (vec![true; (w * h) as usize], Some(why)),
         };
         let fitted = pacer_model::fit_bev(bev, valid).map_err(|e| e.to_string())?;
         let map = self
@@ -108,6 +119,7 @@ impl Pipeline {
             grid,
             ms: t.elapsed().as_secs_f64() * 1e3,
             resized,
+            unmasked,
         })
     }
 }

@@ -17,10 +17,13 @@ use pacer_ros::pipeline::Pipeline;
 #[derive(Debug, Parser)]
 #[command(name = "pacer-ros", version, about)]
 struct Args {
-    /// Preference context YAML in force at start (as `pacer costmap --context`); contexts sent
-    /// on the context topic resolve their patch paths against this file's folder.
+    /// Preference context YAML in force at start (as `pacer costmap --context`).
     #[arg(long)]
     context: PathBuf,
+    /// The folder contexts sent on the context topic may read patches from: their patch paths
+    /// are relative to it and must name regular files inside it. Default: --context's folder.
+    #[arg(long)]
+    context_dir: Option<PathBuf>,
     /// Model directory (config.json + model.safetensors); default: the shipped weights.
     #[arg(long)]
     model: Option<PathBuf>,
@@ -103,10 +106,12 @@ fn go(args: Args) -> anyhow::Result<()> {
         geo.origin_y = y;
     }
     let dir = args
-        .context
-        .parent()
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from("."));
+        .context_dir
+        .clone()
+        .unwrap_or_else(|| match args.context.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+            _ => PathBuf::from("."),
+        });
     let pipeline = Pipeline::new(model, &ctx, geo, limits, dir)
         .map_err(|e| anyhow::anyhow!("{}: {e}", args.context.display()))?;
     let domain = match args.domain_id {
@@ -136,10 +141,11 @@ fn go(args: Args) -> anyhow::Result<()> {
             .copied()
     };
     println!(
-        "{{\"published\": {}, \"dropped\": {}, \"rejected\": {}, \"processing_ms_p50\": {}, \"processing_ms_p99\": {}}}",
+        "{{\"published\": {}, \"dropped\": {}, \"rejected\": {}, \"lost\": {}, \"processing_ms_p50\": {}, \"processing_ms_p99\": {}}}",
         stats.published,
         stats.dropped,
         stats.rejected,
+        stats.lost,
         q(0.5).map_or("null".into(), |v| format!("{v:.2}")),
         q(0.99).map_or("null".into(), |v| format!("{v:.2}"))
     );

@@ -17,7 +17,14 @@ use pacer_ros::convert::{occupancy_grid, GridGeometry};
 use pacer_ros::msg::Time;
 use serde_json::Value;
 
-fn skip_or_fail(why: &str) {
+/// The DDS tests share one domain and the default topic names: they take turns, or one's peer
+/// would talk to the other's node.
+pub(crate) fn dds_turn() -> std::sync::MutexGuard<'static, ()> {
+    static TURN: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    TURN.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+pub(crate) fn skip_or_fail(why: &str) {
     assert!(
         std::env::var_os("CI").is_none(),
         "{why}; CI must provide it (.ci/run does)"
@@ -25,7 +32,7 @@ fn skip_or_fail(why: &str) {
     eprintln!("SKIPPED the ROS 2 interop test: {why}");
 }
 
-fn netns() -> Option<String> {
+pub(crate) fn netns() -> Option<String> {
     let ns = std::env::var("PACER_ROS_NETNS").unwrap_or_else(|_| "pacer-ros".into());
     let out = Command::new("ip").args(["netns", "list"]).output().ok()?;
     String::from_utf8_lossy(&out.stdout)
@@ -34,7 +41,7 @@ fn netns() -> Option<String> {
         .then_some(ns)
 }
 
-fn python() -> Option<PathBuf> {
+pub(crate) fn python() -> Option<PathBuf> {
     let p = PathBuf::from(std::env::var_os("PACER_ROS_PYTHON")?);
     let ok = Command::new(&p)
         .args(["-c", "import cyclonedds"])
@@ -57,7 +64,7 @@ fn context_yaml(dir: &Path, name: &str, pairs: &[([u32; 2], [u32; 2])]) -> PathB
     p
 }
 
-fn grid_data(v: &Value) -> Vec<i8> {
+pub(crate) fn grid_data(v: &Value) -> Vec<i8> {
     v["data"]
         .as_array()
         .unwrap()
@@ -89,6 +96,7 @@ fn the_node_answers_a_cyclone_dds_peer_and_swaps_the_context_live() {
     let Some(py) = python() else {
         return skip_or_fail("no PACER_ROS_PYTHON with the `cyclonedds` package");
     };
+    let _turn = dds_turn();
     // The demo's view of world seed 7 (= examples/bev/campus_a.png), two terrains' blocks.
     let lib = TerrainLibrary::load(&pacer_core::terrain::bundled_terrain_dir()).unwrap();
     let cfg = pacer_eval::demo::DemoConfig {
@@ -122,13 +130,6 @@ fn the_node_answers_a_cyclone_dds_peer_and_swaps_the_context_live() {
         .stderr(Stdio::piped())
         .spawn()
         .expect("the node starts");
-    struct Kill(std::process::Child);
-    impl Drop for Kill {
-        fn drop(&mut self) {
-            let _ = self.0.kill();
-            let _ = self.0.wait();
-        }
-    }
     let mut node = Kill(node);
     let out = dir.path().join("out.json");
     let peer_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/ros/peer");
@@ -202,7 +203,17 @@ fn the_node_answers_a_cyclone_dds_peer_and_swaps_the_context_live() {
     );
 }
 
-trait OutputLossy {
+/// A child process killed when the test ends, passed or not.
+pub(crate) struct Kill(pub(crate) std::process::Child);
+
+impl Drop for Kill {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+pub(crate) trait OutputLossy {
     fn wait_with_output_lossy(self) -> String;
 }
 
