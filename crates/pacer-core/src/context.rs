@@ -366,6 +366,21 @@ impl ContextFile {
                 self.patch_size
             ));
         }
+        for (i, pair) in self.pairs.iter().enumerate() {
+            for (side, e) in [("preferred", &pair.preferred), ("other", &pair.other)] {
+                if e.terrain.as_deref().is_some_and(|t| t.trim().is_empty()) {
+                    return Err(format!(
+                        "pair {i} {side}: `terrain` is empty; give the terrain's name or leave \
+                         the key out"
+                    ));
+                }
+                for (key, p) in [("file", &e.file), ("image", &e.image)] {
+                    if p.as_ref().is_some_and(|p| p.as_os_str().is_empty()) {
+                        return Err(format!("pair {i} {side}: `{key}` is an empty path"));
+                    }
+                }
+            }
+        }
         check_acyclic(&self.pairs, base)
     }
 }
@@ -408,9 +423,13 @@ pub fn crop_patch(
     let (mut img, source) = match crop {
         None => (full.clone(), source.to_string()),
         Some([x, y, w, h]) => {
-            if w == 0
-                || h == 0
-                || x.saturating_add(w) > full.width()
+            if w == 0 || h == 0 {
+                return Err(format!(
+                    "crop [{x}, {y}, {w}, {h}] is empty: its width and height ([x, y, w, h]) \
+                     must be at least 1 px"
+                ));
+            }
+            if x.saturating_add(w) > full.width()
                 || y.saturating_add(h) > full.height()
             {
                 return Err(format!(
@@ -602,6 +621,18 @@ mod tests {
             ("pairs:\n  - preferred: {file: a.png}\n    other: {file: a.png}\n", "cycle"),
             ("pairs:\n  - preferred: {}\n    other: {file: a.png}\n", "either"),
             ("nonsense: 1\n", "bad YAML"),
+            (
+                "pairs:\n  - preferred: {file: a.png}\n    other: {image: frame.png, crop: [0, 0, 0, 0]}\n",
+                "crop [0, 0, 0, 0] is empty",
+            ),
+            (
+                "pairs:\n  - preferred: {file: a.png, terrain: ''}\n    other: {file: b.png}\n",
+                "pair 0 preferred: `terrain` is empty",
+            ),
+            (
+                "pairs:\n  - preferred: {file: ''}\n    other: {file: b.png}\n",
+                "pair 0 preferred: `file` is an empty path",
+            ),
         ];
         for (yaml, needle) in cases {
             let p = write_ctx(dir.path(), yaml);

@@ -81,7 +81,8 @@ impl Costmap {
     /// so a header that claims more cells than the file holds is an error, never an allocation
     /// of the claimed size.
     pub fn read_npy_limited(path: &Path, limits: &InputLimits) -> Result<Costmap> {
-        let file = std::fs::File::open(path).map_err(|e| CoreError::io(path, e))?;
+        // A device (/dev/zero) has no length to check and reads for ever: regular files only.
+        let file = crate::limits::open_regular_file(path)?;
         let len = file.metadata().map_err(|e| CoreError::io(path, e))?.len();
         let max_len = 4 * limits.max_cells() + (1 << 16);
         if len > max_len {
@@ -104,6 +105,10 @@ impl Costmap {
         bytes: &[u8],
         limits: &InputLimits,
     ) -> std::result::Result<Costmap, String> {
+        // Viewed in place, the data must be in this machine's byte order; a big-endian file
+        // (`>f4`, as NumPy writes on some machines) is swapped into a copy first.
+        let swapped = big_endian_f4_as_native(bytes);
+        let bytes = swapped.as_deref().unwrap_or(bytes);
         let arr = ArrayView2::<f32>::view_npy(bytes).map_err(|e| {
             format!(
                 "not a 2-D float32 .npy array of the size its header says ({e}; the file has {} bytes)",
@@ -189,7 +194,8 @@ impl Costmap {
     }
 
     /// Writes `DIR/STEM.png`, `.npy`, `.yaml` and `.pgm` (every format pacer exports) as one
-    /// set: either all four are replaced or, if any of them cannot be written, none is; returns
+    /// set ([`crate::set_dir::write_set_dir`]): a reader sees the four old files or the four
+    /// new ones, also when the writer is killed; if any cannot be written, none changes. Returns
     /// the paths written.
     pub fn write_all_formats(&self, dir: &Path, stem: &str) -> Result<Vec<PathBuf>> {
         let png = dir.join(format!("{stem}.png"));
@@ -198,13 +204,16 @@ impl Costmap {
         let pgm = dir.join(format!("{stem}.pgm"));
         let (yaml_bytes, pgm_bytes) = self.nav2_bytes(&format!("{stem}.pgm"))?;
         let files = vec![
-            (png, png_bytes(&heatmap_image(self))?),
-            (npy, self.npy_bytes()?),
-            (pgm, pgm_bytes),
-            (yaml, yaml_bytes),
+            (format!("{stem}.png"), png_bytes(&heatmap_image(self))?),
+            (format!("{stem}.npy"), self.npy_bytes()?),
+            (format!("{stem}.pgm"), pgm_bytes),
+            (format!("{stem}.yaml"), yaml_bytes),
         ];
-        atomic_write_set(&files)?;
-        Ok(files.into_iter().map(|(p, _)| p).collect())
+        let members: Vec<&str> = files.iter().map(|(n, _)| n.as_str()).collect();
+        crate::set_dir::write_set_dir(dir, &members, |staging| {
+            crate::set_dir::write_files(staging, &files)
+        })?;
+        Ok(vec![png, npy, pgm, yaml])
     }
 
     /// Reads a Nav2 YAML + PGM pair written by [`Costmap::write_nav2`] (raw mode, binary P5),
@@ -215,13 +224,20 @@ impl Costmap {
 
     /// [`Self::read_nav2`] under explicit limits (the PGM's size is checked before reading).
     pub fn read_nav2_limited(yaml_path: &Path, limits: &InputLimits) -> Result<Costmap> {
-        let text = std::fs::read_to_string(yaml_path).map_err(|e| CoreError::io(yaml_path, e))?;
+        let mut text = String::new();
+        std::io::Read::read_to_string(
+            &mut std::io::Read::take(crate::limits::open_regular_file(yaml_path)?, 1 << 20),
+            &mut text,
+        )
+        .map_err(|e| CoreError::io(yaml_path, e))?;
         let yaml = parse_nav2_yaml(&text).map_err(|p| CoreError::format(yaml_path, p))?;
         let pgm_path: PathBuf = yaml_path
             .parent()
             .unwrap_or(Path::new("."))
             .join(&yaml.image);
-        let len = std::fs::metadata(&pgm_path)
+        let pgm_file = crate::limits::open_regular_file(&pgm_path)?;
+        let len = pgm_file
+            .metadata()
             .map_err(|e| CoreError::io(&pgm_path, e))?
             .len();
         if len > limits.max_cells() + 1024 {
@@ -234,9 +250,37 @@ impl Costmap {
                 ),
             ));
         }
-        let bytes = std::fs::read(&pgm_path).map_err(|e| CoreError::io(&pgm_path, e))?;
+        let mut bytes = Vec::with_capacity(len as usize);
+        std::io::Read::read_to_end(&mut std::io::Read::take(pgm_file, len), &mut bytes)
+            .map_err(|e| CoreError::io(&pgm_path, e))?;
         costmap_from_pgm(&bytes, &yaml, limits).map_err(|p| CoreError::format(&pgm_path, p))
     }
+}
+
+/// The bytes of a big-endian float32 `.npy` (`'descr': '>f4'`) as the same array in
+/// little-endian order, on a little-endian machine; `None` for any other file (left to the
+/// reader to accept or refuse).
+fn big_endian_f4_as_native(bytes: &[u8]) -> Option<Vec<u8>> {
+    if cfg!(target_endian = "big") || bytes.len() < 12 || &bytes[..6] != b"\x93NUMPY" {
+        return None;
+    }
+    let (len, start): (usize, usize) = match bytes[6] {
+        1 => (usize::from(u16::from_le_bytes([bytes[8], bytes[9]])), 10),
+        2 | 3 => (
+            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
+            12,
+        ),
+        _ => return None,
+    };
+    let end = start.checked_add(len).filter(|&e| e <= bytes.len())?;
+    let header = std::str::from_utf8(&bytes[start..end]).ok()?;
+    let at = header.find("'>f4'")?;
+    let mut out = bytes.to_vec();
+    out[start + at + 1] = b'<';
+    for v in out[end..].chunks_exact_mut(4) {
+        v.reverse();
+    }
+    Some(out)
 }
 
 /// Parses and checks a map YAML: mode `raw`, a positive finite resolution, a finite origin.
@@ -378,6 +422,30 @@ mod tests {
         let r = Costmap::read_npy(&p).unwrap();
         assert_eq!(r.costs(), m.costs());
         assert_eq!(r.mask(), m.mask());
+    }
+
+    /// A big-endian `>f4` file, as NumPy writes with `dtype='>f4'`: the header says `>f4` and
+    /// each value's bytes are reversed. Read as the same costs and mask.
+    #[test]
+    fn a_big_endian_npy_is_read_as_the_same_costmap() {
+        let m = sample_map();
+        let le = m.npy_bytes().unwrap();
+        let text_end = 10 + usize::from(u16::from_le_bytes([le[8], le[9]]));
+        let header = std::str::from_utf8(&le[10..text_end]).unwrap();
+        assert!(header.contains("'<f4'"), "{header}");
+        let mut be = le[..10].to_vec();
+        be.extend(header.replace("'<f4'", "'>f4'").bytes());
+        for v in le[text_end..].chunks_exact(4) {
+            be.extend(v.iter().rev());
+        }
+        let r = Costmap::from_npy_bytes(&be, &InputLimits::default()).unwrap();
+        assert_eq!(r.costs(), m.costs());
+        assert_eq!(r.mask(), m.mask());
+        // A header whose type is neither is still refused.
+        let mut other = be.clone();
+        let at = be.windows(5).position(|w| w == b"'>f4'").unwrap();
+        other[at + 3] = b'8';
+        assert!(Costmap::from_npy_bytes(&other, &InputLimits::default()).is_err());
     }
 
     #[test]

@@ -8,7 +8,8 @@
 //!   `(n*3) x 2h x w` tensor layout, see [`context`].
 //! - [`TerrainLibrary`]: the `campus/CLASS/*.png` + `novel/KIND/*.png` texture layout of
 //!   `data/terrain`, see [`terrain`].
-//! - [`atomic_write`]: every file pacer writes goes through a temp file + rename.
+//! - [`atomic_write`]: every file pacer writes goes through a temp file + rename;
+//!   [`set_dir::write_set_dir`]: files that belong together are swapped in as one folder.
 //! - [`InputLimits`]: how large an input may be; the one image reader that enforces it.
 //! - [`write_png`]: the one PNG writer (atomic, `.png` names only).
 //! - [`Progress`]: how long library work reports progress; only the binary draws bars.
@@ -30,6 +31,7 @@ pub mod limits;
 pub mod metrics;
 pub mod png;
 pub mod progress;
+pub mod set_dir;
 pub mod terrain;
 pub mod terrain_meta;
 

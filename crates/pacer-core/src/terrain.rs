@@ -136,6 +136,13 @@ impl TerrainLibrary {
 
     /// Class folders with their PNG files, sorted by (group, name) and file name.
     fn scan(root: &Path) -> Result<Vec<(TerrainGroup, String, Vec<PathBuf>)>> {
+        if root.is_file() {
+            return Err(CoreError::format(
+                root,
+                "is a file, not a folder; a terrain library is a folder of campus/CLASS/*.png \
+                 and novel/KIND/*.png",
+            ));
+        }
         if !root.is_dir() {
             return Err(CoreError::format(root, "terrain folder does not exist"));
         }
