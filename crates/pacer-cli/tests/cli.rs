@@ -6,6 +6,8 @@ use assert_cmd::Command;
 
 mod errors;
 mod fuzz;
+mod sets;
+mod studio_memory;
 mod terrain;
 
 fn pacer() -> Command {

@@ -429,9 +429,7 @@ pub fn crop_patch(
                      must be at least 1 px"
                 ));
             }
-            if x.saturating_add(w) > full.width()
-                || y.saturating_add(h) > full.height()
-            {
+            if x.saturating_add(w) > full.width() || y.saturating_add(h) > full.height() {
                 return Err(format!(
                     "crop [{x}, {y}, {w}, {h}] is outside {source} ({} x {}, width x height)",
                     full.width(),

@@ -60,6 +60,7 @@ pub fn write_set_dir<E: From<CoreError>>(
     let _ = fs::remove_dir_all(&staging);
     fs::create_dir(&staging).map_err(|e| CoreError::io(&staging, e))?;
     let staged = fill(&staging).and_then(|()| {
+        refuse_kind_changes(dir, &staging, members)?;
         if dir.is_dir() {
             let mut budget = MAX_CARRIED;
             carry_over(dir, &staging, members, &mut budget)?;
@@ -136,6 +137,28 @@ fn clean_stale(parent: &Path, name: &str, dir: &Path, members: &[&str]) {
             }
         }
     }
+}
+
+/// Fails if a member is a folder in `dir` but a file in the new set, or the other way round:
+/// what the user keeps under a member's name is not replaced by something of another kind.
+fn refuse_kind_changes(dir: &Path, staging: &Path, members: &[&str]) -> Result<()> {
+    for m in members {
+        let (old, new) = (dir.join(m), staging.join(m));
+        let kind = |p: &Path| p.symlink_metadata().ok().map(|md| md.is_dir());
+        if let (Some(was_dir), Some(is_dir)) = (kind(&old), kind(&new)) {
+            if was_dir != is_dir {
+                return Err(CoreError::format(
+                    &old,
+                    if was_dir {
+                        "is a folder where the output writes a file; move it away"
+                    } else {
+                        "is a file where the output writes a folder; move it away"
+                    },
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Whether `n` is `.MEMBER.PID.tmp`, the temp file of a per-file atomic write of a member.

@@ -123,19 +123,43 @@ pub fn verify_checksum(weights: &Path, bytes: &[u8]) -> Result<bool> {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let expected = std::str::from_utf8(&text)
-        .ok()
-        .and_then(|t| t.split_whitespace().next())
+    let bad = |problem: String| ModelError::Weights {
+        path: sum.clone(),
+        problem,
+    };
+    let lines: Vec<&str> = std::str::from_utf8(&text)
+        .map(|t| t.lines().filter(|l| !l.trim().is_empty()).collect())
+        .unwrap_or_default();
+    if lines.len() > 1 {
+        return Err(bad(format!(
+            "{} lines; a checksum file is one sha256sum line `<64 hex digits>  {name}`",
+            lines.len()
+        )));
+    }
+    let mut fields = lines
+        .first()
+        .map(|l| l.split_whitespace())
+        .into_iter()
+        .flatten();
+    let expected = fields
+        .next()
         .filter(|h| h.len() == 64 && h.bytes().all(|b| b.is_ascii_hexdigit()))
         .map(str::to_ascii_lowercase)
-        .ok_or_else(|| ModelError::Weights {
-            path: sum.clone(),
-            problem: format!(
+        .ok_or_else(|| {
+            bad(format!(
                 "not a checksum file: expected one sha256sum line `<64 hex digits>  {name}` \
                  ({} bytes found)",
                 text.len()
-            ),
+            ))
         })?;
+    // sha256sum writes `*NAME` for binary mode; a line naming another file checks nothing here.
+    if let Some(named) = fields.next().map(|n| n.trim_start_matches('*')) {
+        if named != name {
+            return Err(bad(format!(
+                "its line names `{named}`, not `{name}`: it is the checksum of another file"
+            )));
+        }
+    }
     let found = sha256_hex(bytes);
     if found != expected {
         return Err(ModelError::Checksum {
@@ -354,13 +378,16 @@ pub fn parse_weight_bytes(bytes: &[u8]) -> std::result::Result<Vec<TensorInfo>, 
 /// matches its checksum file if there is one ([`verify_checksum`]), and its bytes pass
 /// [`parse_weight_bytes`].
 pub fn read_weight_file(weights: &Path) -> Result<WeightFile> {
-    if !weights.is_file() {
+    if !weights.exists() {
         return Err(ModelError::Io {
             path: weights.to_path_buf(),
             source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such weight file"),
         });
     }
-    let bytes = std::fs::read(weights).map_err(|e| ModelError::Io {
+    // A link to /dev/zero, a FIFO or a folder is refused before anything is read.
+    let mut file = pacer_core::limits::open_regular_file(weights)?;
+    let mut bytes = Vec::new();
+    std::io::Read::read_to_end(&mut file, &mut bytes).map_err(|e| ModelError::Io {
         path: weights.to_path_buf(),
         source: e,
     })?;
@@ -1052,6 +1079,43 @@ mod tests {
             msg.contains("model.safetensors.sha256") && msg.contains("not a checksum file"),
             "{msg}"
         );
+        // A line naming another file, or a second line, is not this file's checksum.
+        let right = format!("{}  model.safetensors\n", sha256_hex(&good));
+        for (text, needle) in [
+            (
+                format!("{}  other.safetensors\n", sha256_hex(&good)),
+                "names `other.safetensors`",
+            ),
+            (
+                format!("{right}{}  model.safetensors\n", "0".repeat(64)),
+                "2 lines",
+            ),
+        ] {
+            std::fs::write(&sum, text).unwrap();
+            let msg = load_model(dir.path(), &dev).unwrap_err().to_string();
+            assert!(
+                msg.contains("model.safetensors.sha256") && msg.contains(needle),
+                "{msg}"
+            );
+        }
+        std::fs::write(&sum, format!("{}  *model.safetensors\n", sha256_hex(&good))).unwrap();
+        load_model(dir.path(), &dev).unwrap();
+        // Weights that are a link to a device are refused by name, without reading.
+        #[cfg(unix)]
+        {
+            let linked = tempfile::tempdir().unwrap();
+            std::fs::copy(
+                dir.path().join(CONFIG_FILE),
+                linked.path().join(CONFIG_FILE),
+            )
+            .unwrap();
+            std::os::unix::fs::symlink("/dev/zero", linked.path().join(WEIGHTS_FILE)).unwrap();
+            let msg = load_model(linked.path(), &dev).unwrap_err().to_string();
+            assert!(
+                msg.contains("model.safetensors") && msg.contains("regular file"),
+                "{msg}"
+            );
+        }
         // No checksum file: user-trained weights load unchecked.
         std::fs::remove_file(&sum).unwrap();
         assert!(!verify_checksum(&weights, &flipped).unwrap());

@@ -11,7 +11,7 @@ use std::time::Instant;
 
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
-use axum::extract::{DefaultBodyLimit, Path, State};
+use axum::extract::{DefaultBodyLimit, State};
 use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
@@ -143,6 +143,26 @@ impl<T: serde::de::DeserializeOwned> axum::extract::FromRequest<Arc<Studio>> for
     async fn from_request(req: axum::extract::Request, st: &Arc<Studio>) -> ApiResult<Self> {
         let b = Bytes::from_request(req, st).await;
         Ok(JsonBody(parse(&body(b, st.max_body)?)?))
+    }
+}
+
+/// A URL path's values as `T`, refused with the studio's own `{"error"}` (400) instead of
+/// axum's plain-text "Invalid URL" when one does not parse (an image id that is not a number).
+pub struct Path<T>(pub T);
+
+impl<T: serde::de::DeserializeOwned + Send> axum::extract::FromRequestParts<Arc<Studio>>
+    for Path<T>
+{
+    type Rejection = ApiError;
+
+    async fn from_request_parts(
+        parts: &mut axum::http::request::Parts,
+        st: &Arc<Studio>,
+    ) -> ApiResult<Self> {
+        <axum::extract::Path<T> as axum::extract::FromRequestParts<Arc<Studio>>>::from_request_parts(parts, st)
+            .await
+            .map(|axum::extract::Path(v)| Path(v))
+            .map_err(|e| ApiError::BadRequest(e.body_text()))
     }
 }
 
@@ -469,6 +489,15 @@ async fn compute(st: &Arc<Studio>, s: &str, req: CostmapRequest) -> ApiResult<Co
             Some(m) => m,
             None => {
                 let (w, h) = bev.rgb.dimensions();
+                if u64::from(w) * u64::from(h) > crate::MAX_COSTMAP_CELLS {
+                    return Err(ApiError::Unprocessable(format!(
+                        "the BEV is {w} x {h} (width x height); the studio costs BEVs of at most \
+                         {} cells ({} x {}); downscale it, or use `pacer costmap`",
+                        crate::MAX_COSTMAP_CELLS,
+                        crate::MAX_COSTMAP_SIDES.0,
+                        crate::MAX_COSTMAP_SIDES.1
+                    )));
+                }
                 if pacer_model::fit::size_rule(w, h).map_err(ApiError::Unprocessable)? {
                     warnings.push(format!(
                         "the BEV is {w} x {h}; the network reads {} x {}, so it was resized and the costmap scaled back",
@@ -571,9 +600,9 @@ fn plan_on(
     for (what, [r, c]) in [("start", start), ("goal", goal)] {
         if r >= map.height() || c >= map.width() {
             return Err(ApiError::Unprocessable(format!(
-                "the {what} [{r}, {c}] (row, col) is outside the {} x {} costmap",
-                map.height(),
-                map.width()
+                "the {what} [{r}, {c}] (row, col) is outside the {} x {} (width x height) costmap",
+                map.width(),
+                map.height()
             )));
         }
     }

@@ -28,6 +28,7 @@ pub use error::{ApiError, ApiResult};
 pub use guard::{
     ServeLimits, DEFAULT_BODY_TIMEOUT, DEFAULT_HEADER_TIMEOUT, DEFAULT_MAX_CONNECTIONS,
 };
+pub use session::{SERVER_IMAGE_BYTES, SESSION_IMAGE_BYTES};
 
 /// Largest request body: an uploaded 8-bit RGBA BEV of 4096 x 2048 compresses far below this.
 pub const DEFAULT_MAX_BODY: usize = 16 << 20;
@@ -35,6 +36,12 @@ pub const DEFAULT_MAX_BODY: usize = 16 << 20;
 /// Largest side of an uploaded image: a BEV is 256 x 128, and 4096 px bounds one decoded
 /// upload at 64 MiB.
 pub const DEFAULT_MAX_SIDE: u32 = 4096;
+
+/// Largest BEV the studio costs, width x height: the costmap comes back at the BEV's size, as
+/// floats in JSON, and 2048 x 1024 keeps that reply near 20 MB.
+pub const MAX_COSTMAP_SIDES: (u64, u64) = (2048, 1024);
+/// [`MAX_COSTMAP_SIDES`] in cells.
+pub const MAX_COSTMAP_CELLS: u64 = MAX_COSTMAP_SIDES.0 * MAX_COSTMAP_SIDES.1;
 
 /// How the studio is set up.
 #[derive(Debug, Clone)]

@@ -196,11 +196,11 @@ pub struct RunInput {
 fn check_cell(world: &World, what: &str, c: Cell) -> ApiResult<()> {
     if c.0 >= world.height() || c.1 >= world.width() {
         return Err(ApiError::Unprocessable(format!(
-            "the {what} [{}, {}] (row, col) is outside the {} x {} world",
+            "the {what} [{}, {}] (row, col) is outside the {} x {} (width x height) world",
             c.0,
             c.1,
-            world.height(),
-            world.width()
+            world.width(),
+            world.height()
         )));
     }
     Ok(())

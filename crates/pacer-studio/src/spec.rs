@@ -191,14 +191,15 @@ fn cycle_pairs(problem: &str) -> Vec<usize> {
         .collect()
 }
 
-/// The terrain a patch stands for in the cycle check: its name, or else its image and box
-/// (as a context file's `image` + `crop`).
+/// The terrain a patch stands for in the cycle check: its name, or else its image and box, as
+/// a context file's `image` + `crop` (the CLI's rule): two patches of one image and box are one
+/// terrain whatever their ids, so `a > a'` with `a'` a copy of `a` is the self-pair `a > a`.
 fn identity(p: &PatchSpec) -> String {
     match &p.terrain {
         Some(t) if !t.trim().is_empty() => format!("terrain `{}`", t.trim()),
         _ => {
             let [x, y, w, h] = p.crop;
-            format!("patch `{}` (image {}[{x},{y},{w},{h}])", p.id, p.image)
+            format!("image {}[{x},{y},{w},{h}]", p.image)
         }
     }
 }
@@ -404,6 +405,41 @@ mod tests {
             spec.check().unwrap_err().to_string(),
             "contradictory pairs form a cycle: pair 1: pair 7 (x (pair 9 (y) > q; pair 2: q > pair 7 (x (pair 9 (y)"
         );
+    }
+
+    /// The CLI's rule: `a > a`, and `a > b, b > a2` where `a2` is `a`'s image and box under
+    /// another id, are cycles (the exported bundle would hold one terrain twice).
+    #[test]
+    fn a_self_pair_and_a_copy_of_a_patch_are_cycles() {
+        let spec = ContextSpec {
+            patches: vec![patch("a", 1, 0, None)],
+            pairs: vec![["a".into(), "a".into()]],
+        };
+        let e = spec.check().unwrap_err().to_string();
+        assert!(e.contains("cycle") && e.contains("pair 1: a > a"), "{e}");
+        let spec = ContextSpec {
+            patches: vec![
+                patch("a", 1, 0, None),
+                patch("b", 1, 32, None),
+                patch("a2", 1, 0, None),
+            ],
+            pairs: vec![["a".into(), "b".into()], ["b".into(), "a2".into()]],
+        };
+        let e = spec.check().unwrap_err().to_string();
+        assert_eq!(
+            e,
+            "contradictory pairs form a cycle: pair 1: a > b; pair 2: b > a2"
+        );
+        // The same box of another image is another patch.
+        let spec = ContextSpec {
+            patches: vec![
+                patch("a", 1, 0, None),
+                patch("b", 1, 32, None),
+                patch("a2", 2, 0, None),
+            ],
+            pairs: vec![["a".into(), "b".into()], ["b".into(), "a2".into()]],
+        };
+        spec.check().unwrap();
     }
 
     #[test]

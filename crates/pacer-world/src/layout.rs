@@ -662,7 +662,7 @@ pub fn generate_layout(req: &LayoutRequest<'_>) -> Result<Layout> {
     }
     if !(req.resolution > 0.0 && req.resolution.is_finite()) {
         return Err(WorldError::Invalid(format!(
-            "bad resolution {} m/px",
+            "resolution {} m/px is not a positive number of metres per pixel (--resolution)",
             req.resolution
         )));
     }

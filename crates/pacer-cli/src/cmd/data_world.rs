@@ -20,6 +20,10 @@ pub struct SplitsArgs {
     pub json: bool,
 }
 
+/// What `pacer data world` writes into its folder, one set (the views only with --bev-samples;
+/// an old `bev/` goes with the old world).
+const WORLD_SET: [&str; 4] = ["world.png", "labels.png", "legend.json", "bev"];
+
 /// Arguments of `pacer data world`.
 #[derive(Debug, clap::Args)]
 pub struct WorldArgs {
@@ -36,7 +40,8 @@ pub struct WorldArgs {
     #[arg(long, default_value = "2048x2048", value_parser = parse_size)]
     pub size: (usize, usize),
     /// Metres per pixel.
-    #[arg(long, default_value_t = 0.05)]
+    // A negative value is a value to refuse by name, not a flag.
+    #[arg(long, default_value_t = 0.05, allow_hyphen_values = true)]
     pub resolution: f64,
     /// Terrain folder; default: the bundled data/terrain.
     #[arg(long, value_name = "DIR")]
@@ -186,9 +191,27 @@ pub fn run_world(a: WorldArgs) -> anyhow::Result<()> {
     let t_layout = t0.elapsed();
     let world = World::from_layout(&lib, &splits, split, &cfg, &layout)?;
     let t_total = t0.elapsed();
-    world
-        .save(&a.out)
-        .with_context(|| format!("writing world to {}", a.out.display()))?;
+    // The world's files and its BEV views are one set: all of them appear in one rename, or
+    // (on any error, or a kill) none changes.
+    let bev_dir = a.out.join("bev");
+    let mut report = None;
+    pacer_core::set_dir::write_set_dir(&a.out, &WORLD_SET, |staging| -> anyhow::Result<()> {
+        world.save(staging)?;
+        if a.bev_samples > 0 {
+            let r = pacer_data::samples::write_bev_samples(
+                &lib,
+                &splits,
+                &world,
+                &staging.join("bev"),
+                a.bev_samples,
+                a.seed,
+            )
+            .with_context(|| format!("writing BEV samples to {}", bev_dir.display()))?;
+            report = Some(r);
+        }
+        Ok(())
+    })
+    .with_context(|| format!("writing world to {}", a.out.display()))?;
     let counts = world.label_counts();
     let n = (world.width() * world.height()) as f64;
     say!(
@@ -221,17 +244,8 @@ pub fn run_world(a: WorldArgs) -> anyhow::Result<()> {
             e.texture
         );
     }
-    if a.bev_samples > 0 {
-        let dir = a.out.join("bev");
-        let report = pacer_data::samples::write_bev_samples(
-            &lib,
-            &splits,
-            &world,
-            &dir,
-            a.bev_samples,
-            a.seed,
-        )
-        .with_context(|| format!("writing BEV samples to {}", dir.display()))?;
+    if let Some(report) = report {
+        let dir = bev_dir;
         for (i, pose) in report.poses.iter().enumerate() {
             say!(
                 "  bev {i:03}: x {:.2} y {:.2} yaw {:.2}",

@@ -256,7 +256,7 @@ fn costmap_bad_inputs_fail_with_one_line_naming_the_input() {
             1,
             &["no_model", "cannot load the model"],
         ),
-        case("out_is_a_file", out_is_file, 1, &["a_file"]),
+        case("out_is_a_file", out_is_file, 1, &["a_file", "is a file"]),
         case(
             "max_image_side_below_the_bev",
             {
@@ -414,6 +414,12 @@ fn plan_bad_inputs_fail_with_one_line_naming_the_input() {
             plan(&arg(&root.join("missing.npy")), &se),
             1,
             &["missing.npy"],
+        ),
+        case(
+            "npy_a_device_is_not_read",
+            plan("/dev/zero", &se),
+            1,
+            &["/dev/zero", "regular file"],
         ),
         case(
             "npy_garbage",

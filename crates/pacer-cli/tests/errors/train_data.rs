@@ -341,6 +341,41 @@ fn data_world_and_splits_bad_inputs_fail_with_one_line_naming_the_input() {
             &["resolution"],
         ),
         case(
+            "negative resolution is a value, not a flag",
+            world(&["--size", "64x64", "--resolution", "-1"]),
+            1,
+            &["resolution", "-1"],
+        ),
+        case(
+            "a file given as the terrain folder",
+            world(&[
+                "--size",
+                "64x64",
+                "--terrain",
+                &arg(&corrupt.join("campus/grass/broken.png")),
+            ]),
+            1,
+            &["broken.png", "not a folder"],
+        ),
+        case(
+            "the output names a file",
+            [
+                &[
+                    "data",
+                    "world",
+                    "--out",
+                    &arg(&corrupt.join("campus/grass/broken.png")),
+                ][..],
+                &["--size", "64x64"],
+            ]
+            .concat()
+            .iter()
+            .map(|s| s.to_string())
+            .collect(),
+            1,
+            &["broken.png", "is a file"],
+        ),
+        case(
             "missing terrain folder",
             world(&["--terrain", &f.p("no_terrain")]),
             1,

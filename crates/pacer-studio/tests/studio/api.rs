@@ -181,6 +181,12 @@ fn paths_caches_and_a_swap_flips_the_costs() {
         let r = post_json(&st, &format!("{s}/costmap"), &req).await;
         assert_eq!(r.status, StatusCode::UNPROCESSABLE_ENTITY);
         assert!(r.error().contains("start [500, 3]"), "{}", r.error());
+        // Sizes are width x height, as everywhere else.
+        assert!(
+            r.error().contains("256 x 128 (width x height)"),
+            "{}",
+            r.error()
+        );
     });
 }
 
@@ -377,6 +383,31 @@ fn the_page_and_its_info_are_served() {
     });
 }
 
+/// A URL path value that does not parse (an image id that is not a number, or too large) is a
+/// 400 with the studio's `{"error"}` JSON, not axum's plain-text "Invalid URL".
+#[test]
+fn bad_url_path_values_are_json_errors() {
+    rt().block_on(async {
+        let st = studio();
+        let s = session(&st).await;
+        for uri in [
+            format!("{s}/images/abc"),
+            format!("{s}/images/99999999999"),
+            format!("{s}/jobs/-1"),
+            "/api/terrains/x".to_string(),
+        ] {
+            let r = send(&st, "GET", &uri, Vec::new()).await;
+            assert_eq!(r.status, StatusCode::BAD_REQUEST, "{uri}");
+            assert!(
+                r.content_type.starts_with("application/json"),
+                "{uri}: {}",
+                r.content_type
+            );
+            assert!(!r.error().is_empty(), "{uri}");
+        }
+    });
+}
+
 /// Map mode: a generated world, a simulated run with progress and a scored result; the same
 /// world saved by `World::save` and uploaded as a zip loads back; folder names that are paths
 /// are refused.
@@ -421,7 +452,7 @@ fn map_mode_runs_the_robot_and_scores_it() {
         let mut bad = run.clone();
         bad["goal"] = json!([40, 9000]);
         let r = post_json(&st, &format!("{s}/maps/{map}/run"), &bad).await;
-        assert!(r.error().contains("outside the 512 x 512 world"), "{}", r.error());
+        assert!(r.error().contains("outside the 512 x 512 (width x height) world"), "{}", r.error());
         bad["goal"] = json!([40, 470]);
         bad["preference"] = json!("sideways");
         assert_eq!(post_json(&st, &format!("{s}/maps/{map}/run"), &bad).await.status, StatusCode::BAD_REQUEST);
