@@ -7,6 +7,8 @@ use assert_cmd::Command;
 mod docs;
 mod errors;
 mod fuzz;
+mod sets;
+mod studio_memory;
 mod terrain;
 
 fn pacer() -> Command {

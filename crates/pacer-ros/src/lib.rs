@@ -9,13 +9,19 @@
 //! - [`node`]: the DDS participant, QoS, latest-frame-wins loop;
 //! - [`fused`]: with `--fuse`, the frames' costs fused into a rolling map in `odom`, and the
 //!   speed zones made from it; [`fuse_node`] its topics; [`nav_msg`] their message types.
+//! - [`context_dir`]: the folder a context received over DDS may read patches from;
+//! - [`mask`]: the mask in force and the size rule for replacing it;
+//! - [`watch`]: frames that never arrived whole, and rate-limited complaints.
 //!
 //! Its own crate, so that the `pacer` CLI does not carry a DDS stack.
 
+pub mod context_dir;
 pub mod convert;
 pub mod fuse_node;
 pub mod fused;
+pub mod mask;
 pub mod msg;
 pub mod nav_msg;
 pub mod node;
 pub mod pipeline;
+pub mod watch;

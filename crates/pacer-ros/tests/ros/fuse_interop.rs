@@ -15,7 +15,7 @@ use pacer_ros::fused::{FuseConfig, RollingMap};
 use pacer_ros::msg::Time;
 use serde_json::Value;
 
-use crate::interop::{context_yaml, netns, python, skip_or_fail, OutputLossy, ONE_NODE_AT_A_TIME};
+use crate::interop::{context_yaml, dds_turn, netns, python, skip_or_fail, Kill, OutputLossy};
 
 fn values(v: &Value) -> Vec<i8> {
     v["data"]
@@ -44,7 +44,7 @@ fn the_fused_map_remembers_a_turn_and_the_speed_zones_reach_a_cyclone_dds_peer()
     let Some(py) = python() else {
         return skip_or_fail("no PACER_ROS_PYTHON with the `cyclonedds` package");
     };
-    let _turn = ONE_NODE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = dds_turn();
     let lib = TerrainLibrary::load(&pacer_core::terrain::bundled_terrain_dir()).unwrap();
     let cfg = pacer_eval::demo::DemoConfig {
         seed: 7,
@@ -73,13 +73,6 @@ fn the_fused_map_remembers_a_turn_and_the_speed_zones_reach_a_cyclone_dds_peer()
         .stderr(Stdio::piped())
         .spawn()
         .expect("the node starts");
-    struct Kill(std::process::Child);
-    impl Drop for Kill {
-        fn drop(&mut self) {
-            let _ = self.0.kill();
-            let _ = self.0.wait();
-        }
-    }
     let mut node = Kill(node);
     let out = dir.path().join("out.json");
     let peer_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/ros/peer");

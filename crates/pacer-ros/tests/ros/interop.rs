@@ -17,8 +17,12 @@ use pacer_ros::convert::{occupancy_grid, GridGeometry};
 use pacer_ros::msg::Time;
 use serde_json::Value;
 
-/// The interop tests share the DDS domain and topic names, so they take turns.
-pub(crate) static ONE_NODE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+/// The DDS tests share one domain and the default topic names: they take turns, or one's peer
+/// would talk to the other's node.
+pub(crate) fn dds_turn() -> std::sync::MutexGuard<'static, ()> {
+    static TURN: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    TURN.lock().unwrap_or_else(|p| p.into_inner())
+}
 
 pub(crate) fn skip_or_fail(why: &str) {
     assert!(
@@ -60,7 +64,7 @@ pub(crate) fn context_yaml(dir: &Path, name: &str, pairs: &[([u32; 2], [u32; 2])
     p
 }
 
-fn grid_data(v: &Value) -> Vec<i8> {
+pub(crate) fn grid_data(v: &Value) -> Vec<i8> {
     v["data"]
         .as_array()
         .unwrap()
@@ -92,7 +96,7 @@ fn the_node_answers_a_cyclone_dds_peer_and_swaps_the_context_live() {
     let Some(py) = python() else {
         return skip_or_fail("no PACER_ROS_PYTHON with the `cyclonedds` package");
     };
-    let _turn = ONE_NODE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = dds_turn();
     // The demo's view of world seed 7 (= examples/bev/campus_a.png), two terrains' blocks.
     let lib = TerrainLibrary::load(&pacer_core::terrain::bundled_terrain_dir()).unwrap();
     let cfg = pacer_eval::demo::DemoConfig {
@@ -126,13 +130,6 @@ fn the_node_answers_a_cyclone_dds_peer_and_swaps_the_context_live() {
         .stderr(Stdio::piped())
         .spawn()
         .expect("the node starts");
-    struct Kill(std::process::Child);
-    impl Drop for Kill {
-        fn drop(&mut self) {
-            let _ = self.0.kill();
-            let _ = self.0.wait();
-        }
-    }
     let mut node = Kill(node);
     let out = dir.path().join("out.json");
     let peer_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/ros/peer");
@@ -204,6 +201,16 @@ fn the_node_answers_a_cyclone_dds_peer_and_swaps_the_context_live() {
         node_out.contains("frame refused") && node_out.contains("context refused"),
         "bad input is logged:\n{node_out}"
     );
+}
+
+/// A child process killed when the test ends, passed or not.
+pub(crate) struct Kill(pub(crate) std::process::Child);
+
+impl Drop for Kill {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
 }
 
 pub(crate) trait OutputLossy {
