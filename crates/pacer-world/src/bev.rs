@@ -25,6 +25,7 @@ use pacer_core::Texture;
 use rand::Rng;
 
 use crate::error::{Result, WorldError};
+use crate::footprint::Footprint;
 use crate::texture::{PreparedTexture, TexParams, TexSampler};
 use crate::world::World;
 
@@ -39,7 +40,10 @@ pub struct Pose {
     pub yaw: f64,
 }
 
-/// Geometry of the forward camera whose ground-plane homography produces the BEV.
+/// Geometry of the forward camera whose ground-plane homography produces the BEV. Its
+/// footprint fields default to [`Footprint::PACER`] ([`BevCamera::footprint`]); as a
+/// calibrated camera it is [`BevCamera::camera_model`] (shipped as
+/// `examples/camera/pacer_training_camera.yaml`).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct BevCamera {
     /// BEV height in pixels (the paper: 128).
@@ -68,11 +72,12 @@ pub struct BevCamera {
 
 impl Default for BevCamera {
     fn default() -> Self {
+        let fp = Footprint::PACER;
         BevCamera {
-            height: 128,
-            width: 256,
-            cell_m: 0.05,
-            near_m: 0.40,
+            height: fp.rows,
+            width: fp.cols,
+            cell_m: fp.cell_m,
+            near_m: fp.near_m,
             cam_height_m: 0.75,
             pitch_rad: 30f64.to_radians(),
             hfov_rad: 90f64.to_radians(),
@@ -90,9 +95,7 @@ impl BevCamera {
 
     /// Robot-frame ground point (forward, left) metres of the centre of BEV cell `(row, col)`.
     pub fn cell_center(&self, row: usize, col: usize) -> (f64, f64) {
-        let fwd = self.near_m + ((self.height - 1 - row) as f64 + 0.5) * self.cell_m;
-        let left = (self.width as f64 * 0.5 - col as f64 - 0.5) * self.cell_m;
-        (fwd, left)
+        self.footprint().cell_center(row, col)
     }
 
     /// Camera image coordinates (u right, v down, pixels) of a robot-frame ground point, if it

@@ -25,6 +25,9 @@ pub enum WorldError {
         /// World height in metres.
         height_m: f64,
     },
+    /// A camera file, camera geometry or warp problem.
+    #[error(transparent)]
+    Camera(#[from] crate::camera::CameraError),
     /// Inputs that cannot be used (no terrain of a needed kind, bad size...).
     #[error("{0}")]
     Invalid(String),
