@@ -621,6 +621,40 @@ pub fn bev_render(samples: usize) -> Result<Figure> {
     Ok(Figure::new("bev/128x256", &times).per_call(1.0, "views/s"))
 }
 
+/// The ground-plane warp of one 1280 x 720 camera frame into the 256 x 128 BEV, one thread
+/// (the lookup table built once beforehand, not timed): a 90-degree, lightly distorted camera
+/// at the training camera's height and pitch.
+pub fn camera_warp(samples: usize) -> Result<Figure> {
+    use pacer_data::camera::{Camera, GroundWarp};
+    let cam = Camera::from_yaml(
+        "image_width: 1280\nimage_height: 720\n\
+         camera_matrix: {data: [640.0, 0.0, 639.5, 0.0, 640.0, 359.5, 0.0, 0.0, 1.0]}\n\
+         distortion_model: plumb_bob\n\
+         distortion_coefficients: {data: [-0.05, 0.01, 0.0, 0.0, 0.0]}\n\
+         camera_pose: {height: 0.75, rpy_deg: [0.0, 30.0, 0.0]}\n",
+    )
+    .map_err(pacer_data::DataError::from)?;
+    let t0 = Instant::now();
+    let warp = GroundWarp::new(&cam, &pacer_data::footprint::Footprint::PACER)
+        .map_err(pacer_data::DataError::from)?;
+    let build_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let frame = RgbImage::from_fn(1280, 720, |_, _| {
+        Rgb([rng.random(), rng.random(), rng.random()])
+    });
+    let times = time_ms(3, samples, || {
+        warp.warp(&frame).map_err(pacer_data::DataError::from)?;
+        Ok(())
+    })?;
+    Ok(Figure::new("camera/warp-1280x720", &times)
+        .per_call(1.0, "frames/s")
+        .with_note(format!(
+            "{:.1} % of the footprint seen, {} taps, table built in {build_ms:.0} ms",
+            100.0 * warp.coverage(),
+            warp.tap_count()
+        )))
+}
+
 /// One frame of a U-Net config through the fast path with random weights: (load seconds,
 /// latency figure). Run it in a child process to read its peak RSS alone.
 pub fn unet_fast_frame(cfg: &UnetConfig, threads: usize, samples: usize) -> Result<Figure> {

@@ -37,8 +37,10 @@ struct Cli {
 enum Command {
     /// Run the shipped model on a held-out view with realistic and inverted preferences.
     Demo(cmd::demo::Args),
-    /// Make a costmap from a BEV image and a preference context YAML.
+    /// Make a costmap from a BEV image (or a camera frame) and a preference context YAML.
     Costmap(cmd::costmap::Args),
+    /// Warp a calibrated camera frame into the BEV footprint: bev.png + mask.png.
+    Bev(cmd::bev::Args),
     /// Plan an A* path on a costmap (.npy) minimising length + lambda x terrain cost.
     Plan(cmd::plan::Args),
     /// Terrain data engine: splits, worlds, previews, imports.
@@ -46,7 +48,7 @@ enum Command {
     Data(cmd::data::DataCommand),
     /// Train PACER in the paper's three phases (checkpoints, resume, metrics, curves).
     Train(cmd::train::Args),
-    /// Benchmarks: costmap inference (burn and fast path), training step, A*, renders.
+    /// Benchmarks: costmap inference (burn and fast path), training step, A*, renders, warp.
     Bench(cmd::bench::Args),
     /// Navigation benchmark (paper section VI): tier shares, regret, margin ranking error.
     Eval(cmd::eval::Args),
@@ -76,6 +78,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Demo(args) => cmd::demo::run(args),
         Command::Costmap(args) => cmd::costmap::run(args, &limits),
+        Command::Bev(args) => cmd::bev::run(args, &limits),
         Command::Plan(args) => cmd::plan::run(args, &limits),
         Command::Data(args) => cmd::data::run(args),
         Command::Train(args) => cmd::train::run(args),

@@ -22,9 +22,10 @@ fn stderr_of(out: &std::process::Output) -> String {
 
 #[test]
 fn every_subcommand_has_help() {
-    let subs: [&[&str]; 14] = [
+    let subs: [&[&str]; 15] = [
         &["demo"],
         &["costmap"],
+        &["bev"],
         &["plan"],
         &["data"],
         &["data", "splits"],
@@ -385,4 +386,106 @@ fn studio_serves_and_refuses_a_taken_port() {
         page.starts_with("HTTP/1.") && page.contains("pacer studio"),
         "{page}"
     );
+}
+
+/// The round trip on exact data through the binary: `pacer data world --camera-frames`
+/// renders camera frames with the engine's BEV of each pose, `pacer bev` warps each frame,
+/// and the two BEVs agree (mean absolute difference per channel <= 3 of 255 on cells valid in
+/// both, mask IoU >= 0.98); `pacer costmap --image --camera` then gives a costmap whose
+/// unknown cells are the mask's.
+#[test]
+fn camera_frames_round_trip_through_pacer_bev_and_costmap() {
+    let dir = tempfile::tempdir().unwrap();
+    let world = dir.path().join("world");
+    let out = pacer()
+        .args([
+            "data",
+            "world",
+            "--size",
+            "640x640",
+            "--seed",
+            "4",
+            "--camera-frames",
+            "2",
+        ])
+        .arg("--out")
+        .arg(&world)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr_of(&out));
+    let cams = world.join("camera");
+    let camera = cams.join("camera.yaml");
+    for i in 0..2 {
+        let b = dir.path().join(format!("b{i}"));
+        let out = pacer()
+            .arg("bev")
+            .arg("--image")
+            .arg(cams.join(format!("frame_{i:03}.png")))
+            .arg("--camera")
+            .arg(&camera)
+            .arg("--out")
+            .arg(&b)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", stderr_of(&out));
+        let ours = image::open(b.join("bev.png")).unwrap().to_rgb8();
+        let our_mask = image::open(b.join("mask.png")).unwrap().to_luma8();
+        let theirs = image::open(cams.join(format!("bev_{i:03}.png")))
+            .unwrap()
+            .to_rgb8();
+        let their_mask = image::open(cams.join(format!("bev_{i:03}_mask.png")))
+            .unwrap()
+            .to_luma8();
+        let (mut inter, mut union, mut sum, mut n) = (0usize, 0usize, [0u64; 3], 0u64);
+        for (k, (a, b)) in our_mask.pixels().zip(their_mask.pixels()).enumerate() {
+            let (a, b) = (a[0] > 0, b[0] > 0);
+            inter += usize::from(a && b);
+            union += usize::from(a || b);
+            if a && b {
+                n += 1;
+                for ch in 0..3 {
+                    let (x, y) = (ours.as_raw()[k * 3 + ch], theirs.as_raw()[k * 3 + ch]);
+                    sum[ch] += u64::from(x.abs_diff(y));
+                }
+            }
+        }
+        let iou = inter as f64 / union as f64;
+        let mad = sum.map(|s| s as f64 / n as f64);
+        assert!(iou >= 0.98, "frame {i}: mask IoU {iou}");
+        assert!(
+            mad.iter().all(|m| *m <= 3.0),
+            "frame {i}: mean abs difference {mad:?}"
+        );
+    }
+    // One step from the frame to a costmap; the mask's unseen cells come out unknown (NaN).
+    let b0 = dir.path().join("b0");
+    std::fs::write(
+        b0.join("ctx.yaml"),
+        "pairs:\n  - preferred: {image: bev.png, crop: [96, 0, 32, 32]}\n    other: {image: bev.png, crop: [128, 0, 32, 32]}\n",
+    )
+    .unwrap();
+    let model = tiny_model(dir.path());
+    let cm = dir.path().join("cm");
+    let out = pacer()
+        .arg("costmap")
+        .arg("--image")
+        .arg(cams.join("frame_000.png"))
+        .arg("--camera")
+        .arg(&camera)
+        .arg("--context")
+        .arg(b0.join("ctx.yaml"))
+        .arg("--model")
+        .arg(&model)
+        .arg("--out")
+        .arg(&cm)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr_of(&out));
+    let map = pacer_core::Costmap::read_npy(&cm.join("costmap.npy")).unwrap();
+    let mask = image::open(b0.join("mask.png")).unwrap().to_luma8();
+    let unseen = mask.pixels().filter(|p| p[0] == 0).count();
+    assert_eq!((map.width(), map.height()), (256, 128));
+    assert_eq!(map.width() * map.height() - map.valid_count(), unseen);
+    let seen_mask: Vec<bool> = mask.pixels().map(|p| p[0] > 0).collect();
+    assert_eq!(map.mask(), &seen_mask[..]);
 }

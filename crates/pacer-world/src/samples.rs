@@ -1,6 +1,7 @@
 //! Sample BEV views of a world, written as PNGs for a person to look at (`pacer data world
 //! --bev-samples N`): what the default camera sees from poses on and off the walkways, with
-//! their labels, and the render times of the plain and the D_synthetic (re-textured) path.
+//! their labels, and the render times of the plain and the D_synthetic (re-textured) path; and
+//! perspective camera frames with their exact labels and BEVs (`--camera-frames N`).
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -115,5 +116,65 @@ pub fn write_bev_samples(
         poses,
         per_view,
         retextured,
+    })
+}
+
+/// What [`write_camera_frames`] did.
+#[derive(Debug, Clone)]
+pub struct CameraFramesReport {
+    /// Pose of each written frame `frame_NNN.png`.
+    pub poses: Vec<Pose>,
+    /// Mean render time of a frame.
+    pub per_frame: Duration,
+}
+
+/// Writes `n` perspective frames of `world` seen by `cam` into `dir`, each with the exact
+/// answer of the same pose: `frame_NNN.png` (the camera image), `frame_NNN_labels.png`
+/// (16-bit world labels under each pixel, 65535 where no ground of the world is seen),
+/// `bev_NNN.png` + `bev_NNN_mask.png` (the data engine's BEV of the pose and its mask, what
+/// `pacer bev` should make of the frame), plus `camera.yaml` (the camera) and `poses.json`.
+/// Poses are those of [`write_bev_samples`] (walkways and anywhere, in turn), seeded by `seed`.
+pub fn write_camera_frames(
+    world: &World,
+    cam: &crate::camera::Camera,
+    dir: &Path,
+    n: usize,
+    seed: u64,
+) -> Result<CameraFramesReport> {
+    let rdr = BevRenderer::new(&BevCamera::default())?;
+    let fp = rdr.camera().footprint();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xca3e);
+    let walk = world.walkway_labels();
+    let mut poses = Vec::with_capacity(n);
+    let mut total = Duration::ZERO;
+    pacer_core::atomic_write(&dir.join("camera.yaml"), cam.to_yaml().as_bytes())?;
+    for i in 0..n {
+        let pose = if i % 2 == 0 {
+            rdr.random_pose_on(world, &mut rng, &walk)?
+        } else {
+            rdr.random_pose(world, &mut rng)?
+        };
+        let t = Instant::now();
+        let frame = crate::camera::render_camera(world, &pose, cam)?;
+        total += t.elapsed();
+        let (w, h) = frame.rgb.dimensions();
+        let labels = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(w, h, frame.labels)
+            .ok_or_else(|| WorldError::Invalid("label buffer size mismatch".into()))?;
+        let bev = rdr.render(world, &pose)?;
+        let mask: Vec<u8> = bev.valid.iter().map(|v| if *v { 255 } else { 0 }).collect();
+        let mask = GrayImage::from_raw(fp.cols as u32, fp.rows as u32, mask)
+            .ok_or_else(|| WorldError::Invalid("mask buffer size mismatch".into()))?;
+        pacer_core::write_png(&frame.rgb, &dir.join(format!("frame_{i:03}.png")))?;
+        pacer_core::write_png(&labels, &dir.join(format!("frame_{i:03}_labels.png")))?;
+        pacer_core::write_png(&bev.rgb, &dir.join(format!("bev_{i:03}.png")))?;
+        pacer_core::write_png(&mask, &dir.join(format!("bev_{i:03}_mask.png")))?;
+        poses.push(pose);
+    }
+    let json = serde_json::to_vec_pretty(&poses)
+        .map_err(|e| WorldError::Invalid(format!("poses.json: {e}")))?;
+    pacer_core::atomic_write(&dir.join("poses.json"), &json)?;
+    Ok(CameraFramesReport {
+        poses,
+        per_frame: total / n.max(1) as u32,
     })
 }

@@ -136,6 +136,8 @@ pub enum Group {
     Astar,
     /// World and BEV rendering.
     Render,
+    /// The ground-plane warp of a 1280 x 720 camera frame into the BEV (one thread).
+    Warp,
     /// One receding-horizon eval step, and its breakdown.
     Eval,
     /// Peak RSS of inference (child processes).
@@ -221,6 +223,9 @@ pub fn run(args: Args) -> Result<()> {
     if want(Group::Render) {
         emit(pacer_bench::world_render((s / 10).max(3))?, &mut figures)?;
         emit(pacer_bench::bev_render(s)?, &mut figures)?;
+    }
+    if want(Group::Warp) {
+        emit(pacer_bench::camera_warp(s.max(20))?, &mut figures)?;
     }
     if want(Group::Eval) {
         use pacer_eval::sim::Replanning;

@@ -1,4 +1,5 @@
-//! `pacer costmap`: one BEV image + a preference context -> costmap files.
+//! `pacer costmap`: one BEV image (or a calibrated camera frame, warped as `pacer bev` does)
+//! + a preference context -> costmap files.
 
 use std::path::{Path, PathBuf};
 
@@ -13,11 +14,18 @@ use pacer_model::Inference;
 pub struct Args {
     /// BEV image (PNG, RGB or RGBA), 256 x 128 (width x height) = 12.8 m x 6.4 m; other 2:1
     /// sizes are resized with a warning and the costmap comes back at the BEV's size.
-    #[arg(long)]
-    pub bev: PathBuf,
+    #[arg(long, required_unless_present = "image", conflicts_with = "image")]
+    pub bev: Option<PathBuf>,
     /// Validity mask of the BEV (PNG, non-zero = valid); default: every pixel valid.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "image")]
     pub mask: Option<PathBuf>,
+    /// A camera frame instead of a BEV: warped into the BEV with `--camera` as `pacer bev`
+    /// does, its mask marking the cells the camera does not see as unknown.
+    #[arg(long, value_name = "FRAME", requires = "camera")]
+    pub image: Option<PathBuf>,
+    /// Camera file of `--image` (docs/CAMERA.md).
+    #[arg(long, value_name = "CAM.yaml", requires = "image")]
+    pub camera: Option<PathBuf>,
     /// Preference context YAML (see the README).
     #[arg(long)]
     pub context: PathBuf,
@@ -37,6 +45,11 @@ pub struct Args {
 /// Everything is read and checked before anything is written, and the four outputs are
 /// written as one set, so a failed run leaves an earlier run's files as they were.
 pub fn run(args: Args, limits: &InputLimits) -> anyhow::Result<()> {
+    // A camera frame is checked first: its camera file is the likelier mistake.
+    let warped = match (&args.image, &args.camera) {
+        (Some(image), Some(camera)) => Some(crate::cmd::bev::frame_to_bev(image, camera, limits)?),
+        _ => None,
+    };
     let ctx = PreferenceContext::load_yaml_limited(&args.context, limits)?;
     let model_dir = args.model.clone().unwrap_or_else(bundled_model_dir);
     let gen = load_costmap_model(&model_dir, args.inference, &burn::prelude::Device::flex())
@@ -48,13 +61,21 @@ pub fn run(args: Args, limits: &InputLimits) -> anyhow::Result<()> {
             model_dir.display()
         )
     })?;
-    let bev = limits.read_rgb(&args.bev, "BEV")?;
-    let (w, h) = bev.dimensions();
-    let valid: Vec<bool> = match &args.mask {
-        None => vec![true; (w as usize) * (h as usize)],
-        Some(p) => read_mask(p, (w, h), limits)?,
+    let (input, bev, valid) = match (warped, &args.image, &args.bev) {
+        (Some(b), Some(image), _) => (image.clone(), b.rgb, b.valid),
+        (None, _, Some(path)) => {
+            let bev = limits.read_rgb(path, "BEV")?;
+            let (w, h) = bev.dimensions();
+            let valid: Vec<bool> = match &args.mask {
+                None => vec![true; (w as usize) * (h as usize)],
+                Some(p) => read_mask(p, (w, h), limits)?,
+            };
+            (path.clone(), bev, valid)
+        }
+        _ => anyhow::bail!("give --bev, or --image with --camera"),
     };
-    let fitted = fit_bev(bev, valid).map_err(|e| anyhow::anyhow!("{}: {e}", args.bev.display()))?;
+    let (w, h) = bev.dimensions();
+    let fitted = fit_bev(bev, valid).map_err(|e| anyhow::anyhow!("{}: {e}", input.display()))?;
     let t = std::time::Instant::now();
     let map = gen
         .costmap(&fitted.image, &fitted.valid, &ctx)
@@ -62,7 +83,7 @@ pub fn run(args: Args, limits: &InputLimits) -> anyhow::Result<()> {
         .with_context(|| {
             format!(
                 "{} with the model in {}: cannot make a costmap",
-                args.bev.display(),
+                input.display(),
                 model_dir.display()
             )
         })?;

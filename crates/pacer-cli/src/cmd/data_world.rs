@@ -51,6 +51,14 @@ pub struct WorldArgs {
     /// Also write this many sample BEV views (default camera) under OUT/bev/.
     #[arg(long, default_value_t = 0, value_name = "N")]
     pub bev_samples: usize,
+    /// Also write this many perspective camera frames under OUT/camera/, each with its exact
+    /// labels and the engine's BEV + mask of the same pose (the answer `pacer bev` should give).
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub camera_frames: usize,
+    /// Camera file of --camera-frames (docs/CAMERA.md); default: the data engine's camera
+    /// (examples/camera/pacer_training_camera.yaml).
+    #[arg(long, value_name = "CAM.yaml")]
+    pub camera: Option<PathBuf>,
 }
 
 /// Arguments of `pacer data init-terrain`.
@@ -176,6 +184,10 @@ pub fn run_world(a: WorldArgs) -> anyhow::Result<()> {
         resolution: a.resolution,
         shadows: !a.no_shadows,
     };
+    let camera = match &a.camera {
+        Some(p) => pacer_data::camera::Camera::load_yaml(p)?,
+        None => pacer_data::camera::Camera::training(),
+    };
     let t0 = Instant::now();
     let layout = World::layout(&lib, &splits, split, &cfg).with_context(|| {
         format!(
@@ -253,6 +265,32 @@ pub fn run_world(a: WorldArgs) -> anyhow::Result<()> {
                 per_view.as_secs_f64() * 1e3
             );
         }
+    }
+    if a.camera_frames > 0 {
+        let dir = a.out.join("camera");
+        let report = pacer_data::samples::write_camera_frames(
+            &world,
+            &camera,
+            &dir,
+            a.camera_frames,
+            a.seed,
+        )
+        .with_context(|| format!("writing camera frames to {}", dir.display()))?;
+        for (i, pose) in report.poses.iter().enumerate() {
+            say!(
+                "  frame {i:03}: x {:.2} y {:.2} yaw {:.2}",
+                pose.x,
+                pose.y,
+                pose.yaw
+            );
+        }
+        let (w, h) = camera.image_size();
+        say!(
+            "{} camera frames of {w} x {h} in {}/ ({:.0} ms per frame to render)",
+            a.camera_frames,
+            dir.display(),
+            report.per_frame.as_secs_f64() * 1e3
+        );
     }
     Ok(())
 }

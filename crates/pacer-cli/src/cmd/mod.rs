@@ -33,6 +33,7 @@ pub fn write_stdout(text: std::fmt::Arguments<'_>) -> anyhow::Result<()> {
 
 pub mod bar;
 pub mod bench;
+pub mod bev;
 pub mod costmap;
 pub mod data;
 pub mod data_examples;

@@ -9,6 +9,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Output;
 
+mod camera;
 mod core_cases;
 pub(crate) mod train_data;
 mod weights;
