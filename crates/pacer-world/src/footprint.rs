@@ -67,7 +67,7 @@ impl Footprint {
         let row = self.rows as f64 - (fwd - self.near_m) / self.cell_m;
         let col = self.cols as f64 * 0.5 - left / self.cell_m;
         let inside = row >= 0.0 && col >= 0.0 && row < self.rows as f64 && col < self.cols as f64;
-        inside.then(|| (row as usize, col as usize))
+        inside.then_some((row as usize, col as usize))
     }
 
     pub(crate) fn is_sane(&self) -> bool {
