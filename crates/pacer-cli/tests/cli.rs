@@ -443,9 +443,9 @@ fn camera_frames_round_trip_through_pacer_bev_and_costmap() {
             union += usize::from(a || b);
             if a && b {
                 n += 1;
-                for ch in 0..3 {
+                for (ch, s) in sum.iter_mut().enumerate() {
                     let (x, y) = (ours.as_raw()[k * 3 + ch], theirs.as_raw()[k * 3 + ch]);
-                    sum[ch] += u64::from(x.abs_diff(y));
+                    *s += u64::from(x.abs_diff(y));
                 }
             }
         }

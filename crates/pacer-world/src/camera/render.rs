@@ -70,8 +70,8 @@ pub fn render_camera(world: &World, pose: &Pose, cam: &Camera) -> Result<CameraF
                         None => (OUTSIDE, NO_GROUND),
                     },
                 };
-                for ch in 0..3 {
-                    row[i * 3 + ch] = (col[ch] + 0.5) as u8;
+                for (o, v) in row[i * 3..i * 3 + 3].iter_mut().zip(col) {
+                    *o = (v + 0.5) as u8;
                 }
                 lab[i] = label;
             }
@@ -118,8 +118,8 @@ fn pixel(cam: &Camera, look: &WorldLook<'_>, q: &[(f64, f64); 4]) -> ([f32; 3], 
                 Some((f, l)) => look.colour(f, l),
                 None => SKY,
             };
-            for ch in 0..3 {
-                acc[ch] += c[ch];
+            for (a, v) in acc.iter_mut().zip(c) {
+                *a += v;
             }
         }
     }

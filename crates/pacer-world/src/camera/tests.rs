@@ -594,12 +594,12 @@ fn round_trip(cam: &Camera, reference_mask: &[bool], poses: usize, seed: u64) ->
                 continue;
             }
             n += 1;
-            for ch in 0..3 {
+            for (ch, s) in sum.iter_mut().enumerate() {
                 let (a, b) = (
                     ours.rgb.as_raw()[i * 3 + ch],
                     theirs.rgb.as_raw()[i * 3 + ch],
                 );
-                sum[ch] += f64::from(a.abs_diff(b));
+                *s += f64::from(a.abs_diff(b));
             }
         }
     }
