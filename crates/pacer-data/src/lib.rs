@@ -20,9 +20,7 @@ pub mod preview;
 pub mod source;
 pub mod world_source;
 
-pub use pacer_world::{
-    bev, camera, footprint, fusion, layout, samples, splits, texture, world,
-};
+pub use pacer_world::{bev, camera, footprint, fusion, layout, samples, splits, texture, world};
 
 pub use bank::{BankConfig, PatchBank};
 pub use bev::{render_bev, render_bev_with, BevCamera, BevRenderer, BevView, Pose};
