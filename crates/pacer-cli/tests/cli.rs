@@ -25,7 +25,7 @@ fn stderr_of(out: &std::process::Output) -> String {
 
 #[test]
 fn every_subcommand_has_help() {
-    let subs: [&[&str]; 15] = [
+    let subs: [&[&str]; 16] = [
         &["demo"],
         &["costmap"],
         &["bev"],
