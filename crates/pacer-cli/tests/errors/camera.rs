@@ -66,7 +66,9 @@ impl Fixture {
             "up.yaml",
             K,
             "plumb_bob",
-            "rpy_deg: [0.0, -20.0, 0.0]",
+            // Up by more than the lens's half vertical field (atan(360 / 480) = 36.9 degrees):
+            // at 20 degrees up its lowest rays still met the ground 2.5 m ahead.
+            "rpy_deg: [0.0, -60.0, 0.0]",
         );
         camera_file(
             &root,
