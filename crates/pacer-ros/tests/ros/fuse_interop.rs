@@ -15,7 +15,7 @@ use pacer_ros::fused::{FuseConfig, RollingMap};
 use pacer_ros::msg::Time;
 use serde_json::Value;
 
-use crate::interop::{context_yaml, dds_turn, netns, python, skip_or_fail, Kill, OutputLossy};
+use crate::interop::{context_yaml, dds_peer, DdsPeer, Kill, OutputLossy};
 
 fn values(v: &Value) -> Vec<i8> {
     v["data"]
@@ -36,15 +36,9 @@ fn one_view(map: &pacer_core::Costmap, pose: Pose) -> Vec<i8> {
 
 #[test]
 fn the_fused_map_remembers_a_turn_and_the_speed_zones_reach_a_cyclone_dds_peer() {
-    let Some(ns) = netns() else {
-        return skip_or_fail(
-            "no network namespace `pacer-ros` (make it with `.ci/ros-netns` as root)",
-        );
+    let Some(DdsPeer { ns, py, _turn }) = dds_peer() else {
+        return;
     };
-    let Some(py) = python() else {
-        return skip_or_fail("no PACER_ROS_PYTHON with the `cyclonedds` package");
-    };
-    let _turn = dds_turn();
     let lib = TerrainLibrary::load(&pacer_core::terrain::bundled_terrain_dir()).unwrap();
     let cfg = pacer_eval::demo::DemoConfig {
         seed: 7,

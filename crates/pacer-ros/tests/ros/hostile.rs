@@ -15,7 +15,7 @@ use pacer_ros::convert::{occupancy_grid, GridGeometry};
 use pacer_ros::msg::Time;
 use serde_json::Value;
 
-use crate::interop::{dds_turn, grid_data, netns, python, skip_or_fail, Kill};
+use crate::interop::{dds_peer, grid_data, DdsPeer, Kill};
 
 const P: [u32; 2] = [112, 96];
 const Q: [u32; 2] = [40, 80];
@@ -40,15 +40,9 @@ fn bev() -> image::RgbImage {
 
 #[test]
 fn a_hostile_peer_neither_reads_files_nor_freezes_nor_floods_the_node() {
-    let Some(ns) = netns() else {
-        return skip_or_fail(
-            "no network namespace `pacer-ros` (make it with `.ci/ros-netns` as root)",
-        );
+    let Some(DdsPeer { ns, py, _turn }) = dds_peer() else {
+        return;
     };
-    let Some(py) = python() else {
-        return skip_or_fail("no PACER_ROS_PYTHON with the `cyclonedds` package");
-    };
-    let _turn = dds_turn();
     let top = tempfile::tempdir().unwrap();
     let ctx_dir = top.path().join("ctx");
     std::fs::create_dir(&ctx_dir).unwrap();

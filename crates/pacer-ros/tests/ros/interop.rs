@@ -19,9 +19,33 @@ use serde_json::Value;
 
 /// The DDS tests share one domain and the default topic names: they take turns, or one's peer
 /// would talk to the other's node.
-pub(crate) fn dds_turn() -> std::sync::MutexGuard<'static, ()> {
+fn dds_turn() -> std::sync::MutexGuard<'static, ()> {
     static TURN: std::sync::Mutex<()> = std::sync::Mutex::new(());
     TURN.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// What a DDS test needs: the namespace, the Cyclone DDS Python, and its turn on the domain.
+pub(crate) struct DdsPeer {
+    pub(crate) ns: String,
+    pub(crate) py: PathBuf,
+    pub(crate) _turn: std::sync::MutexGuard<'static, ()>,
+}
+
+/// The namespace and the peer's Python, or `None` after [`skip_or_fail`] says which is missing.
+pub(crate) fn dds_peer() -> Option<DdsPeer> {
+    let Some(ns) = netns() else {
+        skip_or_fail("no network namespace `pacer-ros` (make it with `.ci/ros-netns` as root)");
+        return None;
+    };
+    let Some(py) = python() else {
+        skip_or_fail("no PACER_ROS_PYTHON with the `cyclonedds` package");
+        return None;
+    };
+    Some(DdsPeer {
+        ns,
+        py,
+        _turn: dds_turn(),
+    })
 }
 
 pub(crate) fn skip_or_fail(why: &str) {
@@ -88,15 +112,9 @@ fn block_mean(grid: &[i8], b: [u32; 2]) -> f64 {
 
 #[test]
 fn the_node_answers_a_cyclone_dds_peer_and_swaps_the_context_live() {
-    let Some(ns) = netns() else {
-        return skip_or_fail(
-            "no network namespace `pacer-ros` (make it with `.ci/ros-netns` as root)",
-        );
+    let Some(DdsPeer { ns, py, _turn }) = dds_peer() else {
+        return;
     };
-    let Some(py) = python() else {
-        return skip_or_fail("no PACER_ROS_PYTHON with the `cyclonedds` package");
-    };
-    let _turn = dds_turn();
     // The demo's view of world seed 7 (= examples/bev/campus_a.png), two terrains' blocks.
     let lib = TerrainLibrary::load(&pacer_core::terrain::bundled_terrain_dir()).unwrap();
     let cfg = pacer_eval::demo::DemoConfig {
