@@ -110,6 +110,7 @@ pub struct OccupancyGrid {
     /// Geometry.
     pub info: MapMetaData,
     /// Row-major from the origin, x fastest: 0..=100 occupancy, -1 unknown.
+    #[serde(with = "i8_bytes")]
     pub data: Vec<i8>,
 }
 
@@ -118,4 +119,23 @@ pub struct OccupancyGrid {
 pub struct StringMsg {
     /// The text.
     pub data: String,
+}
+
+/// An `int8[]` as one byte copy. CDR lays out a `sequence<int8>` exactly as a `sequence<uint8>`
+/// (a `u32` count, then one byte per element, no padding), so the bytes are those of the
+/// element-wise serde path; a 400 x 400 grid element by element cost 160 000 serializer calls
+/// per message.
+pub mod i8_bytes {
+    use serde::{Deserializer, Serializer};
+
+    /// Writes `data` as a byte string (count + bytes).
+    pub fn serialize<S: Serializer>(data: &[i8], s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_bytes(bytemuck::cast_slice(data))
+    }
+
+    /// Reads a byte string back into `i8`s.
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<i8>, D::Error> {
+        let bytes: serde_bytes::ByteBuf = serde::Deserialize::deserialize(d)?;
+        Ok(bytemuck::cast_slice(&bytes).to_vec())
+    }
 }

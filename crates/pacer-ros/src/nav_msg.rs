@@ -71,6 +71,7 @@ pub struct OccupancyGridUpdate {
     /// Cells along y.
     pub height: u32,
     /// Row-major, x fastest, as the grid's.
+    #[serde(with = "crate::msg::i8_bytes")]
     pub data: Vec<i8>,
 }
 

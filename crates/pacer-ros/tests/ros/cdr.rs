@@ -168,3 +168,103 @@ fn messages_match_rosbags_byte_for_byte() {
         "string",
     );
 }
+
+/// The grid as serde derives it without the bulk path: `data` element by element. The
+/// reference for [`the_bulk_grid_data_serialises_as_element_wise`].
+#[derive(Serialize)]
+struct ElementWiseGrid<'a> {
+    header: &'a Header,
+    info: &'a MapMetaData,
+    data: &'a Vec<i8>,
+}
+
+/// The update the same way.
+#[derive(Serialize)]
+struct ElementWiseUpdate<'a> {
+    header: &'a Header,
+    x: i32,
+    y: i32,
+    width: u32,
+    height: u32,
+    data: &'a Vec<i8>,
+}
+
+fn cdr<T: Serialize>(msg: &T) -> Vec<u8> {
+    cdr_encoding::to_vec::<T, LittleEndian>(msg).unwrap()
+}
+
+/// A xorshift stream of `n` values over the whole `i8` range.
+fn random_i8(seed: u64, n: usize) -> Vec<i8> {
+    let mut s = seed;
+    (0..n)
+        .map(|_| {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s >> 32) as u8 as i8
+        })
+        .collect()
+}
+
+/// The grid's and the update's `int8[]` written as one byte copy gives the element-wise
+/// bytes, for a full fused-size grid and for odd sizes after frame ids of every length mod 4
+/// (so the count's alignment padding is exercised), and reads back.
+#[test]
+fn the_bulk_grid_data_serialises_as_element_wise() {
+    for (i, (w, h)) in [(400u32, 400u32), (3, 1), (7, 5), (1, 1), (0, 0)]
+        .into_iter()
+        .enumerate()
+    {
+        for frame in ["odom", "map", "base_link", "ab"] {
+            let header = Header {
+                stamp: Time {
+                    sec: 11,
+                    nanosec: 12,
+                },
+                frame_id: frame.into(),
+            };
+            let data = random_i8(0x9E37_79B9_7F4A_7C15 ^ i as u64, (w * h) as usize);
+            let grid = OccupancyGrid {
+                header: header.clone(),
+                info: MapMetaData {
+                    resolution: 0.05,
+                    width: w,
+                    height: h,
+                    ..MapMetaData::default()
+                },
+                data: data.clone(),
+            };
+            let reference = ElementWiseGrid {
+                header: &grid.header,
+                info: &grid.info,
+                data: &grid.data,
+            };
+            let fast = cdr(&grid);
+            assert_eq!(fast, cdr(&reference), "grid {w} x {h} after {frame:?}");
+            let (back, _) = cdr_encoding::from_bytes::<OccupancyGrid, LittleEndian>(&fast).unwrap();
+            assert_eq!(back, grid);
+            let update = OccupancyGridUpdate {
+                header,
+                x: -3,
+                y: 17,
+                width: w,
+                height: h,
+                data,
+            };
+            let reference = ElementWiseUpdate {
+                header: &update.header,
+                x: update.x,
+                y: update.y,
+                width: w,
+                height: h,
+                data: &update.data,
+            };
+            let fast = cdr(&update);
+            assert_eq!(fast, cdr(&reference), "update {w} x {h} after {frame:?}");
+            let (back, _) =
+                cdr_encoding::from_bytes::<OccupancyGridUpdate, LittleEndian>(&fast).unwrap();
+            assert_eq!(back, update);
+        }
+    }
+}
+
