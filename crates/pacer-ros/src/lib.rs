@@ -9,12 +9,15 @@
 //! - [`node`]: the DDS participant, QoS, latest-frame-wins loop;
 //! - [`fused`]: with `--fuse`, the frames' costs fused into a rolling map in `odom`, and the
 //!   speed zones made from it; [`fuse_node`] its topics; [`nav_msg`] their message types.
+//! - [`camera_input`]: raw camera frames in: the camera in force (file, CameraInfo,
+//!   `/tf_static`) and its ground-plane warp into the BEV;
 //! - [`context_dir`]: the folder a context received over DDS may read patches from;
 //! - [`mask`]: the mask in force and the size rule for replacing it;
 //! - [`watch`]: frames that never arrived whole, and rate-limited complaints.
 //!
 //! Its own crate, so that the `pacer` CLI does not carry a DDS stack.
 
+pub mod camera_input;
 pub mod context_dir;
 pub mod convert;
 pub mod fuse_node;

@@ -139,3 +139,73 @@ pub mod i8_bytes {
         Ok(bytemuck::cast_slice(&bytes).to_vec())
     }
 }
+
+/// `sensor_msgs/msg/RegionOfInterest`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RegionOfInterest {
+    /// Leftmost pixel of the region.
+    pub x_offset: u32,
+    /// Topmost pixel of the region.
+    pub y_offset: u32,
+    /// Rows.
+    pub height: u32,
+    /// Columns.
+    pub width: u32,
+    /// Whether a rectified subwindow is meant.
+    pub do_rectify: bool,
+}
+
+/// `sensor_msgs/msg/CameraInfo`: the calibration of the frames with the same `frame_id`
+/// (the camera's optical frame).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct CameraInfo {
+    /// Stamp and the optical frame.
+    pub header: Header,
+    /// Calibrated rows.
+    pub height: u32,
+    /// Calibrated columns.
+    pub width: u32,
+    /// `plumb_bob`, `rational_polynomial`, `equidistant`, ...
+    pub distortion_model: String,
+    /// Distortion coefficients.
+    pub d: Vec<f64>,
+    /// Camera matrix, row-major 3 x 3.
+    pub k: [f64; 9],
+    /// Rectification, row-major 3 x 3 (pacer does not use it).
+    pub r: [f64; 9],
+    /// Projection, row-major 3 x 4 (pacer does not use it).
+    pub p: [f64; 12],
+    /// Horizontal binning (0 or 1: none).
+    pub binning_x: u32,
+    /// Vertical binning.
+    pub binning_y: u32,
+    /// Region of interest.
+    pub roi: RegionOfInterest,
+}
+
+/// `geometry_msgs/msg/Transform` (its `Vector3` has [`Point`]'s layout).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Transform {
+    /// Translation of the child frame in the parent, metres.
+    pub translation: Point,
+    /// Rotation of the child frame in the parent.
+    pub rotation: Quaternion,
+}
+
+/// `geometry_msgs/msg/TransformStamped`: the pose of `child_frame_id` in `header.frame_id`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TransformStamped {
+    /// Stamp and the parent frame.
+    pub header: Header,
+    /// The child frame.
+    pub child_frame_id: String,
+    /// The pose.
+    pub transform: Transform,
+}
+
+/// `tf2_msgs/msg/TFMessage`, as on `/tf_static`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TfMessage {
+    /// The transforms.
+    pub transforms: Vec<TransformStamped>,
+}

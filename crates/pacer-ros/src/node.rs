@@ -13,7 +13,8 @@ use std::time::{Duration, Instant};
 use ros2_client::ros2::{policy, QosPolicies, QosPolicyBuilder};
 use ros2_client::{Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions};
 
-use crate::msg::{Image, OccupancyGrid, StringMsg};
+use crate::camera_input::{CameraChange, CameraInput};
+use crate::msg::{CameraInfo, Image, OccupancyGrid, StringMsg, TfMessage};
 use crate::pipeline::Pipeline;
 use crate::watch::{Complaints, Gaps};
 
@@ -39,6 +40,21 @@ pub struct Topics {
     pub domain: u16,
     /// With `--fuse`: the fused map's settings ([`crate::fuse_node`]).
     pub fuse: Option<crate::fuse_node::FuseSettings>,
+    /// With a camera: raw camera frames in ([`CameraSettings`]).
+    pub camera: Option<CameraSettings>,
+}
+
+/// Raw camera frames in: where they and their calibration come from.
+#[derive(Debug, Clone)]
+pub struct CameraSettings {
+    /// The camera at start (a camera file), or the wait for CameraInfo and `/tf_static`.
+    pub input: CameraInput,
+    /// `sensor_msgs/Image` camera frames; `None`: the BEV topic carries camera frames.
+    pub frames: Option<String>,
+    /// `sensor_msgs/CameraInfo`, if the calibration comes over DDS.
+    pub info: Option<String>,
+    /// `tf2_msgs/TFMessage` static transforms, if the mount comes from TF.
+    pub tf_static: Option<String>,
 }
 
 impl Default for Topics {
@@ -50,6 +66,7 @@ impl Default for Topics {
             costmap: "/pacer/costmap".into(),
             domain: 0,
             fuse: None,
+            camera: None,
         }
     }
 }
@@ -80,6 +97,17 @@ fn context_qos() -> QosPolicies {
             max_blocking_time: ros2_client::ros2::Duration::from_millis(100),
         })
         .durability(policy::Durability::Volatile)
+        .build()
+}
+
+/// Reliable + transient local, as `/tf_static` is published (latched).
+fn tf_static_qos() -> QosPolicies {
+    QosPolicyBuilder::new()
+        .history(policy::History::KeepLast { depth: 16 })
+        .reliability(policy::Reliability::Reliable {
+            max_blocking_time: ros2_client::ros2::Duration::from_millis(100),
+        })
+        .durability(policy::Durability::TransientLocal)
         .build()
 }
 
@@ -179,6 +207,62 @@ pub fn run(
             )
         }
     };
+    let mut camera = topics.camera.clone();
+    let sub_of = |node: &mut Node,
+                  path: &Option<String>,
+                  ty: &str,
+                  what: &'static str,
+                  qos: &QosPolicies| {
+        path.as_ref()
+            .map(|p| -> Result<_, String> {
+                let (pkg, name) = ty.split_once('/').expect("package/Type");
+                let t = node
+                    .create_topic(&topic_name(p)?, MessageTypeName::new(pkg, name), qos)
+                    .map_err(err(what))?;
+                Ok(t)
+            })
+            .transpose()
+    };
+    let (cam_frames, cam_info, cam_tf) = match &camera {
+        None => (None, None, None),
+        Some(c) => (
+            sub_of(
+                &mut node,
+                &c.frames,
+                "sensor_msgs/Image",
+                "camera topic",
+                &sensor_qos(),
+            )?
+            .map(|t| node.create_subscription::<Image>(&t, None))
+            .transpose()
+            .map_err(err("camera subscription"))?,
+            sub_of(
+                &mut node,
+                &c.info,
+                "sensor_msgs/CameraInfo",
+                "CameraInfo topic",
+                &sensor_qos(),
+            )?
+            .map(|t| node.create_subscription::<CameraInfo>(&t, None))
+            .transpose()
+            .map_err(err("CameraInfo subscription"))?,
+            sub_of(
+                &mut node,
+                &c.tf_static,
+                "tf2_msgs/TFMessage",
+                "tf_static topic",
+                &tf_static_qos(),
+            )?
+            .map(|t| node.create_subscription::<TfMessage>(&t, None))
+            .transpose()
+            .map_err(err("tf_static subscription"))?,
+        ),
+    };
+    // Which topic carries camera frames (warped), and whether the BEV topic does.
+    let cam_topic = camera
+        .as_ref()
+        .map(|c| c.frames.clone().unwrap_or_else(|| topics.bev.clone()));
+    let bev_is_camera = camera.as_ref().is_some_and(|c| c.frames.is_none());
     let ctx_topic = node
         .create_topic(
             &topic_name(&topics.context)?,
@@ -206,6 +290,22 @@ pub fn run(
         topics.context,
         pipeline.pairs()
     );
+    if let (Some(c), Some(t)) = (&camera, &cam_topic) {
+        tracing::info!(
+            "camera frames on {t} (warped into the BEV){}{}; {}",
+            c.info
+                .as_ref()
+                .map_or(String::new(), |i| format!(", CameraInfo on {i}")),
+            c.tf_static
+                .as_ref()
+                .map_or(String::new(), |i| format!(", mount from {i}")),
+            c.input
+                .camera()
+                .map_or("waiting for the camera".into(), |_| {
+                    "camera from the file in force".to_string()
+                })
+        );
+    }
     let mut fuser = match topics.fuse.clone() {
         Some(f) => Some(crate::fuse_node::FuseOutput::new(&mut node, f)?),
         None => None,
@@ -213,6 +313,7 @@ pub fn run(
     let mut stats = Stats::default();
     let mut complaints = Complaints::new(COMPLAINT_INTERVAL);
     let (mut ctx_gaps, mut bev_gaps) = (Gaps::default(), Gaps::default());
+    let (mut info_gaps, mut cam_gaps) = (Gaps::default(), Gaps::default());
     let mut last_log = Instant::now();
     while !stop() {
         let mut idle = true;
@@ -262,6 +363,31 @@ pub fn run(
                 }
             }
         }
+        if let Some(c) = camera.as_mut() {
+            if let (Some(sub), Some(path)) = (&cam_tf, &c.tf_static) {
+                while let Some(r) = sub.take().transpose() {
+                    idle = false;
+                    let r = r
+                        .map_err(|e| format!("unreadable message: {e:?}"))
+                        .and_then(|(m, _)| c.input.offer_tf(&m));
+                    camera_news(r, path, &mut stats, &mut complaints);
+                }
+            }
+            if let (Some(sub), Some(path)) = (&cam_info, &c.info) {
+                let (info, _, _) = newest(
+                    sub,
+                    path,
+                    &mut stats.rejected,
+                    &mut info_gaps,
+                    &mut complaints,
+                );
+                if let Some(m) = info {
+                    idle = false;
+                    camera_news(c.input.offer_info(&m), path, &mut stats, &mut complaints);
+                }
+            }
+        }
+        let mut frames = Vec::with_capacity(2);
         let (frame, skipped, lost) = newest(
             &bev_sub,
             &topics.bev,
@@ -269,27 +395,48 @@ pub fn run(
             &mut bev_gaps,
             &mut complaints,
         );
+        frames.extend(frame.map(|f| (f, bev_is_camera)));
+        let (mut skipped, mut lost) = (skipped, lost);
+        if let (Some(sub), Some(path)) = (&cam_frames, &cam_topic) {
+            let (frame, s, l) = newest(
+                sub,
+                path,
+                &mut stats.rejected,
+                &mut cam_gaps,
+                &mut complaints,
+            );
+            frames.extend(frame.map(|f| (f, true)));
+            skipped += s;
+            lost += l;
+        }
         stats.dropped += skipped;
         if lost > 0 {
             stats.lost += lost;
             complaints.warn("lost", || {
                 format!(
-                    "{}: {} frames in all never arrived whole (a frame of many MB sent best                      effort loses UDP fragments; send BEVs of the network's size)",
-                    topics.bev, stats.lost
+                    "{} frames in all never arrived whole (a frame of many MB sent best effort \
+                     loses UDP fragments; send smaller frames)",
+                    stats.lost
                 )
             });
         }
-        if let Some(frame) = frame {
+        for (frame, is_camera) in frames {
             idle = false;
-            match pipeline.process(&frame) {
+            let (topic, result) = match (&camera, is_camera) {
+                (Some(c), true) => (
+                    cam_topic.as_deref().unwrap_or(&topics.bev),
+                    pipeline.process_camera(&frame, &c.input),
+                ),
+                _ => (topics.bev.as_str(), pipeline.process(&frame)),
+            };
+            match result {
                 Ok(p) => {
                     if let Some(why) = &p.unmasked {
-                        complaints.warn("unmasked", || format!("{}: {why}", topics.bev));
+                        complaints.warn("unmasked", || format!("{topic}: {why}"));
                     }
                     if p.resized {
                         tracing::warn!(
-                            "{}: the BEV is {} x {}, resized to the network's size",
-                            topics.bev,
+                            "{topic}: the BEV is {} x {}, resized to the network's size",
                             frame.width,
                             frame.height
                         );
@@ -313,7 +460,14 @@ pub fn run(
                 }
                 Err(e) => {
                     stats.rejected += 1;
-                    complaints.warn("frame", || format!("{}: frame refused: {e}", topics.bev));
+                    // Waiting for the camera is its own complaint, so that it does not hide
+                    // a frame refused for its own fault.
+                    let key = if e.starts_with("no camera yet") {
+                        "no camera"
+                    } else {
+                        "frame"
+                    };
+                    complaints.warn(key, || format!("{topic}: frame refused: {e}"));
                 }
             }
         }
@@ -336,4 +490,25 @@ pub fn run(
     }
     stats.fuse = fuser.map(|f| f.stats);
     Ok(stats)
+}
+
+/// Logs what a CameraInfo or `/tf_static` message did to the camera; a refused one counts as
+/// rejected, and the camera in force stays.
+fn camera_news(
+    r: Result<CameraChange, String>,
+    topic: &str,
+    stats: &mut Stats,
+    complaints: &mut Complaints,
+) {
+    match r {
+        Ok(CameraChange::Same) => {}
+        Ok(CameraChange::New(what)) => tracing::info!("{topic}: camera in force: {what}"),
+        Ok(CameraChange::Waiting(what)) => tracing::info!("{topic}: {what}"),
+        Err(e) => {
+            stats.rejected += 1;
+            complaints.warn("camera", || {
+                format!("{topic}: camera refused, the last good camera stays: {e}")
+            });
+        }
+    }
 }

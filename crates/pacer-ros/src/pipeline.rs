@@ -15,8 +15,9 @@ use pacer_core::{InputLimits, PreferenceContext};
 use pacer_model::fast::{EncodedContext, FastGenerator};
 use pacer_model::CostmapModel;
 
+use crate::camera_input::CameraInput;
 use crate::convert::{bev_of, mask_of, occupancy_grid, GridGeometry};
-use crate::msg::{Image, OccupancyGrid};
+use crate::msg::{Image, OccupancyGrid, Time};
 
 /// The model, the context in force and the grid geometry.
 pub struct Pipeline {
@@ -104,19 +105,41 @@ impl Pipeline {
         let t = Instant::now();
         let bev = bev_of(msg, &self.limits)?;
         let (w, h) = bev.dimensions();
-        let resized = pacer_model::fit::size_rule(w, h)?;
         let (valid, unmasked) = match self.mask.for_frame(w, h) {
             MaskFor::Mask(m) => (m.to_vec(), None),
             MaskFor::None => (vec![true; (w * h) as usize], None),
             MaskFor::Mismatch(why) => (vec![true; (w * h) as usize], Some(why)),
         };
+        self.cost(bev, valid, unmasked, msg.header.stamp, t)
+    }
+
+    /// The costmap grid of one raw camera frame, warped into the BEV by `camera`; the cells
+    /// the camera does not see are unknown (-1). The mask topic does not apply: the warp's
+    /// mask is the frame's.
+    pub fn process_camera(&self, msg: &Image, camera: &CameraInput) -> Result<Processed, String> {
+        let t = Instant::now();
+        let bev = camera.warp_frame(msg)?;
+        self.cost(bev.rgb, bev.valid, None, msg.header.stamp, t)
+    }
+
+    /// Inference and the grid of a BEV and its validity; `t` is when the frame was taken up.
+    fn cost(
+        &self,
+        bev: image::RgbImage,
+        valid: Vec<bool>,
+        unmasked: Option<String>,
+        stamp: Time,
+        t: Instant,
+    ) -> Result<Processed, String> {
+        let (w, h) = bev.dimensions();
+        let resized = pacer_model::fit::size_rule(w, h)?;
         let fitted = pacer_model::fit_bev(bev, valid).map_err(|e| e.to_string())?;
         let map = self
             .model
             .costmap(&fitted.image, &fitted.valid, &self.context)
             .and_then(|m| fitted.restore(m))
             .map_err(|e| format!("inference failed: {e}"))?;
-        let grid = occupancy_grid(&map, msg.header.stamp, &self.geometry);
+        let grid = occupancy_grid(&map, stamp, &self.geometry);
         Ok(Processed {
             grid,
             costmap: map,

@@ -8,10 +8,11 @@ use std::time::{Duration, Instant};
 use anyhow::Context as _;
 use clap::Parser;
 use pacer_core::{InputLimits, PreferenceContext};
+use pacer_ros::camera_input::CameraInput;
 use pacer_ros::convert::GridGeometry;
 use pacer_ros::fuse_node::FuseSettings;
 use pacer_ros::fused::{FuseConfig, RollingMap};
-use pacer_ros::node::{run, Topics};
+use pacer_ros::node::{run, CameraSettings, Topics};
 use pacer_ros::pipeline::Pipeline;
 
 /// BEV images in (sensor_msgs/Image), Nav2-ready costmaps out (nav_msgs/OccupancyGrid); the
@@ -95,6 +96,28 @@ struct Args {
     /// CostmapFilterInfo topic.
     #[arg(long, default_value = "/pacer/costmap_filter_info")]
     filter_info_topic: String,
+    /// Raw camera frames in: the camera file (ROS camera_calibration YAML plus camera_pose,
+    /// docs/CAMERA.md). Frames (rgb8 or bgr8 at the calibrated size) on --camera-topic, else on
+    /// --bev-topic, are warped into the BEV; cells the camera does not see are unknown (-1).
+    /// With --camera-info-topic the CameraInfo's intrinsics replace the file's, the mount stays.
+    #[arg(long, value_name = "CAM.yaml")]
+    camera: Option<PathBuf>,
+    /// sensor_msgs/CameraInfo topic of the camera frames; without --camera the mount comes
+    /// from --tf-static-topic (the transform --base-frame -> the camera's optical frame).
+    #[arg(long)]
+    camera_info_topic: Option<String>,
+    /// Topic of raw camera frames (with --camera or --camera-info-topic); default: --bev-topic.
+    #[arg(long)]
+    camera_topic: Option<String>,
+    /// tf2_msgs/TFMessage static transforms (with --camera-info-topic and no --camera).
+    #[arg(long, default_value = "/tf_static")]
+    tf_static_topic: String,
+    /// Parent frame of the camera's transform on --tf-static-topic.
+    #[arg(long, default_value = "base_link")]
+    base_frame: String,
+    /// The camera's optical frame on --tf-static-topic; default: the CameraInfo's frame_id.
+    #[arg(long)]
+    camera_frame: Option<String>,
     /// DDS domain (default: $ROS_DOMAIN_ID, else 0).
     #[arg(long)]
     domain_id: Option<u16>,
@@ -181,6 +204,7 @@ fn go(args: Args) -> anyhow::Result<()> {
         costmap: args.costmap_topic.clone(),
         domain,
         fuse,
+        camera: camera_settings(&args)?,
     };
     let t0 = Instant::now();
     let until = args.duration_s.map(Duration::from_secs_f64);
@@ -266,4 +290,28 @@ fn fuse_settings(
     };
     RollingMap::new(settings.map.clone(), limits).map_err(|e| anyhow::anyhow!("--fuse: {e}"))?;
     Ok(Some(settings))
+}
+
+/// The camera input, checked before the node starts (a camera file that does not load or whose
+/// camera sees no ground); `None` without --camera and --camera-info-topic.
+fn camera_settings(args: &Args) -> anyhow::Result<Option<CameraSettings>> {
+    let input = match (&args.camera, &args.camera_info_topic) {
+        (Some(path), _) => {
+            let cam = pacer_data::camera::Camera::load_yaml(path)?;
+            CameraInput::from_file(cam).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?
+        }
+        (None, Some(_)) => CameraInput::from_tf(args.base_frame.clone(), args.camera_frame.clone()),
+        (None, None) => {
+            if args.camera_topic.is_some() {
+                anyhow::bail!("--camera-topic needs --camera or --camera-info-topic");
+            }
+            return Ok(None);
+        }
+    };
+    Ok(Some(CameraSettings {
+        input,
+        frames: args.camera_topic.clone(),
+        info: args.camera_info_topic.clone(),
+        tf_static: args.camera.is_none().then(|| args.tf_static_topic.clone()),
+    }))
 }

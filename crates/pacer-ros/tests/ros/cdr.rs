@@ -267,4 +267,3 @@ fn the_bulk_grid_data_serialises_as_element_wise() {
         }
     }
 }
-
