@@ -170,10 +170,14 @@ impl CameraInput {
                 self.camera_frame().unwrap_or("?")
             )));
         };
-        self.build(lens.clone(), mount)?;
+        let built = self.build(lens.clone(), mount)?;
         self.lens = Some(lens);
         self.info_frame = Some(info.header.frame_id.clone());
-        Ok(CameraChange::New(self.describe()))
+        Ok(if built {
+            CameraChange::New(self.describe())
+        } else {
+            CameraChange::Same
+        })
     }
 
     /// Takes a `/tf_static` message: with the mount from TF, the transform from the base frame
@@ -211,8 +215,11 @@ impl CameraInput {
         else {
             return Ok(CameraChange::Same);
         };
-        self.build(lens, mount)?;
-        Ok(CameraChange::New(self.describe()))
+        Ok(if self.build(lens, mount)? {
+            CameraChange::New(self.describe())
+        } else {
+            CameraChange::Same
+        })
     }
 
     /// Warps a raw camera frame (`rgb8` or `bgr8`, the calibrated size) into the BEV.
@@ -294,17 +301,21 @@ impl CameraInput {
         }
     }
 
-    /// Builds the camera and its warp; on any problem the camera in force stays.
+    /// Builds the camera and its warp; on any problem the camera in force stays. False when
+    /// the camera is the one in force (the file's, sent again as CameraInfo): no rebuild.
     fn build(
         &mut self,
         (intr, dist): (Intrinsics, Distortion),
         mount: Mount,
-    ) -> Result<(), String> {
+    ) -> Result<bool, String> {
         let name = self.camera().and_then(|c| c.name.clone());
         let cam = Camera::new(name, intr, dist, mount).map_err(|e| e.to_string())?;
+        if self.camera() == Some(&cam) {
+            return Ok(false);
+        }
         let warp = GroundWarp::new(&cam, &Footprint::PACER).map_err(|e| e.to_string())?;
         self.current = Some((cam, warp));
-        Ok(())
+        Ok(true)
     }
 
     fn describe(&self) -> String {

@@ -181,11 +181,18 @@ fn camera_info_and_tf_make_the_file_camera_and_bad_ones_are_refused() {
         assert!(e.contains(why), "{e}");
         assert_eq!(input.camera(), Some(&cam));
     }
-    // Back to the good calibration, then a mount pitched up: no ground.
-    assert!(matches!(
+    // Back to the good calibration (the camera in force: no rebuild), then a mount pitched
+    // up: no ground.
+    assert_eq!(
         input.offer_info(&info(FX, "plumb_bob")),
-        Ok(CameraChange::New(_))
-    ));
+        Ok(CameraChange::Same)
+    );
+    let mut other = info(FX + 10.0, "plumb_bob");
+    assert!(matches!(input.offer_info(&other), Ok(CameraChange::New(_))));
+    assert_eq!(input.camera().unwrap().intrinsics().fx, FX + 10.0);
+    other.k[0] = FX;
+    assert!(matches!(input.offer_info(&other), Ok(CameraChange::New(_))));
+    assert_eq!(input.camera(), Some(&cam));
     let e = input.offer_tf(&tf(-60f64.to_radians())).unwrap_err();
     assert!(e.contains("sees no ground"), "{e}");
     assert_eq!(input.camera(), Some(&cam));
@@ -295,36 +302,69 @@ fn the_node_costs_camera_frames_from_a_cyclone_dds_peer_as_pacer_costmap_does() 
     let spec_path = dir.path().join("camera.json");
     std::fs::write(&spec_path, spec.to_string()).unwrap();
 
-    let node = Command::new("ip")
-        .args([
-            "netns",
-            "exec",
-            &ns,
-            env!("CARGO_BIN_EXE_pacer-ros"),
-            "--context",
-        ])
-        .arg(&ctx)
-        .args([
+    // CameraInfo on its topic and the mount from /tf_static, frames on their own topic.
+    let got = node_and_peer(
+        &ns,
+        &py,
+        &ctx,
+        &[
             "--camera-info-topic",
             "/pacer/camera_info",
             "--camera-topic",
             "/pacer/camera",
-            "--duration-s",
-            "90",
+        ],
+        &spec_path,
+        false,
+    );
+    check(&got, &expect, unseen, true);
+    // The camera file, frames on the BEV topic.
+    let got = node_and_peer(
+        &ns,
+        &py,
+        &ctx,
+        &["--camera", cam_path.to_str().unwrap()],
+        &spec_path,
+        true,
+    );
+    check(&got, &expect, unseen, false);
+}
+
+/// Runs the node with `args` and the camera peer (`file`: frames only, on the BEV topic);
+/// returns the peer's grids and the node's log.
+fn node_and_peer(
+    ns: &str,
+    py: &Path,
+    ctx: &Path,
+    args: &[&str],
+    spec: &Path,
+    file: bool,
+) -> (Value, String) {
+    let node = Command::new("ip")
+        .args([
+            "netns",
+            "exec",
+            ns,
+            env!("CARGO_BIN_EXE_pacer-ros"),
+            "--context",
         ])
+        .arg(ctx)
+        .args(args)
+        .args(["--duration-s", "90"])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .expect("the node starts");
     let mut node = Kill(node);
-    let out = dir.path().join("out.json");
+    let out = spec.with_file_name("out.json");
+    let _ = std::fs::remove_file(&out);
     let peer_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/ros/peer");
     let peer = Command::new("ip")
-        .args(["netns", "exec", &ns])
-        .arg(&py)
+        .args(["netns", "exec", ns])
+        .arg(py)
         .arg(peer_dir.join("camera_peer.py"))
-        .arg(&spec_path)
+        .arg(spec)
         .arg(&out)
+        .args(file.then_some("file"))
         .current_dir(&peer_dir)
         .output()
         .expect("the peer runs");
@@ -332,10 +372,17 @@ fn the_node_costs_camera_frames_from_a_cyclone_dds_peer_as_pacer_costmap_does() 
     let log = node.0.wait_with_output_lossy();
     assert!(
         peer.status.success(),
-        "peer failed: {}\nnode log:\n{log}",
+        "peer failed ({args:?}): {}\nnode log:\n{log}",
         String::from_utf8_lossy(&peer.stderr)
     );
-    let got: Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    (
+        serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap(),
+        log,
+    )
+}
+
+/// The grids are `pacer costmap`'s, the unseen cells unknown, bad input refused and logged.
+fn check((got, log): &(Value, String), expect: &[i8], unseen: usize, with_info: bool) {
     let first = &got["first"];
     assert_eq!(
         (first["width"].as_u64(), first["height"].as_u64()),
@@ -348,17 +395,22 @@ fn the_node_costs_camera_frames_from_a_cyclone_dds_peer_as_pacer_costmap_does() 
         unseen,
         "the cells the camera does not see are unknown"
     );
-    assert_eq!(first, expect, "the grid is pacer costmap's of the frame");
+    assert_eq!(first, *expect, "the grid is pacer costmap's of the frame");
     assert_eq!(got["alive"]["stamp"], serde_json::json!([2, 0]));
     assert_eq!(
         grid_data(&got["alive"]),
-        expect,
+        *expect,
         "after a bad CameraInfo the node answers with the last good camera"
     );
     assert!(
-        log.contains("camera refused, the last good camera stays")
-            && log.contains("focal length fx 0")
-            && log.contains("calibrated at 320 x 240"),
-        "bad input is logged:\n{log}"
+        log.contains("calibrated at 320 x 240"),
+        "a frame of another size is refused:\n{log}"
     );
+    if with_info {
+        assert!(
+            log.contains("camera refused, the last good camera stays")
+                && log.contains("focal length fx 0"),
+            "the bad CameraInfo is refused:\n{log}"
+        );
+    }
 }

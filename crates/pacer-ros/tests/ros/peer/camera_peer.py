@@ -8,7 +8,10 @@ input: a CameraInfo with a zero focal length and a frame of another size than th
 calibration's, both of which the node must refuse while it keeps the good camera; the same
 frame again (stamp 2) must come back as the same grid. Writes both grids as JSON.
 
-usage: camera_peer.py CAMERA.json OUT.json
+With `file` as the third argument the node has the camera from its file (`--camera`): the peer
+sends the frames alone, on the BEV topic rt/pacer/bev, and no CameraInfo or transform.
+
+usage: camera_peer.py CAMERA.json OUT.json [file]
   CAMERA.json: {"frame": FRAME.bgr, "width", "height", "frame_id", "distortion_model", "d",
                 "k", "translation", "rotation" (x, y, z, w of the optical frame in base_link)}
 """
@@ -33,6 +36,7 @@ XCDR1 = Policy.DataRepresentation(use_cdrv0_representation=True)
 
 def main():
     cam, out = json.load(open(sys.argv[1])), sys.argv[2]
+    from_file = len(sys.argv) > 3 and sys.argv[3] == "file"
     width, height = cam["width"], cam["height"]
     bgr = list(open(cam["frame"], "rb").read())
     assert len(bgr) == width * height * 3
@@ -43,7 +47,7 @@ def main():
                   Policy.History.KeepLast(1), XCDR1)
     tf_w = DataWriter(dp, Topic(dp, "rt/tf_static", TFMessage), qos=latched)
     info_w = DataWriter(dp, Topic(dp, "rt/pacer/camera_info", CameraInfo), qos=best_effort)
-    img_w = DataWriter(dp, Topic(dp, "rt/pacer/camera", Image), qos=best_effort)
+    img_w = DataWriter(dp, Topic(dp, "rt/pacer/bev" if from_file else "rt/pacer/camera", Image), qos=best_effort)
     grid_r = DataReader(
         dp,
         Topic(dp, "rt/pacer/costmap", OccupancyGrid),
@@ -52,10 +56,11 @@ def main():
     )
     frame_id = cam["frame_id"]
     t, q = cam["translation"], cam["rotation"]
-    tf_w.write(TFMessage(transforms=[TransformStamped(
-        header=Header(stamp=Time(sec=0, nanosec=0), frame_id="base_link"), child_frame_id=frame_id,
-        transform=Transform(translation=Vector3(x=t[0], y=t[1], z=t[2]),
-                            rotation=Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])))]))
+    if not from_file:
+        tf_w.write(TFMessage(transforms=[TransformStamped(
+            header=Header(stamp=Time(sec=0, nanosec=0), frame_id="base_link"), child_frame_id=frame_id,
+            transform=Transform(translation=Vector3(x=t[0], y=t[1], z=t[2]),
+                                rotation=Quaternion(x=q[0], y=q[1], z=q[2], w=q[3])))]))
 
     def info(sec, k):
         return CameraInfo(header=Header(stamp=Time(sec=sec, nanosec=0), frame_id=frame_id), height=height, width=width,
@@ -73,7 +78,8 @@ def main():
         """Sends the CameraInfo `k` and the frame of stamp `sec` until the grid of that stamp comes back."""
         t0 = time.time()
         while time.time() - t0 < deadline_s:
-            info_w.write(info(sec, k))
+            if not from_file:
+                info_w.write(info(sec, k))
             img_w.write(frame(sec))
             for g in grid_r.take(N=16):
                 if g.header.stamp.sec == sec:
@@ -86,7 +92,7 @@ def main():
     # Bad input: a zero focal length, then a frame smaller than the calibration.
     bad = list(good)
     bad[0] = 0.0
-    for _ in range(3):
+    for _ in range(0 if from_file else 3):
         info_w.write(info(50, bad))
         time.sleep(0.1)
     half = bgr[: (width // 2) * (height // 2) * 3]
