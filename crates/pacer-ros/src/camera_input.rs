@@ -109,7 +109,7 @@ impl CameraInput {
         Ok(CameraInput {
             source: MountSource::File(*cam.mount()),
             last_info: None,
-            lens: Some((*cam.intrinsics(), cam.distortion().clone())),
+            lens: Some((*cam.intrinsics(), *cam.distortion())),
             info_frame: None,
             tf: HashMap::new(),
             current: Some((cam, warp)),
@@ -157,7 +157,7 @@ impl CameraInput {
             Camera::new(
                 None,
                 lens.0,
-                lens.1.clone(),
+                lens.1,
                 Mount::from_rpy([0.0, 0.0, 1.0], [0.0; 3]),
             )
             .map_err(|e| e.to_string())?;
@@ -170,7 +170,7 @@ impl CameraInput {
                 self.camera_frame().unwrap_or("?")
             )));
         };
-        let built = self.build(lens.clone(), mount)?;
+        let built = self.build(lens, mount)?;
         self.lens = Some(lens);
         self.info_frame = Some(info.header.frame_id.clone());
         Ok(if built {
@@ -211,8 +211,7 @@ impl CameraInput {
                 changed |= Some(child.as_str()) == self.camera_frame();
             }
         }
-        let (Some(lens), Some(mount), true) = (self.lens.clone(), self.mount_for(None), changed)
-        else {
+        let (Some(lens), Some(mount), true) = (self.lens, self.mount_for(None), changed) else {
             return Ok(CameraChange::Same);
         };
         Ok(if self.build(lens, mount)? {

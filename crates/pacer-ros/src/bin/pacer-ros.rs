@@ -15,8 +15,9 @@ use pacer_ros::fused::{FuseConfig, RollingMap};
 use pacer_ros::node::{run, CameraSettings, Topics};
 use pacer_ros::pipeline::Pipeline;
 
-/// BEV images in (sensor_msgs/Image), Nav2-ready costmaps out (nav_msgs/OccupancyGrid); the
-/// preference context is replaced live by a std_msgs/String carrying its YAML.
+/// BEV images or calibrated camera frames in (sensor_msgs/Image), Nav2-ready costmaps out
+/// (nav_msgs/OccupancyGrid); the preference context is replaced live by a std_msgs/String
+/// carrying its YAML.
 #[derive(Debug, Parser)]
 #[command(name = "pacer-ros", version, about)]
 struct Args {
