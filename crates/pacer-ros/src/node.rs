@@ -171,6 +171,24 @@ fn newest<T: serde::de::DeserializeOwned + 'static>(
     }
 }
 
+/// A subscription to `path` of type `package/Type`, if a path is given.
+fn subscribe<T: serde::de::DeserializeOwned + 'static>(
+    node: &mut Node,
+    path: &Option<String>,
+    (package, ty): (&str, &str),
+    qos: &QosPolicies,
+) -> Result<Option<ros2_client::Subscription<T>>, String> {
+    let Some(path) = path else {
+        return Ok(None);
+    };
+    let topic = node
+        .create_topic(&topic_name(path)?, MessageTypeName::new(package, ty), qos)
+        .map_err(|e| format!("{package}/{ty} topic {path}: {e:?}"))?;
+    node.create_subscription::<T>(&topic, None)
+        .map(Some)
+        .map_err(|e| format!("{package}/{ty} subscription {path}: {e:?}"))
+}
+
 /// Runs the node until `stop` returns true (checked every loop).
 pub fn run(
     mut pipeline: Pipeline,
@@ -208,54 +226,27 @@ pub fn run(
         }
     };
     let mut camera = topics.camera.clone();
-    let sub_of = |node: &mut Node,
-                  path: &Option<String>,
-                  ty: &str,
-                  what: &'static str,
-                  qos: &QosPolicies| {
-        path.as_ref()
-            .map(|p| -> Result<_, String> {
-                let (pkg, name) = ty.split_once('/').expect("package/Type");
-                let t = node
-                    .create_topic(&topic_name(p)?, MessageTypeName::new(pkg, name), qos)
-                    .map_err(err(what))?;
-                Ok(t)
-            })
-            .transpose()
-    };
     let (cam_frames, cam_info, cam_tf) = match &camera {
         None => (None, None, None),
         Some(c) => (
-            sub_of(
+            subscribe::<Image>(
                 &mut node,
                 &c.frames,
-                "sensor_msgs/Image",
-                "camera topic",
+                ("sensor_msgs", "Image"),
                 &sensor_qos(),
-            )?
-            .map(|t| node.create_subscription::<Image>(&t, None))
-            .transpose()
-            .map_err(err("camera subscription"))?,
-            sub_of(
+            )?,
+            subscribe::<CameraInfo>(
                 &mut node,
                 &c.info,
-                "sensor_msgs/CameraInfo",
-                "CameraInfo topic",
+                ("sensor_msgs", "CameraInfo"),
                 &sensor_qos(),
-            )?
-            .map(|t| node.create_subscription::<CameraInfo>(&t, None))
-            .transpose()
-            .map_err(err("CameraInfo subscription"))?,
-            sub_of(
+            )?,
+            subscribe::<TfMessage>(
                 &mut node,
                 &c.tf_static,
-                "tf2_msgs/TFMessage",
-                "tf_static topic",
+                ("tf2_msgs", "TFMessage"),
                 &tf_static_qos(),
-            )?
-            .map(|t| node.create_subscription::<TfMessage>(&t, None))
-            .transpose()
-            .map_err(err("tf_static subscription"))?,
+            )?,
         ),
     };
     // Which topic carries camera frames (warped), and whether the BEV topic does.

@@ -3,7 +3,8 @@
 //! end against the Cyclone DDS peer (`peer/camera_peer.py`): a perspective frame the data
 //! engine renders, sent as bgr8 with its CameraInfo and transform, comes back as the grid that
 //! `pacer costmap --image FRAME --camera CAM.yaml` makes of it (the same warp, model and
-//! value mapping, done here through the library calls that command makes).
+//! value mapping, done here through the library calls that command makes), with CameraInfo and
+//! `/tf_static` and again with the camera file (`--camera`, frames on the BEV topic).
 
 use std::path::Path;
 use std::process::{Command, Stdio};
