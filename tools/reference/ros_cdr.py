@@ -62,13 +62,28 @@ def main(out: Path):
         info = T["nav2_msgs/msg/CostmapFilterInfo"](
             header=Header(stamp=Time(sec=0, nanosec=0), frame_id="odom"), type=1,
             filter_mask_topic="/pacer/speed_mask", base=np.float32(0.0), multiplier=np.float32(1.0))
+        cam_info = T["sensor_msgs/msg/CameraInfo"](
+            header=Header(stamp=Time(sec=11, nanosec=12), frame_id="cam_optical"), height=240, width=320,
+            distortion_model="plumb_bob", d=np.array([-0.04, 0.01, 0.0, 0.0, 0.0]),
+            k=np.array([170.0, 0.0, 161.0, 0.0, 168.0, 118.5, 0.0, 0.0, 1.0]),
+            r=np.array([1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]),
+            p=np.array([170.0, 0.0, 161.0, 0.0, 0.0, 168.0, 118.5, 0.0, 0.0, 0.0, 1.0, 0.0]),
+            binning_x=0, binning_y=0,
+            roi=T["sensor_msgs/msg/RegionOfInterest"](x_offset=1, y_offset=2, height=3, width=4, do_rectify=True))
+        tf = T["tf2_msgs/msg/TFMessage"](transforms=[T["geometry_msgs/msg/TransformStamped"](
+            header=Header(stamp=Time(sec=0, nanosec=0), frame_id="base_link"), child_frame_id="cam_optical",
+            transform=T["geometry_msgs/msg/Transform"](
+                translation=T["geometry_msgs/msg/Vector3"](x=0.1, y=0.0, z=0.75),
+                rotation=T["geometry_msgs/msg/Quaternion"](x=-0.5, y=0.5, z=-0.5, w=0.5)))])
         text = T["std_msgs/msg/String"](data="pairs:\n  - preferred: {file: a.png}\n    other: {file: b.png}\n")
         for name, msg, typ in [("image", image, "sensor_msgs/msg/Image"),
                                ("occupancy_grid", grid, "nav_msgs/msg/OccupancyGrid"),
                                ("string", text, "std_msgs/msg/String"),
                                ("odometry", odom, "nav_msgs/msg/Odometry"),
                                ("occupancy_grid_update", update, "map_msgs/msg/OccupancyGridUpdate"),
-                               ("costmap_filter_info", info, "nav2_msgs/msg/CostmapFilterInfo")]:
+                               ("costmap_filter_info", info, "nav2_msgs/msg/CostmapFilterInfo"),
+                               ("camera_info", cam_info, "sensor_msgs/msg/CameraInfo"),
+                               ("tf_message", tf, "tf2_msgs/msg/TFMessage")]:
             (out / f"{name}_{suffix}.cdr").write_bytes(bytes(ts.serialize_cdr(msg, typ)))
 
 

@@ -1,6 +1,7 @@
 //! Our CDR bytes of each message equal those of `rosbags` (an implementation we did not
 //! write; `tools/reference/ros_cdr.py` made the fixtures, registering map_msgs' and nav2_msgs'
-//! two types from their .msg text), for both distros, and read back.
+//! two types from their .msg text), for both distros, and read back; the camera input's
+//! CameraInfo and TFMessage too.
 //! Serialised with `cdr-encoding`, the serializer RustDDS's `DataWriterCdr` uses, after the
 //! 4-byte CDR_LE encapsulation header it writes.
 
@@ -166,6 +167,66 @@ fn messages_match_rosbags_byte_for_byte() {
             data: "pairs:\n  - preferred: {file: a.png}\n    other: {file: b.png}\n".into(),
         },
         "string",
+    );
+}
+
+/// The camera input's two messages, as the Cyclone DDS peer and a camera driver send them.
+#[test]
+fn camera_messages_match_rosbags_byte_for_byte() {
+    check(
+        &CameraInfo {
+            header: Header {
+                stamp: Time {
+                    sec: 11,
+                    nanosec: 12,
+                },
+                frame_id: "cam_optical".into(),
+            },
+            height: 240,
+            width: 320,
+            distortion_model: "plumb_bob".into(),
+            d: vec![-0.04, 0.01, 0.0, 0.0, 0.0],
+            k: [170.0, 0.0, 161.0, 0.0, 168.0, 118.5, 0.0, 0.0, 1.0],
+            r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            p: [
+                170.0, 0.0, 161.0, 0.0, 0.0, 168.0, 118.5, 0.0, 0.0, 0.0, 1.0, 0.0,
+            ],
+            binning_x: 0,
+            binning_y: 0,
+            roi: RegionOfInterest {
+                x_offset: 1,
+                y_offset: 2,
+                height: 3,
+                width: 4,
+                do_rectify: true,
+            },
+        },
+        "camera_info",
+    );
+    check(
+        &TfMessage {
+            transforms: vec![TransformStamped {
+                header: Header {
+                    stamp: Time::default(),
+                    frame_id: "base_link".into(),
+                },
+                child_frame_id: "cam_optical".into(),
+                transform: Transform {
+                    translation: Point {
+                        x: 0.1,
+                        y: 0.0,
+                        z: 0.75,
+                    },
+                    rotation: Quaternion {
+                        x: -0.5,
+                        y: 0.5,
+                        z: -0.5,
+                        w: 0.5,
+                    },
+                },
+            }],
+        },
+        "tf_message",
     );
 }
 
