@@ -15,6 +15,9 @@ use pacer_data::footprint::Footprint;
 
 use crate::msg::{CameraInfo, Image, TfMessage};
 
+/// Share of the footprint below which a camera is worth a warning (as `pacer bev`'s).
+pub const LOW_COVERAGE: f64 = 0.10;
+
 /// The calibration part of a CameraInfo: what a new message must change to rebuild the warp.
 #[derive(Debug, Clone, PartialEq)]
 struct Calibration {
@@ -139,6 +142,19 @@ impl CameraInput {
     /// The warp in force.
     pub fn warp(&self) -> Option<&GroundWarp> {
         self.current.as_ref().map(|(_, w)| w)
+    }
+
+    /// A warning when the camera in force sees less than [`LOW_COVERAGE`] of the footprint.
+    pub fn low_coverage(&self) -> Option<String> {
+        let c = self.warp()?.coverage();
+        (c < LOW_COVERAGE).then(|| {
+            format!(
+                "the camera sees {:.1} % of the BEV footprint (less than {:.0} %); most of the \
+                 costmap will be unknown",
+                100.0 * c,
+                100.0 * LOW_COVERAGE
+            )
+        })
     }
 
     /// Takes a CameraInfo. A repeat of the last one changes nothing (no rebuild); a bad one

@@ -361,7 +361,7 @@ pub fn run(
                     let r = r
                         .map_err(|e| format!("unreadable message: {e:?}"))
                         .and_then(|(m, _)| c.input.offer_tf(&m));
-                    camera_news(r, path, &mut stats, &mut complaints);
+                    camera_news(r, &c.input, path, &mut stats, &mut complaints);
                 }
             }
             if let (Some(sub), Some(path)) = (&cam_info, &c.info) {
@@ -374,7 +374,8 @@ pub fn run(
                 );
                 if let Some(m) = info {
                     idle = false;
-                    camera_news(c.input.offer_info(&m), path, &mut stats, &mut complaints);
+                    let r = c.input.offer_info(&m);
+                    camera_news(r, &c.input, path, &mut stats, &mut complaints);
                 }
             }
         }
@@ -487,13 +488,19 @@ pub fn run(
 /// rejected, and the camera in force stays.
 fn camera_news(
     r: Result<CameraChange, String>,
+    input: &CameraInput,
     topic: &str,
     stats: &mut Stats,
     complaints: &mut Complaints,
 ) {
     match r {
         Ok(CameraChange::Same) => {}
-        Ok(CameraChange::New(what)) => tracing::info!("{topic}: camera in force: {what}"),
+        Ok(CameraChange::New(what)) => {
+            tracing::info!("{topic}: camera in force: {what}");
+            if let Some(w) = input.low_coverage() {
+                tracing::warn!("{topic}: {w}");
+            }
+        }
         Ok(CameraChange::Waiting(what)) => tracing::info!("{topic}: {what}"),
         Err(e) => {
             stats.rejected += 1;

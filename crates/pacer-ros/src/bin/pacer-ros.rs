@@ -299,7 +299,12 @@ fn camera_settings(args: &Args) -> anyhow::Result<Option<CameraSettings>> {
     let input = match (&args.camera, &args.camera_info_topic) {
         (Some(path), _) => {
             let cam = pacer_data::camera::Camera::load_yaml(path)?;
-            CameraInput::from_file(cam).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?
+            let input = CameraInput::from_file(cam)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            if let Some(w) = input.low_coverage() {
+                tracing::warn!("{}: {w}", path.display());
+            }
+            input
         }
         (None, Some(_)) => CameraInput::from_tf(args.base_frame.clone(), args.camera_frame.clone()),
         (None, None) => {

@@ -241,6 +241,14 @@ fn camera_info_and_tf_make_the_file_camera_and_bad_ones_are_refused() {
         input.warp_frame(&bgr).unwrap(),
         input.warp_frame(&packed).unwrap()
     );
+    // A camera looking nearly straight down sees a sliver of the footprint: a warning.
+    assert_eq!(input.low_coverage(), None);
+    assert!(matches!(
+        input.offer_tf(&tf(80f64.to_radians())),
+        Ok(CameraChange::New(_))
+    ));
+    let w = input.low_coverage().expect("a warning");
+    assert!(w.contains("less than 10 %"), "{w}");
 }
 
 #[test]
