@@ -382,8 +382,23 @@ const BENCH_ITEMS: &[(&str, Src, &str)] = &[
         "",
     ),
     (
+        "Camera frame to BEV: 1280 x 720 warped into 256 x 128, 1 thread, lookup table built once",
+        Src::Bench("camera/warp-1280x720"),
+        "pacer bench --only warp",
+    ),
+    (
         "ROS 2 node, frame published to costmap received (30 Hz, 60 s)",
         Src::Measured("ros/latency"),
+        "",
+    ),
+    (
+        "ROS 2 node with the fused map (`--fuse`, odometry in): processing per frame, p99",
+        Src::Measured("ros/fused-processing-p99"),
+        "",
+    ),
+    (
+        "ROS 2 node with camera frames in (`--camera`, 1280 x 720 at 30 Hz), frame to grid",
+        Src::Measured("ros/camera-latency"),
         "",
     ),
     (
