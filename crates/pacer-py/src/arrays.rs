@@ -81,19 +81,22 @@ pub fn rgb_arg(arg: &str, obj: &Bound<'_, PyAny>) -> PyResult<RgbImage> {
 /// mask PNG) of exactly `(h, w)`.
 pub fn mask_arg(arg: &str, obj: &Bound<'_, PyAny>, (h, w): (usize, usize)) -> PyResult<Vec<bool>> {
     let expected = format!("a bool array of shape ({h}, {w}) (the BEV's height and width)");
-    let (shape, valid): (Vec<usize>, Vec<bool>) =
-        if let Ok(a) = obj.downcast::<PyArrayDyn<bool>>() {
-            let ro = a.readonly();
-            (a.shape().to_vec(), ro.as_array().iter().copied().collect())
-        } else if let Ok(a) = obj.downcast::<PyArrayDyn<u8>>() {
-            let ro = a.readonly();
-            (a.shape().to_vec(), ro.as_array().iter().map(|&v| v > 0).collect())
-        } else {
-            return Err(arg_err(
-                arg,
-                format!("expected {expected}, got {}", describe(obj)),
-            ));
-        };
+    let (shape, valid): (Vec<usize>, Vec<bool>) = if let Ok(a) = obj.downcast::<PyArrayDyn<bool>>()
+    {
+        let ro = a.readonly();
+        (a.shape().to_vec(), ro.as_array().iter().copied().collect())
+    } else if let Ok(a) = obj.downcast::<PyArrayDyn<u8>>() {
+        let ro = a.readonly();
+        (
+            a.shape().to_vec(),
+            ro.as_array().iter().map(|&v| v > 0).collect(),
+        )
+    } else {
+        return Err(arg_err(
+            arg,
+            format!("expected {expected}, got {}", describe(obj)),
+        ));
+    };
     if shape != [h, w] {
         return Err(arg_err(
             arg,

@@ -21,7 +21,8 @@ pub use errors::PacerError;
 /// `to_nav2` writes it for Nav2. Every error pacer reports is a `pacer.PacerError`, a
 /// `ValueError`.
 #[pymodule]
-fn pacer(m: &Bound<'_, PyModule>) -> PyResult<()> {
+#[pyo3(name = "pacer")]
+fn pacer_py(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("PacerError", m.py().get_type::<PacerError>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<model::Model>()?;

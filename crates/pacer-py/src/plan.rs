@@ -61,7 +61,9 @@ fn cell_arg(arg: &str, obj: &Bound<'_, PyAny>) -> PyResult<Cell> {
             arg,
             format!(
                 "expected (row, col) of non-negative integers, got {}",
-                obj.repr().map(|r| r.to_string()).unwrap_or_else(|_| describe(obj))
+                obj.repr()
+                    .map(|r| r.to_string())
+                    .unwrap_or_else(|_| describe(obj))
             ),
         )
     };

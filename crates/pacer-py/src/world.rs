@@ -222,9 +222,9 @@ pub fn bev(py: Python<'_>, image: &Bound<'_, PyAny>, camera: PathBuf) -> PyResul
         collect_warnings(|| -> PyResult<_> {
             let cam = Camera::load_yaml(&camera).map_err(|e| err(e.to_string()))?;
             let (w, h) = frame.dimensions();
-            let (cam, scale) = cam.for_image(w, h).map_err(|e| {
-                arg_err("image", format!("{e} (camera file {})", camera.display()))
-            })?;
+            let (cam, scale) = cam
+                .for_image(w, h)
+                .map_err(|e| arg_err("image", format!("{e} (camera file {})", camera.display())))?;
             if let Some(s) = scale {
                 let (cw, ch) = (w as f64 / s, h as f64 / s);
                 tracing::warn!(

@@ -12,6 +12,8 @@ import pytest
 
 REPO = pathlib.Path(__file__).resolve().parents[3]
 CONTEXT_YAML = REPO / "examples" / "context" / "context.yaml"
+# Named to the CLI explicitly: a binary's own default is the checkout it was built in.
+MODEL_DIR = REPO / "models" / "default"
 CAMERA_YAML = REPO / "examples" / "camera" / "pacer_training_camera.yaml"
 
 

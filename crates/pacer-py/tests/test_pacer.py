@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import pacer
-from conftest import CAMERA_YAML, CONTEXT_YAML, run_cli, write_png
+from conftest import CAMERA_YAML, CONTEXT_YAML, MODEL_DIR, run_cli, write_png
 
 
 def assert_same_costmap(a, b, tol=1e-6):
@@ -21,8 +21,9 @@ def assert_same_costmap(a, b, tol=1e-6):
 
 
 def cli_costmap(pacer_bin, tmp_path, rgb, mask):
+    tmp_path.mkdir(parents=True, exist_ok=True)
     write_png(tmp_path / "bev.png", rgb)
-    args = ["costmap", "--bev", tmp_path / "bev.png", "--context", CONTEXT_YAML]
+    args = ["costmap", "--bev", tmp_path / "bev.png", "--context", CONTEXT_YAML, "--model", MODEL_DIR]
     if mask is not None:
         write_png(tmp_path / "mask.png", mask.astype(np.uint8) * 255)
         args += ["--mask", tmp_path / "mask.png"]
@@ -189,14 +190,14 @@ ERRORS = [
     ("bev dtype", lambda m, c, v: m.costmap(v[0].astype(np.float64), c), "bev: expected a uint8 array of shape (H, W, 3) (RGB), got a float64 array of shape (128, 256, 3)"),
     ("bev shape", lambda m, c, v: m.costmap(v[0][:, :, 0], c), "bev: expected a uint8 array of shape (H, W, 3) (RGB), got a uint8 array of shape (128, 256)"),
     ("bev not an array", lambda m, c, v: m.costmap([1, 2, 3], c), "bev: expected a uint8 array of shape (H, W, 3) (RGB), got a list"),
-    ("bev not 2:1", lambda m, c, v: m.costmap(v[0][:, :200], c), "bev: the BEV is 200 x 128 (width x height), not 2:1"),
-    ("bev too small", lambda m, c, v: m.costmap(v[0][::8, ::8], c), "bev: the BEV is 32 x 16 (width x height), too small"),
+    ("bev not 2:1", lambda m, c, v: m.costmap(v[0][:, :200], c), "bev: invalid model input: the BEV is 200 x 128 (width x height), not 2:1"),
+    ("bev too small", lambda m, c, v: m.costmap(v[0][::8, ::8], c), "bev: invalid model input: the BEV is 32 x 16 (width x height), too small"),
     ("mask shape", lambda m, c, v: m.costmap(v[0], c, v[1][:64]), "mask: the mask is (64, 256) but the BEV is (128, 256) (height, width); they must match"),
     ("mask dtype", lambda m, c, v: m.costmap(v[0], c, v[1].astype(np.float32)), "mask: expected a bool array of shape (128, 256)"),
     ("mask all false", lambda m, c, v: m.costmap(v[0], c, np.zeros((128, 256), bool)), "mask: the mask marks no pixel valid"),
     ("context type", lambda m, c, v: m.costmap(v[0], "context.yaml"), "context: expected a pacer.Context or pacer.EncodedContext, got a str"),
-    ("context patch size", lambda m, c, v: m.costmap(v[0], pacer.Context([(np.zeros((16, 16, 3), np.uint8),) * 2])), "context: the context does not fit the model in"),
-    ("context encode size", lambda m, c, v: pacer.Context([(np.zeros((16, 16, 3), np.uint8),) * 2]).encode(m), "context: the context does not fit the model in"),
+    ("context patch size", lambda m, c, v: m.costmap(v[0], pacer.Context([(np.zeros((12, 12, 3), np.uint8),) * 2])), "context: the context does not fit the model in"),
+    ("context encode size", lambda m, c, v: pacer.Context([(np.zeros((12, 12, 3), np.uint8),) * 2]).encode(m), "context: the context does not fit the model in"),
     ("pairs mixed sizes", lambda m, c, v: pacer.Context([(np.zeros((32, 32, 3), np.uint8), np.zeros((16, 16, 3), np.uint8))]), "pairs: "),
     ("pairs empty", lambda m, c, v: pacer.Context([]), "pairs: "),
     ("pair patch dtype", lambda m, c, v: pacer.Context([(np.zeros((32, 32, 3), np.float32), np.zeros((32, 32, 3), np.uint8))]), "pairs[0][0]: expected a uint8 array"),
@@ -208,19 +209,19 @@ ERRORS = [
     ("costmap dtype", lambda m, c, v: pacer.plan(np.zeros((8, 8)), (0, 0), (7, 7)), "costmap: expected a float32 array of shape (H, W)"),
     ("costmap out of range", lambda m, c, v: pacer.plan(np.full((8, 8), 2, np.float32), (0, 0), (7, 7)), "costmap: cost 2 at cell (0, 0) is outside [0, 1]"),
     ("costmap inf", lambda m, c, v: pacer.plan(np.full((8, 8), np.inf, np.float32), (0, 0), (7, 7)), "costmap: cost inf at cell (0, 0) is outside [0, 1]"),
-    ("lam NaN", lambda m, c, v: pacer.plan(np.zeros((8, 8), np.float32), (0, 0), (7, 7), lam=float("nan")), "lam: must be a number in [0, 1e6], got nan"),
+    ("lam NaN", lambda m, c, v: pacer.plan(np.zeros((8, 8), np.float32), (0, 0), (7, 7), lam=float("nan")), "lam: must be a number in [0, 1e6], got NaN"),
     ("lam negative", lambda m, c, v: pacer.plan(np.zeros((8, 8), np.float32), (0, 0), (7, 7), lam=-1), "lam: must be a number in [0, 1e6], got -1"),
-    ("unknown_cost NaN", lambda m, c, v: pacer.plan(np.zeros((8, 8), np.float32), (0, 0), (7, 7), unknown_cost=float("nan")), "unknown_cost: must be a number in [0, 1e6], got nan"),
+    ("unknown_cost NaN", lambda m, c, v: pacer.plan(np.zeros((8, 8), np.float32), (0, 0), (7, 7), unknown_cost=float("nan")), "unknown_cost: must be a number in [0, 1e6], got NaN"),
     ("start negative", lambda m, c, v: pacer.plan(np.zeros((8, 8), np.float32), (-1, 0), (7, 7)), "start: expected (row, col) of non-negative integers, got (-1, 0)"),
     ("goal outside", lambda m, c, v: pacer.plan(np.zeros((8, 8), np.float32), (0, 0), (9, 7)), "goal (row 9, col 7) is outside the costmap of 8 x 8"),
     ("goal unreachable", lambda m, c, v: pacer.plan(wall(), (0, 0), (0, 7)), "goal (0, 7) is unreachable from start (0, 0)"),
     ("start unknown", lambda m, c, v: pacer.plan(np.full((8, 8), np.nan, np.float32), (0, 0), (7, 7)), "start (0, 0) is on an impassable (unknown) cell"),
     ("read missing", lambda m, c, v: pacer.read_costmap("no/such/costmap.npy"), "cannot read the costmap: "),
     ("nav2 max_value", lambda m, c, v: pacer.to_nav2(np.zeros((8, 8), np.float32), "/tmp/x", max_value=100), "max_value / lethal_above: "),
-    ("nav2 resolution NaN", lambda m, c, v: pacer.to_nav2(np.zeros((8, 8), np.float32), "/tmp/x", resolution=float("nan")), "resolution: must be a finite number, got nan"),
+    ("nav2 resolution NaN", lambda m, c, v: pacer.to_nav2(np.zeros((8, 8), np.float32), "/tmp/x", resolution=float("nan")), "resolution: must be a finite number, got NaN"),
     ("world style", lambda m, c, v: pacer.World.generate("forest"), "style: "),
     ("world size", lambda m, c, v: pacer.World.generate(size=(8, 8)), "size: each side must be 16..=8192 px, got 8 x 8"),
-    ("world pose NaN", lambda m, c, v: pacer.World.generate(size=64).bev((float("nan"), 0.0, 0.0)), "pose: must be a finite number, got nan"),
+    ("world pose NaN", lambda m, c, v: pacer.World.generate(size=64).bev((float("nan"), 0.0, 0.0)), "pose: must be a finite number, got NaN"),
     ("camera missing", lambda m, c, v: pacer.bev(np.zeros((720, 960, 3), np.uint8), "no/such/cam.yaml"), "no/such/cam.yaml"),
     ("camera frame aspect", lambda m, c, v: pacer.bev(np.zeros((700, 960, 3), np.uint8), CAMERA_YAML), "image: "),
 ]
