@@ -96,8 +96,11 @@ impl Model {
         }
         let gen = Arc::clone(&self.gen);
         let dir = self.dir.clone();
+        // Only a BEV that is resized (or refused) makes the library warn; the native size skips
+        // the scoped log subscriber, whose set-up is most of this call's overhead.
+        let may_warn = pacer_model::fit::size_rule(w, h).unwrap_or(true);
         let (result, warnings) = py.allow_threads(move || {
-            collect_warnings(|| -> Result<_, PyErr> {
+            let run = || -> Result<_, PyErr> {
                 let fitted = fit_bev(image, valid).map_err(|e| arg_err("bev", e))?;
                 let owned;
                 let encoded = match &ctx {
@@ -115,7 +118,12 @@ impl Model {
                             dir.display()
                         ))
                     })
-            })
+            };
+            if may_warn {
+                collect_warnings(run)
+            } else {
+                (run(), Vec::new())
+            }
         });
         warn_all(py, "bev", &warnings)?;
         Ok(costmap_array(py, &result?))
