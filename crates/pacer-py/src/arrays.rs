@@ -72,7 +72,11 @@ pub fn rgb_arg(arg: &str, obj: &Bound<'_, PyAny>) -> PyResult<RgbImage> {
         return Err(arg_err(arg, format!("{w} x {h} pixels is too large")));
     };
     let ro = a.readonly();
-    let data: Vec<u8> = ro.as_array().iter().copied().collect();
+    // One copy either way: a memcpy of a C-contiguous array, else element by element.
+    let data: Vec<u8> = match ro.as_slice() {
+        Ok(s) => s.to_vec(),
+        Err(_) => ro.as_array().iter().copied().collect(),
+    };
     RgbImage::from_raw(w32, h32, data)
         .ok_or_else(|| arg_err(arg, "the pixels do not fill the image"))
 }
@@ -84,7 +88,11 @@ pub fn mask_arg(arg: &str, obj: &Bound<'_, PyAny>, (h, w): (usize, usize)) -> Py
     let (shape, valid): (Vec<usize>, Vec<bool>) = if let Ok(a) = obj.downcast::<PyArrayDyn<bool>>()
     {
         let ro = a.readonly();
-        (a.shape().to_vec(), ro.as_array().iter().copied().collect())
+        let valid = match ro.as_slice() {
+            Ok(s) => s.to_vec(),
+            Err(_) => ro.as_array().iter().copied().collect(),
+        };
+        (a.shape().to_vec(), valid)
     } else if let Ok(a) = obj.downcast::<PyArrayDyn<u8>>() {
         let ro = a.readonly();
         (
