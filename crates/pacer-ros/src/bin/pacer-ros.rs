@@ -125,6 +125,11 @@ struct Args {
     /// Largest width or height of an image accepted from the wire.
     #[arg(long, default_value_t = 4096)]
     max_image_side: u32,
+    /// Inference threads (default: one per core). On a robot whose camera driver and DDS share
+    /// the cores, fewer threads can answer sooner: measure with the benchmark in
+    /// docs/PERFORMANCE.md.
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..=256))]
+    threads: Option<u16>,
     /// Stop after this many seconds and print the counters as JSON (for tests and benchmarks).
     #[arg(long)]
     duration_s: Option<f64>,
@@ -166,8 +171,11 @@ fn go(args: Args) -> anyhow::Result<()> {
         .model
         .clone()
         .unwrap_or_else(pacer_model::bundled_model_dir);
-    let model = pacer_model::fast::FastGenerator::load(&model_dir)
-        .with_context(|| format!("{}: cannot load the model", model_dir.display()))?;
+    let model = match args.threads {
+        Some(n) => pacer_model::fast::FastGenerator::load_with_threads(&model_dir, n.into()),
+        None => pacer_model::fast::FastGenerator::load(&model_dir),
+    }
+    .with_context(|| format!("{}: cannot load the model", model_dir.display()))?;
     let mut geo = GridGeometry {
         frame_id: args.frame_id.clone(),
         scale,
