@@ -67,7 +67,25 @@ async function api(path, opts = {}, as = "auto") {
     throw new Error(msg);
   }
   if (as === "blob") return r.blob();
+  if (as === "buffer") return r.arrayBuffer();
   return type.includes("json") ? r.json() : r.blob();
+}
+
+// The compact costmap reply (docs/STUDIO.md, "The costmap reply"): "PCF1", a little-endian u32
+// n, n bytes of JSON (the reply without its costs), then width * height little-endian f32
+// costs, NaN where masked. A 2048 x 1024 costmap is 8 MiB this way, not 20 MB of JSON text.
+function parseCostmap(buf) {
+  const magic = String.fromCharCode(...new Uint8Array(buf, 0, 4));
+  if (magic !== "PCF1") throw new Error(`the costmap reply starts with ${JSON.stringify(magic)}, not PCF1`);
+  const n = new DataView(buf).getUint32(4, true);
+  const res = JSON.parse(new TextDecoder().decode(new Uint8Array(buf, 8, n)));
+  const cells = res.width * res.height;
+  if (buf.byteLength !== 8 + n + 4 * cells) throw new Error("the costmap reply is truncated");
+  // The server pads the header so the floats start at a multiple of 4, as Float32Array needs.
+  // Float32Array reads the machine's byte order, little-endian on every browser's platform.
+  res.costs = new Float32Array(buf, 8 + n, cells);
+  res.replyBytes = buf.byteLength;
+  return res;
 }
 
 const postJson = (path, body, as) => api(path, {
@@ -360,14 +378,15 @@ async function update() {
   // (the map keeps up with a dragged slider), but not once the context has been cleared.
   const stale = () => gen !== S.gen && !S.dirty;
   try {
-    const res = await postJson("costmap", request());
+    // Always the compact reply: the page costs BEVs of up to 2048 x 1024.
+    const res = parseCostmap(await postJson("costmap", { ...request(), format: "f32" }, "buffer"));
     if (stale()) { window.studioStats.discarded += 1; return; }
     S.result = res;
     ok("pairs");
     if (S.badPairs.size) { S.badPairs = new Set(); renderPairs(); }
     drawMap();
     const ms = performance.now() - t0;
-    window.studioStats.updates.push({ ms, server: res.timing_ms, cached: res.cached });
+    window.studioStats.updates.push({ ms, server: res.timing_ms, cached: res.cached, bytes: res.replyBytes });
     window.studioStats.drawn += 1;
     $("status").textContent = `updated in ${ms.toFixed(0)} ms (server ${res.timing_ms.server.toFixed(0)} ms)`;
     if (res.warnings.length) $("status").textContent += " — " + res.warnings.join("; ");
@@ -389,7 +408,7 @@ function heatImage(res) {
   const img = new ImageData(res.width, res.height);
   const d = img.data, masked = [128, 128, 128];
   res.costs.forEach((c, i) => {
-    const rgb = c === null ? masked : lut[Math.max(0, Math.min(255, Math.round(c * 255)))];
+    const rgb = Number.isNaN(c) ? masked : lut[Math.max(0, Math.min(255, Math.round(c * 255)))];
     d[4 * i] = rgb[0]; d[4 * i + 1] = rgb[1]; d[4 * i + 2] = rgb[2]; d[4 * i + 3] = 255;
   });
   const off = document.createElement("canvas");

@@ -36,9 +36,12 @@ function worldHint() {
 }
 
 async function setWorld(res) {
+  // The world becomes current only once its picture is in: until then `M.map` (which the
+  // browser test waits on) still names the previous one, and the info line says "loading".
+  const img = await loadImageElement(`/api/sessions/${S.session}/${res.image.url}`);
   M.map = res.map; M.start = null; M.goal = null; M.next = "start"; M.result = null;
   M.meta = res.image;
-  M.meta.img = await loadImageElement(`/api/sessions/${S.session}/${res.image.url}`);
+  M.meta.img = img;
   // The canvas takes its room only once there is a world to show.
   $("world").hidden = false; $("world-legend").hidden = false;
   $("world-info").textContent = `${res.name}: ${res.width} x ${res.height} px at ${res.resolution} m/px; terrains: ${res.terrains.join(", ")}`;

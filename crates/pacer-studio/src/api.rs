@@ -25,6 +25,7 @@ use serde_json::{json, Value};
 
 use crate::error::{ApiError, ApiResult};
 use crate::map::{Job, MapEntry, RunInput};
+use crate::reply::{costmap_reply, CostsFormat};
 use crate::session::StoredImage;
 use crate::spec::{export_bundle, import_bundle, zip_files, ContextSpec};
 use crate::Studio;
@@ -422,6 +423,9 @@ pub struct CostmapRequest {
     /// Weight of terrain cost against length; default [`DEFAULT_LAMBDA`].
     #[serde(default)]
     pub lambda: Option<f32>,
+    /// How the reply's costs are encoded (`"json"`, the default, or the compact `"f32"`).
+    #[serde(default)]
+    pub format: CostsFormat,
 }
 
 /// A computed costmap (and path) with what it cost.
@@ -443,16 +447,8 @@ async fn compute(st: &Arc<Studio>, s: &str, req: CostmapRequest) -> ApiResult<Co
     let map_key = format!("bev {}#{ctx_key}", req.bev);
     let (bev, cached_ctx, cached_map, images) = st.sessions.with(s, |sess| {
         let bev = sess.image(req.bev)?;
-        let ctx = sess
-            .context
-            .as_ref()
-            .filter(|(k, _)| *k == ctx_key)
-            .map(|(_, c)| c.clone());
-        let map = sess
-            .costmap
-            .as_ref()
-            .filter(|(k, _)| *k == map_key)
-            .map(|(_, m)| m.clone());
+        let ctx = sess.cached_context(&ctx_key);
+        let map = sess.cached_costmap(&map_key);
         Ok((bev, ctx, map, patch_images(sess, &req.context)?))
     })?;
     let st2 = st.clone();
@@ -545,8 +541,7 @@ async fn compute(st: &Arc<Studio>, s: &str, req: CostmapRequest) -> ApiResult<Co
     }
     let map = out.map.clone();
     st.sessions.with(s, |sess| {
-        sess.context = Some((ctx_key, enc));
-        sess.costmap = Some((map_key, map));
+        sess.set_caches((ctx_key, enc), (map_key, map));
         Ok(())
     })?;
     Ok(out)
@@ -624,26 +619,20 @@ fn path_json(plan: &Option<Result<pacer_plan::Plan, String>>) -> Value {
 }
 
 /// `POST /api/sessions/{s}/costmap`: [`CostmapRequest`] in; the costs (row-major, `null` where
-/// masked), the path, and the time each stage took out.
+/// masked, or the binary layout of [`crate::reply`]), the path, and the time each stage took
+/// out.
 async fn costmap(
     State(st): State<Arc<Studio>>,
     Path(s): Path<String>,
     JsonBody(req): JsonBody<CostmapRequest>,
-) -> ApiResult<Json<Value>> {
+) -> ApiResult<Response> {
     let t = Instant::now();
+    let format = req.format;
     let out = compute(&st, &s, req).await?;
-    let costs: Vec<Option<f32>> = out
-        .map
-        .costs()
-        .iter()
-        .zip(out.map.mask())
-        .map(|(&c, &v)| v.then_some(c))
-        .collect();
     let mut v = json!({
         "width": out.map.width(),
         "height": out.map.height(),
         "resolution": crate::as_written(f64::from(out.map.resolution)),
-        "costs": costs,
         "cached": {"context": out.context_cached, "costmap": out.costmap_cached},
         "warnings": out.warnings,
     });
@@ -656,7 +645,8 @@ async fn costmap(
         json!({"context": out.context_ms, "costmap": out.costmap_ms, "plan": out.plan_ms,
                "server": t.elapsed().as_secs_f64() * 1e3}),
     );
-    Ok(Json(v))
+    let map = out.map.clone();
+    blocking(move || costmap_reply(v, &map, format)).await
 }
 
 /// `POST /api/sessions/{s}/export/{kind}`: the same body as `costmap`; `kind` is one of
@@ -783,8 +773,7 @@ fn store_map(
         name,
     };
     st.sessions.with(s, |sess| {
-        let image = sess.add(img.clone())?;
-        let id = sess.add_map(entry)?;
+        let (image, id) = sess.add_map(img.clone(), entry)?;
         let mut v = sess.map(id)?.describe(id);
         v["image"] = image_json(image, &img);
         Ok(Json(v))

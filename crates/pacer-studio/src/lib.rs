@@ -13,6 +13,7 @@ mod api;
 pub mod error;
 mod guard;
 pub mod map;
+pub mod reply;
 mod session;
 pub mod spec;
 
@@ -28,7 +29,7 @@ pub use error::{ApiError, ApiResult};
 pub use guard::{
     ServeLimits, DEFAULT_BODY_TIMEOUT, DEFAULT_HEADER_TIMEOUT, DEFAULT_MAX_CONNECTIONS,
 };
-pub use session::{SERVER_IMAGE_BYTES, SESSION_IMAGE_BYTES};
+pub use session::{SERVER_BYTES, SESSION_BYTES};
 
 /// Largest request body: an uploaded 8-bit RGBA BEV of 4096 x 2048 compresses far below this.
 pub const DEFAULT_MAX_BODY: usize = 16 << 20;
@@ -37,8 +38,9 @@ pub const DEFAULT_MAX_BODY: usize = 16 << 20;
 /// upload at 64 MiB.
 pub const DEFAULT_MAX_SIDE: u32 = 4096;
 
-/// Largest BEV the studio costs, width x height: the costmap comes back at the BEV's size, as
-/// floats in JSON, and 2048 x 1024 keeps that reply near 20 MB.
+/// Largest BEV the studio costs, width x height: the costmap comes back at the BEV's size, and
+/// 2048 x 1024 keeps that reply at 8 MiB of raw floats ([`reply`]; JSON only up to
+/// [`reply::JSON_MAX_CELLS`]).
 pub const MAX_COSTMAP_SIDES: (u64, u64) = (2048, 1024);
 /// [`MAX_COSTMAP_SIDES`] in cells.
 pub const MAX_COSTMAP_CELLS: u64 = MAX_COSTMAP_SIDES.0 * MAX_COSTMAP_SIDES.1;

@@ -1,11 +1,12 @@
-//! [`Sessions`]: what each browser tab has loaded (images) and the caches of its last context
-//! and costmap. Tabs never see each other's: every request names its session by an
-//! unguessable token, and a session only ever resolves its own image ids.
+//! [`Sessions`]: what each browser tab has loaded (images, worlds) and the caches of its last
+//! context and costmap. Tabs never see each other's: every request names its session by an
+//! unguessable token, and a session only ever resolves its own ids.
 //!
-//! Memory is bounded in bytes, not only in counts: the decoded images of one session (pixels
-//! and validity masks) hold at most [`SESSION_IMAGE_BYTES`], the least recently used ones
-//! forgotten to make room, and those of all sessions at most [`SERVER_IMAGE_BYTES`], the least
-//! recently used sessions forgotten first. An image larger than a session's budget is refused.
+//! Memory is bounded in bytes, not only in counts. What one session holds (decoded images with
+//! their masks, map mode's worlds with their labels, the cached costmap) is at most
+//! [`SESSION_BYTES`]: the least recently used images and worlds are forgotten to make room.
+//! What all sessions hold together is at most [`SERVER_BYTES`], the least recently used
+//! sessions forgotten first. One image or world larger than a session's budget is refused.
 
 use std::cell::Cell;
 use std::collections::HashMap;
@@ -23,13 +24,13 @@ use crate::map::{Job, Jobs, MapEntry};
 pub const MAX_SESSIONS: usize = 64;
 /// Most images one session holds (BEV frames, gallery textures, imported patches).
 pub const MAX_IMAGES: usize = 256;
-/// Most worlds one session holds (a 2048 px world is 16 MiB with its labels).
+/// Most worlds one session holds (a 2048 px world is 20 MiB with its labels).
 pub const MAX_MAPS: usize = 4;
-/// Most bytes of decoded images (pixels and masks) one session holds: two 8192 x 4096 uploads
+/// Most bytes one session holds (images, worlds, cached costmap): two 8192 x 4096 uploads
 /// (128 MiB each), or some 3000 BEVs of 256 x 128.
-pub const SESSION_IMAGE_BYTES: usize = 384 << 20;
-/// Most bytes of decoded images all sessions together hold.
-pub const SERVER_IMAGE_BYTES: usize = 1 << 30;
+pub const SESSION_BYTES: usize = 384 << 20;
+/// Most bytes all sessions together hold.
+pub const SERVER_BYTES: usize = 1 << 30;
 
 /// An image loaded into a session, with the validity mask of a BEV (all true for uploads).
 #[derive(Debug, Clone)]
@@ -49,24 +50,47 @@ impl StoredImage {
     }
 }
 
+/// Bytes a world holds: 3 per pixel of its image and 2 per label.
+fn map_bytes(m: &MapEntry) -> usize {
+    m.world.rgb.as_raw().len() + 2 * m.world.labels.len()
+}
+
+/// Bytes a costmap holds: 4 per cost and 1 per mask cell.
+fn costmap_bytes(m: &Costmap) -> usize {
+    5 * m.costs().len()
+}
+
+/// What a session holds under one id, with the tick of its last use.
+enum Held {
+    Image(StoredImage),
+    Map(Arc<MapEntry>),
+}
+
+impl Held {
+    fn bytes(&self) -> usize {
+        match self {
+            Held::Image(i) => i.bytes(),
+            Held::Map(m) => map_bytes(m),
+        }
+    }
+}
+
 /// One tab's state.
 #[derive(Default)]
 pub struct Session {
-    /// Images by id, with the tick of their last use.
-    images: HashMap<u32, (StoredImage, Cell<u64>)>,
-    /// Bytes of `images`.
-    image_bytes: usize,
-    /// Most bytes of `images` (0: [`SESSION_IMAGE_BYTES`]).
-    image_budget: usize,
-    /// Uses so far, the clock of the images' least-recently-used order.
+    /// Images and worlds by id, with the tick of their last use.
+    held: HashMap<u32, (Held, Cell<u64>)>,
+    /// Bytes of `held`.
+    held_bytes: usize,
+    /// Most bytes of the session (0: [`SESSION_BYTES`]).
+    budget: usize,
+    /// Uses so far, the clock of the least-recently-used order.
     tick: Cell<u64>,
     next_id: u32,
     /// `(key, encoded)` of the last context: a change of start, goal or lambda re-plans only.
-    pub context: Option<(String, Arc<EncodedContext>)>,
+    context: Option<(String, Arc<EncodedContext>)>,
     /// `(key, costmap)` of the last costmap.
-    pub costmap: Option<(String, Arc<Costmap>)>,
-    /// Worlds of map mode, by id.
-    pub maps: HashMap<u32, Arc<MapEntry>>,
+    costmap: Option<(String, Arc<Costmap>)>,
     /// Simulations, by id.
     pub jobs: Jobs,
     next_job: u32,
@@ -74,59 +98,102 @@ pub struct Session {
 }
 
 impl Session {
-    /// Adds an image and returns its id. To stay within [`SESSION_IMAGE_BYTES`] the least
-    /// recently used images are forgotten; an image larger than that is refused.
+    /// Adds an image and returns its id. To stay within the session's budget the least
+    /// recently used images and worlds are forgotten; an image larger than that is refused.
     pub fn add(&mut self, image: StoredImage) -> ApiResult<u32> {
-        if self.images.len() >= MAX_IMAGES {
+        if self.count(|h| matches!(h, Held::Image(_))) >= MAX_IMAGES {
             return Err(ApiError::TooMany(format!(
                 "this session holds {MAX_IMAGES} images already; reload the page to start a new one"
             )));
         }
-        let bytes = image.bytes();
+        let what = format!(
+            "the image is {} x {} (width x height)",
+            image.rgb.width(),
+            image.rgb.height()
+        );
+        self.make_room(image.bytes(), &what)?;
+        Ok(self.insert(Held::Image(image)))
+    }
+
+    /// Adds a world of map mode and the image the page shows of it, as one: room is made for
+    /// both before either is stored, so neither pushes the other out. Returns `(image, map)`.
+    pub fn add_map(&mut self, image: StoredImage, map: MapEntry) -> ApiResult<(u32, u32)> {
+        if self.count(|h| matches!(h, Held::Map(_))) >= MAX_MAPS {
+            return Err(ApiError::TooMany(format!(
+                "this session holds {MAX_MAPS} worlds already; reload the page to start a new one"
+            )));
+        }
+        if self.count(|h| matches!(h, Held::Image(_))) >= MAX_IMAGES {
+            return Err(ApiError::TooMany(format!(
+                "this session holds {MAX_IMAGES} images already; reload the page to start a new one"
+            )));
+        }
+        let what = format!(
+            "the world is {} x {} (width x height)",
+            map.world.width(),
+            map.world.height()
+        );
+        self.make_room(image.bytes() + map_bytes(&map), &what)?;
+        let image = self.insert(Held::Image(image));
+        let map = self.insert(Held::Map(Arc::new(map)));
+        Ok((image, map))
+    }
+
+    fn count(&self, f: impl Fn(&Held) -> bool) -> usize {
+        self.held.values().filter(|(h, _)| f(h)).count()
+    }
+
+    fn insert(&mut self, h: Held) -> u32 {
+        self.next_id += 1;
+        self.held_bytes += h.bytes();
+        let tick = self.next_tick();
+        self.held.insert(self.next_id, (h, Cell::new(tick)));
+        self.next_id
+    }
+
+    /// Forgets the least recently used images and worlds, then the caches, until `bytes` more
+    /// fit the budget; refuses (naming `what`) what could never fit.
+    fn make_room(&mut self, bytes: usize, what: &str) -> ApiResult<()> {
         let budget = self.budget();
         if bytes > budget {
             return Err(ApiError::Unprocessable(format!(
-                "the image is {} x {} (width x height), {} MiB decoded; a session holds at most \
-                 {} MiB of images",
-                image.rgb.width(),
-                image.rgb.height(),
+                "{what}, {} MiB decoded; a session holds at most {} MiB of images and worlds",
                 bytes >> 20,
                 budget >> 20
             )));
         }
-        while self.image_bytes + bytes > budget {
-            if !self.forget_oldest_image() {
-                break;
-            }
+        while self.bytes() + bytes > budget && self.forget_oldest() {}
+        if self.bytes() + bytes > budget {
+            self.costmap = None;
         }
-        self.next_id += 1;
-        self.image_bytes += bytes;
-        let tick = self.next_tick();
-        self.images.insert(self.next_id, (image, Cell::new(tick)));
-        Ok(self.next_id)
+        Ok(())
     }
 
-    /// Bytes of the images this session holds.
-    pub fn image_bytes(&self) -> usize {
-        self.image_bytes
+    /// Bytes this session holds: images, worlds and the cached costmap.
+    pub fn bytes(&self) -> usize {
+        self.held_bytes + self.costmap.as_ref().map_or(0, |(_, m)| costmap_bytes(m))
     }
 
-    /// Forgets the least recently used image; false if there was none.
-    fn forget_oldest_image(&mut self) -> bool {
+    /// Forgets the least recently used image or world; false if there was none.
+    fn forget_oldest(&mut self) -> bool {
         let Some(id) = self
-            .images
+            .held
             .iter()
             .min_by_key(|(_, (_, t))| t.get())
             .map(|(&id, _)| id)
         else {
             return false;
         };
-        if let Some((img, _)) = self.images.remove(&id) {
-            self.image_bytes -= img.bytes();
+        if let Some((h, _)) = self.held.remove(&id) {
+            self.held_bytes -= h.bytes();
+            let kind = match h {
+                Held::Image(_) => "image",
+                Held::Map(_) => "world",
+            };
             tracing::info!(
-                "forgetting image {id} ({} MiB), the least recently used, to stay within the \
+                "forgetting {kind} {id} ({} MiB), the least recently used, to stay within the \
                  session's {} MiB",
-                img.bytes() >> 20,
+                h.bytes() >> 20,
                 self.budget() >> 20
             );
         }
@@ -134,10 +201,10 @@ impl Session {
     }
 
     fn budget(&self) -> usize {
-        if self.image_budget == 0 {
-            SESSION_IMAGE_BYTES
+        if self.budget == 0 {
+            SESSION_BYTES
         } else {
-            self.image_budget
+            self.budget
         }
     }
 
@@ -147,24 +214,18 @@ impl Session {
         t
     }
 
-    /// Adds a world of map mode (its image is added separately) and returns its id.
-    pub fn add_map(&mut self, map: MapEntry) -> ApiResult<u32> {
-        if self.maps.len() >= MAX_MAPS {
-            return Err(ApiError::TooMany(format!(
-                "this session holds {MAX_MAPS} worlds already; reload the page to start a new one"
-            )));
-        }
-        self.next_id += 1;
-        self.maps.insert(self.next_id, Arc::new(map));
-        Ok(self.next_id)
-    }
-
-    /// The world of `id`.
+    /// The world of `id` (a use, for the least-recently-used order).
     pub fn map(&self, id: u32) -> ApiResult<Arc<MapEntry>> {
-        self.maps
-            .get(&id)
-            .cloned()
-            .ok_or_else(|| ApiError::NotFound(format!("no world {id} in this session")))
+        match self.held.get(&id) {
+            Some((Held::Map(m), used)) => {
+                used.set(self.next_tick());
+                Ok(m.clone())
+            }
+            _ => Err(ApiError::NotFound(format!(
+                "no world {id} in this session (or it was forgotten to stay within the memory \
+                 budget; load it again)"
+            ))),
+        }
     }
 
     /// Registers a new simulation; one runs at a time per session, and only the last few
@@ -187,32 +248,72 @@ impl Session {
 
     /// The image of `id` (a use, for the least-recently-used order).
     pub fn image(&self, id: u32) -> ApiResult<StoredImage> {
-        let (img, used) = self.images.get(&id).ok_or_else(|| {
-            ApiError::NotFound(format!(
+        match self.held.get(&id) {
+            Some((Held::Image(img), used)) => {
+                used.set(self.next_tick());
+                Ok(img.clone())
+            }
+            _ => Err(ApiError::NotFound(format!(
                 "no image {id} in this session (or it was forgotten to stay within the memory \
                  budget; add it again)"
-            ))
-        })?;
-        used.set(self.next_tick());
-        Ok(img.clone())
+            ))),
+        }
+    }
+
+    /// The cached encoded context, if its key is `key`.
+    pub fn cached_context(&self, key: &str) -> Option<Arc<EncodedContext>> {
+        self.context
+            .as_ref()
+            .filter(|(k, _)| k == key)
+            .map(|(_, c)| c.clone())
+    }
+
+    /// The cached costmap, if its key is `key`.
+    pub fn cached_costmap(&self, key: &str) -> Option<Arc<Costmap>> {
+        self.costmap
+            .as_ref()
+            .filter(|(k, _)| k == key)
+            .map(|(_, m)| m.clone())
+    }
+
+    /// Caches the last context and costmap. The costmap counts against the session's budget,
+    /// but nothing is forgotten for a cache (the BEV it was made from may be the least recently
+    /// used image): one that does not fit is not cached.
+    pub fn set_caches(
+        &mut self,
+        context: (String, Arc<EncodedContext>),
+        costmap: (String, Arc<Costmap>),
+    ) {
+        self.context = Some(context);
+        self.cache_costmap(costmap.0, costmap.1);
+    }
+
+    /// Caches `map` under `key` if it fits beside what the session holds; true if it did.
+    fn cache_costmap(&mut self, key: String, map: Arc<Costmap>) -> bool {
+        self.costmap = None;
+        let fits = self.bytes() + costmap_bytes(&map) <= self.budget();
+        if fits {
+            self.costmap = Some((key, map));
+        }
+        fits
     }
 }
 
 /// Every live session, by token.
 pub struct Sessions {
     map: Mutex<HashMap<String, Session>>,
-    /// Most bytes of images per session, and for all sessions together.
+    /// Most bytes per session, and for all sessions together.
     budget: (usize, usize),
 }
 
 impl Default for Sessions {
     fn default() -> Self {
-        Sessions::with_budget(SESSION_IMAGE_BYTES, SERVER_IMAGE_BYTES)
+        Sessions::with_budget(SESSION_BYTES, SERVER_BYTES)
     }
 }
 
 impl Sessions {
-    /// No sessions yet; images bounded to `session` bytes per session and `server` in all.
+    /// No sessions yet; bounded to `session` bytes per session and `server` in all.
     pub fn with_budget(session: usize, server: usize) -> Self {
         Sessions {
             map: Mutex::new(HashMap::new()),
@@ -236,7 +337,7 @@ impl Sessions {
         }
         let session = Session {
             last_used: Some(Instant::now()),
-            image_budget: self.budget.0,
+            budget: self.budget.0,
             ..Session::default()
         };
         map.insert(token.clone(), session);
@@ -259,22 +360,22 @@ impl Sessions {
         out
     }
 
-    /// Forgets the least recently used sessions other than `keep` while all sessions' images
-    /// together exceed `budget` bytes.
+    /// Forgets the least recently used sessions other than `keep` while all sessions together
+    /// hold more than `budget` bytes.
     fn keep_within_budget(map: &mut HashMap<String, Session>, keep: &str, budget: usize) {
         loop {
-            let total: usize = map.values().map(Session::image_bytes).sum();
+            let total: usize = map.values().map(Session::bytes).sum();
             if total <= budget {
                 return;
             }
             let oldest = map
                 .iter()
-                .filter(|(k, s)| k.as_str() != keep && s.image_bytes() > 0)
+                .filter(|(k, s)| k.as_str() != keep && s.bytes() > 0)
                 .min_by_key(|(_, s)| s.last_used)
                 .map(|(k, _)| k.clone());
             let Some(k) = oldest else { return };
             tracing::info!(
-                "forgetting the least recently used session to keep images within {} MiB",
+                "forgetting the least recently used session to keep sessions within {} MiB",
                 budget >> 20
             );
             map.remove(&k);
@@ -315,7 +416,7 @@ mod tests {
         let third = sessions.with(&a, |s| s.add(image(10))).unwrap();
         let held = |t: &str, id: u32| sessions.with(t, |s| s.image(id)).is_ok();
         assert!(held(&a, ids[0]) && !held(&a, ids[1]) && held(&a, third));
-        assert_eq!(sessions.with(&a, |s| Ok(s.image_bytes())).unwrap(), 800);
+        assert_eq!(sessions.with(&a, |s| Ok(s.bytes())).unwrap(), 800);
         let e = sessions
             .with(&a, |s| s.add(image(20)))
             .unwrap_err()
@@ -332,5 +433,89 @@ mod tests {
             "the older session is forgotten"
         );
         assert!(sessions.with(&b, |_| Ok(())).is_ok());
+    }
+
+    /// A world of `side` x `side`: 5 bytes a pixel (image and labels).
+    fn world(side: u32) -> MapEntry {
+        let legend = pacer_data::world::Legend {
+            resolution_m_per_px: 0.05,
+            entries: vec![pacer_data::world::LegendEntry {
+                index: 0,
+                name: "grass".into(),
+                group: pacer_core::TerrainGroup::Campus,
+                texture: "campus/grass/0.png".into(),
+            }],
+            world: None,
+        };
+        let n = (side * side) as usize;
+        let w = pacer_data::World::new(RgbImage::new(side, side), vec![0; n], legend).unwrap();
+        MapEntry {
+            world: Arc::new(w),
+            env: pacer_eval::scenario::Env::Seen,
+            name: "test".into(),
+        }
+    }
+
+    fn costmap(side: usize) -> Costmap {
+        Costmap::new(side, side, vec![0.5; side * side], vec![true; side * side]).unwrap()
+    }
+
+    /// Worlds and the cached costmap count against the byte budget as images do: a world
+    /// (with its image) pushes out the least recently used image, a world is forgotten for a
+    /// later image when it is the least recently used, a costmap that does not fit is not
+    /// cached, and the server's budget counts worlds and caches too.
+    #[test]
+    fn worlds_and_caches_count_against_the_budgets() {
+        let sessions = Sessions::with_budget(1000, 1500);
+        let a = sessions.open();
+        let first = sessions.with(&a, |s| s.add(image(10))).unwrap();
+        let second = sessions.with(&a, |s| s.add(image(10))).unwrap();
+        // A 10 x 10 world is 500 bytes and its image 400: only the newer image stays.
+        let (wimg, map) = sessions
+            .with(&a, |s| s.add_map(image(10), world(10)))
+            .unwrap();
+        let held = |id: u32| sessions.with(&a, |s| s.image(id)).is_ok();
+        assert!(!held(first) && !held(second) && held(wimg));
+        assert_eq!(sessions.with(&a, |s| Ok(s.bytes())).unwrap(), 900);
+        // The world is now the least recently used: a new image forgets it, not its picture.
+        sessions.with(&a, |s| s.image(wimg)).unwrap();
+        sessions.with(&a, |s| s.add(image(10))).unwrap();
+        let e = sessions
+            .with(&a, |s| s.map(map))
+            .err()
+            .expect("forgotten")
+            .to_string();
+        assert!(e.contains("forgotten"), "{e}");
+        assert_eq!(sessions.with(&a, |s| Ok(s.bytes())).unwrap(), 800);
+        // A world larger than the session's budget is refused, naming its size.
+        let e = sessions
+            .with(&a, |s| s.add_map(image(10), world(20)))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("world is 20 x 20") && e.contains("at most"),
+            "{e}"
+        );
+        // The cache: 10 x 10 costs are 500 bytes, more than the 200 left, so not kept; 6 x 6
+        // (180 bytes) are, and count.
+        let put = |side: usize| {
+            sessions
+                .with(&a, |s| {
+                    Ok(s.cache_costmap("k".into(), Arc::new(costmap(side))))
+                })
+                .unwrap()
+        };
+        assert!(!put(10));
+        assert!(put(6));
+        assert_eq!(sessions.with(&a, |s| Ok(s.bytes())).unwrap(), 980);
+        // A second session of 800 bytes takes the total to 1780 > 1500: the first goes.
+        std::thread::sleep(std::time::Duration::from_millis(5));
+        let b = sessions.open();
+        sessions.with(&b, |s| s.add(image(10))).unwrap();
+        sessions.with(&b, |s| s.add(image(10))).unwrap();
+        assert!(
+            sessions.with(&a, |_| Ok(())).is_err(),
+            "the first session is forgotten"
+        );
     }
 }

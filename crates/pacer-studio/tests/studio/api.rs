@@ -244,6 +244,109 @@ fn contradictions_are_reported_with_their_pairs() {
     });
 }
 
+/// The compact reply (docs/STUDIO.md, "The costmap reply"), decoded here by hand: `PCF1`, a
+/// little-endian u32 header length, the JSON header, then the f32 costs.
+fn decode_f32_reply(body: &[u8]) -> (serde_json::Value, Vec<f32>) {
+    assert_eq!(&body[..4], b"PCF1");
+    let n = u32::from_le_bytes(body[4..8].try_into().unwrap()) as usize;
+    assert_eq!((8 + n) % 4, 0, "the floats start at a multiple of 4");
+    let head: serde_json::Value = serde_json::from_slice(&body[8..8 + n]).unwrap();
+    let costs: Vec<f32> = body[8 + n..]
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+        .collect();
+    (head, costs)
+}
+
+/// The compact reply holds the JSON reply's costs bit for bit (NaN where JSON says null) and
+/// its other fields; a costmap above the JSON limit (a 2048 x 1024 BEV) is refused as JSON
+/// with a pointer to `"format": "f32"`, and comes back whole in it.
+#[test]
+fn the_compact_reply_carries_the_json_costs_and_large_costmaps_need_it() {
+    rt().block_on(async {
+        let st = studio();
+        let s = session(&st).await;
+        let (_, blocks) = demo_view();
+        let img = post_json(&st, &format!("{s}/images/world"), &json!({"seed": 0})).await;
+        let bev = img.json()["id"].as_u64().unwrap() as u32;
+        let req = json!({"bev": bev, "context": two_pairs(bev, blocks),
+                         "start": [10, 10], "goal": [100, 200]});
+        let j = post_json(&st, &format!("{s}/costmap"), &req).await.json();
+        let mut f32_req = req.clone();
+        f32_req["format"] = json!("f32");
+        let r = post_json(&st, &format!("{s}/costmap"), &f32_req).await;
+        assert_eq!(r.status, StatusCode::OK);
+        assert_eq!(r.content_type, "application/x-pacer-costmap");
+        let (head, costs) = decode_f32_reply(&r.body);
+        for key in [
+            "width",
+            "height",
+            "resolution",
+            "path",
+            "path_cost",
+            "warnings",
+        ] {
+            assert_eq!(head[key], j[key], "{key}");
+        }
+        assert!(head.get("costs").is_none());
+        let (jc, valid) = costs_of(&j);
+        assert_eq!(costs.len(), 256 * 128);
+        for (i, ((&a, &b), &ok)) in costs.iter().zip(&jc).zip(&valid).enumerate() {
+            assert!(
+                if ok {
+                    a.to_bits() == b.to_bits()
+                } else {
+                    a.is_nan()
+                },
+                "cell {i}: {a} vs {b}"
+            );
+        }
+        assert!(valid.iter().any(|v| !v), "the view has masked cells");
+
+        // A 2048 x 1024 BEV: 2 097 152 cells, over the JSON limit.
+        let big = image::DynamicImage::ImageRgb8(image::RgbImage::from_fn(2048, 1024, |x, y| {
+            image::Rgb([(x / 8) as u8, (y / 4) as u8, 60])
+        }));
+        let up = send(&st, "POST", &format!("{s}/images"), png(&big)).await;
+        assert_eq!(
+            up.status,
+            StatusCode::OK,
+            "{}",
+            String::from_utf8_lossy(&up.body)
+        );
+        let big_id = up.json()["id"].as_u64().unwrap();
+        let mut big_req = json!({"bev": big_id, "context": two_pairs(bev, blocks)});
+        let r = post_json(&st, &format!("{s}/costmap"), &big_req).await;
+        assert_eq!(r.status, StatusCode::UNPROCESSABLE_ENTITY);
+        assert!(
+            r.error().contains("2048 x 1024") && r.error().contains("\"format\": \"f32\""),
+            "{}",
+            r.error()
+        );
+        big_req["format"] = json!("f32");
+        let r = post_json(&st, &format!("{s}/costmap"), &big_req).await;
+        assert_eq!(
+            r.status,
+            StatusCode::OK,
+            "{}",
+            String::from_utf8_lossy(&r.body)
+        );
+        let (head, costs) = decode_f32_reply(&r.body);
+        assert_eq!(
+            (head["width"].as_u64(), head["height"].as_u64()),
+            (Some(2048), Some(1024))
+        );
+        assert_eq!(costs.len(), 2048 * 1024);
+        assert!(
+            costs.iter().all(|c| (0.0..=1.0).contains(c)),
+            "an upload is valid everywhere"
+        );
+        big_req["format"] = json!("png");
+        let r = post_json(&st, &format!("{s}/costmap"), &big_req).await;
+        assert_eq!(r.status, StatusCode::BAD_REQUEST);
+    });
+}
+
 /// Not an image, empty, corrupt, grayscale, a header claiming 100000 x 100000 pixels, a body
 /// over the limit: each a 4xx with the reason, and the server goes on serving.
 #[test]

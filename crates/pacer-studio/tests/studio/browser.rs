@@ -637,6 +637,15 @@ fn the_page_cuts_pairs_flips_costs_and_draws_a_path() {
             .map(|u| u["ms"].as_f64().unwrap())
             .collect();
         fresh.sort_by(f64::total_cmp);
+        // Every answer came as the compact reply: 4 bytes a cell of the 256 x 128 view and a
+        // short JSON header, not JSON text of the costs (some 10 bytes a cell).
+        for u in stats.as_array().unwrap() {
+            let bytes = u["bytes"].as_u64().unwrap_or(0);
+            assert!(
+                (4 * 256 * 128..4 * 256 * 128 + 4096).contains(&bytes),
+                "a costmap reply of {bytes} bytes: {u}"
+            );
+        }
         eprintln!(
             "studio in Chromium: {} updates with a new context, change -> drawn median {:.0} ms, max {:.0} ms",
             fresh.len(),
