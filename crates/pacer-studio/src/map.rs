@@ -112,10 +112,22 @@ pub fn from_zip(bytes: &[u8], limits: &InputLimits) -> ApiResult<World> {
     let max_png = 8 * limits.max_cells() + (1 << 20);
     let legend: Legend = serde_json::from_slice(&read("legend.json", 1 << 20)?)
         .map_err(|e| bad(format!("legend.json: {e}")))?;
-    let rgb = limits
+    legend
+        .check()
+        .map_err(|e| bad(format!("legend.json: {e}")))?;
+    let world = limits
         .decode_bytes(&read("world.png", max_png)?, "world image")
-        .map_err(|e| bad(format!("world.png: {e}")))?
-        .to_rgb8();
+        .map_err(|e| bad(format!("world.png: {e}")))?;
+    // A gray aerial image replicated to three channels gives the networks a world they were
+    // never shown, and labels.png mistaken for world.png is gray too.
+    if !world.color().has_color() {
+        return Err(bad(format!(
+            "world.png is a grayscale image ({:?}); a world is an RGB image, as `pacer data \
+             world` writes it",
+            world.color()
+        )));
+    }
+    let rgb = world.to_rgb8();
     let labels = limits
         .decode_bytes(&read("labels.png", max_png)?, "label map")
         .map_err(|e| bad(format!("labels.png: {e}")))?

@@ -67,6 +67,39 @@ pub struct Legend {
     pub world: Option<WorldInfo>,
 }
 
+/// Resolutions a world may have, metres per pixel: a millimetre to ten metres covers every
+/// aerial or BEV source; a value outside is a unit slip or a hostile file (1e30 m/px makes
+/// every cell a light year wide).
+pub const WORLD_RESOLUTIONS: std::ops::RangeInclusive<f32> = 0.001..=10.0;
+
+impl Legend {
+    /// What is wrong with a legend read from a file, if anything: a resolution outside
+    /// [`WORLD_RESOLUTIONS`], or a label value listed twice.
+    pub fn check(&self) -> std::result::Result<(), String> {
+        let r = self.resolution_m_per_px;
+        if !WORLD_RESOLUTIONS.contains(&r) {
+            return Err(format!(
+                "world resolution {r} m/px is outside {}..={} m/px",
+                WORLD_RESOLUTIONS.start(),
+                WORLD_RESOLUTIONS.end()
+            ));
+        }
+        let mut seen = BTreeMap::new();
+        for (k, e) in self.entries.iter().enumerate() {
+            if let Some(first) = seen.insert(e.index, k) {
+                return Err(format!(
+                    "legend entries {} and {} both list label {} (`{}`); each label is listed once",
+                    first + 1,
+                    k + 1,
+                    e.index,
+                    e.name
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// An aerial map with exact labels.
 ///
 /// World frame: pixel `(row, col)` covers x in `[col*res, (col+1)*res)` metres and
@@ -131,12 +164,7 @@ impl World {
                 labels.len()
             )));
         }
-        if !(legend.resolution_m_per_px > 0.0 && legend.resolution_m_per_px.is_finite()) {
-            return Err(WorldError::Invalid(format!(
-                "bad world resolution {} m/px",
-                legend.resolution_m_per_px
-            )));
-        }
+        legend.check().map_err(WorldError::Invalid)?;
         let known: std::collections::BTreeSet<u16> =
             legend.entries.iter().map(|e| e.index).collect();
         if let Some(l) = labels.iter().find(|l| !known.contains(l)) {

@@ -580,6 +580,73 @@ fn map_mode_runs_the_robot_and_scores_it() {
     });
 }
 
+/// Map upload refuses, each with its `{"error"}`: a grayscale world.png, absurd resolutions
+/// (1e30, 0, 1e-9 m/px) and a legend with a label repeated 300 times; the good zip still loads.
+#[test]
+fn map_upload_refuses_gray_worlds_absurd_resolutions_and_repeated_legend_entries() {
+    rt().block_on(async {
+        let st = studio();
+        let s = session(&st).await;
+        let lib =
+            pacer_core::TerrainLibrary::load(&pacer_core::terrain::bundled_terrain_dir()).unwrap();
+        let world = pacer_studio::map::generate(&lib, "novel", 5, 256).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        world.save(dir.path()).unwrap();
+        let read = |n: &str| std::fs::read(dir.path().join(n)).unwrap();
+        let (rgb, labels, legend) = (read("world.png"), read("labels.png"), read("legend.json"));
+        let upload = |w: Vec<u8>, l: Vec<u8>| {
+            let st = st.clone();
+            let uri = format!("{s}/maps/upload");
+            let labels = labels.clone();
+            async move {
+                let zip = pacer_studio::spec::zip_files(&[
+                    ("world.png", &w),
+                    ("labels.png", &labels),
+                    ("legend.json", &l),
+                ])
+                .unwrap();
+                send(&st, "POST", &uri, zip).await
+            }
+        };
+        let with = |f: &dyn Fn(&mut serde_json::Value)| {
+            let mut v: serde_json::Value = serde_json::from_slice(&legend).unwrap();
+            f(&mut v);
+            serde_json::to_vec(&v).unwrap()
+        };
+        let gray = png(&image::DynamicImage::ImageLuma8(
+            image::load_from_memory(&rgb).unwrap().to_luma8(),
+        ));
+        let repeated = with(&|v| {
+            let e = v["entries"][0].clone();
+            v["entries"] = serde_json::Value::Array(vec![e; 300]);
+        });
+        let mut cases = vec![
+            (gray, legend.clone(), "world.png is a grayscale image"),
+            (
+                rgb.clone(),
+                repeated,
+                "legend entries 1 and 2 both list label",
+            ),
+        ];
+        for r in [1e30, 0.0, 1e-9, -0.05] {
+            let l = with(&|v| v["resolution_m_per_px"] = json!(r));
+            cases.push((rgb.clone(), l, "m/px is outside 0.001..=10 m/px"));
+        }
+        for (w, l, want) in cases {
+            let r = upload(w, l).await;
+            assert_eq!(r.status, StatusCode::UNPROCESSABLE_ENTITY, "{want}");
+            assert!(r.error().contains(want), "{want}: {}", r.error());
+        }
+        let r = upload(rgb.clone(), legend.clone()).await;
+        assert_eq!(
+            r.status,
+            StatusCode::OK,
+            "{}",
+            String::from_utf8_lossy(&r.body)
+        );
+    });
+}
+
 /// docs/STUDIO.md's example costmap request, sent as written to a session whose image 1 is
 /// `examples/bev/campus_a`: both crops lie on valid ground, and the path is found.
 #[test]
