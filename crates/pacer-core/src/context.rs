@@ -223,18 +223,25 @@ impl PatchEntry {
     /// crop) with the path resolved against `base`, so `../p/grass.png` and `./../p/grass.png`
     /// are one terrain.
     fn identity(&self, base: &std::path::Path) -> String {
-        if let Some(t) = &self.terrain {
-            return format!("terrain `{t}`");
-        }
         let resolved = |p: &std::path::Path| same_file_key(&base.join(p));
-        match (&self.file, &self.image, &self.crop) {
-            (Some(f), _, _) => resolved(f),
-            (None, Some(i), Some(c)) => {
-                format!("{}[{},{},{},{}]", resolved(i), c[0], c[1], c[2], c[3])
-            }
-            (None, Some(i), None) => resolved(i),
-            _ => "<empty>".into(),
-        }
+        let (source, crop) = match (&self.file, &self.image, &self.crop) {
+            (Some(f), _, _) => (resolved(f), None),
+            (None, Some(i), c) => (resolved(i), *c),
+            _ => ("<empty>".into(), None),
+        };
+        patch_identity(self.terrain.as_deref(), &source, crop)
+    }
+}
+
+/// The terrain a patch stands for in the cycle check, one rule for context files and the
+/// studio: its terrain name when it has one (surrounding spaces ignored, so `" grass"` is
+/// `grass`), else its source image and crop box, so two patches of one image and box are one
+/// terrain whatever they are called (`a > b, b > a'` with `a'` a copy of `a` is a cycle).
+pub fn patch_identity(terrain: Option<&str>, source: &str, crop: Option<[u32; 4]>) -> String {
+    match (terrain.map(str::trim), crop) {
+        (Some(t), _) if !t.is_empty() => format!("terrain `{t}`"),
+        (_, Some([x, y, w, h])) => format!("{source}[{x},{y},{w},{h}]"),
+        (_, None) => source.to_string(),
     }
 }
 
@@ -617,6 +624,11 @@ mod tests {
                 "cycle",
             ),
             ("pairs:\n  - preferred: {file: a.png}\n    other: {file: a.png}\n", "cycle"),
+            // One rule with the studio's: a terrain's name is compared without its spaces.
+            (
+                "pairs:\n  - preferred: {file: a.png, terrain: x}\n    other: {file: b.png, terrain: y}\n  - preferred: {file: b.png, terrain: 'y '}\n    other: {file: a.png, terrain: ' x'}\n",
+                "cycle",
+            ),
             ("pairs:\n  - preferred: {}\n    other: {file: a.png}\n", "either"),
             ("nonsense: 1\n", "bad YAML"),
             (

@@ -37,7 +37,7 @@ pub mod terrain_meta;
 
 pub use atomic::{atomic_write, atomic_write_with};
 pub use context::{
-    crop_patch, find_cycle, ContextFile, Patch, PreferenceContext, PreferencePair,
+    crop_patch, find_cycle, patch_identity, ContextFile, Patch, PreferenceContext, PreferencePair,
     DEFAULT_PATCH_SIZE,
 };
 pub use costmap::{Cell, Costmap};

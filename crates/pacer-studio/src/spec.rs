@@ -8,7 +8,8 @@ use std::io::{Read, Write};
 use image::RgbImage;
 use pacer_core::context::{PairEntry, PatchEntry, MAX_PAIRS};
 use pacer_core::{
-    crop_patch, find_cycle, ContextFile, InputLimits, Patch, PreferenceContext, PreferencePair,
+    crop_patch, find_cycle, patch_identity, ContextFile, InputLimits, Patch, PreferenceContext,
+    PreferencePair,
 };
 use serde::{Deserialize, Serialize};
 
@@ -191,17 +192,14 @@ fn cycle_pairs(problem: &str) -> Vec<usize> {
         .collect()
 }
 
-/// The terrain a patch stands for in the cycle check: its name, or else its image and box, as
-/// a context file's `image` + `crop` (the CLI's rule): two patches of one image and box are one
-/// terrain whatever their ids, so `a > a'` with `a'` a copy of `a` is the self-pair `a > a`.
+/// The terrain a patch stands for in the cycle check: the CLI's rule for context files
+/// ([`patch_identity`]), on the session image and box.
 fn identity(p: &PatchSpec) -> String {
-    match &p.terrain {
-        Some(t) if !t.trim().is_empty() => format!("terrain `{}`", t.trim()),
-        _ => {
-            let [x, y, w, h] = p.crop;
-            format!("image {}[{x},{y},{w},{h}]", p.image)
-        }
-    }
+    patch_identity(
+        p.terrain.as_deref(),
+        &format!("image {}", p.image),
+        Some(p.crop),
+    )
 }
 
 /// Largest entry read from an imported bundle (a 256 px RGBA PNG is well under 1 MiB).
