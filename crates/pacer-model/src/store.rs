@@ -14,7 +14,9 @@
 //!
 //! Loading checks, before anything is allocated from what the file claims: the 8-byte header
 //! length and the JSON header against the file's size, every tensor's offsets inside the file
-//! and consistent with its shape, dtype F32, every value finite; then the names and shapes
+//! and consistent with its shape, dtype F32, every value finite, no value beyond a trained
+//! network's magnitude and not all of them zero (a checksum only says the file is the one that
+//! was written, not that it is a network); then the names and shapes
 //! against the configured network. A checksum file, where there is one, must match (the
 //! shipped weights all have one; weights trained elsewhere may have none and load unchecked).
 //! [`read_weight_file`] and [`check_weight_bytes`] run these checks on their own.
@@ -239,7 +241,8 @@ const MAX_HEADER_BYTES: u64 = 100_000_000;
 /// Checked, in this order, with every length compared to the file's own size before anything
 /// sized from the header is allocated: the 8-byte header length; a JSON header; each tensor's
 /// entry (dtype F32, a shape whose F32 size is its byte range, the range inside the file);
-/// the tensors cover the data without gaps or overlaps; every value is finite.
+/// the tensors cover the data without gaps or overlaps; every value is finite; the magnitudes
+/// are those of a trained network ([`MAX_WEIGHT_MAGNITUDE`], not all zero).
 pub fn parse_weight_bytes(bytes: &[u8]) -> std::result::Result<Vec<TensorInfo>, String> {
     let len = bytes.len();
     if len < 8 {
@@ -371,7 +374,39 @@ pub fn parse_weight_bytes(bytes: &[u8]) -> std::result::Result<Vec<TensorInfo>, 
             ));
         }
     }
-    Ok(tensors)
+    weight_norm_problem(bytes, &tensors).map_or(Ok(tensors), Err)
+}
+
+/// Largest magnitude a weight may have. Trained networks' weights and batch-norm statistics
+/// stay far below it (the shipped models' largest is a running variance of about 600), so a
+/// file beyond it was scaled or damaged, and would give a constant costmap without a word.
+pub const MAX_WEIGHT_MAGNITUDE: f32 = 1e6;
+
+/// What is wrong with the weights' magnitudes, if anything: a value beyond
+/// [`MAX_WEIGHT_MAGNITUDE`], or every value zero (a wiped file; no network is all zeros). A
+/// checksum cannot catch either: it only says the file is the one that was written.
+fn weight_norm_problem(bytes: &[u8], tensors: &[TensorInfo]) -> Option<String> {
+    let mut any_nonzero = false;
+    for t in tensors {
+        let mut largest = (0usize, 0f32);
+        for (i, v) in f32_values(&bytes[t.bytes.clone()]).enumerate() {
+            any_nonzero |= v != 0.0;
+            if v.abs() > largest.1.abs() {
+                largest = (i, v);
+            }
+        }
+        if largest.1.abs() > MAX_WEIGHT_MAGNITUDE {
+            return Some(format!(
+                "tensor {} holds {:e} at index {}, beyond the {MAX_WEIGHT_MAGNITUDE:e} no trained \
+                 network reaches (scaled or damaged weights)",
+                t.name, largest.1, largest.0
+            ));
+        }
+    }
+    (!any_nonzero && !tensors.is_empty()).then(|| {
+        "every weight is 0 (a wiped or never-trained file); it would give one constant costmap"
+            .to_string()
+    })
 }
 
 /// Reads the weight file `weights` and checks it without building a network: it exists, it

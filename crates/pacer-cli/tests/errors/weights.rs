@@ -17,10 +17,16 @@ struct BadModel {
 
 /// Bytes of `good` (a safetensors file) with every weight replaced by NaN.
 fn all_nan(good: &[u8]) -> Vec<u8> {
+    every_weight(good, |_| f32::NAN)
+}
+
+/// Bytes of `good` with every weight `w` replaced by `f(w)`.
+fn every_weight(good: &[u8], f: impl Fn(f32) -> f32) -> Vec<u8> {
     let n = u64::from_le_bytes(good[..8].try_into().unwrap()) as usize;
     let mut b = good.to_vec();
     for c in b[8 + n..].chunks_exact_mut(4) {
-        c.copy_from_slice(&f32::NAN.to_le_bytes());
+        let w = f32::from_le_bytes(c.try_into().unwrap());
+        c.copy_from_slice(&f(w).to_le_bytes());
     }
     b
 }
@@ -91,6 +97,25 @@ fn bad_models() -> Vec<BadModel> {
             make: |d, good| {
                 std::fs::remove_file(d.join(CHECKSUM)).unwrap();
                 std::fs::write(d.join(WEIGHTS), all_nan(good)).unwrap();
+            },
+        },
+        BadModel {
+            name: "weights scaled by 1e30 with a matching checksum",
+            needles: &[
+                "model.safetensors: weights: tensor",
+                "scaled or damaged weights",
+            ],
+            make: |d, good| {
+                let b = every_weight(good, |w| w * 1e30);
+                pacer_model::store::write_weights_with_checksum(&d.join(WEIGHTS), &b).unwrap();
+            },
+        },
+        BadModel {
+            name: "all-zero weights with a matching checksum",
+            needles: &["model.safetensors: weights: every weight is 0"],
+            make: |d, good| {
+                let b = every_weight(good, |_| 0.0);
+                pacer_model::store::write_weights_with_checksum(&d.join(WEIGHTS), &b).unwrap();
             },
         },
         BadModel {
@@ -245,7 +270,7 @@ fn bad_model_folders_are_refused_by_train_validate() {
             Case::new(row_name("train --validate", bad), &args, 1, bad.needles)
         })
         .collect();
-    assert_eq!(cases.len(), 8);
+    assert_eq!(cases.len(), 10);
     run_table(&cases);
 }
 
