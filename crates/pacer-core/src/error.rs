@@ -29,7 +29,7 @@ pub enum CoreError {
         problem: String,
     },
     /// An image could not be decoded or encoded.
-    #[error("{path}: image error: {source}")]
+    #[error("{path}: image error: {}", image_error_words(.source))]
     Image {
         /// Image file.
         path: PathBuf,
@@ -65,4 +65,26 @@ impl CoreError {
             problem: problem.into(),
         }
     }
+}
+
+/// `e` as one readable sentence: the `image` crate's message, with the PNG decoder's Rust
+/// `Debug` dump of a chunk type (`ChunkType { type: IHDR, critical: true, ... }`) cut to the
+/// chunk's name, and a damaged file said to be one.
+pub fn image_error_words(e: &image::ImageError) -> String {
+    let mut text = e.to_string();
+    const DUMP: &str = "ChunkType { type: ";
+    while let Some(at) = text.find(DUMP) {
+        let rest = &text[at + DUMP.len()..];
+        let name: String = rest
+            .chars()
+            .take_while(|c| c.is_ascii_alphanumeric())
+            .collect();
+        let Some(close) = rest.find('}') else { break };
+        let end = at + DUMP.len() + close + 1;
+        text.replace_range(at..end, &name);
+    }
+    if text.contains("CRC error") {
+        text.push_str(" (the file is damaged: a checksum of its PNG chunks does not match)");
+    }
+    text
 }

@@ -109,7 +109,10 @@ impl InputLimits {
             return Err(format!("the {what} is not an image (PNG or JPEG expected)"));
         }
         self.decode(reader, what).map_err(|e| match e {
-            Decode::Image(source) => format!("the {what} cannot be decoded: {source}"),
+            Decode::Image(source) => format!(
+                "the {what} cannot be decoded: {}",
+                crate::error::image_error_words(&source)
+            ),
             Decode::Dims(problem) => problem,
         })
     }

@@ -267,7 +267,7 @@ pub fn decode_limited(path: &Path) -> std::result::Result<DynamicImage, String> 
                 MAX_DECODE_BYTES >> 20
             ))
         }
-        Err(e) => Err(e.to_string()),
+        Err(e) => Err(pacer_core::error::image_error_words(&e)),
     }
 }
 
@@ -364,6 +364,13 @@ pub fn import_frames(
 ) -> Result<(FrameSource, ImportReport)> {
     opts.validate()?;
     let image_files = files_with_ext(images, &IMAGE_EXTENSIONS)?;
+    if image_files.is_empty() {
+        return Err(DataError::Invalid(format!(
+            "{}: no images in this folder (PNG or JPEG files, named like their label PNGs in {})",
+            images.display(),
+            labels.display()
+        )));
+    }
     let label_files = files_with_ext(labels, &["png"])?;
     let stem = |p: &Path| p.file_stem().map(|s| s.to_string_lossy().into_owned());
     let label_by_stem: BTreeMap<String, PathBuf> = label_files
@@ -434,6 +441,24 @@ pub fn import_frames(
         return Err(DataError::Invalid(msg));
     }
     Ok((FrameSource::new(frames)?, report))
+}
+
+/// Most a frame is enlarged, per side, without a warning.
+const MAX_QUIET_UPSCALE: u32 = 2;
+
+/// The warning for a frame of `from` pixels resized to `to`, if it is enlarged by more than
+/// [`MAX_QUIET_UPSCALE`] on a side: its patches then hold blurred blocks, not the terrain's
+/// texture, and teach nothing.
+fn upscale_problem(from: (u32, u32), to: (u32, u32)) -> Option<String> {
+    let too_far = |a: u32, b: u32| u64::from(b) > u64::from(MAX_QUIET_UPSCALE) * u64::from(a);
+    (too_far(from.0, to.0) || too_far(from.1, to.1)).then(|| {
+        format!(
+            "upscaled from {} x {} to {} x {} (width x height), more than {MAX_QUIET_UPSCALE}x a \
+             side: its patches hold no more detail than the {} x {} original (pass --size native \
+             or a smaller --size)",
+            from.0, from.1, to.0, to.1, from.0, from.1
+        )
+    })
 }
 
 fn import_one(
@@ -528,7 +553,11 @@ fn import_one(
     }
     let mut view = BevView { rgb, valid, labels };
     if let Some((w, h)) = opts.size {
-        if view.rgb.dimensions() != (w, h) {
+        let (sw, sh) = view.rgb.dimensions();
+        if let Some(p) = upscale_problem((sw, sh), (w, h)) {
+            report.problems.push(p);
+        }
+        if (sw, sh) != (w, h) {
             view = resize_view(&view, w, h);
         }
     }

@@ -517,10 +517,19 @@ pub fn load_config(path: &Path) -> Result<ModelConfig> {
             })
         }
     };
-    let cfg: ModelConfig = serde_json::from_str(&text).map_err(|e| ModelError::ConfigFile {
-        path: config_path.clone(),
-        source: e,
-    })?;
+    // Editors on Windows save UTF-8 with a byte-order mark, which JSON allows readers to skip.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
+    let cfg: ModelConfig =
+        serde_json::from_str(text).map_err(|e| match config_shape_problem(text) {
+            Some(problem) => ModelError::ConfigInvalid {
+                path: config_path.clone(),
+                problem,
+            },
+            None => ModelError::ConfigFile {
+                path: config_path.clone(),
+                source: e,
+            },
+        })?;
     cfg.validate().map_err(|e| ModelError::ConfigInvalid {
         path: config_path.clone(),
         problem: match e {
@@ -529,6 +538,37 @@ pub fn load_config(path: &Path) -> Result<ModelConfig> {
         },
     })?;
     Ok(cfg)
+}
+
+/// Why a config that is JSON but not a model config failed, in words serde does not find:
+/// the whole file is not one object, or a field holds an object or a list where a model
+/// config has a number, string or boolean. `None` for other failures (serde says them well).
+fn config_shape_problem(text: &str) -> Option<String> {
+    let v: serde_json::Value = serde_json::from_str(text).ok()?;
+    let kind = |v: &serde_json::Value| match v {
+        serde_json::Value::Array(_) => "a list",
+        serde_json::Value::Object(_) => "an object",
+        serde_json::Value::String(_) => "a string",
+        serde_json::Value::Number(_) => "a number",
+        serde_json::Value::Bool(_) => "a boolean",
+        serde_json::Value::Null => "null",
+    };
+    let Some(fields) = v.as_object() else {
+        return Some(format!(
+            "the file is {}, not one JSON object like {{\"kind\": \"match\", \"enc_width\": 16, ...}}",
+            kind(&v)
+        ));
+    };
+    fields
+        .iter()
+        .find(|(_, f)| f.is_object() || f.is_array())
+        .map(|(name, f)| {
+            format!(
+                "field `{name}` is {}; a model config's fields are numbers, strings and booleans, \
+                 not nested",
+                kind(f)
+            )
+        })
 }
 
 /// Loads `weights` into `model` (built from a matching config); every tensor of the network

@@ -232,10 +232,22 @@ pub fn restore(
     let bpk = dir.join("model.bpk");
     model
         .load_from(&mut BurnpackStore::from_file(&bpk))
-        .map_err(|e| ck_err(&bpk, e))?;
+        .map_err(|e| ck_err(&bpk, unreadable(dir, e)))?;
     *model = model.valid().to_device(device).train();
     let opt = dir.join("optim.bpk");
-    optim.load(&opt).map_err(|e| ck_err(&opt, e))
+    optim
+        .load(&opt)
+        .map_err(|e| ck_err(&opt, unreadable(dir, e)))
+}
+
+/// A checkpoint file burn cannot read, in words: burn says "Record I/O error: failed to fill
+/// whole buffer" of a file cut short, which names neither the cause nor the way out.
+fn unreadable(dir: &Path, e: impl std::fmt::Display) -> String {
+    format!(
+        "cannot read it, the file is truncated or damaged (a run killed while writing it, or a \
+         partial copy): {e}; remove the checkpoint folder {} to resume from the one before",
+        dir.display()
+    )
 }
 
 #[cfg(test)]

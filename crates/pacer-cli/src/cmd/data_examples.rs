@@ -266,6 +266,11 @@ fn publish(staging: &Path, out: &Path) -> anyhow::Result<()> {
 /// renamed into place only when everything succeeded, so a failed import leaves no partial
 /// output and a re-import (`--force`) no stale file of the previous one.
 pub fn run_import(a: ImportArgs) -> anyhow::Result<()> {
+    // Zero would empty every bank and be reported as frames that show no classes.
+    anyhow::ensure!(
+        a.per_class > 0,
+        "--per-class 0: banks keep at least 1 patch per class (default 256)"
+    );
     check_out(&a.out, a.force)?;
     let staging = staging_dir(&a.out, "import");
     if staging.exists() {

@@ -46,6 +46,10 @@ impl Fixture {
         RgbImage::new(16, 8).save(root.join("tiny.png")).unwrap();
         std::fs::write(root.join("bomb.png"), png_claiming(10_000, 10_000)).unwrap();
         std::fs::write(root.join("garbage.png"), b"not an image at all").unwrap();
+        // One flipped bit of the IHDR chunk's checksum.
+        let mut bad_crc = std::fs::read(root.join("bev.png")).unwrap();
+        bad_crc[29] ^= 0x01;
+        std::fs::write(root.join("bad_crc.png"), bad_crc).unwrap();
         image::GrayImage::new(256, 128)
             .save(root.join("mask_zero.png"))
             .unwrap();
@@ -152,6 +156,18 @@ fn costmap_bad_inputs_fail_with_one_line_naming_the_input() {
             f.costmap("garbage.png", "ok.yaml", &[]),
             1,
             &["garbage.png"],
+        ),
+        case(
+            // Was "... while decoding ChunkType { type: IHDR, critical: true, ... } chunk".
+            "bev_with_a_bad_png_crc",
+            f.costmap("bad_crc.png", "ok.yaml", &[]),
+            1,
+            &[
+                "bad_crc.png",
+                "CRC error",
+                "while decoding IHDR chunk",
+                "the file is damaged",
+            ],
         ),
         case(
             "bev_forged_huge_header",

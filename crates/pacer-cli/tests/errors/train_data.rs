@@ -254,6 +254,65 @@ fn preset_help_lists_every_preset() {
     }
 }
 
+/// `--resume` from a checkpoint whose `optim.bpk` or `model.bpk` was cut short says the file is
+/// truncated and what to do, not burn's "Record I/O error: failed to fill whole buffer".
+#[test]
+fn resume_from_a_truncated_checkpoint_file_says_so() {
+    let f = Fixture::new();
+    let run = f.p("run");
+    let first = run_pacer(&argv(&[
+        "train",
+        "--preset",
+        "smoke",
+        "--run",
+        &run,
+        "--max-steps",
+        "1",
+        "--set",
+        "checkpoint_every=1",
+    ]));
+    assert!(
+        first.status.success(),
+        "{}",
+        String::from_utf8_lossy(&first.stderr)
+    );
+    let step = std::fs::read_dir(f.root.join("run/checkpoints"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            p.file_name()
+                .unwrap()
+                .to_string_lossy()
+                .starts_with("step-")
+        })
+        .max()
+        .expect("a checkpoint");
+    for file in ["optim.bpk", "model.bpk"] {
+        let path = step.join(file);
+        let whole = std::fs::read(&path).unwrap();
+        std::fs::write(&path, &whole[..whole.len() / 2]).unwrap();
+        let again = run_pacer(&argv(&[
+            "train",
+            "--run",
+            &run,
+            "--resume",
+            "--max-steps",
+            "1",
+        ]));
+        let err = String::from_utf8_lossy(&again.stderr);
+        let last = err.lines().last().unwrap_or("");
+        assert_eq!(again.status.code(), Some(1), "{file}: {err}");
+        assert!(
+            last.starts_with("error: ")
+                && last.contains(file)
+                && last.contains("truncated or damaged")
+                && last.contains("to resume from the one before"),
+            "{file}: {err}"
+        );
+        std::fs::write(&path, whole).unwrap();
+    }
+}
+
 /// Issue #13: nothing said "resumed from step N", and stale temp checkpoints stayed for ever.
 #[test]
 fn resume_says_its_step_and_removes_stale_temp_checkpoints() {
@@ -585,6 +644,8 @@ fn data_import_bad_inputs_fail_with_one_line_naming_the_input() {
     let used = Path::new(&used).parent().unwrap().display().to_string();
     let a_file = f.write("a_file", b"x");
     let bad_ordering = f.write("ordering.yaml", b"[grass, grass]\n");
+    let empty_images = f.p("empty_images");
+    std::fs::create_dir_all(&empty_images).unwrap();
     let out = f.p("imp");
     let cases = vec![
         case(
@@ -657,6 +718,29 @@ fn data_import_bad_inputs_fail_with_one_line_naming_the_input() {
             &["no_images"],
         ),
         case(
+            "empty images folder",
+            argv(&[
+                "data",
+                "import",
+                "--images",
+                &empty_images,
+                "--labels",
+                &x.labels,
+                "--legend",
+                &x.legend,
+                "--out",
+                &out,
+            ]),
+            1,
+            &["empty_images: no images in this folder"],
+        ),
+        case(
+            "--per-class 0 blamed on the flag, not the frames",
+            x.import(&out, &["--per-class", "0"]),
+            1,
+            &["--per-class 0", "at least 1 patch per class"],
+        ),
+        case(
             "a small PNG claiming 100000 x 100000",
             argv(&[
                 "data",
@@ -703,6 +787,59 @@ fn data_import_bad_inputs_fail_with_one_line_naming_the_input() {
     assert!(!f.root.join("imp").exists(), "a failed import left --out");
     assert_eq!(staging_left(&f.root), Vec::<String>::new());
     assert!(f.root.join("used/old.txt").is_file());
+}
+
+/// A 4 x 4 frame resized to 256 x 128 is imported with a warning naming both sizes (its
+/// patches are blurred blocks); the fixture's 256 x 128 frames at that size get none.
+#[test]
+fn data_import_warns_of_frames_upscaled_far() {
+    let x = ImportFixture::new();
+    let f = &x.f;
+    let (images, labels) = (f.root.join("tiny/images"), f.root.join("tiny/labels"));
+    std::fs::create_dir_all(&images).unwrap();
+    std::fs::create_dir_all(&labels).unwrap();
+    RgbImage::from_fn(4, 4, |x, _| {
+        if x < 2 {
+            Rgb([40, 140, 40])
+        } else {
+            Rgb([150, 150, 150])
+        }
+    })
+    .save(images.join("t.png"))
+    .unwrap();
+    GrayImage::from_fn(4, 4, |x, _| Luma([if x < 2 { 1 } else { 2 }]))
+        .save(labels.join("t.png"))
+        .unwrap();
+    let run = |images: &str, labels: &str, out: &str| {
+        let o = run_pacer(&argv(&[
+            "data",
+            "import",
+            "--images",
+            images,
+            "--labels",
+            labels,
+            "--legend",
+            &x.legend,
+            "--out",
+            out,
+            "--size",
+            "256x128",
+            "--count",
+            "0",
+            "--per-class",
+            "8",
+        ]));
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert!(o.status.success(), "{err}");
+        err
+    };
+    let err = run(&arg(&images), &arg(&labels), &f.p("tiny_out"));
+    assert!(
+        err.contains("warning: ") && err.contains("t.png: upscaled from 4 x 4 to 256 x 128"),
+        "{err}"
+    );
+    let err = run(&x.images, &x.labels, &f.p("full_out"));
+    assert!(!err.contains("upscaled"), "{err}");
 }
 
 /// Issue #13: a failed import left report.json and banks/; a re-import kept stale files.

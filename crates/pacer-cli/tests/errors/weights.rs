@@ -100,6 +100,24 @@ fn bad_models() -> Vec<BadModel> {
             },
         },
         BadModel {
+            name: "config as a list",
+            needles: &[
+                "config.json: invalid model config: the file is a list, not one JSON object",
+            ],
+            make: |d, _| std::fs::write(d.join("config.json"), "[1, 2]").unwrap(),
+        },
+        BadModel {
+            name: "config with a nested object",
+            needles: &["config.json: invalid model config: field `enc_width` is an object"],
+            make: |d, _| {
+                std::fs::write(
+                    d.join("config.json"),
+                    r#"{"kind": "match", "enc_width": {"value": 16}, "embed_dim": 8, "heads": 2, "dec_width": 4}"#,
+                )
+                .unwrap()
+            },
+        },
+        BadModel {
             name: "weights scaled by 1e30 with a matching checksum",
             needles: &[
                 "model.safetensors: weights: tensor",
@@ -270,15 +288,20 @@ fn bad_model_folders_are_refused_by_train_validate() {
             Case::new(row_name("train --validate", bad), &args, 1, bad.needles)
         })
         .collect();
-    assert_eq!(cases.len(), 10);
+    assert_eq!(cases.len(), 12);
     run_table(&cases);
 }
 
 #[test]
 fn the_good_model_folder_of_the_table_loads() {
     // The damaged folders are copies of this one: it must work, or the table proves nothing.
+    // Its config is saved with a UTF-8 byte-order mark, as Windows editors write it, which JSON
+    // readers may skip and pacer does.
     let tmp = tempfile::tempdir().unwrap();
     let good = crate::tiny_model(tmp.path());
+    let config = good.join("config.json");
+    let text = std::fs::read_to_string(&config).unwrap();
+    std::fs::write(&config, format!("\u{feff}{text}")).unwrap();
     let out = tmp.path().join("demo");
     let o = super::run_pacer(&[
         "demo".into(),
