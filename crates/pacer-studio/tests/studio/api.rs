@@ -244,6 +244,109 @@ fn contradictions_are_reported_with_their_pairs() {
     });
 }
 
+/// The compact reply (docs/STUDIO.md, "The costmap reply"), decoded here by hand: `PCF1`, a
+/// little-endian u32 header length, the JSON header, then the f32 costs.
+fn decode_f32_reply(body: &[u8]) -> (serde_json::Value, Vec<f32>) {
+    assert_eq!(&body[..4], b"PCF1");
+    let n = u32::from_le_bytes(body[4..8].try_into().unwrap()) as usize;
+    assert_eq!((8 + n) % 4, 0, "the floats start at a multiple of 4");
+    let head: serde_json::Value = serde_json::from_slice(&body[8..8 + n]).unwrap();
+    let costs: Vec<f32> = body[8 + n..]
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+        .collect();
+    (head, costs)
+}
+
+/// The compact reply holds the JSON reply's costs bit for bit (NaN where JSON says null) and
+/// its other fields; a costmap above the JSON limit (a 2048 x 1024 BEV) is refused as JSON
+/// with a pointer to `"format": "f32"`, and comes back whole in it.
+#[test]
+fn the_compact_reply_carries_the_json_costs_and_large_costmaps_need_it() {
+    rt().block_on(async {
+        let st = studio();
+        let s = session(&st).await;
+        let (_, blocks) = demo_view();
+        let img = post_json(&st, &format!("{s}/images/world"), &json!({"seed": 0})).await;
+        let bev = img.json()["id"].as_u64().unwrap() as u32;
+        let req = json!({"bev": bev, "context": two_pairs(bev, blocks),
+                         "start": [10, 10], "goal": [100, 200]});
+        let j = post_json(&st, &format!("{s}/costmap"), &req).await.json();
+        let mut f32_req = req.clone();
+        f32_req["format"] = json!("f32");
+        let r = post_json(&st, &format!("{s}/costmap"), &f32_req).await;
+        assert_eq!(r.status, StatusCode::OK);
+        assert_eq!(r.content_type, "application/x-pacer-costmap");
+        let (head, costs) = decode_f32_reply(&r.body);
+        for key in [
+            "width",
+            "height",
+            "resolution",
+            "path",
+            "path_cost",
+            "warnings",
+        ] {
+            assert_eq!(head[key], j[key], "{key}");
+        }
+        assert!(head.get("costs").is_none());
+        let (jc, valid) = costs_of(&j);
+        assert_eq!(costs.len(), 256 * 128);
+        for (i, ((&a, &b), &ok)) in costs.iter().zip(&jc).zip(&valid).enumerate() {
+            assert!(
+                if ok {
+                    a.to_bits() == b.to_bits()
+                } else {
+                    a.is_nan()
+                },
+                "cell {i}: {a} vs {b}"
+            );
+        }
+        assert!(valid.iter().any(|v| !v), "the view has masked cells");
+
+        // A 2048 x 1024 BEV: 2 097 152 cells, over the JSON limit.
+        let big = image::DynamicImage::ImageRgb8(image::RgbImage::from_fn(2048, 1024, |x, y| {
+            image::Rgb([(x / 8) as u8, (y / 4) as u8, 60])
+        }));
+        let up = send(&st, "POST", &format!("{s}/images"), png(&big)).await;
+        assert_eq!(
+            up.status,
+            StatusCode::OK,
+            "{}",
+            String::from_utf8_lossy(&up.body)
+        );
+        let big_id = up.json()["id"].as_u64().unwrap();
+        let mut big_req = json!({"bev": big_id, "context": two_pairs(bev, blocks)});
+        let r = post_json(&st, &format!("{s}/costmap"), &big_req).await;
+        assert_eq!(r.status, StatusCode::UNPROCESSABLE_ENTITY);
+        assert!(
+            r.error().contains("2048 x 1024") && r.error().contains("\"format\": \"f32\""),
+            "{}",
+            r.error()
+        );
+        big_req["format"] = json!("f32");
+        let r = post_json(&st, &format!("{s}/costmap"), &big_req).await;
+        assert_eq!(
+            r.status,
+            StatusCode::OK,
+            "{}",
+            String::from_utf8_lossy(&r.body)
+        );
+        let (head, costs) = decode_f32_reply(&r.body);
+        assert_eq!(
+            (head["width"].as_u64(), head["height"].as_u64()),
+            (Some(2048), Some(1024))
+        );
+        assert_eq!(costs.len(), 2048 * 1024);
+        assert!(
+            costs.iter().all(|c| (0.0..=1.0).contains(c)),
+            "an upload is valid everywhere"
+        );
+        big_req["format"] = json!("png");
+        let r = post_json(&st, &format!("{s}/costmap"), &big_req).await;
+        assert_eq!(r.status, StatusCode::BAD_REQUEST);
+    });
+}
+
 /// Not an image, empty, corrupt, grayscale, a header claiming 100000 x 100000 pixels, a body
 /// over the limit: each a 4xx with the reason, and the server goes on serving.
 #[test]
@@ -474,6 +577,73 @@ fn map_mode_runs_the_robot_and_scores_it() {
         assert!(r.error().contains("no labels.png"), "{}", r.error());
         let r = post_json(&st, &format!("{s}/maps/folder"), &json!({"name": "../../etc"})).await;
         assert_eq!(r.status, StatusCode::NOT_FOUND);
+    });
+}
+
+/// Map upload refuses, each with its `{"error"}`: a grayscale world.png, absurd resolutions
+/// (1e30, 0, 1e-9 m/px) and a legend with a label repeated 300 times; the good zip still loads.
+#[test]
+fn map_upload_refuses_gray_worlds_absurd_resolutions_and_repeated_legend_entries() {
+    rt().block_on(async {
+        let st = studio();
+        let s = session(&st).await;
+        let lib =
+            pacer_core::TerrainLibrary::load(&pacer_core::terrain::bundled_terrain_dir()).unwrap();
+        let world = pacer_studio::map::generate(&lib, "novel", 5, 256).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        world.save(dir.path()).unwrap();
+        let read = |n: &str| std::fs::read(dir.path().join(n)).unwrap();
+        let (rgb, labels, legend) = (read("world.png"), read("labels.png"), read("legend.json"));
+        let upload = |w: Vec<u8>, l: Vec<u8>| {
+            let st = st.clone();
+            let uri = format!("{s}/maps/upload");
+            let labels = labels.clone();
+            async move {
+                let zip = pacer_studio::spec::zip_files(&[
+                    ("world.png", &w),
+                    ("labels.png", &labels),
+                    ("legend.json", &l),
+                ])
+                .unwrap();
+                send(&st, "POST", &uri, zip).await
+            }
+        };
+        let with = |f: &dyn Fn(&mut serde_json::Value)| {
+            let mut v: serde_json::Value = serde_json::from_slice(&legend).unwrap();
+            f(&mut v);
+            serde_json::to_vec(&v).unwrap()
+        };
+        let gray = png(&image::DynamicImage::ImageLuma8(
+            image::load_from_memory(&rgb).unwrap().to_luma8(),
+        ));
+        let repeated = with(&|v| {
+            let e = v["entries"][0].clone();
+            v["entries"] = serde_json::Value::Array(vec![e; 300]);
+        });
+        let mut cases = vec![
+            (gray, legend.clone(), "world.png is a grayscale image"),
+            (
+                rgb.clone(),
+                repeated,
+                "legend entries 1 and 2 both list label",
+            ),
+        ];
+        for r in [1e30, 0.0, 1e-9, -0.05] {
+            let l = with(&|v| v["resolution_m_per_px"] = json!(r));
+            cases.push((rgb.clone(), l, "m/px is outside 0.001..=10 m/px"));
+        }
+        for (w, l, want) in cases {
+            let r = upload(w, l).await;
+            assert_eq!(r.status, StatusCode::UNPROCESSABLE_ENTITY, "{want}");
+            assert!(r.error().contains(want), "{want}: {}", r.error());
+        }
+        let r = upload(rgb.clone(), legend.clone()).await;
+        assert_eq!(
+            r.status,
+            StatusCode::OK,
+            "{}",
+            String::from_utf8_lossy(&r.body)
+        );
     });
 }
 
