@@ -2,7 +2,8 @@
 //! sees, so that it fails on the page before its fix: the path.json export, a stale costmap
 //! painted after the last pair is deleted mid-request, a context imported twice, and an
 //! upload the browser gives no type (refused by the server's content-type rule before the page
-//! sent its uploads as `application/octet-stream`).
+//! sent its uploads as `application/octet-stream`), and another site's page driving the
+//! studio (cross-origin requests, refused by the request guard).
 
 use fantoccini::Client;
 use serde_json::{json, Value};
@@ -230,6 +231,69 @@ fn an_untyped_upload_loads() {
             let err = js(&c, "return window.studioStats.lastError;").await;
             assert_eq!(err, Value::Null, "{name}: the page shows an error");
         }
+        c
+    });
+}
+
+/// Bug: any web page the user visited could drive the local studio: the server checked neither
+/// `Origin` nor the content type, and took JSON sent as `text/plain`, which a page of another
+/// site may send without asking. A tab of another origin (a second studio, on another port)
+/// posts an example image into this page's session; the session gets no image, and the page
+/// goes on working.
+#[test]
+fn another_sites_page_cannot_drive_the_studio_and_the_page_keeps_working() {
+    let other = spawn_studio(pacer_studio::ServeLimits::default());
+    with_page(1366, 768, |c| async move {
+        one_pair(&c).await;
+        let host = js(&c, "return location.host;").await;
+        let session = js(&c, "return S.session;").await;
+        let next = 1 + js(&c, "return Math.max(...Object.keys(S.images).map(Number));")
+            .await
+            .as_u64()
+            .expect("the page holds images");
+        let (host, session) = (host.as_str().unwrap(), session.as_str().unwrap());
+        let ours = c.window().await.unwrap();
+        let tab = c.new_window(true).await.unwrap();
+        c.switch_to_window(tab.handle).await.unwrap();
+        c.goto(&format!("http://{other}/")).await.unwrap();
+        // no-cors: what a foreign page can send without a preflight; the promise resolves once
+        // an answer came back, whatever its status, so "sent" proves the request arrived.
+        let sent = js(
+            &c,
+            &format!(
+                "return fetch('http://{host}/api/sessions/{session}/images/example', {{
+                     method: 'POST', mode: 'no-cors',
+                     headers: {{ 'Content-Type': 'text/plain' }},
+                     body: JSON.stringify({{ name: 'campus_a' }}),
+                 }}).then(() => 'sent', e => 'not sent: ' + e);"
+            ),
+        )
+        .await;
+        assert_eq!(
+            sent,
+            json!("sent"),
+            "the foreign request reached the studio"
+        );
+        c.close_window().await.unwrap();
+        c.switch_to_window(ours).await.unwrap();
+        let status = js(
+            &c,
+            &format!("return fetch('/api/sessions/{session}/images/{next}').then(r => r.status);"),
+        )
+        .await;
+        assert_eq!(
+            status,
+            json!(404),
+            "the foreign page added image {next} to the session"
+        );
+        // The page itself still works: a third patch, a second pair, a new costmap.
+        let g = CAMPUS_A_GRAVEL[1];
+        cut(&c, g[0], g[1]).await;
+        let before = drawn(&c).await;
+        pair(&c, "p3", "p2").await;
+        settle(&c, before, "the costmap after the foreign request").await;
+        let err = js(&c, "return window.studioStats.lastError;").await;
+        assert_eq!(err, Value::Null, "the page shows an error");
         c
     });
 }
