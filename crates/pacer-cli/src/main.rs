@@ -89,7 +89,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(args) => cmd::eval::run(args),
         Command::Report(args) => cmd::report::run(args),
         Command::TrainBaseline(args) => cmd::train_baseline::run(args),
-        Command::Studio(args) => cmd::studio::run(args, &limits),
+        Command::Studio(args) => {
+            purge_freed_memory_at_once();
+            cmd::studio::run(args, &limits)
+        }
     }
 }
 
@@ -121,3 +124,21 @@ fn main() -> ExitCode {
         }
     }
 }
+
+/// The studio's memory bound (docs/STUDIO.md) is a bound on resident memory under hostile
+/// uploads of 8192 x 4096 frames. mimalloc keeps freed memory for 10 ms before it returns it to
+/// the OS, and a decode frees and allocates a hundred MiB at a time, so up to 400 MiB
+/// of freed memory stayed resident (peak 1017-1081 MiB against 608-640 MiB with no delay). A
+/// server that waits on the network between requests loses nothing by purging at once.
+#[cfg(feature = "mimalloc")]
+fn purge_freed_memory_at_once() {
+    // `mi_option_purge_delay`, which the Rust binding does not name: in mimalloc v2 and v3
+    // alike it is the entry just before `mi_option_use_numa_nodes` (15 and 16).
+    const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t =
+        libmimalloc_sys::mi_option_use_numa_nodes - 1;
+    // SAFETY: mi_option_set stores an option value; mimalloc reads options at any time.
+    unsafe { libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, 0) }
+}
+
+#[cfg(not(feature = "mimalloc"))]
+fn purge_freed_memory_at_once() {}
