@@ -7,7 +7,6 @@
 //! `/tf_static` and again with the camera file (`--camera`, frames on the BEV topic).
 
 use std::path::Path;
-use std::process::{Command, Stdio};
 
 use pacer_core::PreferenceContext;
 use pacer_data::camera::{render_camera, Camera, GroundWarp};
@@ -22,7 +21,7 @@ use pacer_ros::msg::{
 };
 use serde_json::Value;
 
-use crate::interop::{context_yaml, dds_peer, grid_data, DdsPeer, Kill, OutputLossy};
+use crate::interop::{context_yaml, dds_peer, finish, grid_data, DdsPeer};
 
 /// The optical frame's quaternion `[x, y, z, w]` in `base_link` of a camera looking ahead,
 /// pitched `pitch` down (by hand: the optical axes are x = (0, -1, 0), y = (-sin, 0, -cos),
@@ -253,7 +252,7 @@ fn camera_info_and_tf_make_the_file_camera_and_bad_ones_are_refused() {
 
 #[test]
 fn the_node_costs_camera_frames_from_a_cyclone_dds_peer_as_pacer_costmap_does() {
-    let Some(DdsPeer { ns, py, _turn }) = dds_peer() else {
+    let Some(dds) = dds_peer() else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
@@ -313,8 +312,7 @@ fn the_node_costs_camera_frames_from_a_cyclone_dds_peer_as_pacer_costmap_does() 
 
     // CameraInfo on its topic and the mount from /tf_static, frames on their own topic.
     let got = node_and_peer(
-        &ns,
-        &py,
+        &dds,
         &ctx,
         &[
             "--camera-info-topic",
@@ -328,8 +326,7 @@ fn the_node_costs_camera_frames_from_a_cyclone_dds_peer_as_pacer_costmap_does() 
     check(&got, &expect, unseen, true);
     // The camera file, frames on the BEV topic.
     let got = node_and_peer(
-        &ns,
-        &py,
+        &dds,
         &ctx,
         &["--camera", cam_path.to_str().unwrap()],
         &spec_path,
@@ -341,49 +338,21 @@ fn the_node_costs_camera_frames_from_a_cyclone_dds_peer_as_pacer_costmap_does() 
 /// Runs the node with `args` and the camera peer (`file`: frames only, on the BEV topic);
 /// returns the peer's grids and the node's log.
 fn node_and_peer(
-    ns: &str,
-    py: &Path,
+    dds: &DdsPeer,
     ctx: &Path,
     args: &[&str],
     spec: &Path,
     file: bool,
 ) -> (Value, String) {
-    let node = Command::new("ip")
-        .args([
-            "netns",
-            "exec",
-            ns,
-            env!("CARGO_BIN_EXE_pacer-ros"),
-            "--context",
-        ])
-        .arg(ctx)
-        .args(args)
-        .args(["--duration-s", "90"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("the node starts");
-    let mut node = Kill(node);
+    let node = dds.node(ctx, args, 90);
     let out = spec.with_file_name("out.json");
     let _ = std::fs::remove_file(&out);
-    let peer_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/ros/peer");
-    let peer = Command::new("ip")
-        .args(["netns", "exec", ns])
-        .arg(py)
-        .arg(peer_dir.join("camera_peer.py"))
-        .arg(spec)
-        .arg(&out)
-        .args(file.then_some("file"))
-        .current_dir(&peer_dir)
-        .output()
-        .expect("the peer runs");
-    let _ = node.0.kill();
-    let log = node.0.wait_with_output_lossy();
-    assert!(
-        peer.status.success(),
-        "peer failed ({args:?}): {}\nnode log:\n{log}",
-        String::from_utf8_lossy(&peer.stderr)
-    );
+    let mut peer_args = vec![spec.as_os_str(), out.as_os_str()];
+    if file {
+        peer_args.push("file".as_ref());
+    }
+    let peer = dds.peer("camera_peer.py", peer_args);
+    let log = finish(node, &peer, &format!(" ({args:?})"));
     (
         serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap(),
         log,

@@ -4,9 +4,6 @@
 //! turns 90 degrees on the spot: the cells it saw before and sees no more are still known and
 //! hold the first view's values; bad odometry is refused in the log.
 
-use std::path::Path;
-use std::process::{Command, Stdio};
-
 use pacer_core::costmap_io::OccupancyScale;
 use pacer_core::{InputLimits, PreferenceContext, TerrainLibrary};
 use pacer_data::Pose;
@@ -15,7 +12,7 @@ use pacer_ros::fused::{FuseConfig, RollingMap};
 use pacer_ros::msg::Time;
 use serde_json::Value;
 
-use crate::interop::{context_yaml, dds_peer, DdsPeer, Kill, OutputLossy};
+use crate::interop::{context_yaml, dds_peer, finish};
 
 fn values(v: &Value) -> Vec<i8> {
     v["data"]
@@ -36,7 +33,7 @@ fn one_view(map: &pacer_core::Costmap, pose: Pose) -> Vec<i8> {
 
 #[test]
 fn the_fused_map_remembers_a_turn_and_the_speed_zones_reach_a_cyclone_dds_peer() {
-    let Some(DdsPeer { ns, py, _turn }) = dds_peer() else {
+    let Some(dds) = dds_peer() else {
         return;
     };
     let lib = TerrainLibrary::load(&pacer_core::terrain::bundled_terrain_dir()).unwrap();
@@ -52,41 +49,18 @@ fn the_fused_map_remembers_a_turn_and_the_speed_zones_reach_a_cyclone_dds_peer()
     std::fs::write(dir.path().join("bev.rgb"), ex.bev.as_raw()).unwrap();
     let ctx = context_yaml(dir.path(), "a.yaml", &[(a[0], b[0])]);
 
-    let node = Command::new("ip")
-        .args([
-            "netns",
-            "exec",
-            &ns,
-            env!("CARGO_BIN_EXE_pacer-ros"),
-            "--context",
-        ])
-        .arg(&ctx)
-        .args(["--fuse", "--speed-zones-min-percent", "40"])
-        .args(["--duration-s", "120"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("the node starts");
-    let mut node = Kill(node);
+    let node = dds.node(&ctx, &["--fuse", "--speed-zones-min-percent", "40"], 120);
     let out = dir.path().join("out.json");
-    let peer_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/ros/peer");
-    let peer = Command::new("ip")
-        .args(["netns", "exec", &ns])
-        .arg(&py)
-        .arg(peer_dir.join("fuse_peer.py"))
-        .arg(dir.path().join("bev.rgb"))
-        .args(["256", "128"])
-        .arg(&out)
-        .current_dir(&peer_dir)
-        .output()
-        .expect("the peer runs");
-    let _ = node.0.kill();
-    let log = node.0.wait_with_output_lossy();
-    assert!(
-        peer.status.success(),
-        "peer failed: {}\nnode log:\n{log}",
-        String::from_utf8_lossy(&peer.stderr)
+    let peer = dds.peer(
+        "fuse_peer.py",
+        [
+            dir.path().join("bev.rgb").as_os_str(),
+            "256".as_ref(),
+            "128".as_ref(),
+            out.as_os_str(),
+        ],
     );
+    let log = finish(node, &peer, "");
     let got: Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
 
     // The same frame's costmap, fused alone from each heading by the node's code.

@@ -15,7 +15,7 @@ use pacer_ros::convert::{occupancy_grid, GridGeometry};
 use pacer_ros::msg::Time;
 use serde_json::Value;
 
-use crate::interop::{dds_peer, grid_data, DdsPeer, Kill};
+use crate::interop::{dds_peer, grid_data, Kill};
 
 const P: [u32; 2] = [112, 96];
 const Q: [u32; 2] = [40, 80];
@@ -40,7 +40,7 @@ fn bev() -> image::RgbImage {
 
 #[test]
 fn a_hostile_peer_neither_reads_files_nor_freezes_nor_floods_the_node() {
-    let Some(DdsPeer { ns, py, _turn }) = dds_peer() else {
+    let Some(dds) = dds_peer() else {
         return;
     };
     let top = tempfile::tempdir().unwrap();
@@ -80,7 +80,7 @@ fn a_hostile_peer_neither_reads_files_nor_freezes_nor_floods_the_node() {
         .args([
             "netns",
             "exec",
-            &ns,
+            &dds.ns,
             env!("CARGO_BIN_EXE_pacer-ros"),
             "--mask-topic",
             "/pacer/mask",
@@ -96,18 +96,16 @@ fn a_hostile_peer_neither_reads_files_nor_freezes_nor_floods_the_node() {
     let t0 = Instant::now();
     let mut node = Kill(node);
     let out = top.path().join("out.json");
-    let peer_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/ros/peer");
-    let peer = Command::new("ip")
-        .args(["netns", "exec", &ns])
-        .arg(&py)
-        .arg(peer_dir.join("hostile.py"))
-        .arg(top.path().join("bev.rgb"))
-        .args(["256", "128"])
-        .arg(&contexts)
-        .arg(&out)
-        .current_dir(&peer_dir)
-        .output()
-        .expect("the peer runs");
+    let peer = dds.peer(
+        "hostile.py",
+        [
+            top.path().join("bev.rgb").as_os_str(),
+            "256".as_ref(),
+            "128".as_ref(),
+            contexts.as_os_str(),
+            out.as_os_str(),
+        ],
+    );
     // The node stops by itself at --duration-s: a FIFO named in a context must not freeze it.
     let deadline = Duration::from_secs_f64(duration_s + 30.0);
     let exited = loop {

@@ -48,6 +48,59 @@ pub(crate) fn dds_peer() -> Option<DdsPeer> {
     })
 }
 
+impl DdsPeer {
+    /// The node in the namespace under `ctx` with `args`, stopping after `duration_s`; its
+    /// output piped, for [`finish`].
+    pub(crate) fn node(&self, ctx: &Path, args: &[&str], duration_s: u32) -> Kill {
+        let node = Command::new("ip")
+            .args([
+                "netns",
+                "exec",
+                &self.ns,
+                env!("CARGO_BIN_EXE_pacer-ros"),
+                "--context",
+            ])
+            .arg(ctx)
+            .args(args)
+            .args(["--duration-s", &duration_s.to_string()])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("the node starts");
+        Kill(node)
+    }
+
+    /// Runs the peer script `script` of `tests/ros/peer` (its working folder) in the namespace.
+    pub(crate) fn peer<I, A>(&self, script: &str, args: I) -> std::process::Output
+    where
+        I: IntoIterator<Item = A>,
+        A: AsRef<std::ffi::OsStr>,
+    {
+        let peer_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/ros/peer");
+        Command::new("ip")
+            .args(["netns", "exec", &self.ns])
+            .arg(&self.py)
+            .arg(peer_dir.join(script))
+            .args(args)
+            .current_dir(&peer_dir)
+            .output()
+            .expect("the peer runs")
+    }
+}
+
+/// Stops `node` and returns its log; fails with the peer's error and that log (and `what`) if
+/// the peer failed.
+pub(crate) fn finish(mut node: Kill, peer: &std::process::Output, what: &str) -> String {
+    let _ = node.0.kill();
+    let log = node.0.wait_with_output_lossy();
+    assert!(
+        peer.status.success(),
+        "peer failed{what}: {}\nnode log:\n{log}",
+        String::from_utf8_lossy(&peer.stderr)
+    );
+    log
+}
+
 pub(crate) fn skip_or_fail(why: &str) {
     assert!(
         std::env::var_os("CI").is_none(),
@@ -112,7 +165,7 @@ fn block_mean(grid: &[i8], b: [u32; 2]) -> f64 {
 
 #[test]
 fn the_node_answers_a_cyclone_dds_peer_and_swaps_the_context_live() {
-    let Some(DdsPeer { ns, py, _turn }) = dds_peer() else {
+    let Some(dds) = dds_peer() else {
         return;
     };
     // The demo's view of world seed 7 (= examples/bev/campus_a.png), two terrains' blocks.
@@ -134,43 +187,20 @@ fn the_node_answers_a_cyclone_dds_peer_and_swaps_the_context_live() {
     let ctx_a = context_yaml(dir.path(), "a.yaml", &[(a[0], b[0])]);
     let ctx_b = context_yaml(dir.path(), "b.yaml", &[(b[0], a[0])]);
 
-    let node = Command::new("ip")
-        .args([
-            "netns",
-            "exec",
-            &ns,
-            env!("CARGO_BIN_EXE_pacer-ros"),
-            "--context",
-        ])
-        .arg(&ctx_a)
-        .args(["--duration-s", "90"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("the node starts");
-    let mut node = Kill(node);
+    let node = dds.node(&ctx_a, &[], 90);
     let out = dir.path().join("out.json");
-    let peer_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/ros/peer");
     let t = Instant::now();
-    let peer = Command::new("ip")
-        .args(["netns", "exec", &ns])
-        .arg(&py)
-        .arg(peer_dir.join("peer.py"))
-        .arg(dir.path().join("bev.rgb"))
-        .args(["256", "128"])
-        .arg(&ctx_b)
-        .arg(&out)
-        .current_dir(&peer_dir)
-        .output()
-        .expect("the peer runs");
-    let _ = node.0.kill();
-    let node_out = node.0.wait_with_output_lossy();
-    assert!(
-        peer.status.success(),
-        "peer failed after {:?}: {}\nnode log:\n{node_out}",
-        t.elapsed(),
-        String::from_utf8_lossy(&peer.stderr)
+    let peer = dds.peer(
+        "peer.py",
+        [
+            dir.path().join("bev.rgb").as_os_str(),
+            "256".as_ref(),
+            "128".as_ref(),
+            ctx_b.as_os_str(),
+            out.as_os_str(),
+        ],
     );
+    let node_out = finish(node, &peer, &format!(" after {:?}", t.elapsed()));
     let got: Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
 
     // What `pacer costmap` makes of the same frame and contexts, as a grid.
