@@ -47,6 +47,8 @@ class Context:
     def from_yaml(path: _Path) -> "Context": ...
     def encode(self, model: Model) -> "EncodedContext":
         """Encodes once for `model`; reuse the result across frames."""
+    def inverted(self) -> "Context":
+        """The same context with each pair swapped (pacer demo's inverted side)."""
     def pairs(self) -> List[Tuple[npt.NDArray[np.uint8], npt.NDArray[np.uint8]]]: ...
     @property
     def names(self) -> List[Tuple[Optional[str], Optional[str]]]: ...
@@ -128,3 +130,27 @@ class World:
 
 def bev(image: npt.NDArray[np.uint8], camera: _Path) -> Bev:
     """Warps a camera frame into the BEV footprint with a camera YAML, as `pacer bev`."""
+
+class DemoView:
+    """The view `pacer demo --seed S` shows, its realistic context and its A* endpoints."""
+
+    @property
+    def rgb(self) -> npt.NDArray[np.uint8]: ...
+    @property
+    def mask(self) -> npt.NDArray[np.bool_]: ...
+    @property
+    def labels(self) -> npt.NDArray[np.uint16]:
+        """Indices into `terrains`."""
+    @property
+    def terrains(self) -> List[str]: ...
+    @property
+    def context(self) -> Context: ...
+    @property
+    def start(self) -> Tuple[int, int]:
+        """(row, col) of the robot's cell."""
+    @property
+    def goal(self) -> Tuple[int, int]:
+        """(row, col) of the goal cell."""
+
+def demo_view(seed: int = 0, terrain: Optional[_Path] = None) -> DemoView:
+    """The held-out campus view and realistic context of `pacer demo --seed seed`."""

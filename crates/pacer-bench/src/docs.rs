@@ -402,6 +402,11 @@ const BENCH_ITEMS: &[(&str, Src, &str)] = &[
         "",
     ),
     (
+        "Python call over the Rust fast path (`pacer.Model.costmap`, 2 threads, context cached)",
+        Src::Measured("python/overhead"),
+        "",
+    ),
+    (
         "Studio, edit to costmap and path drawn (headless Chromium)",
         Src::Measured("studio/edit-to-screen"),
         "",

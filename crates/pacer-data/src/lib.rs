@@ -12,6 +12,7 @@
 pub mod augment;
 pub mod bank;
 pub mod dataset;
+pub mod demo;
 pub mod error;
 pub mod import;
 mod ordering;

@@ -3,25 +3,19 @@
 //! the same pairs inverted; both costmaps and the A* paths planned on them, side by side.
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::time::Instant;
 
 use image::RgbImage;
 use pacer_core::colormap::heatmap_image;
 use pacer_core::figure::{hstack_captioned, upscale, vstack};
 use pacer_core::{Cell, Costmap, PreferenceContext, PreferencePair, TerrainLibrary};
-use pacer_data::bank::BankConfig;
-use pacer_data::dataset::{ExampleConfig, ExampleEngine};
-use pacer_data::splits::TerrainSplits;
-use pacer_data::world_source::WorldSource;
-use pacer_data::{BevCamera, DatasetKind, Example};
+use pacer_data::demo::DemoScene;
+pub use pacer_data::demo::{bev_endpoints, DEMO_WORLD_SEED};
+use pacer_data::Example;
 use pacer_model::CostmapModel;
 use pacer_plan::{draw_path, PathStyle, Plan, PlannerConfig};
 
 use crate::error::{EvalError, Result};
-
-/// First seed of demo worlds: far from training (0..) and validation (1 000 000..) seeds.
-pub const DEMO_WORLD_SEED: u64 = 2_000_000;
 
 /// Demo settings.
 #[derive(Debug, Clone)]
@@ -38,11 +32,23 @@ pub struct DemoConfig {
 
 impl Default for DemoConfig {
     fn default() -> Self {
+        let scene = DemoScene::default();
         DemoConfig {
-            seed: 0,
-            pairs: 3,
-            world_size: 1024,
+            seed: scene.seed,
+            pairs: scene.pairs,
+            world_size: scene.world_size,
             planner: PlannerConfig::default(),
+        }
+    }
+}
+
+impl DemoConfig {
+    /// The view and context part of the settings.
+    pub fn scene(&self) -> DemoScene {
+        DemoScene {
+            seed: self.seed,
+            pairs: self.pairs,
+            world_size: self.world_size,
         }
     }
 }
@@ -91,68 +97,6 @@ pub fn invert(ctx: &PreferenceContext) -> Result<PreferenceContext> {
         })
         .collect();
     Ok(PreferenceContext::new(pairs)?)
-}
-
-/// The robot's cell (bottom centre, or the valid cell nearest to it) and the goal (the valid
-/// cell of the top rows straight ahead, or nearest to it).
-pub fn bev_endpoints(valid: &[bool], height: usize, width: usize) -> Option<(Cell, Cell)> {
-    let nearest = |target: (f64, f64), rows: std::ops::Range<usize>| -> Option<Cell> {
-        rows.flat_map(|r| (0..width).map(move |c| (r, c)))
-            .filter(|&(r, c)| valid[r * width + c])
-            .min_by(|a, b| {
-                let d =
-                    |p: &Cell| (p.0 as f64 - target.0).powi(2) + (p.1 as f64 - target.1).powi(2);
-                d(a).total_cmp(&d(b))
-            })
-    };
-    let mid = width as f64 / 2.0;
-    let start = nearest(((height - 1) as f64, mid), height.saturating_sub(8)..height)?;
-    let goal = nearest((0.0, mid), 0..(height / 4).max(1))?;
-    Some((start, goal))
-}
-
-fn demo_engine(lib: &TerrainLibrary, cfg: &DemoConfig) -> Result<Arc<ExampleEngine>> {
-    let splits = TerrainSplits::new(lib);
-    let cam = BevCamera::default();
-    let source = WorldSource::generate(
-        lib,
-        &splits,
-        1,
-        cfg.world_size,
-        DEMO_WORLD_SEED + cfg.seed,
-        &cam,
-    )?;
-    let bank = BankConfig {
-        per_terrain: 24,
-        max_views: 600,
-        ..BankConfig::default()
-    };
-    let ex = ExampleConfig {
-        pairs: cfg.pairs,
-        realistic: pacer_data::Ordering::realistic_of(&lib.meta, pacer_core::TerrainGroup::Campus)?,
-        ..ExampleConfig::default()
-    };
-    Ok(Arc::new(ExampleEngine::build(
-        Arc::new(source),
-        &[],
-        ex,
-        &bank,
-        DEMO_WORLD_SEED + cfg.seed,
-    )?))
-}
-
-/// Pixel count of the third most common terrain of a view (0 with fewer than three).
-fn third_largest_share(e: &Example) -> usize {
-    let mut counts = vec![0usize; e.terrains.len()];
-    for (&l, &v) in e.labels.iter().zip(&e.valid) {
-        if v {
-            if let Some(c) = counts.get_mut(l as usize) {
-                *c += 1;
-            }
-        }
-    }
-    counts.sort_unstable_by(|a, b| b.cmp(a));
-    counts.get(2).copied().unwrap_or(0)
 }
 
 /// Runs the demo scenario with `generator` on textures from `terrain`.
@@ -206,16 +150,10 @@ pub fn run(generator: &dyn CostmapModel, terrain: &Path, cfg: &DemoConfig) -> Re
     })
 }
 
-/// The demo's view of the held-out world of `cfg.seed` and its realistic context: the D_real
-/// view (of the first 300) whose third-largest terrain covers the most pixels, so that both
-/// contexts have three visible terrains to reorder. The studio's "view from a world" is this.
+/// The demo's view of the held-out world of `cfg.seed` and its realistic context
+/// ([`pacer_data::demo::demo_example`]). The studio's "view from a world" is this.
 pub fn demo_example(lib: &TerrainLibrary, cfg: &DemoConfig) -> Result<Example> {
-    let engine = demo_engine(lib, cfg)?;
-    (0..300u64)
-        .filter_map(|i| engine.example(cfg.seed, i, &[DatasetKind::Real]).ok())
-        .filter(|e| e.terrains.len() >= 3)
-        .max_by_key(third_largest_share)
-        .ok_or_else(|| EvalError::Scenario("no view with three terrains in the demo world".into()))
+    Ok(pacer_data::demo::demo_example(lib, &cfg.scene())?)
 }
 
 /// Non-overlapping `side` x `side` blocks of a view that are wholly valid and wholly one
@@ -343,23 +281,4 @@ pub fn write(result: &DemoResult, out: &Path) -> Result<Vec<PathBuf>> {
     }
     pacer_core::atomic::atomic_write_set(&files)?;
     Ok(files.into_iter().map(|(p, _)| p).collect())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn endpoints_are_valid_bottom_and_top_cells() {
-        let (h, w) = (10, 8);
-        let mut valid = vec![true; h * w];
-        valid[(h - 1) * w + 4] = false; // bottom centre masked
-        let (s, g) = bev_endpoints(&valid, h, w).unwrap();
-        assert!(valid[s.0 * w + s.1] && valid[g.0 * w + g.1]);
-        // The nearest valid cells to the masked bottom centre (9, 4) are one cell away.
-        let d2 = (s.0 as i64 - 9).pow(2) + (s.1 as i64 - 4).pow(2);
-        assert_eq!(d2, 1, "{s:?}");
-        assert_eq!(g, (0, 4));
-        assert!(bev_endpoints(&vec![false; h * w], h, w).is_none());
-    }
 }

@@ -6,7 +6,13 @@ with an `EncodedContext`, alternately in one run, and prints both medians and th
 difference. PACER_BIN names the CLI; build both in release
 for figures to quote (`cargo build --release -p pacer-cli`, `pip install ./crates/pacer-py`).
 
-    PACER_BIN=target/release/pacer python crates/pacer-py/bench/overhead.py [--samples N]
+With `--torch`, each round also times the same weights on the same frame in PyTorch eager and
+torch.compile (inductor) from Python, 2 threads, the context encoded once, with the networks of
+`bench/reference/torch_reference.py`; their costs are checked against `pacer`'s (max abs
+difference <= 1e-4 on valid cells) before anything is timed. That needs a Python with torch
+and safetensors (bench/reference/README.md) and the `pacer` wheel installed in it.
+
+    PACER_BIN=target/release/pacer python crates/pacer-py/bench/overhead.py [--samples N] [--torch]
 """
 
 import argparse
@@ -14,6 +20,7 @@ import json
 import os
 import pathlib
 import subprocess
+import sys
 import tempfile
 import time
 
@@ -80,25 +87,106 @@ def python_ms(samples, frame):
     return float(np.median(times))
 
 
+class TorchPeers:
+    """PyTorch eager and torch.compile on the dumped weights and frame, 2 threads, cached."""
+
+    def __init__(self, dump, frame):
+        import torch
+
+        sys.path.insert(0, str(REPO / "bench" / "reference"))
+        import torch_reference as tr
+
+        self.torch = torch
+        torch.set_num_threads(2)
+        cfg, p = tr.load(dump)
+        t = {k: torch.from_numpy(v.copy()) for k, v in tr.load_file(os.path.join(dump, "io.safetensors")).items()}
+        kind = cfg["kind"]
+        with torch.inference_mode():
+            if kind == "match":
+                ctx = tr.match_context(p, cfg, t["context"], t["pair_mask"])
+                dec = lambda b, m, e: tr.match_bev(p, cfg, b, m, e)
+            else:
+                ctx = tr.unet_context(p, cfg, t["context"], t["pair_mask"])
+                dec = lambda b, m, e: tr.unet_bev(p, cfg, b, m, e)
+        bev, mask = t["bev"], t["mask"]
+
+        def cached(b, m, *e):
+            return torch.sigmoid(dec(b, m, e))
+
+        self.eager = lambda: cached(bev, mask, *ctx)
+        compiled = torch.compile(cached)
+        self.compiled = lambda: compiled(bev, mask, *ctx)
+        # The peers must compute what pacer computes before their times mean anything.
+        bev_u8, mask_np, context = frame
+        model = pacer.Model.load(threads=2)
+        ours = model.costmap(bev_u8, context.encode(model), mask_np)
+        for name, fn in (("PyTorch eager", self.eager), ("torch.compile", self.compiled)):
+            with torch.inference_mode():
+                got = fn()[0, 0].numpy()
+            diff = float(np.nanmax(np.abs(np.where(mask_np, got - ours, np.nan))))
+            print(f"check: max |{name} - pacer| = {diff:.2e} on valid cells")
+            if not diff <= 1e-4:
+                raise SystemExit(f"MISMATCH: {name} does not compute what pacer does")
+
+    def ms(self, samples):
+        out = {}
+        with self.torch.inference_mode():
+            for name, fn in (("eager", self.eager), ("compile", self.compiled)):
+                for _ in range(5):
+                    fn()
+                times = []
+                for _ in range(samples):
+                    t = time.perf_counter()
+                    fn()
+                    times.append((time.perf_counter() - t) * 1e3)
+                out[name] = float(np.median(times))
+        return out
+
+
+def rounds_text(xs):
+    return ", ".join(f"{x:.2f}" for x in xs)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=30)
     ap.add_argument("--rounds", type=int, default=3, help="alternating Rust / Python rounds")
+    ap.add_argument("--torch", action="store_true", help="also PyTorch eager and torch.compile")
     a = ap.parse_args()
+    if a.torch and a.rounds < 2:
+        ap.error("--torch needs --rounds 2 or more (the first round writes the peers' frame)")
     pacer_bin = os.environ.get("PACER_BIN") or str(REPO / "target/release/pacer")
-    rust, py = [], []
+    rust, py, eager, compiled = [], [], [], []
+    load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as dump:
+        peers = None
         # Alternated, and the best round of each kept: the machine's load moves between runs.
-        for _ in range(a.rounds):
+        for i in range(a.rounds):
+            # The peers go first in a round (after the first, which writes the frame they
+            # read), so the Rust process separates their OpenMP threads' spinning from pacer's.
+            if a.torch and i > 0:
+                t = peers.ms(a.samples)
+                eager.append(t["eager"])
+                compiled.append(t["compile"])
             rust.append(rust_fast_path_ms(pacer_bin, a.samples, dump))
-            py.append(python_ms(a.samples, bench_frame(dump)))
+            frame = bench_frame(dump)
+            py.append(python_ms(a.samples, frame))
+            if a.torch and i == 0:
+                peers = TorchPeers(dump, frame)
     load = os.getloadavg()[0]
     r, p = min(rust), min(py)
     print(f"Rust fast path (pacer bench infer/fast/2t/cached): {r:.2f} ms per costmap "
-          f"(rounds: {', '.join(f'{x:.2f}' for x in rust)})")
+          f"(rounds: {rounds_text(rust)})")
     print(f"pacer.Model.costmap (2 threads, EncodedContext):   {p:.2f} ms per costmap "
-          f"(rounds: {', '.join(f'{x:.2f}' for x in py)})")
-    print(f"Python call overhead: {p - r:+.2f} ms per costmap (load average {load:.1f})")
+          f"(rounds: {rounds_text(py)})")
+    if a.torch:
+        print(f"PyTorch eager from Python (2 threads, cached):     {min(eager):.2f} ms per costmap "
+              f"(rounds: {rounds_text(eager)}; torch {peers.torch.__version__})")
+        print(f"torch.compile from Python (2 threads, cached):     {min(compiled):.2f} ms per costmap "
+              f"(rounds: {rounds_text(compiled)})")
+    print(f"Python call overhead: {p - r:+.2f} ms per costmap (best rounds; medians of the rounds "
+          f"{float(np.median(py)) - float(np.median(rust)):+.2f} ms; load average {load_before:.1f} "
+          f"before, {load:.1f} after)")
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@
 use pyo3::prelude::*;
 
 mod arrays;
+mod demo;
 mod errors;
 mod model;
 mod plan;
@@ -31,9 +32,11 @@ fn pacer_py(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<plan::Path>()?;
     m.add_class::<world::World>()?;
     m.add_class::<world::Bev>()?;
+    m.add_class::<demo::DemoView>()?;
     m.add_function(wrap_pyfunction!(plan::plan, m)?)?;
     m.add_function(wrap_pyfunction!(plan::to_nav2, m)?)?;
     m.add_function(wrap_pyfunction!(plan::read_costmap, m)?)?;
     m.add_function(wrap_pyfunction!(world::bev, m)?)?;
+    m.add_function(wrap_pyfunction!(demo::demo_view, m)?)?;
     Ok(())
 }

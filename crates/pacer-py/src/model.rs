@@ -193,6 +193,13 @@ pub struct Context {
     ctx: Arc<PreferenceContext>,
 }
 
+impl Context {
+    /// Wraps a library context (the demo view's).
+    pub(crate) fn from_inner(ctx: PreferenceContext) -> Context {
+        Context { ctx: Arc::new(ctx) }
+    }
+}
+
 #[pymethods]
 impl Context {
     #[new]
@@ -277,6 +284,22 @@ impl Context {
         Ok(EncodedContext {
             inner: Arc::new(EncodedInner { gen, inner }),
         })
+    }
+
+    /// The same context with each pair swapped (the preferred patch becomes the other), as
+    /// `pacer demo`'s inverted side.
+    fn inverted(&self) -> PyResult<Context> {
+        let pairs = self
+            .ctx
+            .pairs()
+            .iter()
+            .map(|p| PreferencePair {
+                preferred: p.other.clone(),
+                other: p.preferred.clone(),
+            })
+            .collect();
+        let ctx = PreferenceContext::new(pairs).map_err(|e| err(e.to_string()))?;
+        Ok(Context { ctx: Arc::new(ctx) })
     }
 
     /// The pairs as a list of `(preferred, other)` tuples of `(h, w, 3)` uint8 arrays.

@@ -157,6 +157,48 @@ def test_model_info(model):
     assert info["path"].endswith("default")
 
 
+def test_demo_view_gives_the_clis_demo(pacer_bin, tmp_path, model):
+    """`pacer.demo_view` is `pacer demo`'s view: the same costmaps (realistic and inverted)
+    and the same A* paths between the same endpoints."""
+    run_cli(pacer_bin, "demo", "--out", tmp_path, "--model", MODEL_DIR)
+    v = pacer.demo_view(seed=0)
+    assert v.rgb.shape == (128, 256, 3) and v.mask.shape == (128, 256)
+    assert len(v.terrains) >= 3 and int(v.labels[v.mask].max()) < len(v.terrains)
+    assert v.mask[v.start] and v.mask[v.goal]
+    assert len(v.context) == 3 and all(a and b for a, b in v.context.names)
+    inverted = v.context.inverted()
+    assert inverted.names == [(b, a) for a, b in v.context.names]
+    for name, ctx in [("realistic", v.context), ("inverted", inverted)]:
+        cost = model.costmap(v.rgb, ctx, v.mask)
+        assert_same_costmap(cost, np.load(tmp_path / f"costmap_{name}.npy"))
+        cli = json.loads((tmp_path / f"path_{name}.json").read_text())
+        path = pacer.plan(cost, v.start, v.goal)
+        assert path.cells.tolist() == cli["path"]
+        assert path.cost == pytest.approx(cli["cost"], abs=1e-6)
+
+
+def python_md_demo():
+    """The code block of docs/PYTHON.md's "The README's demo figure" section."""
+    text = (MODEL_DIR.parents[1] / "docs" / "PYTHON.md").read_text()
+    section = text.split("## The README's demo figure", 1)[1]
+    return section.split("```python\n", 1)[1].split("```", 1)[0]
+
+
+def test_the_python_md_demo_runs(tmp_path, monkeypatch):
+    """The ten lines in docs/PYTHON.md run as printed and write the figure."""
+    try:
+        import matplotlib
+    except ImportError:
+        pytest.fail("matplotlib is not installed: the docs/PYTHON.md demo needs it (.ci/run installs it)")
+    matplotlib.use("Agg")
+    code = python_md_demo()
+    assert len(code.strip().splitlines()) <= 10, code
+    monkeypatch.chdir(tmp_path)
+    exec(compile(code, "docs/PYTHON.md", "exec"), {})
+    png = (tmp_path / "demo.png").read_bytes()
+    assert png.startswith(b"\x89PNG") and len(png) > 10_000
+
+
 def test_world_views_have_labels(view):
     rgb, mask, labels = view
     assert rgb.shape == (128, 256, 3) and rgb.dtype == np.uint8
