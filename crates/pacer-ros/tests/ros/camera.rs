@@ -2,18 +2,16 @@
 //! `/tf_static`, bad calibrations refused with the last good camera kept), and the node end to
 //! end against the Cyclone DDS peer (`peer/camera_peer.py`): a perspective frame the data
 //! engine renders, sent as bgr8 with its CameraInfo and transform, comes back as the grid that
-//! `pacer costmap --image FRAME --camera CAM.yaml` makes of it (the same warp, model and
-//! value mapping, done here through the library calls that command makes), with CameraInfo and
-//! `/tf_static` and again with the camera file (`--camera`, frames on the BEV topic).
+//! `pacer costmap --image FRAME --camera CAM.yaml` makes of it (the CLI run on the same frame,
+//! its costmap through the node's value mapping), with CameraInfo and `/tf_static` and again
+//! with the camera file (`--camera`, frames on the BEV topic).
 
 use std::path::Path;
 
-use pacer_core::PreferenceContext;
 use pacer_data::camera::{render_camera, Camera, GroundWarp};
 use pacer_data::footprint::Footprint;
 use pacer_data::world::{Legend, LegendEntry, World};
 use pacer_data::Pose;
-use pacer_model::CostmapModel;
 use pacer_ros::camera_input::{CameraChange, CameraInput};
 use pacer_ros::convert::{occupancy_grid, GridGeometry};
 use pacer_ros::msg::{
@@ -265,31 +263,60 @@ fn the_node_costs_camera_frames_from_a_cyclone_dds_peer_as_pacer_costmap_does() 
         yaw: 0.4,
     };
     let frame = render_camera(&world(), &pose, &cam).unwrap().rgb;
-    // What `pacer costmap --image FRAME --camera CAM.yaml` does: the frame at the calibrated
-    // size (no scaling), the warp into the footprint, the model on the BEV and its mask.
-    let (cam_for, scale) = cam.for_image(WIDTH, HEIGHT).unwrap();
-    assert!(scale.is_none());
-    let bev = GroundWarp::new(&cam_for, &Footprint::PACER)
-        .unwrap()
-        .warp(&frame)
-        .unwrap();
-    bev.rgb.save(dir.path().join("bev.png")).unwrap();
+    // What `pacer costmap --image FRAME --camera CAM.yaml` makes of the frame, by the CLI
+    // itself; the node's value mapping (`occupancy_grid`) turns it into the grid to expect.
+    // The context's patches are cut from the frame's BEV, which `pacer bev` writes.
+    let frame_path = dir.path().join("frame.png");
+    frame.save(&frame_path).unwrap();
+    let cli = |args: &[&std::ffi::OsStr]| {
+        let out = std::process::Command::new(pacer_cli())
+            .args(args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "pacer {args:?}: {err}");
+    };
+    let cam_arg = cam_path.as_os_str();
+    cli(&[
+        "bev".as_ref(),
+        "--image".as_ref(),
+        frame_path.as_os_str(),
+        "--camera".as_ref(),
+        cam_arg,
+        "--out".as_ref(),
+        dir.path().as_os_str(),
+    ]);
     let ctx = context_yaml(dir.path(), "ctx.yaml", &[([96, 8], [160, 8])]);
-    let gen: Box<dyn CostmapModel> = Box::new(
-        pacer_model::fast::FastGenerator::load(&pacer_model::bundled_model_dir()).unwrap(),
-    );
-    let fitted = pacer_model::fit_bev(bev.rgb.clone(), bev.valid.clone()).unwrap();
-    let map = gen
-        .costmap(
-            &fitted.image,
-            &fitted.valid,
-            &PreferenceContext::load_yaml(&ctx).unwrap(),
-        )
-        .and_then(|m| fitted.restore(m))
-        .unwrap();
+    let cli_out = dir.path().join("cli");
+    cli(&[
+        "costmap".as_ref(),
+        "--image".as_ref(),
+        frame_path.as_os_str(),
+        "--camera".as_ref(),
+        cam_arg,
+        "--context".as_ref(),
+        ctx.as_os_str(),
+        "--model".as_ref(),
+        pacer_model::bundled_model_dir().as_os_str(),
+        "--out".as_ref(),
+        cli_out.as_os_str(),
+    ]);
+    let map = pacer_core::Costmap::read_npy(&cli_out.join("costmap.npy")).unwrap();
+    assert_eq!((map.width(), map.height()), (256, 128));
     let expect = occupancy_grid(&map, Time::default(), &GridGeometry::default()).data;
-    let unseen = bev.valid.iter().filter(|v| !**v).count();
-    assert!(unseen > 1000 && unseen < bev.valid.len() / 2, "{unseen}");
+    // The cells the camera does not see: the warp's mask, which `pacer bev` writes and the
+    // CLI's costmap carries.
+    let mask = image::open(dir.path().join("mask.png")).unwrap().to_luma8();
+    let seen: Vec<bool> = mask.as_raw().iter().map(|&v| v > 0).collect();
+    assert_eq!(map.mask(), &seen[..], "the costmap carries the warp's mask");
+    let warp = GroundWarp::new(&cam, &Footprint::PACER).unwrap();
+    assert_eq!(
+        warp.valid(),
+        &seen[..],
+        "pacer bev's mask is the library warp's"
+    );
+    let unseen = seen.iter().filter(|v| !**v).count();
+    assert!(unseen > 1000 && unseen < seen.len() / 2, "{unseen}");
 
     let bgr: Vec<u8> = frame
         .as_raw()
@@ -333,6 +360,20 @@ fn the_node_costs_camera_frames_from_a_cyclone_dds_peer_as_pacer_costmap_does() 
         true,
     );
     check(&got, &expect, unseen, false);
+}
+
+/// The `pacer` CLI beside this test binary (`target/<profile>/pacer`, which
+/// `cargo test --workspace` builds with the node); a missing one fails the test.
+fn pacer_cli() -> std::path::PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    let cli = exe.parent().and_then(Path::parent).map(|d| d.join("pacer"));
+    match cli.filter(|p| p.is_file()) {
+        Some(p) => p,
+        None => panic!(
+            "no `pacer` CLI beside {}: build it (`cargo build -p pacer-cli`, or `cargo test --workspace`)",
+            exe.display()
+        ),
+    }
 }
 
 /// Runs the node with `args` and the camera peer (`file`: frames only, on the BEV topic);

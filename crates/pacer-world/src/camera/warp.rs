@@ -241,20 +241,84 @@ impl GroundWarp {
     fn warp_into(&self, data: &[u8], out: &mut [u8]) {
         for (k, &cell) in self.cells.iter().enumerate() {
             let taps = &self.taps[self.start[k] as usize..self.start[k + 1] as usize];
-            let mut acc = [0.0f32; 3];
-            for &(off, wt) in taps {
-                let p = &data[off as usize..off as usize + 3];
-                acc[0] += f32::from(p[0]) * wt;
-                acc[1] += f32::from(p[1]) * wt;
-                acc[2] += f32::from(p[2]) * wt;
-            }
-            let o = &mut out[cell as usize * 3..cell as usize * 3 + 3];
-            // (+0.5, truncate) rounds; `as` saturates to 0..=255.
-            o[0] = (acc[0] + 0.5) as u8;
-            o[1] = (acc[1] + 0.5) as u8;
-            o[2] = (acc[2] + 0.5) as u8;
+            let px = cell_pixel(data, taps);
+            out[cell as usize * 3..cell as usize * 3 + 3].copy_from_slice(&px);
         }
     }
+}
+
+/// A cell's pixel: the weighted sum of its taps per channel, rounded (+0.5, truncated; the
+/// sums are in 0..=255 by construction).
+#[cfg(target_arch = "x86_64")]
+fn cell_pixel(data: &[u8], taps: &[(u32, f32)]) -> [u8; 3] {
+    // SAFETY: SSE2 is part of the x86-64 baseline: every x86-64 CPU has it.
+    unsafe { cell_pixel_sse2(data, taps) }
+}
+
+// SSE2 by hand, because the compiler keeps the scalar loop's one running sum per channel,
+// and a tap then waits for the previous tap's add. Four running sums of all three channels
+// (a 4-lane vector each, taps dealt round-robin) take a 1280 x 720 frame from 1.3 to 0.9 ms
+// (`pacer bench --only warp`, same machine, alternating runs). The order of the additions
+// differs from the scalar loop's, so a channel can round one step apart from it where the
+// sum is within a float's rounding of .5; a test bounds that against the scalar reference.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "sse2")]
+fn cell_pixel_sse2(data: &[u8], taps: &[(u32, f32)]) -> [u8; 3] {
+    use std::arch::x86_64::{
+        __m128, __m128i, _mm_add_ps, _mm_cvtepi32_ps, _mm_cvtsi128_si32, _mm_cvtsi32_si128,
+        _mm_cvttps_epi32, _mm_mul_ps, _mm_packs_epi32, _mm_packus_epi16, _mm_set1_ps,
+        _mm_setzero_ps, _mm_setzero_si128, _mm_unpacklo_epi16, _mm_unpacklo_epi8,
+    };
+    let zero = _mm_setzero_si128();
+    // A tap reads its pixel as four bytes (one load); the frame's last pixel has no fourth.
+    let tap = |&(off, wt): &(u32, f32)| -> __m128 {
+        let off = off as usize;
+        let word = match data.get(off..off + 4) {
+            Some(p) => i32::from_le_bytes([p[0], p[1], p[2], p[3]]),
+            None => i32::from_le_bytes([data[off], data[off + 1], data[off + 2], 0]),
+        };
+        let v: __m128i = _mm_cvtsi32_si128(word);
+        let v = _mm_unpacklo_epi16(_mm_unpacklo_epi8(v, zero), zero);
+        _mm_mul_ps(_mm_cvtepi32_ps(v), _mm_set1_ps(wt))
+    };
+    let mut acc = [_mm_setzero_ps(); 4];
+    let mut quads = taps.chunks_exact(4);
+    for q in &mut quads {
+        for (a, t) in acc.iter_mut().zip(q) {
+            *a = _mm_add_ps(*a, tap(t));
+        }
+    }
+    for t in quads.remainder() {
+        acc[0] = _mm_add_ps(acc[0], tap(t));
+    }
+    let sum = _mm_add_ps(_mm_add_ps(acc[0], acc[1]), _mm_add_ps(acc[2], acc[3]));
+    let r = _mm_cvttps_epi32(_mm_add_ps(sum, _mm_set1_ps(0.5)));
+    let b = _mm_cvtsi128_si32(_mm_packus_epi16(_mm_packs_epi32(r, zero), zero)).to_le_bytes();
+    [b[0], b[1], b[2]]
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+fn cell_pixel(data: &[u8], taps: &[(u32, f32)]) -> [u8; 3] {
+    cell_pixel_scalar(data, taps)
+}
+
+/// [`cell_pixel`] one channel at a time, in tap order: the path of other architectures, and
+/// the reference the vector version is tested against.
+#[cfg(any(test, not(target_arch = "x86_64")))]
+fn cell_pixel_scalar(data: &[u8], taps: &[(u32, f32)]) -> [u8; 3] {
+    let mut acc = [0.0f32; 3];
+    for &(off, wt) in taps {
+        let p = &data[off as usize..off as usize + 3];
+        acc[0] += f32::from(p[0]) * wt;
+        acc[1] += f32::from(p[1]) * wt;
+        acc[2] += f32::from(p[2]) * wt;
+    }
+    // (+0.5, truncate) rounds; `as` saturates to 0..=255.
+    [
+        (acc[0] + 0.5) as u8,
+        (acc[1] + 0.5) as u8,
+        (acc[2] + 0.5) as u8,
+    ]
 }
 
 /// Appends the bilinear taps (byte offset, weight) of image point (u, v); the point is on
@@ -300,5 +364,93 @@ fn no_ground_reason(cam: &Camera, fp: &Footprint) -> String {
             "at {:.2} m high, pitched {pitch:.1} deg down, its image misses the ground {where_}",
             m.height_m()
         )
+    }
+}
+
+#[cfg(test)]
+mod vector_tests {
+    use super::*;
+
+    /// A frame of `w x h` pseudo-random bytes (a multiplicative hash, no RNG needed).
+    fn noise(w: u32, h: u32) -> Vec<u8> {
+        (0..w as usize * h as usize * 3)
+            .map(|i| ((i as u64).wrapping_mul(2_654_435_761) >> 13) as u8)
+            .collect()
+    }
+
+    /// The exact weighted sum (f64) rounded: what every channel approximates.
+    fn exact(data: &[u8], taps: &[(u32, f32)]) -> [f64; 3] {
+        let mut acc = [0.0f64; 3];
+        for &(off, wt) in taps {
+            for (ch, a) in acc.iter_mut().enumerate() {
+                *a += f64::from(data[off as usize + ch]) * f64::from(wt);
+            }
+        }
+        acc
+    }
+
+    #[test]
+    fn vector_sums_match_the_scalar_and_exact_references() {
+        // The bench's camera: near cells of up to 144 taps, far cells of 4, and every count
+        // between, so all remainders of the four running sums occur.
+        let cam = Camera::from_yaml(
+            "image_width: 1280\nimage_height: 720\n\
+             camera_matrix: {data: [640.0, 0.0, 639.5, 0.0, 640.0, 359.5, 0.0, 0.0, 1.0]}\n\
+             distortion_model: plumb_bob\n\
+             distortion_coefficients: {data: [-0.05, 0.01, 0.0, 0.0, 0.0]}\n\
+             camera_pose: {height: 0.75, rpy_deg: [0.0, 30.0, 0.0]}\n",
+        )
+        .unwrap();
+        let warp = GroundWarp::new(&cam, &Footprint::PACER).unwrap();
+        let data = noise(1280, 720);
+        let (mut channels, mut off_by_one, mut counts) = (0usize, 0usize, [0usize; 4]);
+        for k in 0..warp.cells.len() {
+            let taps = &warp.taps[warp.start[k] as usize..warp.start[k + 1] as usize];
+            counts[taps.len() % 4] += 1;
+            let (v, s, e) = (
+                cell_pixel(&data, taps),
+                cell_pixel_scalar(&data, taps),
+                exact(&data, taps),
+            );
+            for ch in 0..3 {
+                channels += 1;
+                // Both round the same sum to within a float's error of it.
+                assert!(
+                    (f64::from(v[ch]) - e[ch]).abs() <= 0.5 + 1e-3,
+                    "cell {k}: {v:?} {e:?}"
+                );
+                assert!(v[ch].abs_diff(s[ch]) <= 1, "cell {k}: {v:?} {s:?}");
+                off_by_one += usize::from(v[ch] != s[ch]);
+            }
+        }
+        assert!(
+            counts.iter().all(|&n| n > 0),
+            "tap counts mod 4: {counts:?}"
+        );
+        // A channel differs only where its sum is within rounding of .5: a handful.
+        assert!(
+            off_by_one * 1000 <= channels,
+            "{off_by_one} of {channels} differ"
+        );
+        // The warp writes what the cells compute, where the mask says.
+        let bev = warp.warp_raw(&data, 1280, 720, ChannelOrder::Rgb).unwrap();
+        for (k, &cell) in warp.cells.iter().enumerate() {
+            let taps = &warp.taps[warp.start[k] as usize..warp.start[k + 1] as usize];
+            let i = cell as usize * 3;
+            assert_eq!(bev.rgb.as_raw()[i..i + 3], cell_pixel(&data, taps));
+        }
+    }
+
+    #[test]
+    fn the_last_pixel_of_the_frame_is_read_as_three_bytes() {
+        // 2 x 2 pixels: the last one starts 3 bytes before the end, so it has no fourth byte.
+        let data: Vec<u8> = (10..22).collect();
+        assert_eq!(cell_pixel(&data, &[(9, 1.0)]), [19, 20, 21]);
+        assert_eq!(cell_pixel(&data, &[(0, 1.0)]), [10, 11, 12]);
+        // Five taps: one round of the four sums and a remainder; hand-computed.
+        let taps = [(0, 0.2), (3, 0.2), (6, 0.2), (9, 0.2), (9, 0.2)];
+        // R: 0.2 * (10 + 13 + 16 + 19 + 19) = 15.4 -> 15.
+        assert_eq!(cell_pixel(&data, &taps), [15, 16, 17]);
+        assert_eq!(cell_pixel(&data, &taps), cell_pixel_scalar(&data, &taps));
     }
 }
