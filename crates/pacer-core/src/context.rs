@@ -113,6 +113,21 @@ impl PreferenceContext {
         &self.pairs
     }
 
+    /// The same pairs with every preference reversed (the preferred patch becomes the other):
+    /// the inverted context of the demo and the benchmark.
+    pub fn inverted(&self) -> PreferenceContext {
+        let pairs = self
+            .pairs
+            .iter()
+            .map(|p| PreferencePair {
+                preferred: p.other.clone(),
+                other: p.preferred.clone(),
+            })
+            .collect();
+        // Same patches, same count: still a valid context.
+        PreferenceContext { pairs, ..*self }
+    }
+
     /// Number of pairs n.
     pub fn len(&self) -> usize {
         self.pairs.len()
@@ -566,6 +581,32 @@ mod tests {
         assert_eq!(at(1, 3, 0), 1.0); // pair 0 G, other
         assert_eq!(at(5, 0, 0), 1.0); // pair 1 B, preferred
         assert!((at(3, 3, 1) - 0.2).abs() < 1e-6); // pair 1 R, other
+    }
+
+    #[test]
+    fn inverted_swaps_every_pair_and_twice_is_the_original() {
+        let ctx = PreferenceContext::new(vec![
+            PreferencePair {
+                preferred: Patch::new(solid([255, 0, 0], 2, 3), "a").with_terrain("grass"),
+                other: Patch::new(solid([0, 255, 0], 2, 3), "b"),
+            },
+            PreferencePair {
+                preferred: Patch::new(solid([0, 0, 255], 2, 3), "c"),
+                other: Patch::new(solid([9, 9, 9], 2, 3), "d").with_terrain("mud"),
+            },
+        ])
+        .unwrap();
+        let inv = ctx.inverted();
+        assert_eq!((inv.len(), inv.patch_size()), (2, (2, 3)));
+        let sources: Vec<(&str, &str)> = inv
+            .pairs()
+            .iter()
+            .map(|p| (p.preferred.source.as_str(), p.other.source.as_str()))
+            .collect();
+        assert_eq!(sources, [("b", "a"), ("d", "c")]);
+        assert_eq!(inv.pairs()[0].other.terrain.as_deref(), Some("grass"));
+        assert_eq!(inv.pairs()[1].preferred.terrain.as_deref(), Some("mud"));
+        assert_eq!(inv.inverted(), ctx);
     }
 
     #[test]

@@ -8,7 +8,7 @@ use std::time::Instant;
 use image::RgbImage;
 use pacer_core::colormap::heatmap_image;
 use pacer_core::figure::{hstack_captioned, upscale, vstack};
-use pacer_core::{Cell, Costmap, PreferenceContext, PreferencePair, TerrainLibrary};
+use pacer_core::{Cell, Costmap, PreferenceContext, TerrainLibrary};
 use pacer_data::demo::DemoScene;
 pub use pacer_data::demo::{bev_endpoints, DEMO_WORLD_SEED};
 use pacer_data::Example;
@@ -86,19 +86,6 @@ pub struct DemoResult {
     pub spearman: Option<f64>,
 }
 
-/// The same pairs with every preference reversed.
-pub fn invert(ctx: &PreferenceContext) -> Result<PreferenceContext> {
-    let pairs = ctx
-        .pairs()
-        .iter()
-        .map(|p| PreferencePair {
-            preferred: p.other.clone(),
-            other: p.preferred.clone(),
-        })
-        .collect();
-    Ok(PreferenceContext::new(pairs)?)
-}
-
 /// Runs the demo scenario with `generator` on textures from `terrain`.
 pub fn run(generator: &dyn CostmapModel, terrain: &Path, cfg: &DemoConfig) -> Result<DemoResult> {
     let t0 = Instant::now();
@@ -108,7 +95,7 @@ pub fn run(generator: &dyn CostmapModel, terrain: &Path, cfg: &DemoConfig) -> Re
     let (w, h) = example.dimensions();
     let (w, h) = (w as usize, h as usize);
     let realistic = example.context.clone();
-    let inverted = invert(&realistic)?;
+    let inverted = realistic.inverted();
     let t1 = Instant::now();
     let maps = generator.costmaps(&example.bev, &example.valid, &[&realistic, &inverted])?;
     let inference_s = t1.elapsed().as_secs_f64();

@@ -495,7 +495,7 @@ impl Scenarios {
         Ok(Some(match pref {
             PreferenceKind::Realistic => ScenarioContext { context, pairs },
             PreferenceKind::Inverted => ScenarioContext {
-                context: crate::demo::invert(&context)?,
+                context: context.inverted(),
                 pairs: pairs.into_iter().map(|(a, b)| (b, a)).collect(),
             },
         }))

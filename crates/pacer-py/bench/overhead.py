@@ -96,7 +96,7 @@ class TorchPeers:
         sys.path.insert(0, str(REPO / "bench" / "reference"))
         import torch_reference as tr
 
-        self.torch = torch
+        self.torch, self.tr = torch, tr
         torch.set_num_threads(2)
         cfg, p = tr.load(dump)
         t = {k: torch.from_numpy(v.copy()) for k, v in tr.load_file(os.path.join(dump, "io.safetensors")).items()}
@@ -132,14 +132,7 @@ class TorchPeers:
         out = {}
         with self.torch.inference_mode():
             for name, fn in (("eager", self.eager), ("compile", self.compiled)):
-                for _ in range(5):
-                    fn()
-                times = []
-                for _ in range(samples):
-                    t = time.perf_counter()
-                    fn()
-                    times.append((time.perf_counter() - t) * 1e3)
-                out[name] = float(np.median(times))
+                out[name] = self.tr.median_ms(fn, samples, warmup=5)
         return out
 
 

@@ -288,18 +288,10 @@ impl Context {
 
     /// The same context with each pair swapped (the preferred patch becomes the other), as
     /// `pacer demo`'s inverted side.
-    fn inverted(&self) -> PyResult<Context> {
-        let pairs = self
-            .ctx
-            .pairs()
-            .iter()
-            .map(|p| PreferencePair {
-                preferred: p.other.clone(),
-                other: p.preferred.clone(),
-            })
-            .collect();
-        let ctx = PreferenceContext::new(pairs).map_err(|e| err(e.to_string()))?;
-        Ok(Context { ctx: Arc::new(ctx) })
+    fn inverted(&self) -> Context {
+        Context {
+            ctx: Arc::new(self.ctx.inverted()),
+        }
     }
 
     /// The pairs as a list of `(preferred, other)` tuples of `(h, w, 3)` uint8 arrays.
