@@ -64,7 +64,7 @@ pub use infer::{bundled_model_dir, load_costmap_model, CostmapGenerator, Costmap
 pub use input::{
     context_pairs, pairs_from_packed, ModelInput, RawInput, BEV_HEIGHT, BEV_WIDTH, PATCH_SIZE,
 };
-pub use loss::{cost_levels, level_rank_hinge, soft_bce_with_logits};
+pub use loss::{attention_match_loss, cost_levels, level_rank_hinge, soft_bce_with_logits};
 pub use matchnet::{MatchConfig, MatchOutput, PrefMatchNet};
 pub use model::{ModelConfig, PacerModel};
 pub use readout::Readout;

@@ -19,6 +19,11 @@
 //! in a view to be at least as far apart in mean predicted cost as in target cost, so it
 //! rewards getting the order of what is in view right with contrast, and is 0 for a network
 //! that predicts the targets exactly.
+//!
+//! [`attention_match_loss`] is another (`[loss] attention_weight`): it asks the match
+//! network's cross-attention to put each BEV cell's mass on the context patches of the cell's
+//! own terrain (the null token where the context names none), which is what the pairs readout
+//! ([`crate::readout`]) needs of it, and what the costmap loss alone does not teach.
 
 use burn::prelude::*;
 
@@ -38,6 +43,31 @@ pub fn soft_bce_with_logits<const D: usize>(
         logits.clone().clamp_min(0.0) - logits.clone() * target + logits.abs().neg().exp().log1p();
     let valid = mask.clone().sum().clamp_min(1.0);
     (per_pixel * mask).sum() / valid
+}
+
+/// Mean cross-entropy of the heads' mean attention against a target distribution over the
+/// tokens, over the cells where `cell_mask` is 1: `-sum_j target_j ln(mean_h a_hj + 1e-6)`.
+///
+/// A batch without any such cell gives 0.
+///
+/// # Shapes
+/// - `attention`: `[B, heads, N, T]` (each row a distribution over the `T` tokens)
+/// - `target`: `[B, N, T]`, each masked-in row summing to 1
+/// - `cell_mask`: `[B, N]`
+/// - output: `[1]`
+pub fn attention_match_loss(
+    attention: Tensor<4>,
+    target: Tensor<3>,
+    cell_mask: Tensor<2>,
+) -> Tensor<1> {
+    let [b, _, n, t] = attention.dims();
+    let mean = attention.mean_dim(1).reshape([b, n, t]);
+    let per_cell = (target * (mean + 1e-6).log())
+        .sum_dim(2)
+        .reshape([b, n])
+        .neg();
+    let cells = cell_mask.clone().sum().clamp_min(1.0);
+    (per_cell * cell_mask).sum() / cells
 }
 
 /// Mean over the ordered level pairs of every sample of `max(0, (t_i - t_j) - (p_i - p_j))`,
@@ -89,6 +119,37 @@ pub fn cost_levels(target: &[f32], valid: &[bool]) -> (Vec<f32>, Vec<Option<usiz
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn attention_match_loss_is_a_hand_computed_cross_entropy() {
+        let dev = Device::flex();
+        // One sample, 2 heads, 2 cells, 3 tokens. Heads' means: cell 0 (0.5, 0.3, 0.2),
+        // cell 1 (0.1, 0.1, 0.8).
+        let a = [
+            0.6f32, 0.2, 0.2, 0.0, 0.2, 0.8, // head 0: cells 0, 1
+            0.4, 0.4, 0.2, 0.2, 0.0, 0.8, // head 1
+        ];
+        let attention = Tensor::<4>::from_data(TensorData::new(a.to_vec(), [1, 2, 2, 3]), &dev);
+        // Cell 0 is the terrain of tokens 0 and 1 (half each); cell 1 of none (the null, 2).
+        let target = Tensor::<3>::from_data(
+            TensorData::new(vec![0.5f32, 0.5, 0.0, 0.0, 0.0, 1.0], [1, 2, 3]),
+            &dev,
+        );
+        let both = Tensor::<2>::from_data(TensorData::new(vec![1.0f32, 1.0], [1, 2]), &dev);
+        let got = attention_match_loss(attention.clone(), target.clone(), both);
+        let ln = |x: f64| (x + 1e-6).ln();
+        let cell0 = -(0.5 * ln(0.5) + 0.5 * ln(0.3));
+        let cell1 = -ln(0.8);
+        let want = (cell0 + cell1) / 2.0;
+        assert!((f64::from(got.into_scalar::<f32>()) - want).abs() < 1e-5);
+        // Masked cells do not count; no cell at all gives 0.
+        let first = Tensor::<2>::from_data(TensorData::new(vec![1.0f32, 0.0], [1, 2]), &dev);
+        let got = attention_match_loss(attention.clone(), target.clone(), first);
+        assert!((f64::from(got.into_scalar::<f32>()) - cell0).abs() < 1e-5);
+        let none = Tensor::<2>::zeros([1, 2], &dev);
+        let got = attention_match_loss(attention, target, none);
+        assert_eq!(got.into_scalar::<f32>(), 0.0);
+    }
 
     #[test]
     fn rank_hinge_matches_a_direct_loop() {

@@ -99,3 +99,68 @@ pub fn level_tensors(examples: &[Example], device: &Device) -> Result<(Tensor<4>
         Tensor::from_data(TensorData::new(costs, [b, l]), device),
     ))
 }
+
+/// Targets of [`pacer_model::attention_match_loss`]: for each BEV cell of the attention's grid
+/// (`bev / 4`, the cell's centre pixel), an equal share on every real context token (`2P`
+/// tokens in (pair, side) order, then the null token) of the pixel's own terrain, or all on
+/// the null token where the context names none. Cells whose centre is invalid or unlabelled
+/// are masked out. `pairs` is the batch's padded pair count, `keep[b]` (if given) sample
+/// `b`'s real pairs. Returns `[B, N, 2P + 1]` targets and the `[B, N]` cell mask.
+pub fn attention_targets(
+    examples: &[Example],
+    keep: Option<&[usize]>,
+    pairs: usize,
+    device: &Device,
+) -> Result<(Tensor<3>, Tensor<2>)> {
+    let b = examples.len();
+    let [h, w] = examples.first().map_or([0, 0], |ex| {
+        [ex.bev.height() as usize, ex.bev.width() as usize]
+    });
+    let (h4, w4) = (h / 4, w / 4);
+    let (n, t) = (h4 * w4, 2 * pairs + 1);
+    let mut target = vec![0.0f32; b * n * t];
+    let mut mask = vec![0.0f32; b * n];
+    for (s, ex) in examples.iter().enumerate() {
+        let real = keep.map_or(ex.pairs.len(), |k| k[s]).min(ex.pairs.len());
+        if real > pairs || ex.labels.len() != h * w {
+            return Err(pacer_data::DataError::Invalid(format!(
+                "example {}: {real} pairs or {} labels do not fit a batch of {pairs} pairs and {h} x {w} views",
+                ex.index,
+                ex.labels.len()
+            ))
+            .into());
+        }
+        let names: Vec<&str> = ex.pairs[..real]
+            .iter()
+            .flat_map(|(a, b)| [a.as_str(), b.as_str()])
+            .collect();
+        for (cell, row) in target[s * n * t..(s + 1) * n * t]
+            .chunks_exact_mut(t)
+            .enumerate()
+        {
+            let px = (cell / w4 * 4 + 2) * w + cell % w4 * 4 + 2;
+            let Some(terrain) = ex
+                .terrains
+                .get(ex.labels[px] as usize)
+                .filter(|_| ex.valid[px])
+            else {
+                continue;
+            };
+            mask[s * n + cell] = 1.0;
+            let matches = names.iter().filter(|&&name| name == terrain).count();
+            if matches == 0 {
+                row[t - 1] = 1.0;
+            } else {
+                for (slot, name) in row.iter_mut().zip(&names) {
+                    if name == terrain {
+                        *slot = 1.0 / matches as f32;
+                    }
+                }
+            }
+        }
+    }
+    Ok((
+        Tensor::from_data(TensorData::new(target, [b, n, t]), device),
+        Tensor::from_data(TensorData::new(mask, [b, n]), device),
+    ))
+}

@@ -52,6 +52,10 @@ impl Default for OptimConfig {
 pub struct LossConfig {
     /// Weight of [`pacer_model::level_rank_hinge`] (0: BCE alone, as every shipped model).
     pub rank_weight: f64,
+    /// Weight of [`pacer_model::attention_match_loss`] on the match network's cross-attention
+    /// (0: none, as every shipped model). Its steps run through burn's autodiff whatever
+    /// `grad` says (the fast gradients do not cover the attention as an output).
+    pub attention_weight: f64,
 }
 
 /// One training phase.
@@ -401,6 +405,13 @@ impl TrainConfig {
         }
         if self.optim.lr.is_nan() || self.optim.lr <= 0.0 {
             return bad(format!("optim.lr must be positive, got {}", self.optim.lr));
+        }
+        let aw = self.loss.attention_weight;
+        if !(aw.is_finite() && aw >= 0.0) {
+            return bad(format!("loss.attention_weight must be >= 0, got {aw}"));
+        }
+        if aw > 0.0 && !matches!(self.model, ModelConfig::Match(_)) {
+            return bad("loss.attention_weight needs the match network's cross-attention".into());
         }
         Ok(())
     }

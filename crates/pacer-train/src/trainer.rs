@@ -11,11 +11,14 @@ use pacer_core::{Progress, ProgressFn};
 use pacer_data::dataset::{ExampleEngine, ExampleStream};
 use pacer_data::source::derive_rng;
 use pacer_data::Example;
-use pacer_model::fastgrad::gradients;
-use pacer_model::{level_rank_hinge, save_model, soft_bce_with_logits, ModelConfig, PacerModel};
+use pacer_model::fastgrad::{gradients, gradients_with_attention};
+use pacer_model::{
+    attention_match_loss, level_rank_hinge, save_model, soft_bce_with_logits, ModelConfig,
+    PacerModel,
+};
 use rand::Rng;
 
-use crate::batcher::{level_tensors, raw_batch};
+use crate::batcher::{attention_targets, level_tensors, raw_batch};
 use crate::checkpoint::{self, CheckpointMeta};
 use crate::config::TrainConfig;
 use crate::error::{Result, TrainError};
@@ -240,7 +243,7 @@ pub fn train(
         } else {
             None
         };
-        let (loss, grads) = gradients(&model, &batch.input, cfg.grad, |out| {
+        let costmap_loss = |out: Tensor<4>| {
             let loss = soft_bce_with_logits(out.clone(), batch.target, batch.input.mask.clone());
             match levels {
                 Some((levels, level_cost)) => {
@@ -249,7 +252,18 @@ pub fn train(
                 }
                 None => loss,
             }
-        })?;
+        };
+        let (loss, grads) = if cfg.loss.attention_weight > 0.0 {
+            let pairs = batch.input.context.dims()[1];
+            let (target, cells) = attention_targets(&examples, keep.as_deref(), pairs, &dev)?;
+            gradients_with_attention(&model, &batch.input, |out, attention| {
+                costmap_loss(out)
+                    + attention_match_loss(attention, target, cells)
+                        .mul_scalar(cfg.loss.attention_weight)
+            })?
+        } else {
+            gradients(&model, &batch.input, cfg.grad, costmap_loss)?
+        };
         let loss_value = f64::from(loss.into_scalar::<f32>());
         if !loss_value.is_finite() {
             return Err(TrainError::Diverged {
@@ -495,6 +509,84 @@ mod tests {
             moved > 1e-5,
             "the rank term changed the weights by only {moved}"
         );
+    }
+
+    #[test]
+    fn attention_term_targets_each_cells_terrain_and_changes_the_weights() {
+        let _guard = model_lock();
+        let engine = frame_engine(3, 1);
+        let val = val_set(&engine);
+        let examples: Vec<_> = (0..2)
+            .map(|i| engine.example(5, i, &[DatasetKind::Real]).unwrap())
+            .collect();
+        // Sample 0 keeps one pair of its three, sample 1 all three.
+        let keep = [1usize, 3];
+        let (target, cells) =
+            crate::batcher::attention_targets(&examples, Some(&keep), 3, &Device::flex()).unwrap();
+        assert_eq!(target.dims(), [2, 32 * 64, 7]);
+        let target: Vec<f32> = target.into_data().to_vec().unwrap();
+        let cells: Vec<f32> = cells.into_data().to_vec().unwrap();
+        let (mut null, mut named, mut masked) = (0, 0, 0);
+        for (s, ex) in examples.iter().enumerate() {
+            for cell in 0..32 * 64 {
+                let (r, c) = (cell / 64 * 4 + 2, cell % 64 * 4 + 2);
+                let px = r * 256 + c;
+                let row = &target[(s * 2048 + cell) * 7..][..7];
+                if !ex.valid[px] {
+                    masked += 1;
+                    assert_eq!(cells[s * 2048 + cell], 0.0);
+                    continue;
+                }
+                assert_eq!(cells[s * 2048 + cell], 1.0);
+                let terrain = &ex.terrains[ex.labels[px] as usize];
+                let sum: f32 = row.iter().sum();
+                assert!((sum - 1.0).abs() < 1e-6, "{row:?}");
+                for (j, &v) in row[..6].iter().enumerate() {
+                    let (pair, side) = (j / 2, j % 2);
+                    let names = ex.pairs.get(pair).filter(|_| pair < keep[s]);
+                    let of = names.map(|n| if side == 0 { &n.0 } else { &n.1 });
+                    assert_eq!(
+                        v > 0.0,
+                        of == Some(terrain),
+                        "sample {s} cell {cell} token {j}"
+                    );
+                }
+                if row[6] > 0.0 {
+                    null += 1;
+                } else {
+                    named += 1;
+                }
+            }
+        }
+        assert!(
+            null > 0 && named > 0 && masked > 0,
+            "{null} {named} {masked}"
+        );
+
+        let mut cfg = TrainConfig::smoke_preset();
+        cfg.model = ModelConfig::Match(pacer_model::MatchConfig::tiny());
+        cfg.phases.truncate(1);
+        cfg.phases[0].steps = 2;
+        let run = |weight: f64| {
+            let mut c = cfg.clone();
+            c.loss.attention_weight = weight;
+            let (dir, run) = fresh_run(&c, &engine, &val);
+            run.unwrap();
+            weights(&final_dir(dir.path()))
+        };
+        let (plain, attended, again) = (run(0.0), run(1.0), run(1.0));
+        let same = max_weight_diff(&attended, &again);
+        assert!(same <= 1e-6, "same seed, weights differ by {same}");
+        let moved = max_weight_diff(&plain, &attended);
+        assert!(
+            moved > 1e-5,
+            "the attention term changed the weights by only {moved}"
+        );
+        // Only the match network has the attention the term reads.
+        let mut unet = TrainConfig::smoke_preset();
+        unet.loss.attention_weight = 0.5;
+        let err = unet.validate().unwrap_err().to_string();
+        assert!(err.contains("attention_weight"), "{err}");
     }
 
     #[test]

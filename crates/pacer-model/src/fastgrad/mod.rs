@@ -126,6 +126,32 @@ pub fn gradients(
     }
 }
 
+/// The loss and every parameter's gradient of one training step of a match network whose
+/// loss also reads the cross-attention: `loss_fn` maps (logits `[B, 1, H, W]`, attention
+/// weights `[B, heads, H/4 * W/4, T]`, as [`PrefMatchNet::forward_parts`] returns them) to
+/// the scalar loss. burn's autodiff computes it all: this module's backward does not cover
+/// the attention weights as an output. Other networks have no such attention and are refused.
+pub fn gradients_with_attention(
+    model: &PacerModel,
+    input: &ModelInput,
+    loss_fn: impl FnOnce(Tensor<4>, Tensor<4>) -> Tensor<1>,
+) -> Result<(Tensor<1>, GradientsParams)> {
+    let PacerModel::Match(net) = model else {
+        return Err(ModelError::Input(
+            "an attention loss needs the match network's cross-attention".into(),
+        ));
+    };
+    let out = net.forward_parts(
+        input.bev.clone(),
+        input.mask.clone(),
+        input.context.clone(),
+        input.pair_mask.clone(),
+    );
+    let loss = loss_fn(out.logits, out.attention);
+    let grads = GradientsParams::from_grads(loss.backward(), model);
+    Ok((loss, grads))
+}
+
 /// The loss and every parameter's gradient of one training step of `net` on `input`, with the
 /// encoder and decoder run by this module; `loss_fn` maps the network's output (the masked
 /// logits, `[B, 1, H, W]`, as [`PrefMatchNet::forward`] returns them) to the scalar loss.
