@@ -524,8 +524,8 @@ mod tests {
         let (target, cells) =
             crate::batcher::attention_targets(&examples, Some(&keep), 3, &Device::flex()).unwrap();
         assert_eq!(target.dims(), [2, 32 * 64, 7]);
-        let target: Vec<f32> = target.into_data().to_vec().unwrap();
-        let cells: Vec<f32> = cells.into_data().to_vec().unwrap();
+        let target: Vec<f32> = target.into_data().try_to_vec().unwrap();
+        let cells: Vec<f32> = cells.into_data().try_to_vec().unwrap();
         let (mut null, mut named, mut masked) = (0, 0, 0);
         for (s, ex) in examples.iter().enumerate() {
             for cell in 0..32 * 64 {
