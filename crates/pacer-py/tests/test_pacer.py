@@ -266,6 +266,7 @@ ERRORS = [
     ("world pose NaN", lambda m, c, v: pacer.World.generate(size=64).bev((float("nan"), 0.0, 0.0)), "pose: must be a finite number, got NaN"),
     ("camera missing", lambda m, c, v: pacer.bev(np.zeros((720, 960, 3), np.uint8), "no/such/cam.yaml"), "no/such/cam.yaml"),
     ("camera frame aspect", lambda m, c, v: pacer.bev(np.zeros((700, 960, 3), np.uint8), CAMERA_YAML), "image: "),
+    ("demo terrain missing", lambda m, c, v: pacer.demo_view(terrain="no/such/terrain"), "loading terrain from no/such/terrain: "),
 ]
 
 
