@@ -494,20 +494,34 @@ mod tests {
         let mut cfg = TrainConfig::smoke_preset();
         cfg.phases.truncate(1);
         cfg.phases[0].steps = 2;
-        let run = |rank: f64| {
+        term_is_deterministic_and_moves_the_weights(&cfg, &engine, &val, "rank", |c, w| {
+            c.loss.rank_weight = w
+        });
+    }
+
+    /// Two steps of `cfg` with a loss term at weight 0 and twice at weight 1 (`set` puts the
+    /// weight in): the two weighted runs give the same weights, and differ from the plain one.
+    fn term_is_deterministic_and_moves_the_weights(
+        cfg: &TrainConfig,
+        engine: &Arc<ExampleEngine>,
+        val: &[Example],
+        term: &str,
+        set: impl Fn(&mut TrainConfig, f64),
+    ) {
+        let run = |weight: f64| {
             let mut c = cfg.clone();
-            c.loss.rank_weight = rank;
-            let (dir, run) = fresh_run(&c, &engine, &val);
+            set(&mut c, weight);
+            let (dir, run) = fresh_run(&c, engine, val);
             run.unwrap();
             weights(&final_dir(dir.path()))
         };
-        let (plain, ranked, again) = (run(0.0), run(1.0), run(1.0));
-        let same = max_weight_diff(&ranked, &again);
+        let (plain, weighted, again) = (run(0.0), run(1.0), run(1.0));
+        let same = max_weight_diff(&weighted, &again);
         assert!(same <= 1e-6, "same seed, weights differ by {same}");
-        let moved = max_weight_diff(&plain, &ranked);
+        let moved = max_weight_diff(&plain, &weighted);
         assert!(
             moved > 1e-5,
-            "the rank term changed the weights by only {moved}"
+            "the {term} term changed the weights by only {moved}"
         );
     }
 
@@ -567,21 +581,9 @@ mod tests {
         cfg.model = ModelConfig::Match(pacer_model::MatchConfig::tiny());
         cfg.phases.truncate(1);
         cfg.phases[0].steps = 2;
-        let run = |weight: f64| {
-            let mut c = cfg.clone();
-            c.loss.attention_weight = weight;
-            let (dir, run) = fresh_run(&c, &engine, &val);
-            run.unwrap();
-            weights(&final_dir(dir.path()))
-        };
-        let (plain, attended, again) = (run(0.0), run(1.0), run(1.0));
-        let same = max_weight_diff(&attended, &again);
-        assert!(same <= 1e-6, "same seed, weights differ by {same}");
-        let moved = max_weight_diff(&plain, &attended);
-        assert!(
-            moved > 1e-5,
-            "the attention term changed the weights by only {moved}"
-        );
+        term_is_deterministic_and_moves_the_weights(&cfg, &engine, &val, "attention", |c, w| {
+            c.loss.attention_weight = w
+        });
         // Only the match network has the attention the term reads.
         let mut unet = TrainConfig::smoke_preset();
         unet.loss.attention_weight = 0.5;
