@@ -268,39 +268,30 @@ fn the_node_costs_camera_frames_from_a_cyclone_dds_peer_as_pacer_costmap_does() 
     // The context's patches are cut from the frame's BEV, which `pacer bev` writes.
     let frame_path = dir.path().join("frame.png");
     frame.save(&frame_path).unwrap();
-    let cli = |args: &[&std::ffi::OsStr]| {
-        let out = std::process::Command::new(pacer_cli())
-            .args(args)
-            .output()
-            .unwrap();
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert!(out.status.success(), "pacer {args:?}: {err}");
-    };
-    let cam_arg = cam_path.as_os_str();
-    cli(&[
-        "bev".as_ref(),
-        "--image".as_ref(),
-        frame_path.as_os_str(),
-        "--camera".as_ref(),
-        cam_arg,
-        "--out".as_ref(),
-        dir.path().as_os_str(),
-    ]);
+    succeeds(
+        pacer_cli()
+            .args(["bev", "--image"])
+            .arg(&frame_path)
+            .arg("--camera")
+            .arg(&cam_path)
+            .arg("--out")
+            .arg(dir.path()),
+    );
     let ctx = context_yaml(dir.path(), "ctx.yaml", &[([96, 8], [160, 8])]);
     let cli_out = dir.path().join("cli");
-    cli(&[
-        "costmap".as_ref(),
-        "--image".as_ref(),
-        frame_path.as_os_str(),
-        "--camera".as_ref(),
-        cam_arg,
-        "--context".as_ref(),
-        ctx.as_os_str(),
-        "--model".as_ref(),
-        pacer_model::bundled_model_dir().as_os_str(),
-        "--out".as_ref(),
-        cli_out.as_os_str(),
-    ]);
+    succeeds(
+        pacer_cli()
+            .args(["costmap", "--image"])
+            .arg(&frame_path)
+            .arg("--camera")
+            .arg(&cam_path)
+            .arg("--context")
+            .arg(&ctx)
+            .arg("--model")
+            .arg(pacer_model::bundled_model_dir())
+            .arg("--out")
+            .arg(&cli_out),
+    );
     let map = pacer_core::Costmap::read_npy(&cli_out.join("costmap.npy")).unwrap();
     assert_eq!((map.width(), map.height()), (256, 128));
     let expect = occupancy_grid(&map, Time::default(), &GridGeometry::default()).data;
@@ -362,18 +353,25 @@ fn the_node_costs_camera_frames_from_a_cyclone_dds_peer_as_pacer_costmap_does() 
     check(&got, &expect, unseen, false);
 }
 
-/// The `pacer` CLI beside this test binary (`target/<profile>/pacer`, which
-/// `cargo test --workspace` builds with the node); a missing one fails the test.
-fn pacer_cli() -> std::path::PathBuf {
+/// A command of the `pacer` CLI beside this test binary (`target/<profile>/pacer`, which
+/// `cargo test --workspace` builds with the node); a missing CLI fails the test.
+fn pacer_cli() -> std::process::Command {
     let exe = std::env::current_exe().unwrap();
     let cli = exe.parent().and_then(Path::parent).map(|d| d.join("pacer"));
     match cli.filter(|p| p.is_file()) {
-        Some(p) => p,
+        Some(p) => std::process::Command::new(p),
         None => panic!(
             "no `pacer` CLI beside {}: build it (`cargo build -p pacer-cli`, or `cargo test --workspace`)",
             exe.display()
         ),
     }
+}
+
+/// Runs `cmd` and fails the test with its stderr unless it succeeds.
+fn succeeds(cmd: &mut std::process::Command) {
+    let out = cmd.output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{cmd:?}: {err}");
 }
 
 /// Runs the node with `args` and the camera peer (`file`: frames only, on the BEV topic);

@@ -15,7 +15,7 @@ use pacer_ros::convert::{occupancy_grid, GridGeometry};
 use pacer_ros::msg::Time;
 use serde_json::Value;
 
-use crate::interop::{dds_peer, grid_data, Kill};
+use crate::interop::{dds_peer, grid_data};
 
 const P: [u32; 2] = [112, 96];
 const Q: [u32; 2] = [40, 80];
@@ -75,26 +75,17 @@ fn a_hostile_peer_neither_reads_files_nor_freezes_nor_floods_the_node() {
     let contexts = top.path().join("contexts.json");
     std::fs::write(&contexts, serde_json::to_string(&hostile).unwrap()).unwrap();
 
-    let duration_s = 80.0;
-    let node = Command::new("ip")
-        .args([
-            "netns",
-            "exec",
-            &dds.ns,
-            env!("CARGO_BIN_EXE_pacer-ros"),
-            "--mask-topic",
-            "/pacer/mask",
-            "--context",
-        ])
-        .arg(&ctx_a)
-        .args(["--duration-s", &duration_s.to_string()])
-        // Files, not pipes: a pipe nobody reads until the end could fill and stall the node.
-        .stdout(std::fs::File::create(top.path().join("node.out")).unwrap())
-        .stderr(std::fs::File::create(top.path().join("node.log")).unwrap())
-        .spawn()
-        .expect("the node starts");
+    let duration_s = 80;
+    // Files, not pipes: a pipe nobody reads until the end could fill and stall the node.
+    let file = |name: &str| std::fs::File::create(top.path().join(name)).unwrap().into();
+    let mut node = dds.node_to(
+        &ctx_a,
+        &["--mask-topic", "/pacer/mask"],
+        duration_s,
+        file("node.out"),
+        file("node.log"),
+    );
     let t0 = Instant::now();
-    let mut node = Kill(node);
     let out = top.path().join("out.json");
     let peer = dds.peer(
         "hostile.py",
@@ -107,7 +98,7 @@ fn a_hostile_peer_neither_reads_files_nor_freezes_nor_floods_the_node() {
         ],
     );
     // The node stops by itself at --duration-s: a FIFO named in a context must not freeze it.
-    let deadline = Duration::from_secs_f64(duration_s + 30.0);
+    let deadline = Duration::from_secs(u64::from(duration_s) + 30);
     let exited = loop {
         if let Some(s) = node.0.try_wait().unwrap() {
             break Some(s);

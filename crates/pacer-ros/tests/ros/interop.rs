@@ -52,6 +52,18 @@ impl DdsPeer {
     /// The node in the namespace under `ctx` with `args`, stopping after `duration_s`; its
     /// output piped, for [`finish`].
     pub(crate) fn node(&self, ctx: &Path, args: &[&str], duration_s: u32) -> Kill {
+        self.node_to(ctx, args, duration_s, Stdio::piped(), Stdio::piped())
+    }
+
+    /// [`Self::node`] with its stdout and stderr sent to `out` and `err`.
+    pub(crate) fn node_to(
+        &self,
+        ctx: &Path,
+        args: &[&str],
+        duration_s: u32,
+        out: Stdio,
+        err: Stdio,
+    ) -> Kill {
         let node = Command::new("ip")
             .args([
                 "netns",
@@ -63,8 +75,8 @@ impl DdsPeer {
             .arg(ctx)
             .args(args)
             .args(["--duration-s", &duration_s.to_string()])
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
+            .stdout(out)
+            .stderr(err)
             .spawn()
             .expect("the node starts");
         Kill(node)
